@@ -1,0 +1,224 @@
+"""The `pipeline` command: each handler parses, makes one API call, renders.
+
+Exit codes: 0 success; 1 the command worked but found a problem (failed units, not fresh
+under --strict, corrupt objects); 2 bad usage, config or input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+import orjson
+
+from vln3d.config import load_config
+from vln3d.errors import Vln3dError
+from vln3d.pipeline import inspect as insp
+from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.runner import RunReport, run
+from vln3d.pipeline.status import status
+from vln3d.store.maintenance import gc, verify
+
+
+def _common(p: argparse.ArgumentParser, partitions: bool = True) -> None:
+    p.add_argument("--config", help="YAML/TOML config (default: built-in defaults)")
+    p.add_argument("--store", help="artifact store (default: $VLN3D_STORE, else ./store)")
+    p.add_argument("--manifests", help="lock-file folder (default: ./manifests)")
+    p.add_argument("--data-root", help="dataset root (Matterport3D layout)")
+    p.add_argument("--pipeline", help="pipeline as module:attr (default: the vln3d stages)")
+    if partitions:
+        p.add_argument("--scan", action="append", default=[], help="restrict to a scan (repeatable)")
+        p.add_argument("--viewpoint", action="append", default=[],
+                       help="restrict per-viewpoint stages to a viewpoint (repeatable)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="pipeline", description=__doc__.split("\n", 1)[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="bring stages up to date")
+    _common(r)
+    r.add_argument("--stage", action="append", default=[], help="run S and what it needs (repeatable)")
+    r.add_argument("--jobs", "-j", type=int, help="worker processes (default 1)")
+    r.add_argument("--executor", choices=["local"], help="scheduler (default local)")
+    r.add_argument("--keep-going", action="store_true", help="continue past failed partitions")
+    r.add_argument("--force", action="store_true", help="recompute the --stage stages (or all)")
+    r.add_argument("--dry", action="store_true", help="show what would run, run nothing")
+    r.add_argument("--quiet", action="store_true", help="no progress lines")
+    r.add_argument("--json", action="store_true", help="print the report as JSON")
+    s = sub.add_parser("status", help="FRESH / STALE(cause) / MISSING per stage and scan")
+    _common(s)
+    s.add_argument("--stage", action="append", default=[])
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--strict", action="store_true", help="exit 1 unless everything is FRESH")
+    s.add_argument("--detail", action="store_true", help="one line per unit that is not FRESH")
+    d = sub.add_parser("dag", help="the stages and their inputs, in order")
+    _common(d, partitions=False)
+    d.add_argument("--json", action="store_true")
+    i = sub.add_parser("inspect", help="stored artifacts; one unit or object in detail")
+    _common(i, partitions=False)
+    i.add_argument("target", nargs="?", help="stage@scan/viewpoint, stage@scan, stage@* or sha256:...")
+    i.add_argument("--json", action="store_true")
+    v = sub.add_parser("verify", help="re-hash every object; exit 1 on corrupt or missing ones")
+    _common(v, partitions=False)
+    v.add_argument("--json", action="store_true")
+    g = sub.add_parser("gc", help="remove objects no run record or manifest references")
+    _common(g, partitions=False)
+    g.add_argument("--dry", action="store_true")
+    g.add_argument("--json", action="store_true")
+    return ap
+
+
+def _engine(args: argparse.Namespace) -> Engine:
+    config = load_config(args.config)
+    if args.pipeline:
+        config = type(config)(run=type(config.run)(**{**config.run.__dict__, "pipeline": args.pipeline}),
+                              sections=config.sections, source=config.source)
+    return Engine.from_config(config, store=args.store, manifests=args.manifests,
+                              data_root=args.data_root, scans=getattr(args, "scan", ()),
+                              viewpoints=getattr(args, "viewpoint", ()))
+
+
+def _print_json(obj: object) -> None:
+    sys.stdout.write(orjson.dumps(obj, option=orjson.OPT_INDENT_2).decode() + "\n")
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    engine = _engine(args)
+    report = run(engine, stages=args.stage, force=args.force, dry=args.dry,
+                 keep_going=args.keep_going or config.run.keep_going,
+                 jobs=args.jobs or config.run.jobs, executor=args.executor or config.run.executor,
+                 progress=not (args.quiet or args.json))
+    if args.json:
+        _print_json(report.as_dict())
+    else:
+        _render_run(report, engine)
+    return 0 if report.ok else 1
+
+
+def _render_run(report: RunReport, engine: Engine) -> None:
+    verb = "would run" if report.dry else "ran"
+    print(f"{'stage':<18} {'parts':>6} {verb:>9} {'cached':>7} {'failed':>7} {'skipped':>8}")
+    for s in report.stages:
+        print(f"{s.stage:<18} {s.partitions:>6} {s.ran:>9} {s.cached:>7} {s.failed:>7} {s.skipped:>8}"
+              + (f"  ({s.note})" if s.note else ""))
+    for unit, cause in report.failures:
+        print(f"FAILED  {unit}: {cause}")
+    for unit, cause in report.skipped[:20]:
+        print(f"SKIPPED {unit}: {cause}")
+    if len(report.skipped) > 20:
+        print(f"SKIPPED ... and {len(report.skipped) - 20} more")
+    if report.dry:
+        return
+    state = "OK" if report.ok else f"{len(report.failures)} failed, {len(report.skipped)} skipped"
+    print(f"\n{state}. Store: {engine.store_root}   manifests: {engine.manifests_root}"
+          f" ({len(report.manifests_changed)} changed)")
+    last = report.stages[-1].stage if report.stages else ""
+    print("Look at: `pipeline status`, `pipeline inspect` (every artifact)"
+          + (f", `pipeline inspect '{last}@*'` (its metrics and MCAP log)" if last else ""))
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    rows = status(_engine(args), stages=args.stage)
+    if args.json:
+        _print_json([r.as_dict(detail=args.detail) for r in rows])
+    else:
+        print(f"{'stage':<18} {'scan':<16} {'state':<8} {'fresh':>6} {'stale':>6} {'missing':>8}  cause")
+        for r in rows:
+            causes = "; ".join(f"{c} (x{n})" for c, n in r.causes.most_common(3))
+            print(f"{r.stage:<18} {r.scan:<16} {r.state:<8} {r.fresh:>6} {r.stale:>6} {r.missing:>8}  {causes}")
+            if args.detail:
+                for u in r.units:
+                    if u["state"] != "FRESH":
+                        print(f"    {u['state']:<8} {u['unit']}: {u['cause']}")
+    fresh = all(r.state == "FRESH" for r in rows)
+    return 1 if args.strict and not fresh else 0
+
+
+def cmd_dag(args: argparse.Namespace) -> int:
+    engine = _engine(args)
+    rows = [{"stage": s.name, "version": s.version, "per": s.per, "doc": s.doc,
+             "inputs": {k: v.ref for k, v in s.inputs.items()}, "sources": sorted(s.sources),
+             "outputs": {k: v.describe() for k, v in s.outputs.items()}}
+            for s in engine.pipeline.order]
+    if args.json:
+        _print_json(rows)
+        return 0
+    for r in rows:
+        ins = ", ".join(f"{k}<-{v}" for k, v in r["inputs"].items()) or "(no stage inputs)"
+        src = f"  sources: {', '.join(r['sources'])}" if r["sources"] else ""
+        print(f"{r['stage']} v{r['version']} [{r['per']}]  {ins}{src}")
+        print(f"    -> {', '.join(f'{k}: {v}' for k, v in r['outputs'].items())}")
+    return 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    engine = _engine(args)
+    if not args.target:
+        rows = insp.overview(engine)
+        if args.json:
+            _print_json(rows)
+            return 0
+        for r in rows:
+            print(f"{r['stage']} v{r['version']} [{r['per']}] {r['partitions']} partitions  {r['doc']}")
+            for name, o in r["outputs"].items():
+                print(f"    {name:<14} {o['declared']:<32} e.g. shape {o['example_shape']}  "
+                      f"{o['artifacts']} artifacts, {o['bytes'] / 1e6:.2f} MB")
+        return 0
+    detail = (insp.object_detail(engine, args.target) if args.target.startswith("sha256:")
+              else insp.unit_detail(engine, args.target))
+    if args.json:
+        _print_json(detail)
+    else:
+        sys.stdout.write(orjson.dumps(detail, option=orjson.OPT_INDENT_2).decode() + "\n")
+    return 0
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    engine = _engine(args)
+    rep = verify(engine.store_root, engine.manifests_root)
+    if args.json:
+        _print_json(rep.as_dict())
+    else:
+        print(f"{rep.objects} objects, {rep.records} run records checked")
+        for c in rep.corrupt:
+            print(f"CORRUPT {c}")
+        for m in rep.missing:
+            print(f"MISSING {m}")
+        if rep.absent_records:
+            print(f"note: {len(rep.absent_records)} manifest entries have no run record in this store")
+        print("OK" if rep.ok else "FAILED")
+    return 0 if rep.ok else 1
+
+
+def cmd_gc(args: argparse.Namespace) -> int:
+    engine = _engine(args)
+    rep = gc(engine.store_root, engine.manifests_root, dry=args.dry)
+    if args.json:
+        _print_json(rep.as_dict())
+    else:
+        verb = "would remove" if args.dry else "removed"
+        print(f"{verb} {len(rep.removed)} objects ({rep.bytes / 1e6:.2f} MB), {rep.tmp_removed} stale temp files")
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "inspect": cmd_inspect,
+            "verify": cmd_verify, "gc": cmd_gc}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `pipeline` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except Vln3dError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: finished partitions are kept; rerun to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

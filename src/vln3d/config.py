@@ -1,0 +1,154 @@
+"""Typed, immutable configuration: YAML or TOML -> frozen dataclasses.
+
+A config file has a ``run`` section (:class:`RunOptions`), a ``dataset`` section (the
+pipeline's dataset Params) and one section per stage (that stage's Params). ``base: FILE``
+(relative to the file) inherits another config; sections merge key by key. Unknown sections or
+keys and wrong types are errors naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tomllib
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from vln3d.errors import ConfigError
+
+DEFAULT_PIPELINE = "vln3d.stages:default_pipeline"
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Where things are and how to run; CLI flags override these, these override defaults."""
+
+    pipeline: str = DEFAULT_PIPELINE
+    store: str = ""  # "" -> $VLN3D_STORE, else ./store
+    manifests: str = "manifests"
+    data_root: str = ""
+    jobs: int = 1
+    executor: str = "local"
+    keep_going: bool = False
+
+
+@dataclass(frozen=True)
+class Config:
+    """A loaded config: run options plus raw sections, typed later against the pipeline."""
+
+    run: RunOptions
+    sections: Mapping[str, Mapping[str, Any]]
+    source: str = "<defaults>"
+
+    def store_root(self) -> Path:
+        return Path(self.run.store or os.environ.get("VLN3D_STORE", "") or "store")
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise ConfigError(f"cannot read config {path}: {e}") from None
+    try:
+        data = tomllib.loads(text) if path.suffix == ".toml" else yaml.safe_load(text)
+    except (yaml.YAMLError, tomllib.TOMLDecodeError) as e:
+        raise ConfigError(f"{path}: not valid {'TOML' if path.suffix == '.toml' else 'YAML'}: {e}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping of sections")
+    base = data.pop("base", None)
+    merged: dict[str, Any] = {}
+    if base is not None:
+        if not isinstance(base, str):
+            raise ConfigError(f"{path}: 'base' must be a file name")
+        merged = _read(path.parent / base)
+    for name, section in data.items():
+        if not isinstance(section, dict):
+            raise ConfigError(f"{path}: section {name!r} must be a mapping, got {type(section).__name__}")
+        merged[name] = {**merged.get(name, {}), **section}
+    return merged
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Read a config file (or the built-in defaults when ``path`` is None)."""
+    if path is None:
+        return Config(run=RunOptions(), sections={})
+    p = Path(path)
+    raw = _read(p)
+    run = build(RunOptions, raw.pop("run", {}), f"{p}: run")
+    return Config(run=run, sections=raw, source=str(p))
+
+
+def build(cls: type, values: Mapping[str, Any], where: str) -> Any:
+    """Instantiate frozen dataclass ``cls`` from ``values``, checking every key and type."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in values.items():
+        if key not in fields:
+            raise ConfigError(f"{where}: unknown key {key!r} (known: {', '.join(fields)})")
+        kwargs[key] = _coerce(value, hints[key], f"{where}.{key}")
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def _coerce(value: Any, tp: Any, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if tp is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _coerce(value, a, where)
+            except ConfigError as e:
+                errors.append(str(e))
+        raise ConfigError(errors[0] if errors else f"{where}: unexpected value {value!r}")
+    if origin is typing.Literal:
+        if value not in args:
+            raise ConfigError(f"{where}: must be one of {list(args)}, got {value!r}")
+        return value
+    if origin in (tuple, list):
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{where}: expected a list, got {type(value).__name__} {value!r}")
+        if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
+            if len(value) != len(args):
+                raise ConfigError(f"{where}: expected {len(args)} items, got {len(value)}")
+            return tuple(_coerce(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(value, args, strict=True)))
+        item = args[0] if args else Any
+        return tuple(_coerce(v, item, f"{where}[{i}]") for i, v in enumerate(value))
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {type(value).__name__}")
+        return build(tp, value, where)
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true/false, got {type(value).__name__} {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {type(value).__name__} {value!r}")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {type(value).__name__} {value!r}")
+        return value
+    raise ConfigError(f"{where}: unsupported field type {tp!r}")

@@ -1,0 +1,23 @@
+"""The engine: stages, DAG, cache keys, planning, running and status. Knows nothing about voxels.
+
+Public API::
+
+    from vln3d.pipeline import Stage, Pipeline, Dataset, Array, Ragged, Json, Mcap, Blob
+    engine = Engine.from_config(load_config("configs/demo.yaml"))
+    report = run(engine, stages=["voxelize"])
+    rows = status(engine)
+"""
+
+from vln3d.pipeline.dag import Dataset, Pipeline, load_pipeline
+from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.runner import RunReport, run
+from vln3d.pipeline.stage import Input, Partition, Source, SourceContext, Stage
+from vln3d.pipeline.status import status
+from vln3d.store.artifacts import Array, Blob, Json, Mcap, Ragged, RaggedValue
+from vln3d.store.mcap_io import McapLog, Schema
+
+__all__ = [
+    "Array", "Blob", "Dataset", "Engine", "Input", "Json", "Mcap", "McapLog", "Partition",
+    "Pipeline", "Ragged", "RaggedValue", "RunReport", "Schema", "Source", "SourceContext",
+    "Stage", "load_pipeline", "run", "status",
+]

@@ -1,0 +1,137 @@
+"""The pipeline: stages, the DAG derived from their inputs, and the dataset of partitions."""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from vln3d.errors import DagError
+from vln3d.pipeline.stage import GRANULARITY, Stage
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Where partitions come from: ``fn(p, data_root) -> {scan: [viewpoint, ...]}``.
+
+    Its ``params`` dataclass is the config section ``dataset``.
+    """
+
+    fn: Callable[[Any, Path], Mapping[str, Sequence[str]]]
+    params: type
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """A validated DAG of stages over one dataset."""
+
+    stages: tuple[Stage, ...]
+    dataset: Dataset
+    ref: str = field(default="", compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "stages", tuple(self.stages))
+        validate(self.stages)
+
+    @cached_property
+    def by_name(self) -> dict[str, Stage]:
+        return {s.name: s for s in self.stages}
+
+    def stage(self, name: str) -> Stage:
+        try:
+            return self.by_name[name]
+        except KeyError:
+            raise DagError(f"unknown stage {name!r}; stages: {', '.join(self.by_name)}") from None
+
+    @cached_property
+    def order(self) -> tuple[Stage, ...]:
+        return topological(self.stages)
+
+    def upstream(self, name: str) -> list[str]:
+        return sorted({inp.stage for inp in self.stage(name).inputs.values()})
+
+    def ancestors(self, names: Iterable[str]) -> set[str]:
+        """The named stages and everything they need, transitively."""
+        todo, seen = list(names), set()
+        while todo:
+            n = todo.pop()
+            if n in seen:
+                continue
+            seen.add(n)
+            todo.extend(self.upstream(n))
+        return seen
+
+    def descendants(self, names: Iterable[str]) -> set[str]:
+        out = set(names)
+        for s in self.order:
+            if any(inp.stage in out for inp in s.inputs.values()):
+                out.add(s.name)
+        return out
+
+
+def validate(stages: Sequence[Stage]) -> None:
+    """Unknown inputs, duplicate names, spec mismatches and cycles are DagErrors."""
+    names: dict[str, Stage] = {}
+    for s in stages:
+        if s.name in names:
+            raise DagError(f"two stages are named {s.name!r}")
+        names[s.name] = s
+    for s in stages:
+        for arg, inp in s.inputs.items():
+            producer = names.get(inp.stage)
+            where = f"stage {s.name!r} input {arg!r} ({inp.ref})"
+            if producer is None:
+                raise DagError(f"{where}: no stage named {inp.stage!r}")
+            if inp.output not in producer.outputs:
+                raise DagError(
+                    f"{where}: stage {inp.stage!r} has no output {inp.output!r} "
+                    f"(it has {', '.join(producer.outputs)})"
+                )
+            declared = producer.outputs[inp.output]
+            if inp.spec is not None and inp.spec != declared:
+                raise DagError(
+                    f"{where}: expects {inp.spec.describe()}, but {inp.ref} is {declared.describe()}"
+                )
+    topological(stages)
+
+
+def topological(stages: Sequence[Stage]) -> tuple[Stage, ...]:
+    """Kahn's algorithm, stable in declaration order; a cycle is named in the error."""
+    deps = {s.name: {i.stage for i in s.inputs.values()} for s in stages}
+    done: list[Stage] = []
+    placed: set[str] = set()
+    pending = list(stages)
+    while pending:
+        ready = [s for s in pending if deps[s.name] <= placed]
+        if not ready:
+            raise DagError("the stages form a cycle: " + " -> ".join(sorted(s.name for s in pending)))
+        for s in ready:
+            done.append(s)
+            placed.add(s.name)
+        pending = [s for s in pending if s.name not in placed]
+    return tuple(done)
+
+
+def relation(consumer: Stage, producer: Stage) -> str:
+    """'same', 'coarser' (producer is coarser: one value) or 'finer' (a mapping of values)."""
+    c, p = GRANULARITY[consumer.per], GRANULARITY[producer.per]
+    return "same" if c == p else ("coarser" if p < c else "finer")
+
+
+def load_pipeline(ref: str) -> Pipeline:
+    """Import ``module:attr`` (a Pipeline or a zero-argument function returning one)."""
+    if ":" not in ref:
+        raise DagError(f"pipeline reference {ref!r} must be written 'module:attribute'")
+    mod_name, attr = ref.split(":", 1)
+    try:
+        obj = getattr(importlib.import_module(mod_name), attr)
+    except (ImportError, AttributeError) as e:
+        raise DagError(f"cannot load pipeline {ref!r}: {e}") from None
+    pipe = obj() if callable(obj) and not isinstance(obj, Pipeline) else obj
+    if not isinstance(pipe, Pipeline):
+        raise DagError(f"{ref!r} is not a Pipeline (got {type(pipe).__name__})")
+    return dataclasses.replace(pipe, ref=ref)

@@ -1,0 +1,123 @@
+"""An Engine binds a pipeline to a store, a manifests folder, a data root and typed params."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+from vln3d.config import Config, build
+from vln3d.errors import ConfigError, Vln3dError
+from vln3d.pipeline.dag import Pipeline, load_pipeline
+from vln3d.pipeline.keys import UnhashableError, keyed_params, params_digest
+from vln3d.pipeline.stage import Partition, Stage, check_id
+from vln3d.store.objects import ObjectStore
+from vln3d.store.records import RecordStore
+from vln3d.store.sources import SourceHashCache
+
+
+@dataclass
+class Engine:
+    """Everything a run, a status query or an inspection needs, resolved once."""
+
+    pipeline: Pipeline
+    store_root: Path
+    manifests_root: Path
+    data_root: Path
+    params: Mapping[str, Any]
+    dataset_params: Any
+    scans: Sequence[str] = ()
+    viewpoints: Sequence[str] = ()
+    objects: ObjectStore = field(init=False)
+    records: RecordStore = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.store_root = Path(self.store_root)
+        self.manifests_root = Path(self.manifests_root)
+        self.data_root = Path(self.data_root)
+        self.objects = ObjectStore(self.store_root)
+        self.records = RecordStore(self.store_root)
+        for name, p in self.params.items():
+            try:
+                keyed_params(p, f"params of stage {name!r}")
+            except UnhashableError as e:
+                raise ConfigError(str(e)) from None
+
+    @classmethod
+    def from_config(cls, config: Config, *, pipeline: Pipeline | None = None, store: str | None = None,
+                    manifests: str | None = None, data_root: str | None = None,
+                    scans: Sequence[str] = (), viewpoints: Sequence[str] = ()) -> Engine:
+        """Resolve a config (plus CLI overrides) into an engine; unknown sections are errors."""
+        pipe = pipeline or load_pipeline(config.run.pipeline)
+        known = {"dataset", *pipe.by_name}
+        for section in config.sections:
+            if section not in known:
+                raise ConfigError(
+                    f"{config.source}: unknown section {section!r} "
+                    f"(sections: run, {', '.join(sorted(known))})"
+                )
+        params = {
+            s.name: build(s.params, config.sections.get(s.name, {}), f"{config.source}: {s.name}")
+            for s in pipe.stages
+        }
+        dataset_params = build(pipe.dataset.params, config.sections.get("dataset", {}),
+                               f"{config.source}: dataset")
+        store_root = Path(store or config.run.store or os.environ.get("VLN3D_STORE", "") or "store")
+        return cls(
+            pipeline=pipe, store_root=store_root,
+            manifests_root=Path(manifests or config.run.manifests),
+            data_root=Path(data_root or config.run.data_root or "."),
+            params=params, dataset_params=dataset_params,
+            scans=tuple(scans), viewpoints=tuple(viewpoints),
+        )
+
+    @cached_property
+    def universe(self) -> dict[str, tuple[str, ...]]:
+        """scan -> its viewpoints, after the --scan filter (never after --viewpoint)."""
+        raw = self.pipeline.dataset.fn(self.dataset_params, self.data_root)
+        out: dict[str, tuple[str, ...]] = {}
+        for scan, vps in raw.items():
+            check_id("scan", scan)
+            for vp in vps:
+                check_id("viewpoint", vp)
+            out[scan] = tuple(vps)
+        if self.scans:
+            unknown = [s for s in self.scans if s not in out]
+            if unknown:
+                raise Vln3dError(f"unknown scan(s) {unknown}; the dataset has {len(out)} scans")
+            out = {s: out[s] for s in self.scans}
+        if self.viewpoints:
+            known = {vp for vps in out.values() for vp in vps}
+            unknown = [v for v in self.viewpoints if v not in known]
+            if unknown:
+                raise Vln3dError(f"unknown viewpoint(s) {unknown} in the selected scans")
+        return out
+
+    def partitions(self, stage: Stage) -> list[Partition]:
+        """The partitions of ``stage`` selected by --scan / --viewpoint."""
+        if stage.per == "viewpoint":
+            want = set(self.viewpoints)
+            return [Partition(s, v) for s, vps in self.universe.items() for v in vps
+                    if not want or v in want]
+        if self.viewpoints:
+            return []  # coarser stages need whole scans; --viewpoint selects part of one
+        if stage.per == "scan":
+            return [Partition(s) for s in self.universe]
+        return [Partition()]
+
+    def children(self, consumer: Partition, producer: Stage) -> list[Partition]:
+        """The finer partitions of ``producer`` that one coarser partition consumes."""
+        scans = [consumer.scan] if consumer.scan is not None else list(self.universe)
+        if producer.per == "viewpoint":
+            return [Partition(s, v) for s in scans for v in self.universe[s]]
+        return [Partition(s) for s in scans]
+
+    @cached_property
+    def params_digests(self) -> dict[str, str]:
+        return {n: params_digest(p, f"params of stage {n!r}") for n, p in self.params.items()}
+
+    def source_cache(self) -> SourceHashCache:
+        return SourceHashCache(self.store_root / "cache" / "sources.sqlite")

@@ -1,0 +1,105 @@
+"""Executors schedule tasks; they never know what a stage does.
+
+The interface is deliberately narrow — ``map(tasks) -> results as they finish`` and
+``close()`` — so a distributed engine (Ray) plugs in with a task per partition, publishing
+through the same worker and store protocol on a shared filesystem.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+from typing import Protocol
+
+from vln3d.errors import Vln3dError
+from vln3d.pipeline.dag import Pipeline, load_pipeline
+from vln3d.pipeline.worker import Result, Task, execute
+
+
+class Executor(Protocol):
+    """Runs tasks of one stage and yields their results in completion order."""
+
+    def map(self, tasks: Sequence[Task]) -> Iterator[Result]: ...
+
+    def close(self) -> None: ...
+
+
+class InlineExecutor:
+    """Runs tasks one after another in this process (``--jobs 1``)."""
+
+    def __init__(self, pipeline: Pipeline, store_root: Path) -> None:
+        self.pipeline, self.store_root = pipeline, Path(store_root)
+
+    def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
+        for t in tasks:
+            yield execute(self.pipeline, self.store_root, t)
+
+    def close(self) -> None:
+        pass
+
+
+_WORKER_PIPELINE: Pipeline | None = None
+
+
+def _init_worker(ref: str) -> None:
+    global _WORKER_PIPELINE  # one per worker process, set once by the pool initializer
+    _WORKER_PIPELINE = load_pipeline(ref)
+
+
+def _run_in_worker(store_root: str, task: Task) -> Result:
+    assert _WORKER_PIPELINE is not None
+    return execute(_WORKER_PIPELINE, Path(store_root), task)
+
+
+class ProcessExecutor:
+    """A pool of ``jobs`` spawned processes; the pipeline is re-imported by reference in each."""
+
+    def __init__(self, pipeline: Pipeline, store_root: Path, jobs: int) -> None:
+        if not pipeline.ref:
+            raise Vln3dError("--jobs > 1 needs a pipeline importable as 'module:attr' (run.pipeline)")
+        self.store_root = str(store_root)
+        self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
+                                        initializer=_init_worker, initargs=(pipeline.ref,))
+        self.jobs = jobs
+
+    def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
+        queue = list(reversed(tasks))
+        running: dict[Future, Task] = {}
+        try:
+            while queue or running:
+                while queue and len(running) < 2 * self.jobs:
+                    t = queue.pop()
+                    running[self.pool.submit(_run_in_worker, self.store_root, t)] = t
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    task = running.pop(fut)
+                    try:
+                        yield fut.result()
+                    except BrokenProcessPool:
+                        yield Result(task.stage, task.partition, task.key, "failed",
+                                     error="the worker process died (killed, or out of memory)")
+                        raise
+        except BrokenProcessPool:
+            for task in [*running.values(), *queue]:
+                yield Result(task.stage, task.partition, task.key, "failed",
+                             error="not run: the process pool broke")
+        finally:
+            for fut in running:
+                fut.cancel()
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def make_executor(kind: str, pipeline: Pipeline, store_root: Path, jobs: int) -> Executor:
+    """The executor named by ``--executor`` (``local``; ``ray`` arrives with the cluster issue)."""
+    if kind != "local":
+        raise Vln3dError(f"unknown executor {kind!r} (available: local)")
+    if jobs < 1:
+        raise Vln3dError(f"--jobs must be at least 1, got {jobs}")
+    if jobs == 1:
+        return InlineExecutor(pipeline, store_root)
+    return ProcessExecutor(pipeline, store_root, jobs)

@@ -1,0 +1,103 @@
+"""``pipeline inspect``: what is stored, and one unit or object in detail."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vln3d.errors import Vln3dError
+from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.stage import Partition
+from vln3d.store.artifacts import describe_object, load_artifact
+from vln3d.store.manifests import ALL_SCANS, iter_manifests, manifest_path, read_manifest
+from vln3d.store.mcap_io import summarize_mcap
+from vln3d.store.objects import is_digest
+
+
+def parse_address(text: str) -> tuple[str, Partition]:
+    """``stage@scan/viewpoint``, ``stage@scan`` or ``stage@*`` -> (stage, partition)."""
+    if "@" not in text:
+        raise Vln3dError(f"{text!r}: address one unit as stage@scan/viewpoint (or stage@scan, stage@*)")
+    stage, pid = text.split("@", 1)
+    if pid == "*":
+        return stage, Partition()
+    scan, _, vp = pid.partition("/")
+    return stage, Partition(scan, vp or None)
+
+
+def overview(engine: Engine) -> list[dict[str, Any]]:
+    """Every stage with version, granularity and its recorded outputs (shape, dtype, bytes)."""
+    rows = []
+    by_stage: dict[str, list[dict[str, Any]]] = {}
+    for stage, _scan, path in iter_manifests(engine.manifests_root):
+        by_stage.setdefault(stage, []).extend((read_manifest(path) or {}).get("partitions", {}).values())
+    for s in engine.pipeline.order:
+        entries = by_stage.get(s.name, [])
+        outputs = {}
+        for name, spec in s.outputs.items():
+            metas = [e["outputs"][name] for e in entries if name in e.get("outputs", {})]
+            first = metas[0] if metas else {}
+            outputs[name] = {
+                "declared": spec.describe(), "dtype": first.get("dtype"),
+                "example_shape": first.get("shape"), "artifacts": len(metas),
+                "bytes": sum(m.get("bytes", 0) for m in metas),
+            }
+        rows.append({"stage": s.name, "version": s.version, "per": s.per, "doc": s.doc,
+                     "partitions": len(entries), "outputs": outputs})
+    return rows
+
+
+def _array_stats(arr: np.ndarray) -> dict[str, Any]:
+    info: dict[str, Any] = {"dtype": arr.dtype.name, "shape": list(arr.shape)}
+    if arr.size and arr.dtype.kind in "biuf":
+        a = np.asarray(arr)
+        info.update(min=float(a.min()), max=float(a.max()), mean=float(a.mean(dtype=np.float64)),
+                    nonzero=int(np.count_nonzero(a)))
+    return info
+
+
+def unit_detail(engine: Engine, address: str) -> dict[str, Any]:
+    """One unit's record (params, inputs, provenance) and its outputs with statistics."""
+    stage_name, part = parse_address(address)
+    stage = engine.pipeline.stage(stage_name)
+    scan = part.scan if part.scan is not None else ALL_SCANS
+    doc = read_manifest(manifest_path(engine.manifests_root, stage.name, scan)) or {}
+    entry = doc.get("partitions", {}).get(part.id)
+    if entry is None:
+        raise Vln3dError(f"{address}: not in the manifests under {engine.manifests_root} "
+                         "(run it first, or check the address)")
+    rec = engine.records.read(entry["key"])
+    if rec is None:
+        raise Vln3dError(f"{address}: run record {entry['key']} is not in store {engine.store_root}")
+    outputs = {}
+    for name, meta in rec["outputs"].items():
+        value = load_artifact(engine.objects, meta)
+        info: dict[str, Any] = {"kind": meta["kind"], "digest": meta["digest"], "bytes": meta["bytes"]}
+        if meta["kind"] == "array":
+            info.update(_array_stats(value))
+        elif meta["kind"] == "ragged":
+            info.update(rows=len(value), values=_array_stats(value.values))
+        elif meta["kind"] == "mcap":
+            info.update(summarize_mcap(Path(value)))
+        elif meta["kind"] == "json":
+            info["content"] = value
+        outputs[name] = info
+    return {"unit": address, "key": rec["key"], "stage": stage.name, "version": rec["version"],
+            "code": rec["code"], "code_current": rec["code"] == stage.code_digest,
+            "params": rec["params"], "inputs": rec["inputs"], "sources": rec["sources"],
+            "env": rec["env"], "timing": rec["timing"], "outputs": outputs}
+
+
+def object_detail(engine: Engine, digest: str) -> dict[str, Any]:
+    """A stored object, or a run record, by ``sha256:...``."""
+    if not is_digest(digest):
+        raise Vln3dError(f"{digest!r} is not a digest (sha256:<64 hex>)")
+    rec = engine.records.read(digest)
+    if rec is not None:
+        return {"record": rec}
+    path = engine.objects.find(digest)
+    if path is None:
+        raise Vln3dError(f"{digest}: no such object or run record in {engine.store_root}")
+    return {"object": digest, **describe_object(engine.objects, path)}

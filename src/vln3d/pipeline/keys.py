@@ -1,0 +1,90 @@
+"""Canonical JSON and cache keys.
+
+key = sha256(canonical JSON of {key_schema, stage, version, partition, params digest, input
+digests, source digests}). Canonical = sorted keys, compact, UTF-8, no NaN/inf, dataclasses via
+their fields; anything else (numpy scalars, paths, objects) is an error, never pickled.
+A Params field with ``metadata={"key": False}`` (e.g. a local model directory whose files are
+hashed by content as a source) is recorded but left out of the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from typing import Any
+
+import orjson
+
+KEY_SCHEMA = 1
+
+
+class UnhashableError(TypeError):
+    """A value that has no canonical JSON form."""
+
+
+def to_canonical(value: Any, where: str = "value") -> Any:
+    """Plain JSON data equal to ``value``, validated; raises UnhashableError naming ``where``."""
+    if value is None or isinstance(value, bool | str):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise UnhashableError(f"{where}: {value!r} is not finite and cannot be hashed")
+        return value
+    if isinstance(value, list | tuple):
+        return [to_canonical(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise UnhashableError(f"{where}: key {k!r} is not a string")
+            out[k] = to_canonical(v, f"{where}.{k}")
+        return out
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_canonical(getattr(value, f.name), f"{where}.{f.name}")
+                for f in dataclasses.fields(value)}
+    raise UnhashableError(
+        f"{where}: {type(value).__name__} {value!r} has no canonical form "
+        "(use str/int/float/bool/list/dict; declare files as sources)"
+    )
+
+
+def canonical_bytes(value: Any, where: str = "value") -> bytes:
+    """Canonical JSON bytes of ``value``."""
+    return orjson.dumps(to_canonical(value, where), option=orjson.OPT_SORT_KEYS)
+
+
+def sha256_hex(data: bytes) -> str:
+    return "sha256:" + hashlib.sha256(data).hexdigest()
+
+
+def keyed_params(params: Any, where: str) -> dict[str, Any]:
+    """The part of a Params instance that goes into keys (fields not marked key=False)."""
+    if not (dataclasses.is_dataclass(params) and not isinstance(params, type)):
+        raise UnhashableError(f"{where}: params must be a dataclass instance, got {type(params).__name__}")
+    return {
+        f.name: to_canonical(getattr(params, f.name), f"{where}.{f.name}")
+        for f in dataclasses.fields(params)
+        if f.metadata.get("key", True)
+    }
+
+
+def params_digest(params: Any, where: str) -> str:
+    return sha256_hex(orjson.dumps(keyed_params(params, where), option=orjson.OPT_SORT_KEYS))
+
+
+def cache_key(stage: str, version: str, partition: str, params_dig: str,
+              inputs: dict[str, str], sources: dict[str, str]) -> str:
+    """The cache key of one (stage, partition) given its params and input content digests."""
+    doc = {
+        "key_schema": KEY_SCHEMA, "stage": stage, "version": version, "partition": partition,
+        "params": params_dig, "inputs": inputs, "sources": sources,
+    }
+    return sha256_hex(orjson.dumps(doc, option=orjson.OPT_SORT_KEYS))
+
+
+def tree_digest(items: dict[str, str]) -> str:
+    """One digest for a mapping of partition -> digest (inputs of a coarser stage)."""
+    return sha256_hex(orjson.dumps(sorted(items.items())))

@@ -1,0 +1,201 @@
+"""Planning: the cache key and state of every (stage, partition), without running anything.
+
+For each unit, input digests come from upstream units that are available (fresh or just
+computed); the key follows; the unit is FRESH when the store has a run record for that key.
+Otherwise its cause is found by comparing with the manifest's last successful entry.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vln3d.errors import SourceError
+from vln3d.pipeline.dag import relation
+from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
+from vln3d.pipeline.stage import Partition, SourceContext, Stage
+from vln3d.store.manifests import ALL_SCANS, manifest_path, read_manifest
+from vln3d.store.sources import SourceHashCache
+
+Outputs = dict[str, dict[str, Any]]
+
+
+@dataclass
+class Unit:
+    """One stage@partition: its key (None when an upstream is unavailable), state and cause."""
+
+    stage: str
+    partition: Partition
+    state: str  # FRESH | STALE | MISSING | BLOCKED | ERROR
+    cause: str = ""
+    key: str | None = None
+    inputs: dict[str, Any] = field(default_factory=dict)  # arg -> meta | {pid: meta}
+    input_digests: dict[str, str] = field(default_factory=dict)
+    sources: dict[str, dict[str, str]] = field(default_factory=dict)  # name -> {file: path}
+    source_digests: dict[str, str] = field(default_factory=dict)
+    outputs: Outputs | None = None
+    entry: dict[str, Any] | None = None  # manifest entry when FRESH
+
+    @property
+    def address(self) -> str:
+        return f"{self.stage}@{self.partition.id}"
+
+
+def manifest_scan(p: Partition) -> str:
+    return p.scan if p.scan is not None else ALL_SCANS
+
+
+class ManifestCache:
+    """Manifests read once per (stage, scan) during a run or status query."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self._docs: dict[tuple[str, str], dict[str, Any] | None] = {}
+
+    def get(self, stage: str, scan: str) -> dict[str, Any] | None:
+        k = (stage, scan)
+        if k not in self._docs:
+            self._docs[k] = read_manifest(manifest_path(self.root, stage, scan))
+        return self._docs[k]
+
+    def entry(self, stage: str, p: Partition) -> dict[str, Any] | None:
+        doc = self.get(stage, manifest_scan(p))
+        return None if doc is None else doc.get("partitions", {}).get(p.id)
+
+    def forget(self, stage: str, scan: str) -> None:
+        self._docs.pop((stage, scan), None)
+
+
+class Planner:
+    """Computes units stage by stage; ``available`` holds outputs of units usable downstream."""
+
+    def __init__(self, engine: Engine, manifests: ManifestCache | None = None) -> None:
+        self.engine = engine
+        self.manifests = manifests or ManifestCache(engine.manifests_root)
+        self.available: dict[tuple[str, str], Outputs] = {}
+        self._sources: SourceHashCache | None = None
+
+    def close(self) -> None:
+        if self._sources is not None:
+            self._sources.close()
+            self._sources = None
+
+    def plan_stage(self, stage: Stage, force: bool = False) -> list[Unit]:
+        pd = self.engine.params_digests[stage.name]
+        return [self._plan_unit(stage, part, pd, force) for part in self.engine.partitions(stage)]
+
+    def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool) -> Unit:
+        unit = Unit(stage.name, part, "MISSING")
+        pipe = self.engine.pipeline
+        for arg, inp in stage.inputs.items():
+            producer = pipe.by_name[inp.stage]
+            rel = relation(stage, producer)
+            if rel == "finer":
+                metas = {}
+                for child in self.engine.children(part, producer):
+                    got = self.available.get((producer.name, child.id))
+                    if got is None:
+                        return self._blocked(unit, f"{producer.name}@{child.id}")
+                    metas[child.id] = got[inp.output]
+                unit.inputs[arg] = metas
+                unit.input_digests[arg] = tree_digest({k: m["digest"] for k, m in metas.items()})
+                continue
+            up = part if rel == "same" else _coarsen(part, producer.per)
+            got = self.available.get((producer.name, up.id))
+            if got is None:
+                return self._blocked(unit, f"{producer.name}@{up.id}")
+            unit.inputs[arg] = got[inp.output]
+            unit.input_digests[arg] = got[inp.output]["digest"]
+        if stage.sources:
+            try:
+                self._resolve_sources(stage, part, unit)
+            except SourceError as e:
+                unit.state, unit.cause = "ERROR", f"{unit.address}: {e}"
+                return unit
+        unit.key = cache_key(stage.name, stage.version, part.id, pd, unit.input_digests,
+                             unit.source_digests)
+        entry = self.manifests.entry(stage.name, part)
+        if not force:
+            outputs = None
+            if entry is not None and entry.get("key") == unit.key:
+                if self.engine.records.exists(unit.key):
+                    outputs = entry["outputs"]
+            else:
+                rec = self.engine.records.read(unit.key)
+                if rec is not None:
+                    outputs = rec["outputs"]
+                    entry = entry_from_record(rec)
+            if outputs is not None:
+                unit.state, unit.outputs, unit.entry = "FRESH", outputs, entry
+                self.available[(stage.name, part.id)] = outputs
+                return unit
+        unit.state, unit.cause = self._cause(stage, unit, entry, force)
+        return unit
+
+    def _blocked(self, unit: Unit, upstream: str) -> Unit:
+        unit.state, unit.cause = "BLOCKED", f"inputs: {upstream} is not available"
+        return unit
+
+    def _resolve_sources(self, stage: Stage, part: Partition, unit: Unit) -> None:
+        if self._sources is None:
+            self._sources = self.engine.source_cache()
+        ctx = SourceContext(self.engine.data_root)
+        params = self.engine.params[stage.name]
+        for name, src in stage.sources.items():
+            files = src.resolve(part, params, ctx)
+            digests = {f: self._sources.digest(Path(path)) for f, path in sorted(files.items())}
+            unit.sources[name] = {f: str(path) for f, path in files.items()}
+            unit.source_digests[name] = tree_digest(digests)
+
+    def _cause(self, stage: Stage, unit: Unit, entry: dict[str, Any] | None, force: bool) -> tuple[str, str]:
+        if force:
+            return "STALE", "forced"
+        if entry is None:
+            return "MISSING", "never run"
+        causes = []
+        if entry.get("version") != stage.version:
+            causes.append(f"version {entry.get('version')} -> {stage.version}")
+        if entry.get("params") != self.engine.params_digests[stage.name]:
+            causes.append("params: " + ", ".join(self._changed_params(stage, unit, entry)))
+        changed = sorted(k for k in set(unit.input_digests) | set(entry.get("inputs", {}))
+                         if unit.input_digests.get(k) != entry.get("inputs", {}).get(k))
+        if changed:
+            causes.append("inputs: " + ", ".join(changed))
+        changed = sorted(k for k in set(unit.source_digests) | set(entry.get("sources", {}))
+                         if unit.source_digests.get(k) != entry.get("sources", {}).get(k))
+        if changed:
+            causes.append("sources: " + ", ".join(changed))
+        if not causes:
+            return "MISSING", "not in this store"
+        return "STALE", "; ".join(causes)
+
+    def _changed_params(self, stage: Stage, unit: Unit, entry: dict[str, Any]) -> list[str]:
+        doc = self.manifests.get(stage.name, manifest_scan(unit.partition)) or {}
+        old = doc.get("params", {}).get(entry.get("params"))
+        if old is None:
+            return ["(previous values unknown)"]
+        new = keyed_params(self.engine.params[stage.name], stage.name)
+        return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k)) or ["(same values)"]
+
+
+def _coarsen(part: Partition, per: str) -> Partition:
+    return Partition(part.scan) if per == "scan" else Partition()
+
+
+def entry_from_record(rec: dict[str, Any]) -> dict[str, Any]:
+    """The manifest entry of one run record (no timestamps, hosts or absolute paths)."""
+    return {
+        "key": rec["key"], "version": rec["version"], "code": rec["code"],
+        "params": rec["params_digest"], "inputs": rec["inputs"], "sources": rec["sources"],
+        "outputs": rec["outputs"],
+    }
+
+
+def group_by_scan(units: list[Unit]) -> dict[str, list[Unit]]:
+    out: dict[str, list[Unit]] = defaultdict(list)
+    for u in units:
+        out[manifest_scan(u.partition)].append(u)
+    return out

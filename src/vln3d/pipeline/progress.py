@@ -1,0 +1,67 @@
+"""A dependency-free progress line: done / cached / failed, rate and ETA, on stderr."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+def _fmt_seconds(s: float) -> str:
+    s = round(s)
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
+
+
+class Progress:
+    """Counts one stage's units. On a terminal it redraws one line; elsewhere it prints a line
+    every ``interval`` seconds and a final one, so CI logs stay short."""
+
+    def __init__(self, label: str, total: int, stream: TextIO | None = None,
+                 interval: float = 5.0, enabled: bool = True) -> None:
+        self.label, self.total = label, total
+        self.stream = stream or sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.interval = 0.1 if self.tty else interval
+        self.enabled = enabled
+        self.done = self.cached = self.failed = 0
+        self.t0 = self._last = time.monotonic()
+
+    @property
+    def count(self) -> int:
+        return self.done + self.cached + self.failed
+
+    def update(self, status: str, n: int = 1) -> None:
+        if status == "ok":
+            self.done += n
+        elif status == "cached":
+            self.cached += n
+        else:
+            self.failed += n
+        now = time.monotonic()
+        if self.enabled and now - self._last >= self.interval and self.count < self.total:
+            self._last = now
+            self._draw(final=False)
+
+    def line(self) -> str:
+        elapsed = time.monotonic() - self.t0
+        rate = self.done / elapsed if elapsed > 0 else 0.0
+        left = self.total - self.count
+        eta = _fmt_seconds(left / rate) if rate > 0 and left else "-"
+        width = 20
+        filled = int(width * self.count / self.total) if self.total else width
+        bar = "#" * filled + "." * (width - filled)
+        return (f"{self.label:<18} [{bar}] {self.count}/{self.total}  done {self.done}  "
+                f"cached {self.cached}  failed {self.failed}  {rate:.1f}/s  "
+                f"ETA {eta}  ({_fmt_seconds(elapsed)})")
+
+    def _draw(self, final: bool) -> None:
+        text = self.line()
+        if self.tty:
+            self.stream.write("\r" + text + ("\n" if final else ""))
+        else:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self._draw(final=True)

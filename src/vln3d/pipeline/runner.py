@@ -1,0 +1,195 @@
+"""``pipeline run``: plan each selected stage, run what is not fresh, write manifests.
+
+Stages run in topological order with a barrier between them, so a partition's key is known
+(from its inputs' content digests) before it is scheduled and an upstream rerun that
+reproduces identical bytes stops there (early cutoff).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.executors import Executor, make_executor
+from vln3d.pipeline.keys import keyed_params
+from vln3d.pipeline.plan import Planner, Unit, entry_from_record, group_by_scan
+from vln3d.pipeline.progress import Progress
+from vln3d.pipeline.stage import Partition, Stage
+from vln3d.pipeline.worker import Task
+from vln3d.store.manifests import ALL_SCANS, manifest_path, read_manifest, write_manifest
+
+
+@dataclass
+class StageSummary:
+    """Counts for one stage in one run (or, with --dry, what would happen)."""
+
+    stage: str
+    partitions: int = 0
+    ran: int = 0
+    cached: int = 0
+    failed: int = 0
+    skipped: int = 0
+    note: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class RunReport:
+    """The outcome of :func:`run`: per-stage counts, failures with causes, changed manifests."""
+
+    stages: list[StageSummary] = field(default_factory=list)
+    failures: list[tuple[str, str]] = field(default_factory=list)
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    manifests_changed: list[str] = field(default_factory=list)
+    dry: bool = False
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures and not self.skipped
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"ok": self.ok, "dry": self.dry, "stages": [s.as_dict() for s in self.stages],
+                "failures": [{"unit": a, "cause": c} for a, c in self.failures],
+                "skipped": [{"unit": a, "cause": c} for a, c in self.skipped],
+                "manifests_changed": self.manifests_changed}
+
+
+def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry: bool = False,
+        keep_going: bool = False, jobs: int = 1, executor: str = "local",
+        progress: bool = True, stream: TextIO | None = None) -> RunReport:
+    """Bring the selected stages (default: all) and what they need up to date.
+
+    ``force`` recomputes the named stages (all when none are named) even when fresh. Without
+    ``keep_going`` the first failure stops the run; with it, only the failed partitions'
+    dependents are skipped. Manifests are written for every stage that ran.
+    """
+    pipe = engine.pipeline
+    targets = list(stages) or [s.name for s in pipe.stages]
+    for t in targets:
+        pipe.stage(t)
+    selected = pipe.ancestors(targets)
+    forced = set(targets) if force else set()
+    report = RunReport(dry=dry)
+    planner = Planner(engine)
+    ex: Executor | None = None
+    out = stream or sys.stderr
+    try:
+        for stage in pipe.order:
+            if stage.name not in selected:
+                continue
+            units = planner.plan_stage(stage, force=stage.name in forced)
+            summary = StageSummary(stage.name, partitions=len(units))
+            report.stages.append(summary)
+            if not units:
+                summary.note = "no partitions selected (--viewpoint selects part of a scan)"
+                continue
+            if dry:
+                _dry_counts(summary, units)
+                continue
+            if ex is None and any(u.state in ("STALE", "MISSING") for u in units):
+                engine.objects.ensure()
+                ex = make_executor(executor, pipe, engine.store_root, jobs)
+            entries = _run_stage(engine, stage, units, ex, planner, summary, report,
+                                 keep_going, Progress(stage.name, len(units), out, enabled=progress))
+            report.manifests_changed += _write_manifests(engine, stage, units, entries)
+            if report.failures and not keep_going:
+                break
+    finally:
+        planner.close()
+        if ex is not None:
+            ex.close()
+    return report
+
+
+def _dry_counts(summary: StageSummary, units: list[Unit]) -> None:
+    for u in units:
+        if u.state == "FRESH":
+            summary.cached += 1
+        elif u.state == "ERROR":
+            summary.failed += 1
+        else:
+            summary.ran += 1  # would run (BLOCKED ones run after their upstream)
+
+
+def _run_stage(engine: Engine, stage: Stage, units: list[Unit], ex: Executor | None,
+               planner: Planner, summary: StageSummary, report: RunReport, keep_going: bool,
+               prog: Progress) -> dict[str, dict[str, Any]]:
+    entries: dict[str, dict[str, Any]] = {}
+    tasks = []
+    for u in units:
+        if u.state == "FRESH":
+            summary.cached += 1
+        elif u.state == "BLOCKED":
+            summary.skipped += 1
+            report.skipped.append((u.address, u.cause))
+        elif u.state == "ERROR":
+            summary.failed += 1
+            report.failures.append((u.address, u.cause))
+        else:
+            tasks.append(_task(engine, stage, u))
+    prog.update("cached", summary.cached)
+    prog.update("failed", summary.failed)
+    if summary.skipped:
+        prog.update("failed", summary.skipped)
+    if tasks and (keep_going or not report.failures):
+        assert ex is not None
+        for r in ex.map(tasks):
+            prog.update(r.status)
+            if r.status == "failed":
+                summary.failed += 1
+                report.failures.append((r.address, r.error))
+                if not keep_going:
+                    break
+                continue
+            summary.ran += r.status == "ok"
+            summary.cached += r.status == "cached"
+            planner.available[(stage.name, r.partition.id)] = r.outputs
+            assert r.record is not None
+            entries[r.partition.id] = entry_from_record(r.record)
+    prog.close()
+    return entries
+
+
+def _task(engine: Engine, stage: Stage, u: Unit) -> Task:
+    assert u.key is not None
+    return Task(stage.name, u.partition, u.key, engine.params[stage.name],
+                engine.params_digests[stage.name], u.inputs, u.input_digests, u.sources,
+                u.source_digests, force=u.cause == "forced")
+
+
+def _valid_ids(engine: Engine, stage: Stage, scan: str) -> set[str]:
+    if scan == ALL_SCANS:
+        return {Partition().id}
+    if stage.per == "scan":
+        return {scan}
+    return {Partition(scan, v).id for v in engine.universe.get(scan, ())}
+
+
+def _write_manifests(engine: Engine, stage: Stage, units: list[Unit],
+                     entries: dict[str, dict[str, Any]]) -> list[str]:
+    changed = []
+    pd = engine.params_digests[stage.name]
+    for scan, group in sorted(group_by_scan(units).items()):
+        path = manifest_path(engine.manifests_root, stage.name, scan)
+        old = read_manifest(path) or {}
+        valid = _valid_ids(engine, stage, scan)
+        parts = {k: v for k, v in old.get("partitions", {}).items() if k in valid}
+        for u in group:
+            e = entries.get(u.partition.id) or (u.entry if u.state == "FRESH" else None)
+            if e is not None:
+                parts[u.partition.id] = e
+        if not parts:
+            continue
+        table = {**old.get("params", {}), pd: keyed_params(engine.params[stage.name], stage.name)}
+        used = {e["params"] for e in parts.values()}
+        doc = {"schema": 1, "stage": stage.name, "scan": scan, "partitions": parts,
+               "params": {k: v for k, v in table.items() if k in used}}
+        if write_manifest(path, doc):
+            changed.append(str(Path(path)))
+    return changed

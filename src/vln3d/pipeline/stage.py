@@ -1,0 +1,154 @@
+"""Stage declarations: a pure function, a frozen Params dataclass and one record.
+
+A stage never touches the store, argv or globals. The engine calls
+``fn(**inputs, **sources, p=params)`` and, when the function asks for it, ``partition=``
+(a :class:`Partition`, whose ``seed(base)`` gives the per-partition seed H(base, partition)).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import inspect
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from vln3d.errors import DagError
+from vln3d.store.artifacts import OutputSpec
+
+Per = Literal["viewpoint", "scan", "all"]
+GRANULARITY = {"all": 0, "scan": 1, "viewpoint": 2}
+_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
+_NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
+
+
+def check_id(kind: str, value: str) -> str:
+    """Scan and viewpoint ids are plain names: no path separators, no '..', no spaces."""
+    if not isinstance(value, str) or not _ID_RE.match(value):
+        raise ValueError(f"invalid {kind} id {value!r}: use letters, digits, '_' and '-' only")
+    return value
+
+
+@dataclass(frozen=True, order=True)
+class Partition:
+    """One unit of caching and scheduling: ``scan/viewpoint``, ``scan`` or ``*`` (all)."""
+
+    scan: str | None = None
+    viewpoint: str | None = None
+
+    @property
+    def id(self) -> str:
+        if self.scan is None:
+            return "*"
+        return self.scan if self.viewpoint is None else f"{self.scan}/{self.viewpoint}"
+
+    @property
+    def per(self) -> Per:
+        if self.scan is None:
+            return "all"
+        return "scan" if self.viewpoint is None else "viewpoint"
+
+    def seed(self, base: int) -> int:
+        """Per-partition seed = H(base, partition): independent of worker order."""
+        h = hashlib.sha256(f"{int(base)}:{self.id}".encode()).digest()
+        return int.from_bytes(h[:8], "little") & 0x7FFF_FFFF_FFFF_FFFF
+
+    def __str__(self) -> str:
+        return self.id
+
+
+@dataclass(frozen=True)
+class SourceContext:
+    """What a source resolver may use to find files: the data root."""
+
+    data_root: Path
+
+
+@dataclass(frozen=True)
+class Source:
+    """Declared external files of one partition, hashed by content.
+
+    ``resolve(partition, params, ctx)`` returns ``{name: path}``; names (not absolute paths)
+    go into the key, so moving the data root invalidates nothing. The stage receives the
+    mapping ``{name: Path}`` as its argument named after the source.
+    """
+
+    resolve: Callable[[Partition, Any, SourceContext], Mapping[str, Path]]
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class Input:
+    """A reference to another stage's output, ``"stage.output"``, with an optional expected spec."""
+
+    ref: str
+    spec: OutputSpec | None = None
+
+    @property
+    def stage(self) -> str:
+        return self.ref.split(".", 1)[0]
+
+    @property
+    def output(self) -> str:
+        return self.ref.split(".", 1)[1]
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A DAG node: ``fn`` mapped over partitions of granularity ``per``."""
+
+    name: str
+    fn: Callable[..., Mapping[str, Any]]
+    version: str
+    per: Per
+    params: type
+    outputs: Mapping[str, OutputSpec]
+    inputs: Mapping[str, str | Input] = field(default_factory=dict)
+    sources: Mapping[str, Source] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        where = f"stage {self.name!r}"
+        if not isinstance(self.name, str) or not _NAME_RE.match(self.name):
+            raise DagError(f"{where}: a stage name is lower_snake_case")
+        if not isinstance(self.version, str) or not self.version:
+            raise DagError(f"{where}: version must be a non-empty string")
+        if self.per not in GRANULARITY:
+            raise DagError(f"{where}: per must be one of viewpoint, scan, all (got {self.per!r})")
+        if not (dataclasses.is_dataclass(self.params) and self.params.__dataclass_params__.frozen):
+            raise DagError(f"{where}: params must be a frozen dataclass")
+        if not self.outputs:
+            raise DagError(f"{where}: declares no outputs")
+        inputs = {k: v if isinstance(v, Input) else Input(v) for k, v in self.inputs.items()}
+        for arg, inp in inputs.items():
+            if inp.ref.count(".") != 1:
+                raise DagError(f"{where}: input {arg!r} must be written 'stage.output', got {inp.ref!r}")
+        object.__setattr__(self, "inputs", inputs)
+        clash = set(inputs) & set(self.sources)
+        if clash or {"p", "partition"} & (set(inputs) | set(self.sources)):
+            raise DagError(f"{where}: argument names clash: {sorted(clash) or ['p/partition']}")
+        sig = inspect.signature(self.fn)
+        accepts_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
+        missing = [a for a in [*inputs, *self.sources, "p"] if a not in sig.parameters]
+        if missing and not accepts_any:
+            raise DagError(f"{where}: {self.fn.__name__}() has no argument(s) {missing}")
+
+    @property
+    def wants_partition(self) -> bool:
+        return "partition" in inspect.signature(self.fn).parameters
+
+    @functools.cached_property
+    def code_digest(self) -> str:
+        """sha256 of the source file defining ``fn``: recorded, not keyed; status reports drift."""
+        try:
+            src = inspect.getsource(inspect.getmodule(self.fn))  # type: ignore[arg-type]
+        except (OSError, TypeError):
+            src = self.fn.__qualname__
+        return "sha256:" + hashlib.sha256(src.encode()).hexdigest()
+
+    @property
+    def doc(self) -> str:
+        return (inspect.getdoc(self.fn) or "").split("\n", 1)[0]

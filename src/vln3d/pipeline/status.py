@@ -1,0 +1,89 @@
+"""``pipeline status``: FRESH / STALE(cause) / MISSING per stage and scan, with counts.
+
+A unit is FRESH when the store holds the run record of its current key and the code that made
+it is the stage's current source; STALE when the manifest's last run differs in params,
+version, inputs, sources or code; MISSING when it never ran (or this store lacks it).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.plan import Planner, Unit, group_by_scan
+
+CODE_DRIFT = "code: source changed since it ran, version not bumped (bump it, or run --force)"
+
+
+@dataclass
+class StatusRow:
+    """One stage in one scan (``_all`` for per="all" stages)."""
+
+    stage: str
+    scan: str
+    fresh: int = 0
+    stale: int = 0
+    missing: int = 0
+    causes: Counter = field(default_factory=Counter)
+    units: list[dict[str, str]] = field(default_factory=list)
+
+    @property
+    def state(self) -> str:
+        if self.stale:
+            return "STALE"
+        return "MISSING" if self.missing else "FRESH"
+
+    def as_dict(self, detail: bool = False) -> dict[str, Any]:
+        d = {"stage": self.stage, "scan": self.scan, "state": self.state, "fresh": self.fresh,
+             "stale": self.stale, "missing": self.missing, "causes": dict(self.causes)}
+        if detail:
+            d["units"] = self.units
+        return d
+
+
+def unit_state(engine: Engine, planner: Planner, u: Unit) -> tuple[str, str]:
+    """The reported state of one planned unit (code drift and blocked inputs resolved)."""
+    stage = engine.pipeline.stage(u.stage)
+    if u.state == "FRESH":
+        if u.entry is not None and u.entry.get("code") != stage.code_digest:
+            return "STALE", CODE_DRIFT
+        return "FRESH", ""
+    if u.state == "BLOCKED":
+        has_entry = planner.manifests.entry(u.stage, u.partition) is not None
+        return ("STALE" if has_entry else "MISSING"), u.cause.replace("is not available", "is not fresh")
+    if u.state == "ERROR":
+        return "MISSING", u.cause
+    return u.state, u.cause
+
+
+def status(engine: Engine, stages: Sequence[str] = ()) -> list[StatusRow]:
+    """Status rows for every stage (or the named ones), in topological order."""
+    pipe = engine.pipeline
+    for s in stages:
+        pipe.stage(s)
+    wanted = set(stages) or {s.name for s in pipe.stages}
+    needed = pipe.ancestors(wanted)
+    planner = Planner(engine)
+    rows: list[StatusRow] = []
+    try:
+        for stage in pipe.order:
+            if stage.name not in needed:
+                continue
+            units = planner.plan_stage(stage)
+            if stage.name not in wanted:
+                continue
+            for scan, group in sorted(group_by_scan(units).items()):
+                row = StatusRow(stage.name, scan)
+                for u in group:
+                    state, cause = unit_state(engine, planner, u)
+                    setattr(row, state.lower(), getattr(row, state.lower()) + 1)
+                    if cause:
+                        row.causes[cause] += 1
+                    row.units.append({"unit": u.address, "state": state, "cause": cause})
+                rows.append(row)
+    finally:
+        planner.close()
+    return rows

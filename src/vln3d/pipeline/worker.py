@@ -1,0 +1,174 @@
+"""Execute one task: load inputs, call the stage function, validate, publish, commit the record.
+
+This is the only place that runs stage code, whichever executor schedules it: the in-process
+loop, a process pool, or a remote worker on a shared filesystem.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import platform
+import socket
+import sys
+import time
+import traceback
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import vln3d
+from vln3d.errors import StageError
+from vln3d.pipeline.dag import Pipeline
+from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
+from vln3d.pipeline.stage import Partition, Stage
+from vln3d.store.artifacts import Mcap, load_artifact
+from vln3d.store.objects import ObjectStore
+from vln3d.store.records import RecordStore
+
+
+@dataclass(frozen=True)
+class Task:
+    """Everything a worker needs to compute one stage@partition (picklable)."""
+
+    stage: str
+    partition: Partition
+    key: str
+    params: Any
+    params_digest: str
+    inputs: dict[str, Any]
+    input_digests: dict[str, str]
+    sources: dict[str, dict[str, str]]
+    source_digests: dict[str, str]
+    force: bool = False
+
+    @property
+    def address(self) -> str:
+        return f"{self.stage}@{self.partition.id}"
+
+
+@dataclass
+class Result:
+    """What came of one task: ok (computed), cached (someone else had it) or failed."""
+
+    stage: str
+    partition: Partition
+    key: str
+    status: str
+    outputs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    record: dict[str, Any] | None = None
+    error: str = ""
+    seconds: float = 0.0
+
+    @property
+    def address(self) -> str:
+        return f"{self.stage}@{self.partition.id}"
+
+
+class LazyInputs(Mapping[str, Any]):
+    """Finer-grained inputs of a coarser stage: partition id -> value, loaded on access."""
+
+    def __init__(self, objects: ObjectStore, metas: dict[str, dict[str, Any]]) -> None:
+        self._objects, self._metas, self._cache = objects, metas, {}
+
+    def __getitem__(self, pid: str) -> Any:
+        if pid not in self._cache:
+            self._cache[pid] = load_artifact(self._objects, self._metas[pid])
+        return self._cache[pid]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._metas)
+
+    def __len__(self) -> int:
+        return len(self._metas)
+
+
+def _environment() -> dict[str, str]:
+    env = {"python": platform.python_version(), "platform": platform.platform(),
+           "host": socket.gethostname(), "vln3d": vln3d.__version__}
+    for mod in ("numpy", "torch", "open3d", "transformers", "mcap"):
+        m = sys.modules.get(mod)
+        if m is not None:
+            env[mod] = str(getattr(m, "__version__", "?"))
+    return env
+
+
+def execute(pipeline: Pipeline, store_root: Path, task: Task) -> Result:
+    """Compute ``task`` unless its record already exists; never raises for stage failures."""
+    objects, records = ObjectStore(store_root), RecordStore(store_root)
+    stage = pipeline.stage(task.stage)
+    t0 = time.perf_counter()
+    with records.lock(task.key):
+        if not task.force:
+            rec = records.read(task.key)
+            if rec is not None:
+                return Result(task.stage, task.partition, task.key, "cached", rec["outputs"], rec)
+        try:
+            record = _compute(stage, objects, task)
+            records.write(record)
+            records.clear_failure(task.key)
+        except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
+            msg = f"{type(e).__name__}: {e}"
+            records.write_failure(task.key, {
+                "stage": task.stage, "partition": task.partition.id, "key": task.key,
+                "error": msg, "traceback": traceback.format_exc(),
+            })
+            return Result(task.stage, task.partition, task.key, "failed", error=msg,
+                          seconds=time.perf_counter() - t0)
+    return Result(task.stage, task.partition, task.key, "ok", record["outputs"], record,
+                  seconds=time.perf_counter() - t0)
+
+
+def _compute(stage: Stage, objects: ObjectStore, task: Task) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {"p": task.params}
+    for arg, meta in task.inputs.items():
+        if "kind" in meta:
+            kwargs[arg] = load_artifact(objects, meta)
+        else:
+            kwargs[arg] = LazyInputs(objects, meta)
+    for name, files in task.sources.items():
+        kwargs[name] = {f: Path(path) for f, path in files.items()}
+    if stage.wants_partition:
+        kwargs["partition"] = task.partition
+    started = time.time()
+    t0 = time.perf_counter()
+    out = stage.fn(**kwargs)
+    seconds = time.perf_counter() - t0
+    _validate(stage, task, out)
+    provenance = {
+        "stage": stage.name, "version": stage.version, "partition": task.partition.id,
+        "params_digest": task.params_digest, "code": stage.code_digest,
+        "inputs": ",".join(f"{k}={v}" for k, v in sorted(task.input_digests.items())),
+    }
+    metas = {}
+    for name, spec in stage.outputs.items():
+        if isinstance(spec, Mcap):
+            metas[name] = spec.save(objects, out[name], provenance)
+        else:
+            metas[name] = spec.save(objects, out[name])
+    return {
+        "key": task.key, "key_schema": KEY_SCHEMA, "stage": stage.name, "version": stage.version,
+        "partition": task.partition.id,
+        "params": to_canonical(dataclasses.asdict(task.params), stage.name),
+        "params_digest": task.params_digest, "inputs": task.input_digests,
+        "sources": task.source_digests, "outputs": metas, "code": stage.code_digest,
+        "env": _environment(),
+        "timing": {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
+                   "seconds": round(seconds, 6)},
+    }
+
+
+def _validate(stage: Stage, task: Task, out: Any) -> None:
+    where = f"{task.address}"
+    if not isinstance(out, Mapping):
+        raise StageError(f"{where}: {stage.fn.__name__}() must return a dict of outputs, "
+                         f"got {type(out).__name__}")
+    missing = sorted(set(stage.outputs) - set(out))
+    extra = sorted(set(out) - set(stage.outputs))
+    if missing or extra:
+        raise StageError(f"{where}: outputs do not match the declaration "
+                         f"(missing {missing}, undeclared {extra})")
+    for name, spec in stage.outputs.items():
+        problem = spec.problem(out[name])
+        if problem:
+            raise StageError(f"{where}: output {name!r} {problem}")

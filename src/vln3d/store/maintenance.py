@@ -1,0 +1,106 @@
+"""``pipeline verify`` and ``pipeline gc``: integrity and garbage of a store."""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vln3d.store.artifacts import object_refs
+from vln3d.store.manifests import iter_manifests, read_manifest
+from vln3d.store.objects import ObjectStore, digest_file
+from vln3d.store.records import RecordStore
+
+
+@dataclass
+class VerifyReport:
+    """Corrupt objects (bytes do not match the name), missing ones (a record points at nothing)."""
+
+    objects: int = 0
+    records: int = 0
+    corrupt: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    absent_records: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.corrupt and not self.missing
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__, ok=self.ok)
+
+
+def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport:
+    """Re-hash every object and check that every run record's objects exist."""
+    objects, records = ObjectStore(store_root), RecordStore(store_root)
+    rep = VerifyReport()
+    present = set()
+    for digest, path in objects.iter_objects():
+        rep.objects += 1
+        present.add(digest)
+        if digest_file(path) != digest:
+            rep.corrupt.append(f"{digest} ({path})")
+    for rec in records.iter_records():
+        rep.records += 1
+        for name, meta in rec["outputs"].items():
+            for digest, ext in object_refs(meta):
+                if digest not in present:
+                    rep.missing.append(f"{digest}.{ext}: output {name!r} of "
+                                       f"{rec['stage']}@{rec['partition']}")
+    if manifests_root is not None:
+        for stage, scan, path in iter_manifests(manifests_root):
+            doc = read_manifest(path) or {}
+            for pid, entry in sorted(doc.get("partitions", {}).items()):
+                if not records.exists(entry["key"]):
+                    rep.absent_records.append(f"{stage}@{pid} ({scan})")
+    return rep
+
+
+@dataclass
+class GcReport:
+    removed: list[str] = field(default_factory=list)
+    bytes: int = 0
+    tmp_removed: int = 0
+    dry: bool = False
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+def gc(store_root: Path, manifests_root: Path | None = None, *, dry: bool = False,
+       tmp_age_s: float = 3600.0) -> GcReport:
+    """Remove objects that no run record references, and staging files older than an hour
+    (younger ones may belong to a run in progress)."""
+    objects, records = ObjectStore(store_root), RecordStore(store_root)
+    referenced: set[str] = set()
+    for rec in records.iter_records():
+        for meta in rec["outputs"].values():
+            referenced.update(d for d, _ in object_refs(meta))
+    if manifests_root is not None:
+        for _, _, path in iter_manifests(manifests_root):
+            for entry in (read_manifest(path) or {}).get("partitions", {}).values():
+                for meta in entry["outputs"].values():
+                    referenced.update(d for d, _ in object_refs(meta))
+    rep = GcReport(dry=dry)
+    for digest, path in objects.iter_objects():
+        if digest not in referenced:
+            rep.removed.append(digest)
+            rep.bytes += path.stat().st_size
+            if not dry:
+                path.unlink()
+    now = time.time()
+    for folder in (objects.tmp, records.locks):
+        if not folder.is_dir():
+            continue
+        for p in folder.rglob("*"):
+            if p.is_file() and now - p.stat().st_mtime > tmp_age_s:
+                rep.tmp_removed += 1
+                if not dry:
+                    p.unlink()
+    if not dry and (Path(store_root) / "failed").is_dir():
+        for p in (Path(store_root) / "failed").rglob("*.json"):
+            if records.exists("sha256:" + p.stem):
+                os.unlink(p)
+    return rep

@@ -1,0 +1,60 @@
+"""Deterministic lock files: ``<manifests>/<stage>/<scan>.lock.json`` (``_all`` for per="all").
+
+A manifest lists, for every partition of one stage in one scan, the last successful run: its
+key, version, code digest, params (by digest), input digests and outputs (kind, digest, dtype,
+shape, bytes). Sorted keys, no timestamps, hostnames or absolute paths: a rerun that changes
+nothing writes nothing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import orjson
+
+from vln3d.store.records import atomic_write_bytes
+
+ALL_SCANS = "_all"
+
+
+def manifest_path(root: Path, stage: str, scan: str) -> Path:
+    return Path(root) / stage / f"{scan}.lock.json"
+
+
+def read_manifest(path: Path) -> dict[str, Any] | None:
+    """A manifest's content, or None when it does not exist; a corrupt one is an error."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    try:
+        return orjson.loads(data)
+    except orjson.JSONDecodeError as e:
+        raise ValueError(f"manifest {path} is not valid JSON ({e}); restore it from git") from None
+
+
+def encode_manifest(doc: dict[str, Any]) -> bytes:
+    return orjson.dumps(doc, option=orjson.OPT_SORT_KEYS | orjson.OPT_INDENT_2) + b"\n"
+
+
+def write_manifest(path: Path, doc: dict[str, Any]) -> bool:
+    """Write ``doc`` if its bytes differ from what is on disk; True when the file changed."""
+    data = encode_manifest(doc)
+    try:
+        if path.read_bytes() == data:
+            return False
+    except FileNotFoundError:
+        pass
+    atomic_write_bytes(path, data, durable=False)
+    return True
+
+
+def iter_manifests(root: Path):
+    """Every (stage, scan, path) manifest under ``root``."""
+    root = Path(root)
+    if not root.is_dir():
+        return
+    for stage_dir in sorted(p for p in root.iterdir() if p.is_dir()):
+        for p in sorted(stage_dir.glob("*.lock.json")):
+            yield stage_dir.name, p.name.removesuffix(".lock.json"), p

@@ -1,0 +1,191 @@
+"""Content-addressed immutable objects with an atomic publish protocol.
+
+Layout: ``<root>/objects/ab/<62 hex>.<ext>`` (read-only), staging in ``<root>/tmp/``.
+Publish = write to tmp -> flush/fsync -> hash -> hard-link into objects/ (identical content
+already there: discard the copy) -> fsync the directory. Content decides the path, so two
+writers racing on the same bytes are harmless.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import re
+import tempfile
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import BinaryIO
+
+from vln3d.errors import CorruptObjectError
+
+_DIGEST_RE = re.compile(r"^sha256:[0-9a-f]{64}$")
+_CHUNK = 1 << 20
+
+
+def is_digest(text: str) -> bool:
+    """True when ``text`` is written ``sha256:<64 hex>``."""
+    return bool(_DIGEST_RE.match(text))
+
+
+def digest_bytes(data: bytes) -> str:
+    """``sha256:<hex>`` of a byte string."""
+    return "sha256:" + hashlib.sha256(data).hexdigest()
+
+
+def digest_file(path: Path) -> str:
+    """``sha256:<hex>`` of a file's content, streamed."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(_CHUNK):
+            h.update(chunk)
+    return "sha256:" + h.hexdigest()
+
+
+def fsync_dir(path: Path) -> None:
+    """Make a rename or link inside ``path`` durable."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class HashingWriter:
+    """A write-only file wrapper that hashes what passes through (for np.save and friends)."""
+
+    def __init__(self, f: BinaryIO) -> None:
+        self._f = f
+        self._h = hashlib.sha256()
+        self.nbytes = 0
+
+    def write(self, data: bytes | memoryview) -> int:
+        self._h.update(data)
+        self.nbytes += len(data)
+        return self._f.write(data)
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    @property
+    def digest(self) -> str:
+        return "sha256:" + self._h.hexdigest()
+
+
+class ObjectStore:
+    """Immutable blobs named by the sha256 of their bytes."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self.objects = self.root / "objects"
+        self.tmp = self.root / "tmp"
+        self._verified: set[str] = set()
+        self._lock = threading.Lock()
+
+    def ensure(self) -> None:
+        self.objects.mkdir(parents=True, exist_ok=True)
+        self.tmp.mkdir(parents=True, exist_ok=True)
+
+    def path(self, digest: str, ext: str) -> Path:
+        """Where an object with this digest and extension lives (it may not exist)."""
+        hexd = digest.removeprefix("sha256:")
+        return self.objects / hexd[:2] / f"{hexd[2:]}.{ext}"
+
+    def find(self, digest: str) -> Path | None:
+        """The path of an object given only its digest (any extension), or None."""
+        if not is_digest(digest):
+            raise ValueError(f"not a digest: {digest!r} (expected sha256:<64 hex>)")
+        hexd = digest.removeprefix("sha256:")
+        folder = self.objects / hexd[:2]
+        if not folder.is_dir():
+            return None
+        for p in folder.glob(hexd[2:] + ".*"):
+            return p
+        return None
+
+    @contextlib.contextmanager
+    def writer(self, ext: str) -> Iterator[HashingWriter]:
+        """Stage a new object: write into the yielded file, it is published on exit.
+
+        After the block, ``w.digest`` names the published object. On an exception the staged
+        file is removed and nothing is published.
+        """
+        self.ensure()
+        fd, tmp_name = tempfile.mkstemp(dir=self.tmp, suffix="." + ext)
+        tmp = Path(tmp_name)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                w = HashingWriter(f)
+                yield w
+                f.flush()
+                os.fsync(f.fileno())
+            self._publish(tmp, w.digest, ext)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    def put_bytes(self, data: bytes, ext: str) -> str:
+        """Publish a byte string; returns its digest."""
+        with self.writer(ext) as w:
+            w.write(data)
+        return w.digest
+
+    def put_file(self, src: Path, ext: str) -> str:
+        """Publish a finished file written elsewhere in tmp/ (it is consumed)."""
+        src = Path(src)
+        with open(src, "rb") as f:
+            os.fsync(f.fileno())
+        digest = digest_file(src)
+        try:
+            self._publish(src, digest, ext)
+        finally:
+            src.unlink(missing_ok=True)
+        return digest
+
+    def new_tmp_path(self, ext: str) -> Path:
+        """A fresh path in tmp/ for writers that need a filename (MCAP, safetensors)."""
+        self.ensure()
+        fd, name = tempfile.mkstemp(dir=self.tmp, suffix="." + ext)
+        os.close(fd)
+        return Path(name)
+
+    def _publish(self, tmp: Path, digest: str, ext: str) -> None:
+        final = self.path(digest, ext)
+        final.parent.mkdir(parents=True, exist_ok=True)
+        os.chmod(tmp, 0o444)
+        try:
+            os.link(tmp, final)
+        except FileExistsError:
+            return  # identical content already published: discard our copy
+        fsync_dir(final.parent)
+        with self._lock:
+            self._verified.add(digest)
+
+    def check(self, digest: str, ext: str) -> Path:
+        """Return the object's path after hashing it once per process; raise if corrupt."""
+        p = self.path(digest, ext)
+        with self._lock:
+            if digest in self._verified and p.exists():
+                return p
+        if not p.exists():
+            raise CorruptObjectError(f"object {digest} is missing from the store ({p})")
+        actual = digest_file(p)
+        if actual != digest:
+            raise CorruptObjectError(
+                f"object {p} is corrupt: its content hashes to {actual}, not {digest}; "
+                "run `pipeline verify`, then rerun the stage that made it with --force"
+            )
+        with self._lock:
+            self._verified.add(digest)
+        return p
+
+    def iter_objects(self) -> Iterator[tuple[str, Path]]:
+        """Every stored object as (digest, path)."""
+        if not self.objects.is_dir():
+            return
+        for folder in sorted(self.objects.iterdir()):
+            if not folder.is_dir():
+                continue
+            for p in sorted(folder.iterdir()):
+                stem = p.name.split(".", 1)[0]
+                yield "sha256:" + folder.name + stem, p

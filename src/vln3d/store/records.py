@@ -1,0 +1,111 @@
+"""Run records: the only commit marker of a computed partition.
+
+``<root>/runs/ab/<hex>.json`` maps a cache key to its output digests, params, inputs,
+environment and timings. It is written last, atomically (tmp + fsync + rename), after every
+object it names is durable, so a record never points at missing or partial data.
+Failures go to ``<root>/failed/`` and are informational only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import orjson
+
+from vln3d.store.objects import fsync_dir
+
+
+def _split(key: str) -> tuple[str, str]:
+    hexd = key.removeprefix("sha256:")
+    return hexd[:2], hexd
+
+
+def atomic_write_bytes(path: Path, data: bytes, *, durable: bool = True) -> None:
+    """Write ``data`` to ``path`` so readers see the old file or the new one, never a mix."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            if durable:
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    if durable:
+        fsync_dir(path.parent)
+
+
+class RecordStore:
+    """Run records, failure notes and per-key locks under one store root."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self.runs = self.root / "runs"
+        self.failed = self.root / "failed"
+        self.locks = self.root / "locks"
+
+    def path(self, key: str) -> Path:
+        a, hexd = _split(key)
+        return self.runs / a / f"{hexd}.json"
+
+    def exists(self, key: str) -> bool:
+        return os.path.exists(self.path(key))
+
+    def read(self, key: str) -> dict[str, Any] | None:
+        """The record of ``key``, or None when that key was never committed."""
+        try:
+            data = self.path(key).read_bytes()
+        except FileNotFoundError:
+            return None
+        return orjson.loads(data)
+
+    def write(self, record: dict[str, Any]) -> None:
+        """Commit a record (the last step of publishing a partition)."""
+        atomic_write_bytes(self.path(record["key"]), orjson.dumps(record, option=orjson.OPT_INDENT_2))
+
+    def write_failure(self, key: str, note: dict[str, Any]) -> None:
+        a, hexd = _split(key)
+        atomic_write_bytes(self.failed / a / f"{hexd}.json", orjson.dumps(note), durable=False)
+
+    def clear_failure(self, key: str) -> None:
+        a, hexd = _split(key)
+        with contextlib.suppress(FileNotFoundError):
+            (self.failed / a / f"{hexd}.json").unlink()
+
+    def read_failure(self, key: str) -> dict[str, Any] | None:
+        a, hexd = _split(key)
+        try:
+            return orjson.loads((self.failed / a / f"{hexd}.json").read_bytes())
+        except FileNotFoundError:
+            return None
+
+    @contextlib.contextmanager
+    def lock(self, key: str) -> Iterator[None]:
+        """Hold an exclusive advisory lock on one key, so concurrent runs compute it once."""
+        a, hexd = _split(key)
+        path = self.locks / a / f"{hexd}.lock"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            yield
+        finally:
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
+
+    def iter_records(self) -> Iterator[dict[str, Any]]:
+        if not self.runs.is_dir():
+            return
+        for folder in sorted(self.runs.iterdir()):
+            for p in sorted(folder.glob("*.json")):
+                yield orjson.loads(p.read_bytes())

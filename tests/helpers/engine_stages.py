@@ -1,0 +1,129 @@
+"""Small stages for engine tests: a chain viewpoint -> viewpoint -> scan -> all, plus sources.
+
+Test-only side channel: when $VLN3D_TEST_LOG is set, every computation appends
+"<stage> <partition>" to it, so tests can tell computed from cached partitions.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vln3d.pipeline import Array, Dataset, Json, Partition, Pipeline, Source, SourceContext, Stage
+
+
+def log(stage: str, partition: str) -> None:
+    path = os.environ.get("VLN3D_TEST_LOG")
+    if path:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        os.write(fd, f"{stage} {partition}\n".encode())
+        os.close(fd)
+
+
+@dataclass(frozen=True)
+class DataParams:
+    scans: int = 2
+    viewpoints: int = 4
+
+
+def partitions(p: DataParams, data_root: Path) -> dict[str, list[str]]:
+    return {f"s{i}": [f"v{j}" for j in range(p.viewpoints)] for i in range(p.scans)}
+
+
+@dataclass(frozen=True)
+class GenParams:
+    n: int = 8
+    seed: int = 0
+    sleep_s: float = 0.0
+    fail: tuple[str, ...] = ()
+    label: str = "unused"  # changes the key, never the bytes (early-cutoff tests)
+    note: str = field(default="", metadata={"key": False})
+
+
+def gen(p: GenParams, partition: Partition) -> dict[str, np.ndarray]:
+    """Seeded random numbers per viewpoint."""
+    log("gen", partition.id)
+    if partition.id in p.fail:
+        raise ValueError(f"synthetic failure of {partition.id}")
+    if p.sleep_s:
+        time.sleep(p.sleep_s)
+    rng = np.random.default_rng(partition.seed(p.seed))
+    return {"x": rng.standard_normal(p.n).astype(np.float32)}
+
+
+@dataclass(frozen=True)
+class SquareParams:
+    offset: float = 0.0
+    wrong_dtype: bool = False
+
+
+def square(x: np.ndarray, p: SquareParams, partition: Partition) -> dict[str, np.ndarray]:
+    """x**2 + offset."""
+    log("square", partition.id)
+    y = np.asarray(x) ** 2 + p.offset
+    return {"y": y.astype(np.float64 if p.wrong_dtype else np.float32)}
+
+
+@dataclass(frozen=True)
+class TotalParams:
+    scale: float = 1.0
+
+
+def total(y: Mapping[str, np.ndarray], p: TotalParams, partition: Partition) -> dict[str, np.ndarray]:
+    """Sum over a scan's viewpoints."""
+    log("total", partition.id)
+    s = sum(float(np.sum(y[k])) for k in sorted(y)) * p.scale
+    return {"sum": np.array([s], dtype=np.float64)}
+
+
+@dataclass(frozen=True)
+class SummaryParams:
+    digits: int = 6
+
+
+def summary(sums: Mapping[str, np.ndarray], p: SummaryParams, partition: Partition) -> dict[str, object]:
+    """All scans' sums in one JSON document."""
+    log("summary", partition.id)
+    return {"doc": {scan: round(float(sums[scan][0]), p.digits) for scan in sorted(sums)}}
+
+
+CHAIN = (
+    Stage("gen", gen, version="1", per="viewpoint", params=GenParams,
+          outputs={"x": Array(np.float32, ndim=1)}),
+    Stage("square", square, version="1", per="viewpoint", params=SquareParams,
+          inputs={"x": "gen.x"}, outputs={"y": Array(np.float32, ndim=1)}),
+    Stage("total", total, version="1", per="scan", params=TotalParams,
+          inputs={"y": "square.y"}, outputs={"sum": Array(np.float64, shape=(1,))}),
+    Stage("summary", summary, version="1", per="all", params=SummaryParams,
+          inputs={"sums": "total.sum"}, outputs={"doc": Json()}),
+)
+
+PIPELINE = Pipeline(CHAIN, Dataset(partitions, DataParams))
+
+
+@dataclass(frozen=True)
+class ReadParams:
+    suffix: str = ".txt"
+
+
+def resolve_text(part: Partition, p: ReadParams, ctx: SourceContext) -> dict[str, Path]:
+    return {f"{part.scan}/{part.viewpoint}{p.suffix}": ctx.data_root / part.scan / f"{part.viewpoint}{p.suffix}"}
+
+
+def read_text(text: Mapping[str, Path], p: ReadParams, partition: Partition) -> dict[str, np.ndarray]:
+    """The bytes of one viewpoint's text file."""
+    log("read_text", partition.id)
+    (path,) = text.values()
+    return {"data": np.frombuffer(path.read_bytes(), dtype=np.uint8).copy()}
+
+
+SOURCE_PIPELINE = Pipeline(
+    (Stage("read_text", read_text, version="1", per="viewpoint", params=ReadParams,
+           sources={"text": Source(resolve_text)}, outputs={"data": Array(np.uint8, ndim=1)}),),
+    Dataset(partitions, DataParams),
+)

@@ -1,0 +1,73 @@
+from dataclasses import dataclass
+
+import pytest
+
+from vln3d.config import build, load_config
+from vln3d.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class P:
+    n: int = 1
+    x: float = 0.5
+    name: str = "a"
+    flag: bool = False
+    sizes: tuple[int, ...] = (1, 2)
+    opt: int | None = None
+
+
+def test_build_coerces_and_freezes():
+    p = build(P, {"n": 3, "x": 2, "sizes": [4, 5], "opt": None}, "f.yaml: s")
+    assert p == P(n=3, x=2.0, sizes=(4, 5))
+    assert isinstance(p.x, float)
+
+
+@pytest.mark.parametrize("values, words", [
+    ({"nn": 1}, ["f.yaml: s", "unknown key 'nn'"]),
+    ({"n": "3"}, ["f.yaml: s.n", "expected an integer"]),
+    ({"n": True}, ["s.n", "integer"]),
+    ({"flag": 1}, ["s.flag", "true/false"]),
+    ({"sizes": [1, "a"]}, ["s.sizes[1]"]),
+    ({"name": 3}, ["s.name", "string"]),
+])
+def test_bad_values_name_file_and_key(values, words):
+    with pytest.raises(ConfigError) as e:
+        build(P, values, "f.yaml: s")
+    for w in words:
+        assert w in str(e.value)
+
+
+def test_yaml_base_inheritance_and_toml(tmp_path):
+    (tmp_path / "base.yaml").write_text("run:\n  jobs: 2\ngen:\n  n: 4\n  seed: 1\n")
+    (tmp_path / "child.yaml").write_text("base: base.yaml\ngen:\n  seed: 7\n")
+    cfg = load_config(tmp_path / "child.yaml")
+    assert cfg.run.jobs == 2
+    assert cfg.sections["gen"] == {"n": 4, "seed": 7}
+    (tmp_path / "c.toml").write_text("[run]\njobs = 3\n[gen]\nn = 5\n")
+    cfg = load_config(tmp_path / "c.toml")
+    assert cfg.run.jobs == 3 and cfg.sections["gen"] == {"n": 5}
+
+
+def test_malformed_files_name_the_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("gen: [1, 2\n")
+    with pytest.raises(ConfigError, match="bad.yaml"):
+        load_config(bad)
+    bad.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="top level"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="missing.yaml"):
+        load_config(tmp_path / "missing.yaml")
+
+
+def test_unknown_section_and_stage_key_are_errors(tmp_path, make_engine):
+    from vln3d.config import Config, RunOptions
+    from vln3d.pipeline import Engine, load_pipeline
+
+    pipe = load_pipeline("engine_stages:PIPELINE")
+    cfg = Config(RunOptions(), {"voxelise": {}}, source="my.yaml")
+    with pytest.raises(ConfigError, match=r"my.yaml: unknown section 'voxelise'"):
+        Engine.from_config(cfg, pipeline=pipe)
+    cfg = Config(RunOptions(), {"gen": {"seeed": 1}}, source="my.yaml")
+    with pytest.raises(ConfigError, match=r"my.yaml: gen: unknown key 'seeed'"):
+        Engine.from_config(cfg, pipeline=pipe)

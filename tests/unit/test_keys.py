@@ -1,0 +1,59 @@
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vln3d.pipeline.keys import (
+    UnhashableError, cache_key, canonical_bytes, keyed_params, params_digest, tree_digest,
+)
+from vln3d.pipeline.stage import Partition
+
+
+@dataclass(frozen=True)
+class P:
+    a: int = 1
+    b: float = 0.5
+    names: tuple[str, ...] = ("x",)
+    model_dir: str = field(default="/abs/path", metadata={"key": False})
+
+
+def test_canonical_is_sorted_and_compact():
+    assert canonical_bytes({"b": 1, "a": [1, 2.5, None, True]}) == b'{"a":[1,2.5,null,true],"b":1}'
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, np.float32(1.0), Path("x"), object(), {1: 2}])
+def test_unhashable_values_are_errors(bad):
+    with pytest.raises(UnhashableError):
+        canonical_bytes({"v": bad}, "params")
+
+
+def test_key_false_fields_are_recorded_not_keyed():
+    assert "model_dir" not in keyed_params(P(), "p")
+    assert params_digest(P(model_dir="/a"), "p") == params_digest(P(model_dir="/b"), "p")
+    assert params_digest(P(a=2), "p") != params_digest(P(), "p")
+
+
+def test_cache_key_depends_on_each_part():
+    base = dict(stage="s", version="1", partition="a/b", params_dig="sha256:" + "0" * 64,
+                inputs={"x": "sha256:" + "1" * 64}, sources={})
+    k = cache_key(**base)
+    assert k.startswith("sha256:") and len(k) == 71
+    for change in [{"stage": "t"}, {"version": "2"}, {"partition": "a/c"},
+                   {"params_dig": "sha256:" + "2" * 64}, {"inputs": {"x": "sha256:" + "3" * 64}},
+                   {"sources": {"f": "sha256:" + "4" * 64}}]:
+        assert cache_key(**{**base, **change}) != k, change
+    assert cache_key(**base) == k
+
+
+def test_tree_digest_ignores_insertion_order():
+    assert tree_digest({"a": "1", "b": "2"}) == tree_digest({"b": "2", "a": "1"})
+    assert tree_digest({"a": "1", "b": "2"}) != tree_digest({"a": "2", "b": "1"})
+
+
+def test_partition_seed_is_stable_and_distinct():
+    a, b = Partition("s", "v1"), Partition("s", "v2")
+    assert a.seed(0) == Partition("s", "v1").seed(0)
+    assert len({a.seed(0), b.seed(0), a.seed(1)}) == 3
+    assert a.id == "s/v1" and Partition("s").id == "s" and Partition().id == "*"
