@@ -156,7 +156,9 @@ class ObjectStore:
         try:
             os.link(tmp, final)
         except FileExistsError:
-            return  # identical content already published: discard our copy
+            if digest_file(final) == digest:
+                return  # identical content already published: discard our copy
+            os.replace(tmp, final)  # the stored copy is corrupt: this publish repairs it
         fsync_dir(final.parent)
         with self._lock:
             self._verified.add(digest)

@@ -1,0 +1,93 @@
+"""Crash and concurrency safety, through the real CLI in subprocesses."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import pytest
+from conftest import HELPERS, read_log
+
+from vln3d.store import RecordStore
+
+pytestmark = pytest.mark.slow
+
+
+def cli_env(log: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(HELPERS), env.get("PYTHONPATH", "")])
+    env["VLN3D_TEST_LOG"] = str(log)
+    return env
+
+
+def write_config(tmp: Path, sleep_s: float, viewpoints: int) -> Path:
+    cfg = tmp / "slow.yaml"
+    cfg.write_text(
+        "run:\n  pipeline: engine_stages:PIPELINE\n"
+        f"dataset:\n  scans: 2\n  viewpoints: {viewpoints}\n"
+        f"gen:\n  sleep_s: {sleep_s}\n"
+    )
+    return cfg
+
+
+def pipeline_cmd(cfg: Path, tmp: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "vln3d", *extra[:1], "--config", str(cfg),
+            "--store", str(tmp / "store"), "--manifests", str(tmp / "manifests"), *extra[1:]]
+
+
+def committed(store: Path, stage: str) -> set[str]:
+    return {r["partition"] for r in RecordStore(store).iter_records() if r["stage"] == stage}
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_sigkill_mid_stage_then_resume(tmp_path, jobs):
+    log = tmp_path / "computed.log"
+    cfg = write_config(tmp_path, sleep_s=0.25, viewpoints=8)
+    env = cli_env(log)
+    proc = subprocess.Popen(pipeline_cmd(cfg, tmp_path, "run", "--quiet", "--jobs", jobs), env=env,
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while len(committed(tmp_path / "store", "gen")) < 4:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "the run made no progress"
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    time.sleep(0.3)  # let orphaned pool workers notice and exit
+    done_before = committed(tmp_path / "store", "gen")
+    assert 4 <= len(done_before) < 16
+    verify = subprocess.run(pipeline_cmd(cfg, tmp_path, "verify"), env=env, capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stdout + verify.stderr
+    log.unlink()
+    rerun = subprocess.run(pipeline_cmd(cfg, tmp_path, "run", "--quiet"), env=env, capture_output=True, text=True)
+    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+    recomputed = {line.split()[1] for line in read_log(log) if line.startswith("gen ")}
+    assert not recomputed & done_before, "finished partitions were recomputed"
+    assert len(recomputed) == 16 - len(done_before)
+    status = subprocess.run(pipeline_cmd(cfg, tmp_path, "status", "--strict"), env=env, capture_output=True)
+    assert status.returncode == 0
+    verify = subprocess.run(pipeline_cmd(cfg, tmp_path, "verify"), env=env, capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stdout
+
+
+def test_two_concurrent_runs_on_one_store(tmp_path):
+    log = tmp_path / "computed.log"
+    cfg = write_config(tmp_path, sleep_s=0.05, viewpoints=10)
+    env = cli_env(log)
+    procs = [subprocess.Popen(pipeline_cmd(cfg, tmp_path, "run", "--quiet"), env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    for p, (out, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, out + err
+    counts = Counter(read_log(log))
+    assert len(counts) == 20 + 20 + 2 + 1
+    assert set(counts.values()) == {1}, "a unit was computed twice"
+    verify = subprocess.run(pipeline_cmd(cfg, tmp_path, "verify"), env=env, capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stdout
+    status = subprocess.run(pipeline_cmd(cfg, tmp_path, "status", "--strict"), env=env, capture_output=True)
+    assert status.returncode == 0
