@@ -1,11 +1,12 @@
 """The runner: caching, early cutoff, invalidation causes, failures, selection, manifests."""
 
 from collections import Counter
+from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import read_log
 
+from conftest import read_log
 from vln3d.pipeline import run, status
 from vln3d.pipeline.inspect import unit_detail
 from vln3d.store.manifests import iter_manifests
@@ -109,7 +110,7 @@ def test_code_drift_is_reported(make_engine, tmp_path, monkeypatch):
 
     src = (tmp_path / "drift_stages.py")
     helper = __import__("engine_stages").__file__
-    src.write_text(open(helper).read())
+    src.write_text(Path(helper).read_text())
     monkeypatch.syspath_prepend(str(tmp_path))
     mod = importlib.import_module("drift_stages")
     eng = make_engine(ref="drift_stages:PIPELINE")

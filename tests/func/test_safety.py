@@ -11,8 +11,8 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from conftest import HELPERS, read_log
 
+from conftest import HELPERS, read_log
 from vln3d.store import RecordStore
 
 pytestmark = pytest.mark.slow

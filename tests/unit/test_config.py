@@ -51,12 +51,12 @@ def test_yaml_base_inheritance_and_toml(tmp_path):
 def test_malformed_files_name_the_file(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("gen: [1, 2\n")
-    with pytest.raises(ConfigError, match="bad.yaml"):
+    with pytest.raises(ConfigError, match=r"bad\.yaml"):
         load_config(bad)
     bad.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="top level"):
         load_config(bad)
-    with pytest.raises(ConfigError, match="missing.yaml"):
+    with pytest.raises(ConfigError, match=r"missing\.yaml"):
         load_config(tmp_path / "missing.yaml")
 
 

@@ -59,7 +59,7 @@ def test_stage_declaration_errors():
         Stage("a", f, version="1", per="house", params=P, outputs={"x": Json()})
     with pytest.raises(DagError, match="lower_snake_case"):
         Stage("A b", f, version="1", per="scan", params=P, outputs={"x": Json()})
-    with pytest.raises(DagError, match="stage.output"):
+    with pytest.raises(DagError, match=r"stage\.output"):
         mk("a", {"x": "noDot"})
 
 

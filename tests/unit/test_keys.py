@@ -5,9 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vln3d.pipeline.keys import (
-    UnhashableError, cache_key, canonical_bytes, keyed_params, params_digest, tree_digest,
-)
+from vln3d.pipeline.keys import UnhashableError, cache_key, canonical_bytes, keyed_params, params_digest, tree_digest
 from vln3d.pipeline.stage import Partition
 
 

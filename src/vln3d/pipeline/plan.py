@@ -7,6 +7,7 @@ Otherwise its cause is found by comparing with the manifest's last successful en
 
 from __future__ import annotations
 
+import gc
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,7 +86,15 @@ class Planner:
 
     def plan_stage(self, stage: Stage, force: bool = False) -> list[Unit]:
         pd = self.engine.params_digests[stage.name]
-        return [self._plan_unit(stage, part, pd, force) for part in self.engine.partitions(stage)]
+        # Planning allocates many small long-lived dicts and no cycles; the cyclic collector
+        # would rescan all of them again and again (quadratic in partitions), so pause it.
+        enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return [self._plan_unit(stage, part, pd, force) for part in self.engine.partitions(stage)]
+        finally:
+            if enabled:
+                gc.enable()
 
     def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool) -> Unit:
         unit = Unit(stage.name, part, "MISSING")

@@ -16,11 +16,11 @@ from typing import Any, TextIO
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.executors import Executor, make_executor
 from vln3d.pipeline.keys import keyed_params
-from vln3d.pipeline.plan import Planner, Unit, entry_from_record, group_by_scan
+from vln3d.pipeline.plan import ManifestCache, Planner, Unit, entry_from_record, group_by_scan
 from vln3d.pipeline.progress import Progress
 from vln3d.pipeline.stage import Partition, Stage
 from vln3d.pipeline.worker import Task
-from vln3d.store.manifests import ALL_SCANS, manifest_path, read_manifest, write_manifest
+from vln3d.store.manifests import ALL_SCANS, manifest_path, write_manifest
 
 
 @dataclass
@@ -97,7 +97,7 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
                 ex = make_executor(executor, pipe, engine.store_root, jobs)
             entries = _run_stage(engine, stage, units, ex, planner, summary, report,
                                  keep_going, Progress(stage.name, len(units), out, enabled=progress))
-            report.manifests_changed += _write_manifests(engine, stage, units, entries)
+            report.manifests_changed += _write_manifests(engine, stage, units, entries, planner.manifests)
             if report.failures and not keep_going:
                 break
     finally:
@@ -172,12 +172,12 @@ def _valid_ids(engine: Engine, stage: Stage, scan: str) -> set[str]:
 
 
 def _write_manifests(engine: Engine, stage: Stage, units: list[Unit],
-                     entries: dict[str, dict[str, Any]]) -> list[str]:
+                     entries: dict[str, dict[str, Any]], cache: ManifestCache) -> list[str]:
     changed = []
     pd = engine.params_digests[stage.name]
     for scan, group in sorted(group_by_scan(units).items()):
         path = manifest_path(engine.manifests_root, stage.name, scan)
-        old = read_manifest(path) or {}
+        old = cache.get(stage.name, scan) or {}
         valid = _valid_ids(engine, stage, scan)
         parts = {k: v for k, v in old.get("partitions", {}).items() if k in valid}
         for u in group:
@@ -192,4 +192,5 @@ def _write_manifests(engine: Engine, stage: Stage, units: list[Unit],
                "params": {k: v for k, v in table.items() if k in used}}
         if write_manifest(path, doc):
             changed.append(str(Path(path)))
+        cache.forget(stage.name, scan)
     return changed

@@ -40,7 +40,7 @@ class Partition:
     scan: str | None = None
     viewpoint: str | None = None
 
-    @property
+    @functools.cached_property
     def id(self) -> str:
         if self.scan is None:
             return "*"

@@ -13,19 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vln3d.pipeline import (
-    Array,
-    Dataset,
-    Json,
-    Mcap,
-    McapLog,
-    Partition,
-    Pipeline,
-    Ragged,
-    RaggedValue,
-    Schema,
-    Stage,
-)
+from vln3d.pipeline import Array, Dataset, Json, Mcap, McapLog, Partition, Pipeline, Ragged, RaggedValue, Schema, Stage
 
 
 @dataclass(frozen=True)

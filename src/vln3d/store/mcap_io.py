@@ -3,7 +3,7 @@
 Stages build an :class:`McapLog` in memory (pure data); the store writes it with the ``mcap``
 package through the same publish protocol as every other object, adding a ``provenance``
 metadata record. Messages use JSON encoding with JSON-Schema schemas, so Foxglove opens them;
-the Foxglove schemas we use are in :mod:`vln3d.store.foxglove`.
+Foxglove schemas fit in the same way.
 """
 
 from __future__ import annotations

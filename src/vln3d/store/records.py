@@ -53,13 +53,15 @@ class RecordStore:
         self.runs = self.root / "runs"
         self.failed = self.root / "failed"
         self.locks = self.root / "locks"
+        self._runs_str = str(self.runs)
 
     def path(self, key: str) -> Path:
         a, hexd = _split(key)
         return self.runs / a / f"{hexd}.json"
 
     def exists(self, key: str) -> bool:
-        return os.path.exists(self.path(key))
+        hexd = key[7:]  # string paths: this runs once per unit in every no-op plan
+        return os.path.exists(f"{self._runs_str}/{hexd[:2]}/{hexd}.json")
 
     def read(self, key: str) -> dict[str, Any] | None:
         """The record of ``key``, or None when that key was never committed."""
