@@ -23,3 +23,7 @@ class CorruptObjectError(Vln3dError):
 
 class SourceError(Vln3dError):
     """A declared external input (a file under --data-root, a model path) is missing or unreadable."""
+
+
+class DataError(Vln3dError):
+    """An input file is missing, unreadable or not in the documented format; names the file."""

@@ -1,0 +1,130 @@
+"""Readers against the real public data in ../shared/data."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA
+
+from vln3d.data.conf import connectivity_pose, parse_conf, read_conf, write_conf
+from vln3d.data.connectivity import list_scans, load_graph, parse_graph
+from vln3d.data.r2r import load_split, parse_episodes
+from vln3d.errors import DataError
+
+MP = SHARED_DATA / "matterport"
+CONN = MP / "connectivity"
+CONF = MP / "sample" / "1LXtFkjw3qL_undistorted_camera_parameters_excerpt.conf"
+PANO = "03a8325e3b054e3fad7e1e7091f9d283"
+
+pytestmark = pytest.mark.skipif(not SHARED_DATA.is_dir(), reason="../shared/data is not present")
+
+
+def test_real_conf_reproduces_the_connectivity_pose():
+    conf = read_conf(CONF)
+    views = conf.views(PANO)
+    assert len(views) == 12 and conf.n_images == 2358
+    assert views[1, 2].intrinsics[0, 0] == pytest.approx(1076.01)
+    graph = load_graph(CONN, "1LXtFkjw3qL")
+    pose = connectivity_pose(views[1, 2].cam_to_world)
+    np.testing.assert_allclose(pose, graph.poses[graph.index[PANO]], atol=1e-6)
+
+
+def test_conf_roundtrip(tmp_path):
+    conf = read_conf(CONF)
+    images = [conf.views(PANO)[k] for k in sorted(conf.views(PANO))]
+    write_conf(tmp_path / "x.conf", images)
+    again = read_conf(tmp_path / "x.conf").views(PANO)
+    for k, im in conf.views(PANO).items():
+        np.testing.assert_allclose(again[k].cam_to_world, im.cam_to_world, atol=1e-9)
+        np.testing.assert_allclose(again[k].intrinsics, im.intrinsics, atol=1e-6)
+
+
+GOOD = "scan a_d1_2.png a_i1_2.jpg 1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1"
+
+
+@pytest.mark.parametrize("lines, message", [
+    (["intrinsics_matrix 1 0 1 0 1 1 0 0 1", "scan a_d1_2.png a_i1_2.jpg 1 0 0"], ":2: a 'scan' line has"),
+    ([GOOD], ":1: a 'scan' line before any 'intrinsics_matrix'"),
+    (["intrinsics_matrix 1 0 1 0 1 1 0 0 1", GOOD.replace("a_d1_2", "a_d1_3")], "different views"),
+    (["intrinsics_matrix 1 0 1 0 1 1 0 0 1", GOOD.replace("a_i1_2", "a_i3_2")], "cam 0..2, yaw 0..5"),
+    (["intrinsics_matrix 1 0 1 0 1 1 0 0 1", GOOD.replace(" 0 0 0 1", " 0 0 0 2")], "last row"),
+    (["intrinsics_matrix 1 0 1 0 1 1 0 0 1", GOOD.replace("1 0 0 0 0 1", "2 0 0 0 0 1", 1)], "orthonormal"),
+    (["intrinsics_matrix 1 0 1 0 1 x 0 0 1"], ":1: not a number"),
+    (["intrinsics_matrix 1 0 1 0 1 1 0 0 1", GOOD, GOOD], ":3: view a_i1_2.jpg is listed twice"),
+    (["bogus 1"], "unknown keyword 'bogus'"),
+])
+def test_malformed_conf_lines_name_file_and_line(tmp_path, lines, message):
+    with pytest.raises(DataError) as e:
+        parse_conf(lines, tmp_path / "s.conf")
+    assert "s.conf" in str(e.value) and message in str(e.value)
+
+
+def test_all_90_real_graphs_load():
+    scans = list_scans(CONN)
+    assert len(scans) == 90
+    total = included = 0
+    for scan in scans:
+        g = load_graph(CONN, scan)
+        total += len(g.ids)
+        included += int(g.included.sum())
+        assert g.adjacency.sum() > 0
+    assert total == 10800 and included > 10000
+
+
+def test_graph_distances_and_paths():
+    g = load_graph(CONN, "17DRP5sb8fy")
+    a, b = g.included_ids[0], g.included_ids[-1]
+    path = g.shortest_path(a, b)
+    assert path[0] == a and path[-1] == b
+    length = sum(g.edge_length(u, v) for u, v in zip(path, path[1:], strict=False))
+    assert g.distance(a, b) == pytest.approx(length)
+    for u, v in zip(path, path[1:], strict=False):
+        assert v in g.neighbors(u)
+    assert g.distance(a, a) == 0.0
+
+
+def test_r2r_counts_match_the_published_statistics():
+    expected = {"train": (4675, 14039), "val_seen": (340, 1021), "val_unseen": (783, 2349), "test": (1391, 4173)}
+    for split, (paths, instr) in expected.items():
+        eps = load_split(SHARED_DATA / "r2r", split)
+        assert (len(eps), sum(len(e.instructions) for e in eps)) == (paths, instr), split
+
+
+def test_r2r_paths_follow_real_graph_edges():
+    eps = load_split(SHARED_DATA / "r2r", "val_seen")[:40]
+    for e in eps:
+        g = load_graph(CONN, e.scan)
+        for u, v in zip(e.path, e.path[1:], strict=False):
+            assert v in g.neighbors(u), (e.path_id, u, v)
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: d[0].pop("pose"), "missing keys ['pose']"),
+    (lambda d: d[0].__setitem__("pose", [1, 2]), "'pose' must be 16 numbers"),
+    (lambda d: d[1].__setitem__("unobstructed", [True]), "'unobstructed' must be"),
+    (lambda d: d[0].__setitem__("image_id", "../etc"), "invalid viewpoint id"),
+    (lambda d: d[0].__setitem__("included", "yes"), "'included' must be a boolean"),
+])
+def test_malformed_graphs_are_clear_errors(mutate, message):
+    data = json.loads((CONN / "17DRP5sb8fy_connectivity.json").read_text())
+    mutate(data)
+    with pytest.raises(DataError) as e:
+        parse_graph(data, "17DRP5sb8fy", "g.json")
+    assert "g.json" in str(e.value) and message in str(e.value)
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda d: d[0].pop("instructions"), "missing key 'instructions'"),
+    (lambda d: d[0].__setitem__("path", ["ok", "a/b"]), "invalid viewpoint id 'a/b'"),
+    (lambda d: d[0].__setitem__("scan", ".."), "invalid scan id"),
+    (lambda d: d[1].__setitem__("path_id", d[0]["path_id"]), "duplicate path_id"),
+    (lambda d: d[0].__setitem__("instructions", []), "non-empty list"),
+])
+def test_malformed_r2r_is_a_clear_error(mutate, message):
+    data = json.loads((SHARED_DATA / "r2r" / "R2R_val_seen.json").read_text())[:3]
+    mutate(data)
+    with pytest.raises(DataError) as e:
+        parse_episodes(data, "R2R_x.json")
+    assert "R2R_x.json" in str(e.value) and message in str(e.value)
