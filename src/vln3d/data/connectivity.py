@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from vln3d.errors import DataError
-from vln3d.pipeline.stage import check_id
+from vln3d.ids import check_id
 
 KEYS = ("image_id", "pose", "included", "visible", "unobstructed", "height")
 

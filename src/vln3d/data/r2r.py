@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from vln3d.errors import DataError
-from vln3d.pipeline.stage import check_id
+from vln3d.ids import check_id
 
 SPLITS = ("train", "val_seen", "val_unseen", "test")
 

@@ -17,9 +17,9 @@ from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.executors import Executor, make_executor
 from vln3d.pipeline.keys import keyed_params
 from vln3d.pipeline.plan import ManifestCache, Planner, Unit, entry_from_record, group_by_scan
-from vln3d.pipeline.progress import Progress
 from vln3d.pipeline.stage import Partition, Stage
 from vln3d.pipeline.worker import Task
+from vln3d.progress import Progress
 from vln3d.store.manifests import ALL_SCANS, manifest_path, write_manifest
 
 

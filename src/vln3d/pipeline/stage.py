@@ -18,19 +18,12 @@ from pathlib import Path
 from typing import Any, Literal
 
 from vln3d.errors import DagError
+from vln3d.ids import check_id  # noqa: F401  (re-exported)
 from vln3d.store.artifacts import OutputSpec
 
 Per = Literal["viewpoint", "scan", "all"]
 GRANULARITY = {"all": 0, "scan": 1, "viewpoint": 2}
-_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")
 _NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
-
-
-def check_id(kind: str, value: str) -> str:
-    """Scan and viewpoint ids are plain names: no path separators, no '..', no spaces."""
-    if not isinstance(value, str) or not _ID_RE.match(value):
-        raise ValueError(f"invalid {kind} id {value!r}: use letters, digits, '_' and '-' only")
-    return value
 
 
 @dataclass(frozen=True, order=True)

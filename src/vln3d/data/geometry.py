@@ -1,0 +1,30 @@
+"""Camera geometry in the Matterport .conf convention.
+
+Camera-to-world poses in OpenGL axes (x right, y up, looking down -z); image origin at the
+bottom-left. For numpy row r (0 = top), column c and z-depth z (metres):
+``p_cam = ((c + 0.5 - cx) z / fx, (H - (r + 0.5) - cy) z / fy, -z)``, ``X = T @ [p_cam, 1]``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def pixel_rays_cam(intrinsics: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(H, W, 3) camera-axis directions scaled so that z = -1 (multiply by z-depth)."""
+    fx, fy, cx, cy = intrinsics[0, 0], intrinsics[1, 1], intrinsics[0, 2], intrinsics[1, 2]
+    c = np.arange(width, dtype=np.float64) + 0.5
+    r = np.arange(height, dtype=np.float64) + 0.5
+    x = np.broadcast_to((c - cx) / fx, (height, width))
+    y = np.broadcast_to(((height - r - cy) / fy)[:, None], (height, width))
+    return np.stack([x, y, -np.ones((height, width))], axis=-1)
+
+
+def backproject(depth_m: np.ndarray, intrinsics: np.ndarray, cam_to_world: np.ndarray,
+                mask: np.ndarray | None = None) -> np.ndarray:
+    """World points (n, 3) of the pixels with depth > 0 (and ``mask``), in row-major order."""
+    h, w = depth_m.shape
+    keep = depth_m > 0 if mask is None else (depth_m > 0) & mask
+    rays = pixel_rays_cam(intrinsics, w, h)[keep]
+    p = rays * depth_m[keep][:, None]
+    return p @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
