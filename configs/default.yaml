@@ -1,20 +1,26 @@
-# The embedded default, written out: `pipeline run` with no --config uses these same values.
+# The embedded default, written out: `pipeline run` with no --config uses these same values
+# (tests/unit/test_configs_dir.py keeps the two equal).
 run:
   pipeline: vln3d.stages:default_pipeline
   manifests: manifests
   jobs: 1
 dataset:
-  scans: 2
-  viewpoints: 12
-  seed: 0
-scatter:
-  points: 20000
-  classes: 12
-  radius_m: 6.0
-  seed: 0
-grid:
-  cell_m: 0.5
-scan_histogram:
-  classes: 12
-report:
-  top: 3
+  source: auto            # synthetic unless --data-root is given
+  scans: []               # default: every scan with a graph and a scan folder
+  connectivity_dir: ""    # default: <data-root>/connectivity
+  synthetic:
+    scans: 1
+    seed: 0
+    width: 320            # real Matterport3D: 1280 x 1024
+    height: 256
+    rooms_min: 5
+    rooms_max: 7
+    viewpoint_spacing_m: 1.6
+    episodes_per_scan: 24
+    depth_noise: 0.0
+    depth_holes: 0.0
+    rgb_noise: 0.0
+    lighting: 0.0
+cameras:
+  decode_images: true
+  max_offset_m: 0.05

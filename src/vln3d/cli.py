@@ -9,10 +9,11 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 import orjson
 
-from vln3d.config import load_config
+from vln3d.config import apply_overrides, load_config
 from vln3d.errors import Vln3dError
 from vln3d.pipeline import inspect as insp
 from vln3d.pipeline.engine import Engine
@@ -27,6 +28,8 @@ def _common(p: argparse.ArgumentParser, partitions: bool = True) -> None:
     p.add_argument("--manifests", help="lock-file folder (default: ./manifests)")
     p.add_argument("--data-root", help="dataset root (Matterport3D layout)")
     p.add_argument("--pipeline", help="pipeline as module:attr (default: the vln3d stages)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one config value, e.g. dataset.synthetic.scans=2 (repeatable)")
     if partitions:
         p.add_argument("--scan", action="append", default=[], help="restrict to a scan (repeatable)")
         p.add_argument("--viewpoint", action="append", default=[],
@@ -66,11 +69,24 @@ def build_parser() -> argparse.ArgumentParser:
     _common(g, partitions=False)
     g.add_argument("--dry", action="store_true")
     g.add_argument("--json", action="store_true")
+    y = sub.add_parser("synth", help="write synthetic scans in the Matterport3D layout")
+    y.add_argument("--out", required=True, help="new folder to create")
+    y.add_argument("--scans", type=int, default=1)
+    y.add_argument("--seed", type=int, default=0)
+    y.add_argument("--resolution", default="320x256", help="WIDTHxHEIGHT (real data: 1280x1024)")
+    y.add_argument("--realism", action="store_true", help="depth noise and holes, RGB noise, exposure changes")
+    y.add_argument("--episodes", type=int, default=24, help="R2R episodes per scan")
+    c = sub.add_parser("check-data", help="report missing or broken files of Matterport3D scans")
+    c.add_argument("--data-root", required=True, help="the folder holding v1/scans")
+    c.add_argument("--scan", action="append", default=[], help="only this scan (repeatable)")
+    c.add_argument("--connectivity-dir", help="graphs (default: <data-root>/connectivity)")
+    c.add_argument("--headers-only", action="store_true", help="do not decode images (faster)")
+    c.add_argument("--json", action="store_true")
     return ap
 
 
 def _engine(args: argparse.Namespace) -> Engine:
-    config = load_config(args.config)
+    config = apply_overrides(load_config(args.config), args.set)
     if args.pipeline:
         config = type(config)(run=type(config.run)(**{**config.run.__dict__, "pipeline": args.pipeline}),
                               sections=config.sections, source=config.source)
@@ -84,7 +100,7 @@ def _print_json(obj: object) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    config = load_config(args.config)
+    config = apply_overrides(load_config(args.config), args.set)
     engine = _engine(args)
     report = run(engine, stages=args.stage, force=args.force, dry=args.dry,
                  keep_going=args.keep_going or config.run.keep_going,
@@ -114,9 +130,15 @@ def _render_run(report: RunReport, engine: Engine) -> None:
     state = "OK" if report.ok else f"{len(report.failures)} failed, {len(report.skipped)} skipped"
     print(f"\n{state}. Store: {engine.store_root}   manifests: {engine.manifests_root}"
           f" ({len(report.manifests_changed)} changed)")
-    last = report.stages[-1].stage if report.stages else ""
-    print("Look at: `pipeline status`, `pipeline inspect` (every artifact)"
-          + (f", `pipeline inspect '{last}@*'` (its metrics and MCAP log)" if last else ""))
+    print("Look at: `pipeline status`, `pipeline inspect` (every artifact)")
+    if report.stages:
+        last = engine.pipeline.stage(report.stages[-1].stage)
+        parts = engine.partitions(last)
+        if parts:
+            print(f"         `pipeline inspect '{last.name}@{parts[0].id}'` (one unit: stats, provenance)")
+    preview = engine.root / "preview"
+    if preview.is_dir():
+        print(f"Pictures: {preview}/*.png (floor plans, viewpoints, navigation graph, an episode)")
 
 
 def cmd_status(args: argparse.Namespace) -> int:
@@ -203,8 +225,52 @@ def cmd_gc(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_synth(args: argparse.Namespace) -> int:
+    from vln3d.data.synthetic.generate import SynthParams, generate
+
+    try:
+        w, h = (int(v) for v in args.resolution.lower().split("x"))
+    except ValueError:
+        raise Vln3dError(f"--resolution {args.resolution!r}: write WIDTHxHEIGHT, e.g. 1280x1024") from None
+    realism = {"depth_noise": 0.005, "depth_holes": 0.02, "rgb_noise": 4.0, "lighting": 0.1} if args.realism else {}
+    p = SynthParams(scans=args.scans, seed=args.seed, width=w, height=h, episodes_per_scan=args.episodes, **realism)
+    try:
+        scans = generate(Path(args.out), p)
+    except FileExistsError as e:
+        raise Vln3dError(str(e)) from None
+    n_vp = sum(int(s.placed.included.sum()) for s in scans)
+    print(f"wrote {len(scans)} scans, {n_vp} viewpoints, {sum(len(s.episodes) for s in scans)} episodes to "
+          f"{args.out}\nrun them: pipeline run --data-root {args.out}\npictures: {args.out}/preview/*.png")
+    return 0
+
+
+def cmd_check_data(args: argparse.Namespace) -> int:
+    from vln3d.data.check import check_scan
+    from vln3d.data.connectivity import list_scans
+
+    root = Path(args.data_root)
+    conn = Path(args.connectivity_dir) if args.connectivity_dir else root / "connectivity"
+    scans = args.scan or [s for s in list_scans(conn) if (root / "v1" / "scans" / s).is_dir()]
+    if not scans:
+        raise Vln3dError(f"no scans under {root / 'v1' / 'scans'} have a graph in {conn}")
+    reports = [check_scan(root, s, conn, decode=not args.headers_only, progress=not args.json) for s in scans]
+    if args.json:
+        _print_json([{"scan": r.scan, "ok": r.ok, "conf": r.conf, "graph": r.graph,
+                      "viewpoints": len(r.viewpoints), "problems": [m for v in r.viewpoints for m in v.messages()]}
+                     for r in reports])
+    else:
+        for r in reports:
+            bad = [v for v in r.viewpoints if not v.ok]
+            print(f"{r.scan}: {'OK' if r.ok else 'PROBLEMS'}  {len(r.viewpoints) - len(bad)}/{len(r.viewpoints)} "
+                  "viewpoints complete")
+            for line in [r.graph, r.conf, *(m for v in bad for m in v.messages())]:
+                if line:
+                    print(f"    {line}")
+    return 0 if all(r.ok for r in reports) else 1
+
+
 COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "inspect": cmd_inspect,
-            "verify": cmd_verify, "gc": cmd_gc}
+            "verify": cmd_verify, "gc": cmd_gc, "synth": cmd_synth, "check-data": cmd_check_data}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

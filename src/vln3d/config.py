@@ -152,3 +152,29 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected a string, got {type(value).__name__} {value!r}")
         return value
     raise ConfigError(f"{where}: unsupported field type {tp!r}")
+
+
+def apply_overrides(config: Config, items: list[str]) -> Config:
+    """``SECTION.KEY[.SUBKEY]=VALUE`` overrides (values parsed as YAML), e.g. from ``--set``."""
+    if not items:
+        return config
+    sections = {k: dict(v) for k, v in config.sections.items()}
+    run = dict(config.run.__dict__)
+    for item in items:
+        if "=" not in item or "." not in item.split("=", 1)[0]:
+            raise ConfigError(f"--set {item!r}: write SECTION.KEY=VALUE, e.g. dataset.synthetic.scans=2")
+        path, raw = item.split("=", 1)
+        keys = path.split(".")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError as e:
+            raise ConfigError(f"--set {item!r}: the value is not valid YAML ({e})") from None
+        if keys[0] == "run":
+            run[keys[1]] = value
+            continue
+        node = sections.setdefault(keys[0], {})
+        for k in keys[1:-1]:
+            node[k] = dict(node.get(k) or {})
+            node = node[k]
+        node[keys[-1]] = value
+    return Config(build(RunOptions, run, "--set run"), sections, config.source + " + --set")

@@ -16,7 +16,7 @@ from vln3d.data.images import read_color, read_depth
 from vln3d.data.layout import DEPTH_UNITS_PER_M, VIEWS, ScanLayout
 from vln3d.data.ply import read_ply
 from vln3d.data.r2r import load_split
-from vln3d.data.synthetic.furniture import K, STRUCTURE
+from vln3d.data.synthetic.furniture import STRUCTURE, K
 from vln3d.data.synthetic.generate import SynthParams, generate
 
 SMALL = SynthParams(scans=2, width=80, height=64, episodes_per_scan=12)
@@ -45,7 +45,7 @@ def test_layout_is_the_real_one(synth):
         for vp in graph.ids:
             views = conf.views(vp)
             assert len(views) == VIEWS
-            for (cam, yaw), im in views.items():
+            for (_cam, _yaw), im in views.items():
                 assert read_color(lay.color_dir / im.color, (80, 64)).shape == (64, 80, 3)
                 assert read_depth(lay.depth_dir / im.depth, (80, 64)).dtype == np.uint16
             np.testing.assert_allclose(connectivity_pose(views[1, 2].cam_to_world),
@@ -120,7 +120,7 @@ def test_graphs_are_connected_with_short_edges(synth):
 
 
 def test_episodes_are_valid_r2r(synth):
-    out, scans = synth
+    out, _scans = synth
     train, seen, unseen = (load_split(out / "r2r", s) for s in ("train", "val_seen", "val_unseen"))
     assert train and seen and unseen
     assert {e.scan for e in unseen}.isdisjoint({e.scan for e in train})

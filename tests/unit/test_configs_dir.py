@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from vln3d.config import load_config
-from vln3d.pipeline import Engine
+from vln3d.pipeline import Engine, run
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -20,3 +20,10 @@ def test_default_yaml_equals_the_builtin_defaults():
 @pytest.mark.parametrize("path", sorted(CONFIGS.glob("*.yaml")), ids=lambda p: p.name)
 def test_every_config_loads(path):
     Engine.from_config(load_config(path))
+
+
+def test_engine_demo_runs(tmp_path):
+    eng = Engine.from_config(load_config(CONFIGS / "engine-demo.yaml"), store=str(tmp_path / "s"),
+                             manifests=str(tmp_path / "m"))
+    rep = run(eng, progress=False)
+    assert rep.ok and [s.ran for s in rep.stages] == [24, 24, 2, 1]

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
 
+from conftest import SHARED_DATA
 from vln3d.data.conf import connectivity_pose, parse_conf, read_conf, write_conf
 from vln3d.data.connectivity import list_scans, load_graph, parse_graph
 from vln3d.data.r2r import load_split, parse_episodes
@@ -78,9 +79,9 @@ def test_graph_distances_and_paths():
     a, b = g.included_ids[0], g.included_ids[-1]
     path = g.shortest_path(a, b)
     assert path[0] == a and path[-1] == b
-    length = sum(g.edge_length(u, v) for u, v in zip(path, path[1:], strict=False))
+    length = sum(g.edge_length(u, v) for u, v in itertools.pairwise(path))
     assert g.distance(a, b) == pytest.approx(length)
-    for u, v in zip(path, path[1:], strict=False):
+    for u, v in itertools.pairwise(path):
         assert v in g.neighbors(u)
     assert g.distance(a, a) == 0.0
 

@@ -38,14 +38,20 @@ class CameraImage:
 
 @dataclass(frozen=True)
 class ConfFile:
-    """A parsed .conf: its images by pano then (cam, yaw), and the header's ``n_images``."""
+    """A parsed .conf: images by pano then (cam, yaw), the header's ``n_images``, and (when
+    parsed leniently) the lines that failed, so one bad line only fails its own viewpoint."""
 
     path: Path
     images: dict[str, dict[tuple[int, int], CameraImage]]
     n_images: int | None
+    errors: tuple[tuple[int, str, str], ...] = ()  # (line number, raw line, message)
 
     def views(self, pano: str) -> dict[tuple[int, int], CameraImage]:
         return self.images.get(pano, {})
+
+    def errors_for(self, pano: str) -> list[str]:
+        """Messages of the malformed lines that mention ``pano``."""
+        return [msg for _, raw, msg in self.errors if pano in raw]
 
 
 def _floats(tokens: list[str], n: int, where: str) -> np.ndarray:
@@ -60,25 +66,38 @@ def _floats(tokens: list[str], n: int, where: str) -> np.ndarray:
     return vals
 
 
-def parse_conf(lines: Iterable[str], path: Path) -> ConfFile:
-    """Parse .conf text; every error names ``path`` and the line number."""
+def parse_conf(lines: Iterable[str], path: Path, strict: bool = True) -> ConfFile:
+    """Parse .conf text; every error names ``path`` and the line number. With ``strict=False``
+    malformed lines are collected in ``errors`` instead of raising."""
+    state: dict = {"intr": None, "n_images": None}
     images: dict[str, dict[tuple[int, int], CameraImage]] = {}
-    intr: np.ndarray | None = None
-    n_images = None
+    errors = []
     for no, raw in enumerate(lines, start=1):
-        tokens = raw.split()
-        where = f"{path}:{no}"
-        if not tokens:
-            continue
+        try:
+            _parse_line(raw, no, path, images, state)
+        except DataError as e:
+            if strict:
+                raise
+            errors.append((no, raw.strip(), str(e)))
+    return ConfFile(Path(path), images, state["n_images"], tuple(errors))
+
+
+def _parse_line(raw: str, no: int, path: Path, images: dict, state: dict) -> None:
+    tokens = raw.split()
+    where = f"{path}:{no}"
+    intr = state["intr"]
+    if tokens:
         kw = tokens[0]
         if kw in ("dataset", "depth_directory", "color_directory"):
-            continue
+            return
         if kw == "n_images":
-            n_images = int(_floats(tokens[1:], 1, where)[0])
+            state["n_images"] = int(_floats(tokens[1:], 1, where)[0])
         elif kw == "intrinsics_matrix":
+            state["intr"] = None
             intr = _floats(tokens[1:], 9, where).reshape(3, 3)
             if intr[0, 0] <= 0 or intr[1, 1] <= 0 or not np.allclose(intr[2], [0, 0, 1]):
                 raise DataError(f"{where}: intrinsics_matrix must be 'fx 0 cx 0 fy cy 0 0 1' with fx, fy > 0")
+            state["intr"] = intr
         elif kw == "scan":
             if intr is None:
                 raise DataError(f"{where}: a 'scan' line before any 'intrinsics_matrix' line")
@@ -101,7 +120,6 @@ def parse_conf(lines: Iterable[str], path: Path) -> ConfFile:
             views[cam, yaw] = CameraImage(pano, cam, yaw, depth, color, intr.copy(), pose, no)
         else:
             raise DataError(f"{where}: unknown keyword {kw!r}")
-    return ConfFile(Path(path), images, n_images)
 
 
 def _check_pose(pose: np.ndarray, where: str) -> None:
@@ -112,13 +130,13 @@ def _check_pose(pose: np.ndarray, where: str) -> None:
         raise DataError(f"{where}: the pose's rotation is not orthonormal and right-handed")
 
 
-def read_conf(path: Path) -> ConfFile:
+def read_conf(path: Path, strict: bool = True) -> ConfFile:
     """Read and parse a .conf file (missing or unreadable: a DataError naming it)."""
     try:
         text = Path(path).read_text()
     except (OSError, UnicodeDecodeError) as e:
         raise DataError(f"cannot read camera parameters {path}: {e}") from None
-    return parse_conf(text.splitlines(), Path(path))
+    return parse_conf(text.splitlines(), Path(path), strict)
 
 
 def write_conf(path: Path, images: list[CameraImage], n_images: int | None = None) -> None:

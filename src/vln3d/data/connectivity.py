@@ -170,3 +170,21 @@ def graph_to_json(ids: list[str], poses: np.ndarray, included: list[bool], heigh
              "included": bool(included[i]), "visible": [bool(b) for b in visible[i]],
              "unobstructed": [bool(b) for b in unobstructed[i]], "height": round(float(heights[i]), 6)}
             for i, v in enumerate(ids)]
+
+
+def viewpoint_pose(path: Path, vp: str) -> np.ndarray:
+    """The 4x4 pose of one viewpoint, read without validating the other entries (so one bad
+    entry in a graph fails only that viewpoint)."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DataError(f"{path}: not readable JSON ({e})") from None
+    if not isinstance(data, list):
+        raise DataError(f"{path}: expected a non-empty JSON list of viewpoints")
+    for item in data:
+        if isinstance(item, dict) and item.get("image_id") == vp:
+            pose = item.get("pose")
+            if not (isinstance(pose, list) and len(pose) == 16 and all(isinstance(v, int | float) for v in pose)):
+                raise DataError(f"{path} ({vp}): 'pose' must be 16 numbers")
+            return np.array(pose, dtype=np.float64).reshape(4, 4)
+    raise DataError(f"{path}: viewpoint {vp} is not in the graph")

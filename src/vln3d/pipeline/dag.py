@@ -15,14 +15,25 @@ from vln3d.pipeline.stage import GRANULARITY, Stage
 
 
 @dataclass(frozen=True)
-class Dataset:
-    """Where partitions come from: ``fn(p, data_root) -> {scan: [viewpoint, ...]}``.
+class Partitions:
+    """What a dataset lists: scan -> viewpoints, and the entries it had to reject
+    as (scan, raw id, reason) — reported as failures, never silently dropped."""
 
-    Its ``params`` dataclass is the config section ``dataset``.
+    scans: Mapping[str, Sequence[str]]
+    problems: Sequence[tuple[str, str, str]] = ()
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Where partitions come from: ``fn(p, data_root) -> {scan: [viewpoint, ...]}`` or a
+    :class:`Partitions`. ``prepare(p, data_root, store_root) -> data_root``, when given, runs
+    first (e.g. builds a synthetic dataset once, cached in the store). Its ``params`` dataclass
+    is the config section ``dataset``.
     """
 
-    fn: Callable[[Any, Path], Mapping[str, Sequence[str]]]
+    fn: Callable[[Any, Path], Mapping[str, Sequence[str]] | Partitions]
     params: type
+    prepare: Callable[[Any, Path | None, Path], Path] | None = None
 
 
 @dataclass(frozen=True)

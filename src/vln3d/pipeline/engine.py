@@ -11,7 +11,7 @@ from typing import Any
 
 from vln3d.config import Config, build
 from vln3d.errors import ConfigError, Vln3dError
-from vln3d.pipeline.dag import Pipeline, load_pipeline
+from vln3d.pipeline.dag import Partitions, Pipeline, load_pipeline
 from vln3d.pipeline.keys import UnhashableError, keyed_params, params_digest
 from vln3d.pipeline.stage import Partition, Stage, check_id
 from vln3d.store.objects import ObjectStore
@@ -26,7 +26,7 @@ class Engine:
     pipeline: Pipeline
     store_root: Path
     manifests_root: Path
-    data_root: Path
+    data_root: Path | None
     params: Mapping[str, Any]
     dataset_params: Any
     scans: Sequence[str] = ()
@@ -37,7 +37,7 @@ class Engine:
     def __post_init__(self) -> None:
         self.store_root = Path(self.store_root)
         self.manifests_root = Path(self.manifests_root)
-        self.data_root = Path(self.data_root)
+        self.data_root = Path(self.data_root) if self.data_root else None
         self.objects = ObjectStore(self.store_root)
         self.records = RecordStore(self.store_root)
         for name, p in self.params.items():
@@ -69,15 +69,32 @@ class Engine:
         return cls(
             pipeline=pipe, store_root=store_root,
             manifests_root=Path(manifests or config.run.manifests),
-            data_root=Path(data_root or config.run.data_root or "."),
+            data_root=data_root or config.run.data_root or None,
             params=params, dataset_params=dataset_params,
             scans=tuple(scans), viewpoints=tuple(viewpoints),
         )
 
     @cached_property
+    def root(self) -> Path:
+        """The data root stages read: --data-root, or what the dataset's ``prepare`` made."""
+        ds = self.pipeline.dataset
+        if ds.prepare is not None:
+            return Path(ds.prepare(self.dataset_params, self.data_root, self.store_root))
+        return self.data_root or Path(".")
+
+    @cached_property
+    def problems(self) -> list[tuple[str, str, str]]:
+        """Dataset entries rejected while listing partitions: (scan, raw id, reason)."""
+        self.universe  # noqa: B018  (listing fills it)
+        return self._problems
+
+    @cached_property
     def universe(self) -> dict[str, tuple[str, ...]]:
         """scan -> its viewpoints, after the --scan filter (never after --viewpoint)."""
-        raw = self.pipeline.dataset.fn(self.dataset_params, self.data_root)
+        raw = self.pipeline.dataset.fn(self.dataset_params, self.root)
+        problems: list[tuple[str, str, str]] = []
+        if isinstance(raw, Partitions):
+            raw, problems = raw.scans, list(raw.problems)
         out: dict[str, tuple[str, ...]] = {}
         for scan, vps in raw.items():
             check_id("scan", scan)
@@ -89,6 +106,8 @@ class Engine:
             if unknown:
                 raise Vln3dError(f"unknown scan(s) {unknown}; the dataset has {len(out)} scans")
             out = {s: out[s] for s in self.scans}
+            problems = [pr for pr in problems if pr[0] in out]
+        self._problems = problems
         if self.viewpoints:
             known = {vp for vps in out.values() for vp in vps}
             unknown = [v for v in self.viewpoints if v not in known]

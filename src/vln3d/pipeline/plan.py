@@ -151,7 +151,7 @@ class Planner:
     def _resolve_sources(self, stage: Stage, part: Partition, unit: Unit) -> None:
         if self._sources is None:
             self._sources = self.engine.source_cache()
-        ctx = SourceContext(self.engine.data_root)
+        ctx = SourceContext(self.engine.root, self.engine.dataset_params)
         params = self.engine.params[stage.name]
         for name, src in stage.sources.items():
             files = src.resolve(part, params, ctx)

@@ -76,6 +76,9 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
     selected = pipe.ancestors(targets)
     forced = set(targets) if force else set()
     report = RunReport(dry=dry)
+    report.failures += [(f"dataset@{scan}", f"{vp!r}: {why}") for scan, vp, why in engine.problems]
+    if report.failures and not keep_going and not dry:
+        return report
     planner = Planner(engine)
     ex: Executor | None = None
     out = stream or sys.stderr

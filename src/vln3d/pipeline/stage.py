@@ -56,9 +56,10 @@ class Partition:
 
 @dataclass(frozen=True)
 class SourceContext:
-    """What a source resolver may use to find files: the data root."""
+    """What a source resolver may use to find files: the data root and the dataset params."""
 
     data_root: Path
+    dataset: Any = None
 
 
 @dataclass(frozen=True)

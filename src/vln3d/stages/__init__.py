@@ -6,7 +6,9 @@ from vln3d.pipeline.dag import Pipeline
 
 
 def default_pipeline() -> Pipeline:
-    """The pipeline `pipeline run` uses when the config names none."""
-    from vln3d.stages.engine_demo import engine_demo
+    """The pipeline `pipeline run` uses when the config names none: the Matterport3D stages
+    over the dataset (a synthetic demo scan unless --data-root is given)."""
+    from vln3d.data.dataset import MATTERPORT
+    from vln3d.stages import cameras
 
-    return engine_demo()
+    return Pipeline((cameras.STAGE,), MATTERPORT)

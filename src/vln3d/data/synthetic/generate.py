@@ -155,7 +155,7 @@ def _splits(scans: list[SynthScan]) -> dict[str, list[Episode]]:
     seen, unseen = scans[: len(scans) - n_unseen], scans[len(scans) - n_unseen:]
     out: dict[str, list[Episode]] = {"train": [], "val_seen": [], "val_unseen": []}
     for s in seen:
-        cut = int(round(len(s.episodes) * 0.75))
+        cut = round(len(s.episodes) * 0.75)
         out["train"] += s.episodes[:cut]
         out["val_seen"] += s.episodes[cut:]
     for s in unseen:

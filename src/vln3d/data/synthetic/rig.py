@@ -41,6 +41,6 @@ def rig(position: np.ndarray, heading0: float) -> dict[tuple[int, int], np.ndarr
     out = {}
     for cam in range(CAMERAS):
         for yaw in range(YAWS):
-            p = np.asarray(position, dtype=np.float64) + [0.0, 0.0, CAM_DZ[cam]]
+            p = np.asarray(position, dtype=np.float64) + np.array([0.0, 0.0, CAM_DZ[cam]])
             out[cam, yaw] = camera_to_world(p, heading0 + np.deg2rad(60.0 * yaw), np.deg2rad(TILT_DEG[cam]))
     return out

@@ -1,0 +1,9 @@
+# Real Matterport3D: pipeline run --config configs/matterport.yaml --data-root /data/matterport
+# (the folder that holds v1/scans). Put Matterport3DSimulator's connectivity/ at
+# <data-root>/connectivity, or point connectivity_dir at it.
+base: default.yaml
+run:
+  manifests: manifests/matterport
+dataset:
+  source: matterport
+  connectivity_dir: ""

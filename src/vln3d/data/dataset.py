@@ -1,0 +1,139 @@
+"""The Matterport3D dataset of the pipeline: scans and their included viewpoints.
+
+``source``: ``matterport`` reads ``--data-root`` (the folder holding ``v1/scans``);
+``synthetic`` builds a synthetic dataset in that same layout once, cached in the store under
+``datasets/``; ``auto`` (the default) means ``matterport`` when a data root is given and
+``synthetic`` otherwise. Connectivity graphs come from ``connectivity_dir``, by default
+``<data-root>/connectivity`` (for real data: Matterport3DSimulator's ``connectivity/``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from vln3d.data.connectivity import graph_path, list_scans, load_graph, parse_graph
+from vln3d.data.layout import ScanLayout
+from vln3d.data.synthetic.generate import GENERATOR_VERSION, SynthParams, generate
+from vln3d.errors import ConfigError, DataError
+from vln3d.ids import check_id
+from vln3d.pipeline.dag import Dataset, Partitions
+from vln3d.pipeline.keys import canonical_bytes, sha256_hex
+
+
+@dataclass(frozen=True)
+class MatterportParams:
+    """Config section ``dataset``."""
+
+    source: Literal["auto", "synthetic", "matterport"] = "auto"
+    scans: tuple[str, ...] = ()  # default: every scan with a graph and a scan folder
+    connectivity_dir: str = ""  # default: <data-root>/connectivity
+    synthetic: SynthParams = field(default_factory=SynthParams)
+
+
+def resolve_source(p: MatterportParams, data_root: Path | None) -> str:
+    if p.source == "auto":
+        return "matterport" if data_root is not None else "synthetic"
+    return p.source
+
+
+def connectivity_dir(p: MatterportParams, data_root: Path) -> Path:
+    return Path(p.connectivity_dir) if p.connectivity_dir else Path(data_root) / "connectivity"
+
+
+def synthetic_root(store_root: Path, sp: SynthParams) -> Path:
+    """Where a synthetic dataset with these parameters lives in a store."""
+    digest = sha256_hex(canonical_bytes({"generator": GENERATOR_VERSION, "params": asdict(sp)}))
+    return Path(store_root) / "datasets" / f"synthetic-{digest[7:23]}"
+
+
+def prepare(p: MatterportParams, data_root: Path | None, store_root: Path) -> Path:
+    """The data root to read: the given one, or a synthetic dataset built once per store."""
+    source = resolve_source(p, data_root)
+    if source == "matterport":
+        if data_root is None:
+            raise ConfigError("dataset.source is 'matterport' but no --data-root was given")
+        if not (Path(data_root) / "v1" / "scans").is_dir():
+            raise DataError(f"{data_root} has no v1/scans folder: pass the folder that holds v1/")
+        return Path(data_root)
+    out = synthetic_root(store_root, p.synthetic)
+    if out.is_dir():
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lock = os.open(out.parent / f".{out.name}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # a concurrent run builds it once
+        if not out.is_dir():
+            generate(out, p.synthetic)
+    finally:
+        with contextlib.suppress(OSError):
+            fcntl.flock(lock, fcntl.LOCK_UN)
+        os.close(lock)
+    return out
+
+
+def partitions(p: MatterportParams, root: Path) -> Partitions:
+    """Included viewpoints of each selected scan; invalid viewpoint ids are reported, not used."""
+    conn = connectivity_dir(p, root)
+    known = list_scans(conn)
+    if p.scans:
+        missing = [s for s in p.scans if s not in known]
+        if missing:
+            raise DataError(f"no connectivity graph for scan(s) {missing} in {conn}")
+        scans = list(p.scans)
+        for s in scans:
+            if not ScanLayout(root, s).scan_dir.is_dir():
+                raise DataError(f"scan {s}: {ScanLayout(root, s).scan_dir} does not exist")
+    else:
+        scans = [s for s in known if ScanLayout(root, s).scan_dir.is_dir()]
+        if not scans:
+            raise DataError(f"no scan under {Path(root) / 'v1' / 'scans'} has a graph in {conn}")
+    out, problems = {}, []
+    for scan in scans:
+        try:
+            graph = load_graph(conn, scan)
+        except DataError as e:
+            bad = _bad_ids(graph_path(conn, scan))
+            if not bad:
+                raise
+            problems += [(scan, vp, f"{graph_path(conn, scan)}: {e}") for vp in bad]
+            graph = load_graph_skipping(conn, scan, bad)
+        out[scan] = graph.included_ids
+    return Partitions(out, problems)
+
+
+def _bad_ids(path: Path) -> list[str]:
+    try:
+        data = json.loads(path.read_text())
+        ids = [item.get("image_id") for item in data if isinstance(item, dict)]
+    except (OSError, ValueError, AttributeError, TypeError):
+        return []
+    bad = []
+    for vp in ids:
+        try:
+            check_id("viewpoint", vp)
+        except (ValueError, TypeError):
+            bad.append(str(vp))
+    return bad
+
+
+def load_graph_skipping(conn: Path, scan: str, bad: list[str]):
+    """The graph without entries whose ids are invalid (their edges dropped with them)."""
+    path = graph_path(conn, scan)
+    data = json.loads(path.read_text())
+    keep = [i for i, item in enumerate(data) if str(item.get("image_id")) not in bad]
+    trimmed = []
+    for i in keep:
+        item = dict(data[i])
+        for k in ("visible", "unobstructed"):
+            item[k] = [item[k][j] for j in keep] if isinstance(item[k], list) and len(item[k]) == len(data) else item[k]
+        trimmed.append(item)
+    return parse_graph(trimmed, scan, str(path))
+
+
+MATTERPORT = Dataset(partitions, MatterportParams, prepare)

@@ -1,0 +1,192 @@
+"""The cameras stage and the dataset on synthetic scans, and every kind of bad input."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from vln3d.cli import main
+from vln3d.config import Config, RunOptions, apply_overrides
+from vln3d.data.conf import read_conf
+from vln3d.data.connectivity import load_graph
+from vln3d.data.layout import ScanLayout, view_index
+from vln3d.data.synthetic.generate import SynthParams, generate
+from vln3d.errors import DataError
+from vln3d.pipeline import Engine, run
+from vln3d.pipeline.inspect import unit_detail
+from vln3d.stages import default_pipeline
+
+TINY = SynthParams(scans=2, width=48, height=40, episodes_per_scan=6)
+
+
+@pytest.fixture(scope="module")
+def pristine(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pristine") / "mp"
+    generate(out, TINY, progress=False)
+    return out
+
+
+@pytest.fixture
+def data(pristine, tmp_path):
+    root = tmp_path / "mp"
+    shutil.copytree(pristine, root)
+    return root
+
+
+def engine(tmp_path, data_root=None, sections=None, **kw):
+    cfg = Config(RunOptions(), sections or {}, "test")
+    return Engine.from_config(cfg, pipeline=default_pipeline(), store=str(tmp_path / "store"),
+                              manifests=str(tmp_path / "manifests"), data_root=data_root and str(data_root), **kw)
+
+
+def first_vp(root, scan="synth000000"):
+    return load_graph(root / "connectivity", scan).included_ids[0]
+
+
+def test_cameras_in_the_viewpoint_frame(data, tmp_path):
+    eng = engine(tmp_path, data)
+    rep = run(eng, progress=False)
+    assert rep.ok, rep.failures
+    n = sum(len(v) for v in eng.universe.values())
+    assert rep.stages[0].ran == n
+    vp = first_vp(data)
+    detail = unit_detail(eng, f"cameras@synth000000/{vp}")
+    from vln3d.store.artifacts import load_artifact
+
+    rec = eng.records.read(detail["key"])
+    T = load_artifact(eng.objects, rec["outputs"]["cam_to_vp"])
+    K = load_artifact(eng.objects, rec["outputs"]["intrinsics"])
+    origin = load_artifact(eng.objects, rec["outputs"]["origin"])
+    conf = read_conf(ScanLayout(data, "synth000000").conf_path)
+    graph = load_graph(data / "connectivity", "synth000000")
+    np.testing.assert_allclose(origin, graph.position(vp))
+    np.testing.assert_allclose(T[view_index(1, 2), :3, 3], 0, atol=1e-6)
+    for (cam, yaw), im in conf.views(vp).items():
+        np.testing.assert_allclose(K[view_index(cam, yaw)], im.intrinsics)
+        np.testing.assert_allclose(T[view_index(cam, yaw), :3, :3], im.cam_to_world[:3, :3])
+    assert detail["outputs"]["image_size"]["max"] == 48
+
+
+def run_keep_going(tmp_path, data):
+    rep = run(engine(tmp_path, data), keep_going=True, progress=False)
+    return rep, dict(rep.failures)
+
+
+def test_missing_image_fails_only_its_viewpoint(data, tmp_path):
+    vp = first_vp(data)
+    lay = ScanLayout(data, "synth000000")
+    missing = lay.color_path(vp, 2, 4)
+    missing.unlink()
+    rep, failures = run_keep_going(tmp_path, data)
+    assert list(failures) == [f"cameras@synth000000/{vp}"]
+    assert "missing input file" in failures[f"cameras@synth000000/{vp}"] and str(missing) in failures[
+        f"cameras@synth000000/{vp}"]
+    total = sum(len(v) for v in engine(tmp_path, data).universe.values())
+    assert rep.stages[0].ran == total - 1
+
+
+def test_viewpoint_without_any_images(data, tmp_path):
+    vp = first_vp(data, "synth000001")
+    for f in ScanLayout(data, "synth000001").view_files(vp).values():
+        f.unlink()
+    _, failures = run_keep_going(tmp_path, data)
+    assert list(failures) == [f"cameras@synth000001/{vp}"]
+    assert vp in failures[f"cameras@synth000001/{vp}"]
+
+
+def test_truncated_and_wrong_size_images(data, tmp_path):
+    g = load_graph(data / "connectivity", "synth000000")
+    a, b = g.included_ids[:2]
+    lay = ScanLayout(data, "synth000000")
+    depth = lay.depth_path(a, 1, 1)
+    depth.write_bytes(depth.read_bytes()[: len(depth.read_bytes()) // 2])
+    Image.new("RGB", (64, 40)).save(lay.color_path(b, 0, 3))
+    _, failures = run_keep_going(tmp_path, data)
+    assert set(failures) == {f"cameras@synth000000/{a}", f"cameras@synth000000/{b}"}
+    assert "unreadable image" in failures[f"cameras@synth000000/{a}"] and depth.name in failures[
+        f"cameras@synth000000/{a}"]
+    assert "64x40" in failures[f"cameras@synth000000/{b}"] and "48x40" in failures[f"cameras@synth000000/{b}"]
+
+
+def test_malformed_conf_line_fails_only_its_viewpoint(data, tmp_path):
+    vp = first_vp(data)
+    conf = ScanLayout(data, "synth000000").conf_path
+    lines = conf.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if line.startswith(f"scan {vp}_d1_3"))
+    lines[k] = lines[k].rsplit(" ", 3)[0]  # drop three numbers
+    conf.write_text("\n".join(lines) + "\n")
+    _, failures = run_keep_going(tmp_path, data)
+    assert list(failures) == [f"cameras@synth000000/{vp}"]
+    msg = failures[f"cameras@synth000000/{vp}"]
+    assert f"{conf}:{k + 1}" in msg and "16 numbers" in msg
+
+
+def test_bad_viewpoint_id_is_reported_and_the_rest_completes(data, tmp_path):
+    path = data / "connectivity" / "synth000000_connectivity.json"
+    doc = json.loads(path.read_text())
+    doc[1]["image_id"] = "../../etc"
+    path.write_text(json.dumps(doc))
+    rep = run(engine(tmp_path, data), keep_going=True, progress=False)
+    assert [u for u, _ in rep.failures] == ["dataset@synth000000"]
+    assert "'../../etc'" in rep.failures[0][1] and "invalid viewpoint id" in rep.failures[0][1]
+    assert rep.stages[0].ran == sum(len(v) for v in engine(tmp_path, data).universe.values())
+    stopped = run(engine(tmp_path / "x", data), progress=False)
+    assert not stopped.stages  # without --keep-going nothing runs
+
+
+def test_graph_not_in_the_schema_is_a_clear_error(data, tmp_path, capsys):
+    path = data / "connectivity" / "synth000001_connectivity.json"
+    path.write_text(json.dumps({"image_id": "x"}))
+    with pytest.raises(DataError, match=r"synth000001_connectivity\.json: expected a non-empty JSON list"):
+        engine(tmp_path, data).universe  # noqa: B018
+    code = main(["check-data", "--data-root", str(data)])
+    out = capsys.readouterr().out
+    assert code == 1 and "synth000001: PROBLEMS" in out and "synth000000: OK" in out
+
+
+def test_check_data_lists_every_problem(data, capsys):
+    vp = first_vp(data)
+    lay = ScanLayout(data, "synth000000")
+    lay.color_path(vp, 0, 0).unlink()
+    lay.depth_path(vp, 2, 5).write_bytes(b"not a png")
+    code = main(["check-data", "--data-root", str(data), "--scan", "synth000000"])
+    out = capsys.readouterr().out
+    assert code == 1
+    assert f"missing {lay.color_path(vp, 0, 0)}" in out and "unreadable image" in out
+    assert main(["check-data", "--data-root", str(data), "--scan", "synth000001"]) == 0
+
+
+def test_synthetic_dataset_is_built_once_per_store(tmp_path):
+    sections = {"dataset": {"synthetic": {"scans": 1, "width": 40, "height": 32, "episodes_per_scan": 2}}}
+    eng = engine(tmp_path, sections=sections)
+    assert run(eng, progress=False).ok
+    root = eng.root
+    assert root.parent == tmp_path / "store" / "datasets" and (root / "preview").is_dir()
+    stamp = (root / "synthetic.json").stat().st_mtime_ns
+    again = engine(tmp_path, sections=sections)
+    rep = run(again, progress=False)
+    assert again.root == root and (root / "synthetic.json").stat().st_mtime_ns == stamp
+    assert rep.stages[0].ran == 0 and rep.stages[0].cached > 0
+    other = engine(tmp_path, sections={"dataset": {"synthetic": {**sections["dataset"]["synthetic"], "seed": 1}}})
+    assert other.root != root
+
+
+def test_data_root_without_scans_is_an_error(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(DataError, match="no v1/scans folder"):
+        engine(tmp_path, tmp_path / "empty").universe  # noqa: B018
+
+
+def test_set_overrides_are_typed():
+    cfg = apply_overrides(Config(RunOptions(), {}, "x"), ["dataset.synthetic.scans=3", "run.jobs=2"])
+    assert cfg.sections["dataset"]["synthetic"]["scans"] == 3 and cfg.run.jobs == 2
+    from vln3d.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"SECTION\.KEY=VALUE"):
+        apply_overrides(cfg, ["scans3"])
+    with pytest.raises(ConfigError, match=r"run\.jobs: expected an integer"):
+        apply_overrides(cfg, ["run.jobs=two"])
