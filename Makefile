@@ -4,9 +4,15 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup demo test lint smoke bench clean
+.PHONY: setup system-deps demo test lint smoke bench clean
 
-setup: $(STAMP)
+setup: system-deps $(STAMP)
+
+# open3d needs Debian's libusb-1.0-0; install it when it is missing (root, or sudo).
+system-deps:
+	@ldconfig -p | grep -q libusb-1.0 || { \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -q && $$SUDO apt-get install -y -q libusb-1.0-0; }
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
