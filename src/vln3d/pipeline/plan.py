@@ -91,24 +91,30 @@ class Planner:
         enabled = gc.isenabled()
         gc.disable()
         try:
-            return [self._plan_unit(stage, part, pd, force) for part in self.engine.partitions(stage)]
+            links = self._links(stage)
+            return [self._plan_unit(stage, part, pd, force, links) for part in self.engine.partitions(stage)]
         finally:
+            gc.freeze()  # what planning keeps is long-lived: spare later collections rescanning it
             if enabled:
                 gc.enable()
 
-    def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool) -> Unit:
-        unit = Unit(stage.name, part, "MISSING")
+    def _links(self, stage: Stage) -> list[tuple[str, Stage, str, str]]:
+        """(argument, producer, output, relation) of each input, resolved once per stage."""
         pipe = self.engine.pipeline
-        for arg, inp in stage.inputs.items():
-            producer = pipe.by_name[inp.stage]
-            rel = relation(stage, producer)
+        return [(arg, pipe.by_name[inp.stage], inp.output, relation(stage, pipe.by_name[inp.stage]))
+                for arg, inp in stage.inputs.items()]
+
+    def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool,
+                   links: list[tuple[str, Stage, str, str]]) -> Unit:
+        unit = Unit(stage.name, part, "MISSING")
+        for arg, producer, output, rel in links:
             if rel == "finer":
                 metas = {}
                 for child in self.engine.children(part, producer):
                     got = self.available.get((producer.name, child.id))
                     if got is None:
                         return self._blocked(unit, f"{producer.name}@{child.id}")
-                    metas[child.id] = got[inp.output]
+                    metas[child.id] = got[output]
                 unit.inputs[arg] = metas
                 unit.input_digests[arg] = tree_digest({k: m["digest"] for k, m in metas.items()})
                 continue
@@ -116,8 +122,8 @@ class Planner:
             got = self.available.get((producer.name, up.id))
             if got is None:
                 return self._blocked(unit, f"{producer.name}@{up.id}")
-            unit.inputs[arg] = got[inp.output]
-            unit.input_digests[arg] = got[inp.output]["digest"]
+            unit.inputs[arg] = got[output]
+            unit.input_digests[arg] = got[output]["digest"]
         if stage.sources:
             try:
                 self._resolve_sources(stage, part, unit)

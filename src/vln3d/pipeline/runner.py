@@ -7,6 +7,7 @@ reproduces identical bytes stops there (early cutoff).
 
 from __future__ import annotations
 
+import gc
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -105,6 +106,7 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
                 break
     finally:
         planner.close()
+        gc.unfreeze()
         if ex is not None:
             ex.close()
     return report

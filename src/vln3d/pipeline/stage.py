@@ -32,12 +32,11 @@ class Partition:
 
     scan: str | None = None
     viewpoint: str | None = None
+    id: str = field(init=False, compare=False, repr=False)  # computed once: planning reads it a lot
 
-    @functools.cached_property
-    def id(self) -> str:
-        if self.scan is None:
-            return "*"
-        return self.scan if self.viewpoint is None else f"{self.scan}/{self.viewpoint}"
+    def __post_init__(self) -> None:
+        pid = "*" if self.scan is None else self.scan if self.viewpoint is None else f"{self.scan}/{self.viewpoint}"
+        object.__setattr__(self, "id", pid)
 
     @property
     def per(self) -> Per:

@@ -7,6 +7,7 @@ version, inputs, sources or code; MISSING when it never ran (or this store lacks
 
 from __future__ import annotations
 
+import gc
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -86,4 +87,5 @@ def status(engine: Engine, stages: Sequence[str] = ()) -> list[StatusRow]:
                 rows.append(row)
     finally:
         planner.close()
+        gc.unfreeze()
     return rows
