@@ -24,3 +24,21 @@ dataset:
 cameras:
   decode_images: true
   max_offset_m: 0.05
+segment:
+  segmenter: mesh         # mesh: ground truth from house_segmentations | hf: a local transformers model
+  mapping_table: configs/mappings/matterport_to_ade20k.tsv
+  model_dir: ""           # hf: folder with config.json + weights (150 ADE20K classes)
+  batch_size: 6
+  device: auto
+  mcap: true
+  mcap_max_width: 640
+project:
+  near_m: 0.1
+  far_m: 10.0
+  stride: 1
+voxelize:
+  voxel_xy: 0.125
+  voxel_z: 0.25
+  half_extent_xy: 8.0
+  half_extent_z: 4.0
+  num_classes: 150

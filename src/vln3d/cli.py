@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     _common(i, partitions=False)
     i.add_argument("target", nargs="?", help="stage@scan/viewpoint, stage@scan, stage@* or sha256:...")
     i.add_argument("--json", action="store_true")
+    i.add_argument("--png", type=Path, help="write the unit's picture (e.g. voxelize: bird's-eye + 3D view)")
+    i.add_argument("--ply", type=Path, help="export the unit's points (project) or voxel centres (voxelize)")
     v = sub.add_parser("verify", help="re-hash every object; exit 1 on corrupt or missing ones")
     _common(v, partitions=False)
     v.add_argument("--json", action="store_true")
@@ -187,6 +189,11 @@ def cmd_inspect(args: argparse.Namespace) -> int:
             for name, o in r["outputs"].items():
                 print(f"    {name:<14} {o['declared']:<32} e.g. shape {o['example_shape']}  "
                       f"{o['artifacts']} artifacts, {o['bytes'] / 1e6:.2f} MB")
+        return 0
+    if args.png or args.ply:
+        for kind, path in (("png", args.png), ("ply", args.ply)):
+            if path:
+                print(f"wrote {insp.render_view(engine, args.target, kind, path)}")
         return 0
     detail = (insp.object_detail(engine, args.target) if args.target.startswith("sha256:")
               else insp.unit_detail(engine, args.target))

@@ -13,11 +13,11 @@ from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.runner import RunReport, run
 from vln3d.pipeline.stage import Input, Partition, Source, SourceContext, Stage
 from vln3d.pipeline.status import status
-from vln3d.store.artifacts import Array, Blob, Json, Mcap, Ragged, RaggedValue
+from vln3d.store.artifacts import Array, Blob, Compressed, Json, Mcap, Ragged, RaggedValue
 from vln3d.store.mcap_io import McapLog, Schema
 
 __all__ = [
-    "Array", "Blob", "Dataset", "Engine", "Input", "Json", "Mcap", "McapLog", "Partition",
+    "Array", "Blob", "Compressed", "Dataset", "Engine", "Input", "Json", "Mcap", "McapLog", "Partition",
     "Pipeline", "Ragged", "RaggedValue", "RunReport", "Schema", "Source", "SourceContext",
     "Stage", "load_pipeline", "run", "status",
 ]

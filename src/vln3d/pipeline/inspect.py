@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from vln3d.config import build
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.stage import Partition
@@ -58,8 +59,8 @@ def _array_stats(arr: np.ndarray) -> dict[str, Any]:
     return info
 
 
-def unit_detail(engine: Engine, address: str) -> dict[str, Any]:
-    """One unit's record (params, inputs, provenance) and its outputs with statistics."""
+def unit_record(engine: Engine, address: str) -> tuple[Any, dict[str, Any]]:
+    """(stage, run record) of the unit's last successful run, from the manifests."""
     stage_name, part = parse_address(address)
     stage = engine.pipeline.stage(stage_name)
     scan = part.scan if part.scan is not None else ALL_SCANS
@@ -71,11 +72,31 @@ def unit_detail(engine: Engine, address: str) -> dict[str, Any]:
     rec = engine.records.read(entry["key"])
     if rec is None:
         raise Vln3dError(f"{address}: run record {entry['key']} is not in store {engine.store_root}")
+    return stage, rec
+
+
+def render_view(engine: Engine, address: str, kind: str, path: Path) -> Path:
+    """Write the stage's ``kind`` picture/export (png, ply) of one unit to ``path``."""
+    stage, rec = unit_record(engine, address)
+    fn = stage.views.get(kind)
+    if fn is None:
+        have = ", ".join(f"{s.name} ({'/'.join(s.views)})" for s in engine.pipeline.stages if s.views) or "none"
+        raise Vln3dError(f"stage {stage.name!r} has no --{kind} view; stages with views: {have}")
+    outputs = {name: load_artifact(engine.objects, meta) for name, meta in rec["outputs"].items()}
+    params = build(stage.params, rec["params"], f"run record {rec['key']}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fn(outputs, params, path)
+    return path
+
+
+def unit_detail(engine: Engine, address: str) -> dict[str, Any]:
+    """One unit's record (params, inputs, provenance) and its outputs with statistics."""
+    stage, rec = unit_record(engine, address)
     outputs = {}
     for name, meta in rec["outputs"].items():
         value = load_artifact(engine.objects, meta)
         info: dict[str, Any] = {"kind": meta["kind"], "digest": meta["digest"], "bytes": meta["bytes"]}
-        if meta["kind"] == "array":
+        if meta["kind"] in ("array", "compressed"):
             info.update(_array_stats(value))
         elif meta["kind"] == "ragged":
             info.update(rows=len(value), values=_array_stats(value.values))

@@ -102,6 +102,8 @@ class Stage:
     outputs: Mapping[str, OutputSpec]
     inputs: Mapping[str, str | Input] = field(default_factory=dict)
     sources: Mapping[str, Source] = field(default_factory=dict)
+    # Optional pictures/exports for `pipeline inspect --png/--ply`: kind -> fn(outputs, params, path).
+    views: Mapping[str, Callable[..., None]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"stage {self.name!r}"

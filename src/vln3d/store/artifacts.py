@@ -71,6 +71,43 @@ class Array:
 
 
 @dataclass(frozen=True)
+class Compressed:
+    """A dense tensor stored as a zstd-compressed .npy (label maps): lossless and compact, read
+    back whole (not memory-mapped)."""
+
+    dtype: Any
+    ndim: int | None = None
+    level: int = 9
+    kind: ClassVar[str] = "compressed"
+
+    def describe(self) -> str:
+        return f"compressed[{np.dtype(self.dtype).name}, ndim={self.ndim}]"
+
+    def problem(self, value: Any) -> str | None:
+        return Array(self.dtype, self.ndim).problem(value)
+
+    def save(self, store: ObjectStore, value: np.ndarray) -> Meta:
+        import io
+
+        import zstandard
+
+        buf = io.BytesIO()
+        np.lib.format.write_array(buf, np.ascontiguousarray(value), allow_pickle=False)
+        data = zstandard.ZstdCompressor(level=self.level).compress(buf.getvalue())
+        return {"kind": self.kind, "digest": store.put_bytes(data, "npy.zst"), "dtype": value.dtype.str,
+                "shape": list(value.shape), "bytes": len(data)}
+
+
+def _load_compressed(store: ObjectStore, digest: str) -> np.ndarray:
+    import io
+
+    import zstandard
+
+    raw = zstandard.ZstdDecompressor().decompress(store.check(digest, "npy.zst").read_bytes())
+    return np.load(io.BytesIO(raw), allow_pickle=False)
+
+
+@dataclass(frozen=True)
 class RaggedValue:
     """Ragged rows in CSR form: row i is ``values[offsets[i]:offsets[i+1]]``."""
 
@@ -197,7 +234,7 @@ class Blob:
 
 
 
-OutputSpec = Array | Ragged | Json | Mcap | Blob
+OutputSpec = Array | Compressed | Ragged | Json | Mcap | Blob
 
 
 def object_refs(meta: Meta) -> list[tuple[str, str]]:
@@ -209,6 +246,8 @@ def object_refs(meta: Meta) -> list[tuple[str, str]]:
         return [(meta["values"], "npy"), (meta["offsets"], "npy")]
     if kind == "json":
         return [(meta["digest"], "json")]
+    if kind == "compressed":
+        return [(meta["digest"], "npy.zst")]
     if kind == "mcap":
         return [(meta["digest"], "mcap")]
     return [(meta["digest"], meta.get("ext", "bin"))]
@@ -233,6 +272,8 @@ def load_artifact(store: ObjectStore, meta: Meta) -> Any:
         return _load_npy(store, meta["digest"])
     if kind == "ragged":
         return RaggedValue(_load_npy(store, meta["values"]), _load_npy(store, meta["offsets"]))
+    if kind == "compressed":
+        return _load_compressed(store, meta["digest"])
     if kind == "json":
         return orjson.loads(store.check(meta["digest"], "json").read_bytes())
     if kind == "mcap":

@@ -189,5 +189,5 @@ class ObjectStore:
             if not folder.is_dir():
                 continue
             for p in sorted(folder.iterdir()):
-                stem = p.name.split(".", 1)[0]
+                stem = p.name.split(".", 1)[0]  # extensions may have dots (npy.zst)
                 yield "sha256:" + folder.name + stem, p

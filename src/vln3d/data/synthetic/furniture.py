@@ -56,7 +56,7 @@ K = {k.name: k for k in [
     Kind("island", "kitchen island", "kitchen island", (1.2, 0.7, 0.9), (1.6, 0.9, 0.92), (120, 120, 130), "free"),
     Kind("desk", "desk", "desk", (1.1, 0.6, 0.74), (1.5, 0.7, 0.76), (170, 140, 100)),
     Kind("office_chair", "office chair", "swivel chair", (0.55, 0.55, 1.0), (0.6, 0.6, 1.1), (30, 30, 35)),
-    Kind("monitor", "monitor", "computer", (0.5, 0.15, 0.35), (0.6, 0.2, 0.4), (25, 25, 30)),
+    Kind("monitor", "monitor", "monitor", (0.5, 0.15, 0.35), (0.6, 0.2, 0.4), (25, 25, 30)),
     Kind("curtain", "curtain", "curtain", (1.2, 0.06, 1.9), (1.6, 0.08, 2.1), (200, 180, 140), "wall_mounted"),
 ]}
 
@@ -331,13 +331,16 @@ def _wall_side(plan: FloorPlan, room: Room, side: str, wall: SceneObject, mesh: 
 
     cur = lo
     for c in openings:
-        seg(cur, c - DOOR_W / 2, 0, H, wall)
-        seg(c - DOOR_W / 2, c + DOOR_W / 2, DOOR_H, H, wall)
+        # wall faces end inside the door frame, so no wall face is coplanar with a frame face
+        seg(cur, c - DOOR_W / 2 - 0.03, 0, H, wall)
+        seg(c - DOOR_W / 2 - 0.03, c + DOOR_W / 2 + 0.03, DOOR_H + 0.03, H, wall)
         door = obj("door", room)
-        seg(c - DOOR_W / 2 - 0.06, c - DOOR_W / 2, 0, DOOR_H, door)
-        seg(c + DOOR_W / 2, c + DOOR_W / 2 + 0.06, 0, DOOR_H, door)
-        seg(c - DOOR_W / 2 - 0.06, c + DOOR_W / 2 + 0.06, DOOR_H, DOOR_H + 0.06, door)
-        cur = c + DOOR_W / 2
+        # the frame stands 1 cm proud of the wall on both faces: no coplanar faces to fight over
+        for a, b, z0, z1 in ((c - DOOR_W / 2 - 0.06, c - DOOR_W / 2, 0, DOOR_H),
+                             (c + DOOR_W / 2, c + DOOR_W / 2 + 0.06, 0, DOOR_H),
+                             (c - DOOR_W / 2 - 0.06, c + DOOR_W / 2 + 0.06, DOOR_H, DOOR_H + 0.06)):
+            seg(a, b, z0, z1, door, depth=t + 0.02, off=-0.01)
+        cur = c + DOOR_W / 2 + 0.03
     seg(cur, hi, 0, H, wall)
     exterior = (side == "s" and room.y0 == 0) or (side == "w" and room.x0 == 0) or \
                (side == "n" and abs(room.y1 - plan.depth) < 1e-6) or (side == "e" and abs(room.x1 - plan.width) < 1e-6)

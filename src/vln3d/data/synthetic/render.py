@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vln3d.data.geometry import pixel_rays_cam
+
 LIGHT = np.array([0.35, 0.55, 0.76]) / np.linalg.norm([0.35, 0.55, 0.76])
 
 
@@ -28,9 +30,7 @@ def camera_rays(intrinsics: np.ndarray, cam_to_world: np.ndarray, width: int,
                 height: int) -> tuple[np.ndarray, np.ndarray]:
     """(H*W, 6) float32 rays (origin, unit direction) in row-major pixel order, and the length
     of each un-normalised camera direction (z-depth = hit distance / that length)."""
-    fx, fy, cx, cy = intrinsics[0, 0], intrinsics[1, 1], intrinsics[0, 2], intrinsics[1, 2]
-    c, r = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-    d_cam = np.stack([(c - cx) / fx, (height - r - cy) / fy, -np.ones_like(c)], axis=-1).reshape(-1, 3)
+    d_cam = pixel_rays_cam(intrinsics, width, height).reshape(-1, 3)
     d_world = d_cam @ cam_to_world[:3, :3].T
     d_world /= np.linalg.norm(d_world, axis=1, keepdims=True)
     origin = np.broadcast_to(cam_to_world[:3, 3], d_world.shape)

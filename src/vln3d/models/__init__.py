@@ -1,0 +1,1 @@
+"""Models and compiled kernels: segmenters, voxel kernels, encoders, navigators."""

@@ -1,0 +1,131 @@
+"""segment: each of a viewpoint's 18 RGB views -> ADE20K train ids (uint8; 255 = void).
+
+``segmenter: mesh`` is the ground-truth oracle (ray casting the scan's house_segmentations
+mesh; categories mapped to ADE20K by ``mapping_table``); ``segmenter: hf`` runs a local
+transformers model (the paper: Swin/UperNet trained on ADE20K). Label maps are stored losslessly
+(zstd-compressed .npy, view index k = cam * 6 + yaw); an MCAP log holds per view the image,
+the label map in the ADE20K palette and the camera pose, for Foxglove.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from PIL import Image
+
+from vln3d.data.categories import ade20k_palette
+from vln3d.data.conf import OPENGL_TO_OPENCV
+from vln3d.data.images import read_color
+from vln3d.data.layout import CAMERAS, VIEWS, YAWS, ScanLayout, color_name, view_index
+from vln3d.data.mapping import VOID
+from vln3d.errors import SourceError
+from vln3d.models.segmenters import hf_segmenter, mesh_labeler
+from vln3d.pipeline import Compressed, Mcap, McapLog, Partition, Source, SourceContext, Stage
+from vln3d.store import foxglove
+
+
+@dataclass(frozen=True)
+class Params:
+    segmenter: Literal["mesh", "hf"] = "mesh"
+    # Paths are not keyed: the files they name are sources, keyed by content.
+    mapping_table: str = field(default="configs/mappings/matterport_to_ade20k.tsv", metadata={"key": False})
+    model_dir: str = field(default="", metadata={"key": False})
+    batch_size: int = field(default=6, metadata={"key": False})
+    device: str = field(default="auto", metadata={"key": False})
+    mcap: bool = True
+    mcap_max_width: int = 640
+
+
+def _mesh(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
+    if p.segmenter != "mesh":
+        return {}
+    path = ScanLayout(ctx.data_root, part.scan).mesh_path
+    return {f"house_segmentations/{path.name}": path, "mapping_table.tsv": Path(p.mapping_table)}
+
+
+def _model(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
+    if p.segmenter != "hf":
+        return {}
+    root = Path(p.model_dir)
+    if not p.model_dir or not root.is_dir():
+        raise SourceError(f"segment.model_dir {p.model_dir!r} is not a folder: give the local folder of a "
+                          "transformers segmentation model (150 ADE20K classes); nothing is downloaded")
+    return {str(f.relative_to(root)): f for f in sorted(root.rglob("*")) if f.is_file()}
+
+
+def _rgb(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
+    lay = ScanLayout(ctx.data_root, part.scan)
+    return {color_name(part.viewpoint, c, y): lay.color_path(part.viewpoint, c, y)
+            for c in range(CAMERAS) for y in range(YAWS)}
+
+
+def _stamp(paths: list[Path]) -> tuple:
+    return tuple((str(q), q.stat().st_mtime_ns, q.stat().st_size) for q in paths)
+
+
+def segment(mesh: Mapping[str, Path], model: Mapping[str, Path], rgb: Mapping[str, Path], intrinsics: np.ndarray,
+            cam_to_vp: np.ndarray, origin: np.ndarray, image_size: np.ndarray, p: Params,
+            partition: Partition) -> dict[str, object]:
+    """Label maps (18, H, W) uint8 in ADE20K train ids (255 void) and a per-view MCAP log."""
+    w, h = (int(v) for v in image_size)
+    vp = partition.viewpoint
+    names = [color_name(vp, c, y) for c in range(CAMERAS) for y in range(YAWS)]
+    poses = np.array(cam_to_vp, dtype=np.float64)
+    poses[:, :3, 3] += origin
+    if p.segmenter == "mesh":
+        mesh_path, table = mesh[next(k for k in mesh if k.startswith("house"))], mesh["mapping_table.tsv"]
+        lab = mesh_labeler(mesh_path, table, _stamp([mesh_path, table]))
+        labels = np.stack([lab.label(intrinsics[k], poses[k], w, h) for k in range(VIEWS)])
+    else:
+        model_dir = Path(p.model_dir)
+        seg = hf_segmenter(model_dir, p.device, p.batch_size, _stamp(list(model.values())))
+        labels = seg([read_color(rgb[n], (w, h)) for n in names])
+    return {"labels": labels, "log": _log(labels, rgb, names, intrinsics, cam_to_vp, p) if p.mcap else McapLog()}
+
+
+def _png(img: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _log(labels: np.ndarray, rgb: Mapping[str, Path], names: list[str], intrinsics: np.ndarray,
+         cam_to_vp: np.ndarray, p: Params) -> McapLog:
+    palette = np.vstack([ade20k_palette(), np.zeros((256 - 150, 3), np.uint8)])
+    log = McapLog()
+    for cam in range(CAMERAS):
+        for yaw in range(YAWS):
+            k = view_index(cam, yaw)
+            t = k * 1_000_000_000
+            frame = f"camera_{k:02d}"
+            data = rgb[names[k]].read_bytes()
+            img = Image.open(io.BytesIO(data))
+            lab_img = palette[labels[k]]
+            if img.width > p.mcap_max_width:
+                size = (p.mcap_max_width, round(img.height * p.mcap_max_width / img.width))
+                buf = io.BytesIO()
+                img.convert("RGB").resize(size).save(buf, format="JPEG", quality=85)
+                data = buf.getvalue()
+                lab_img = np.asarray(Image.fromarray(lab_img).resize(size, Image.NEAREST))
+            log.add(f"/{frame}/image", foxglove.COMPRESSED_IMAGE, foxglove.compressed_image(t, frame, data, "jpeg"), t)
+            log.add(f"/{frame}/labels", foxglove.COMPRESSED_IMAGE,
+                    foxglove.compressed_image(t, frame, _png(lab_img), "png"), t)
+            log.add("/tf", foxglove.FRAME_TRANSFORM,
+                    foxglove.frame_transform(t, "viewpoint", frame, cam_to_vp[k] @ OPENGL_TO_OPENCV), t)
+    return log
+
+
+STAGE = Stage(
+    "segment", segment, version="1", per="viewpoint", params=Params,
+    inputs={"intrinsics": "cameras.intrinsics", "cam_to_vp": "cameras.cam_to_vp", "origin": "cameras.origin",
+            "image_size": "cameras.image_size"},
+    sources={"mesh": Source(_mesh, "house_segmentations mesh + mapping table (mesh)"),
+             "model": Source(_model, "model files (hf)"), "rgb": Source(_rgb, "18 colour images")},
+    outputs={"labels": Compressed(np.uint8, ndim=3), "log": Mcap()},
+)
+assert VOID == 255

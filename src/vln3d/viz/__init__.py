@@ -1,0 +1,1 @@
+"""Pictures and exports of artifacts (PNG, PLY); imported only when asked for."""

@@ -1,0 +1,94 @@
+"""Pictures of a voxel grid: a bird's-eye view and a 3D view in the ADE20K palette with a legend
+of the classes present; PLY export of voxel centres or of a semantic point cloud."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vln3d.data.categories import ade20k_classes, ade20k_palette
+
+CEILING = 5  # ADE20K train id of "ceiling": hidden in the pictures so the rooms can be seen
+
+
+def dominant_classes(outputs: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per occupied cell: coords (k, 3), dominant class (k,), point count (k,)."""
+    coords = np.asarray(outputs["coords"])
+    offsets = np.asarray(outputs["offsets"]).astype(np.int64)
+    classes, counts = np.asarray(outputs["classes"]), np.asarray(outputs["counts"]).astype(np.int64)
+    k = len(coords)
+    cell = np.repeat(np.arange(k), np.diff(offsets))
+    best = np.zeros(k, dtype=np.int64)
+    dom = np.zeros(k, dtype=np.int64)
+    order = np.lexsort((counts, cell))  # within a cell, the largest count comes last
+    dom[cell[order]] = classes[order]
+    np.add.at(best, cell, counts)
+    return coords, dom, best
+
+
+def voxel_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    coords, dom, n = dominant_classes(outputs)
+    keep = dom != CEILING
+    coords, dom, n = coords[keep], dom[keep], n[keep]
+    nx, ny, nz = params.shape
+    pal = ade20k_palette()
+    bev = np.full((ny, nx, 3), 255, dtype=np.uint8)
+    # bird's-eye: per column the class of its highest non-ceiling cell
+    order = np.lexsort((coords[:, 2], coords[:, 1], coords[:, 0]))
+    for (ix, iy, _), c in zip(coords[order], dom[order], strict=True):
+        bev[ny - 1 - iy, ix] = pal[c]
+    fig = plt.figure(figsize=(13, 6), dpi=100)
+    ax = fig.add_subplot(1, 2, 1)
+    ext = [-params.half_extent_xy, params.half_extent_xy, -params.half_extent_xy, params.half_extent_xy]
+    ax.imshow(bev, extent=ext, interpolation="nearest")
+    ax.plot(0, 0, "k+", ms=12)
+    ax.set_title("bird's-eye view (top cell per column; ceiling hidden)", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    sel = np.arange(len(coords))
+    if len(sel) > 25000:
+        sel = np.random.default_rng(0).choice(len(sel), 25000, replace=False)
+    centre = (coords[sel] + 0.5) * [params.voxel_xy, params.voxel_xy, params.voxel_z] - [
+        params.half_extent_xy, params.half_extent_xy, params.half_extent_z]
+    ax3.scatter(centre[:, 0], centre[:, 1], centre[:, 2], c=pal[dom[sel]] / 255.0, s=2, depthshade=False)
+    ax3.set_title(f"{len(coords)} occupied cells of {nx}x{ny}x{nz}", fontsize=9)
+    ax3.set_box_aspect((1, 1, params.half_extent_z / params.half_extent_xy))
+    names = ade20k_classes()
+    totals = np.bincount(dom, weights=n, minlength=150)
+    present = [c for c in np.argsort(-totals) if totals[c] > 0][:24]
+    fig.legend([Patch(color=pal[c] / 255.0) for c in present], [names[c].name for c in present],
+               loc="center right", fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0, 0.86, 1))
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_ply(path: Path, xyz: np.ndarray, labels: np.ndarray) -> None:
+    """Points (metres) coloured by ADE20K class, written with open3d (opens in MeshLab/CloudCompare)."""
+    import open3d as o3d
+
+    pal = np.vstack([ade20k_palette(), np.full((106, 3), 128, np.uint8)]) / 255.0
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, dtype=np.float64)))
+    pc.colors = o3d.utility.Vector3dVector(pal[np.asarray(labels).astype(np.int64)])
+    if not o3d.io.write_point_cloud(str(path), pc):
+        raise OSError(f"open3d could not write {path}")
+
+
+def voxel_ply(outputs: dict[str, Any], params: Any, path: Path) -> None:
+    coords, dom, _ = dominant_classes(outputs)
+    centre = (coords + 0.5) * [params.voxel_xy, params.voxel_xy, params.voxel_z] - [
+        params.half_extent_xy, params.half_extent_xy, params.half_extent_z]
+    write_ply(path, centre, dom)
+
+
+def points_ply(outputs: dict[str, Any], params: Any, path: Path) -> None:
+    write_ply(path, np.asarray(outputs["points"]) / 1000.0, outputs["labels"])

@@ -1,0 +1,182 @@
+"""segment -> project -> voxelize on synthetic scans (noise off), pictures and exports."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from conftest import REPO
+from vln3d.cli import main
+from vln3d.config import Config, RunOptions
+from vln3d.data.categories import ade20k_index
+from vln3d.data.layout import ScanLayout
+from vln3d.data.mapping import VOID, category_lookup, map_categories, read_table
+from vln3d.data.ply import read_ply
+from vln3d.data.synthetic.furniture import STRUCTURE, K
+from vln3d.data.synthetic.generate import SynthParams, generate
+from vln3d.models.voxels import sparse_batch
+from vln3d.pipeline import Engine, run
+from vln3d.pipeline.inspect import unit_record
+from vln3d.stages import default_pipeline
+from vln3d.store.artifacts import load_artifact
+from vln3d.store.mcap_io import summarize_mcap
+
+TABLE = REPO / "configs" / "mappings" / "matterport_to_ade20k.tsv"
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("perc")
+    generate(tmp / "mp", SynthParams(scans=1, width=64, height=52, episodes_per_scan=2), progress=False)
+    cfg = Config(RunOptions(), {"segment": {"mapping_table": str(TABLE)}}, "test")
+    eng = Engine.from_config(cfg, pipeline=default_pipeline(), store=str(tmp / "store"),
+                             manifests=str(tmp / "manifests"), data_root=str(tmp / "mp"))
+    rep = run(eng, progress=False)
+    assert rep.ok, rep.failures
+    return eng, tmp
+
+
+def outputs(eng, address):
+    _, rec = unit_record(eng, address)
+    return {k: load_artifact(eng.objects, m) for k, m in rec["outputs"].items()}
+
+
+def test_mapping_table_is_valid_and_maps_every_synthetic_kind():
+    table = read_table(TABLE)
+    lut = category_lookup(table)
+    ade = ade20k_index()
+    from vln3d.data.categories import matterport_category_index
+
+    idx = matterport_category_index()
+    for kind in K.values():
+        assert lut[idx[kind.matterport]] == ade[kind.ade20k], kind.name
+    for cat, ade_name, _ in STRUCTURE.values():
+        assert lut[idx[cat]] == ade[ade_name]
+    assert map_categories(np.array([-1, 0, 10**6]), lut).tolist() == [VOID, VOID, VOID]
+    misc = next(i for i, r in __import__("vln3d.data.categories", fromlist=["x"]).matterport_categories().items()
+                if r["mpcat40"] == "misc" and r["raw_category"] not in table["raw_category"])
+    assert lut[misc] == VOID  # documented: unmapped categories are void
+
+
+def test_projected_points_lie_on_the_mesh_with_its_labels(ran):
+    import open3d as o3d
+
+    eng, tmp = ran
+    scan = next(iter(eng.universe))
+    mesh = read_ply(ScanLayout(tmp / "mp", scan).mesh_path)
+    face_ade = map_categories(mesh.face_data["category_id"], category_lookup(read_table(TABLE)))
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(mesh.xyz.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+    for vp in eng.universe[scan][:3]:
+        cams = outputs(eng, f"cameras@{scan}/{vp}")
+        proj = outputs(eng, f"project@{scan}/{vp}")
+        world = np.asarray(proj["points"]) / 1000.0 + cams["origin"]
+        assert len(world) > 0.8 * 18 * 64 * 52
+        q = o3d.core.Tensor(world.astype(np.float32))
+        dist = scene.compute_distance(q).numpy()
+        assert np.max(dist) < 0.01
+        nearest = face_ade[scene.compute_closest_points(q)["primitive_ids"].numpy()]
+        agree = np.mean(nearest == np.asarray(proj["labels"]))
+        assert agree > 0.99, agree
+        assert np.all(np.abs(world[:, 2] - cams["origin"][2] - np.asarray(proj["points"])[:, 2] / 1000) < 1e-9)
+
+
+def test_segment_log_opens_as_foxglove_mcap(ran):
+    eng, _ = ran
+    scan = next(iter(eng.universe))
+    vp = eng.universe[scan][0]
+    seg = outputs(eng, f"segment@{scan}/{vp}")
+    assert seg["labels"].shape == (18, 52, 64) and seg["labels"].dtype == np.uint8
+    info = summarize_mcap(seg["log"])
+    assert info["topics"]["/camera_00/image"] == {"messages": 1, "schema": "foxglove.CompressedImage"}
+    assert info["topics"]["/tf"] == {"messages": 18, "schema": "foxglove.FrameTransform"}
+    assert len([t for t in info["topics"] if t.endswith("/labels")]) == 18
+    assert info["metadata"]["provenance"]["stage"] == "segment"
+    assert info["metadata"]["provenance"]["partition"] == f"{scan}/{vp}"
+
+
+def test_voxel_grid_and_encoder_batch(ran):
+    eng, _ = ran
+    scan = next(iter(eng.universe))
+    vps = eng.universe[scan][:2]
+    grids = [outputs(eng, f"voxelize@{scan}/{vp}") for vp in vps]
+    coords, feats = sparse_batch(grids)
+    assert coords.shape[1] == 4 and feats.shape == (len(coords), 150)
+    assert set(np.unique(coords[:, 0])) == {0, 1}
+    assert coords[:, 1:3].max() < 128 and coords[:, 3].max() < 32
+    proj = outputs(eng, f"project@{scan}/{vps[0]}")
+    inside = np.asarray(proj["labels"]) < 150
+    assert feats[coords[:, 0] == 0].sum() <= inside.sum()
+    assert feats[coords[:, 0] == 0].sum() > 0.9 * inside.sum()  # nearly all points fall in the grid
+    ade = ade20k_index()
+    present = set(np.flatnonzero(feats.sum(0)))
+    assert {ade["wall"], ade["floor"], ade["ceiling"]} <= present
+
+
+def test_inspect_png_and_ply(ran, tmp_path, capsys):
+    import open3d as o3d
+    from PIL import Image
+
+    eng, tmp = ran
+    scan = next(iter(eng.universe))
+    vp = eng.universe[scan][0]
+    base = ["--store", str(eng.store_root), "--manifests", str(eng.manifests_root), "--data-root", str(tmp / "mp")]
+    png, ply = tmp_path / "v.png", tmp_path / "v.ply"
+    assert main(["inspect", f"voxelize@{scan}/{vp}", "--png", str(png), "--ply", str(ply), *base]) == 0
+    assert Image.open(png).size[0] > 600
+    cloud = o3d.io.read_point_cloud(str(ply))
+    assert len(cloud.points) == len(outputs(eng, f"voxelize@{scan}/{vp}")["coords"])
+    pts = tmp_path / "p.ply"
+    assert main(["inspect", f"project@{scan}/{vp}", "--ply", str(pts), *base]) == 0
+    assert len(o3d.io.read_point_cloud(str(pts)).points) == len(outputs(eng, f"project@{scan}/{vp}")["points"])
+    assert main(["inspect", f"cameras@{scan}/{vp}", "--png", str(png), *base]) == 2
+    assert "has no --png view" in capsys.readouterr().err
+
+
+def test_depth_holes_and_limits_are_dropped(ran, tmp_path):
+    from vln3d.stages.project import Params, project_views
+
+    depth = np.full((4, 5), 8000, np.uint16)  # 2 m
+    depth[0, 0] = 0
+    depth[1, 1] = 100  # 2.5 cm: nearer than near_m
+    depth[2, 2] = 60000  # 15 m: beyond far_m
+    K = np.array([[5.0, 0, 2.5], [0, 5.0, 2.0], [0, 0, 1]])
+    T = np.eye(4)
+    pts, lab = project_views([depth], np.full((1, 4, 5), 7, np.uint8), K[None], T[None], Params())
+    assert len(pts) == 17 and set(lab.tolist()) == {7}
+    assert np.all(pts[:, 2] == -2000)  # looking down -z in camera axes = -z here
+    # pixel (row 3, col 4) is bottom-right: +x, -y in the OpenGL camera (origin bottom-left)
+    x = (4 + 0.5 - 2.5) / 5 * 2000
+    y = (4 - 3.5 - 2.0) / 5 * 2000
+    assert [round(x), round(y), -2000] in pts.tolist()
+    shutil.rmtree(tmp_path)
+
+
+def test_hf_segmenter_through_the_stage(ran, tmp_path):
+    from tiny_models import tiny_segmenter as tiny_model
+    from vln3d.pipeline import status
+
+    eng, tmp = ran
+    model = tiny_model(tmp_path / "segformer")
+    sections = {"segment": {"segmenter": "hf", "model_dir": str(model), "mapping_table": str(TABLE)}}
+
+    def hf_engine(sec):
+        return Engine.from_config(Config(RunOptions(), sec, "t"), pipeline=default_pipeline(),
+                                  store=str(tmp_path / "store"), manifests=str(tmp_path / "m"),
+                                  data_root=str(tmp / "mp"), viewpoints=[eng.universe[next(iter(eng.universe))][0]])
+
+    rep = run(hf_engine(sections), stages=["segment"], progress=False)
+    assert rep.ok, rep.failures
+    scan = next(iter(eng.universe))
+    vp = eng.universe[scan][0]
+    seg = outputs(hf_engine(sections), f"segment@{scan}/{vp}")
+    assert seg["labels"].shape == (18, 52, 64) and seg["labels"].max() < 150
+    weights = next(model.glob("*.safetensors"))
+    weights.write_bytes(weights.read_bytes()[:-8] + b"\0" * 8)  # a different checkpoint, same path
+    rows = {r.stage: r for r in status(hf_engine(sections), stages=["segment"])}
+    assert next(iter(rows["segment"].causes)) == "sources: model"
+    bad = {"segment": {**sections["segment"], "model_dir": str(tmp_path / "missing")}}
+    rep = run(hf_engine(bad), stages=["segment"], keep_going=True, progress=False)
+    assert "segment.model_dir" in rep.failures[0][1] and "missing" in rep.failures[0][1]
