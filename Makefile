@@ -21,8 +21,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[test]'
 	touch $(STAMP)
 
-demo: setup  ## the main job on the embedded demo
+demo: setup  ## the main job on the embedded demo, then a picture of one voxel grid
 	$(BIN)/pipeline run
+	$(BIN)/pipeline inspect voxelize --png out/demo-voxels.png
+	@echo "Pictures: out/demo-voxels.png (a viewpoint's 3D semantic grid) and the floor plans listed above"
 
 test: setup  ## lint + the whole test suite
 	$(BIN)/ruff check src tests benchmarks

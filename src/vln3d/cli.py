@@ -60,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--json", action="store_true")
     i = sub.add_parser("inspect", help="stored artifacts; one unit or object in detail")
     _common(i, partitions=False)
-    i.add_argument("target", nargs="?", help="stage@scan/viewpoint, stage@scan, stage@* or sha256:...")
+    i.add_argument("target", nargs="?", help="stage@scan/viewpoint, stage@scan, stage@* or sha256:... "
+                   "(with --png/--ply a bare stage name means its first unit)")
     i.add_argument("--json", action="store_true")
     i.add_argument("--png", type=Path, help="write the unit's picture (e.g. voxelize: bird's-eye + 3D view)")
     i.add_argument("--ply", type=Path, help="export the unit's points (project) or voxel centres (voxelize)")
@@ -138,6 +139,9 @@ def _render_run(report: RunReport, engine: Engine) -> None:
         parts = engine.partitions(last)
         if parts:
             print(f"         `pipeline inspect '{last.name}@{parts[0].id}'` (one unit: stats, provenance)")
+        if last.views:
+            kinds = " ".join(f"--{k} {last.name}.{k}" for k in last.views)
+            print(f"         `pipeline inspect {last.name} {kinds}` (pictures / exports of its first unit)")
     preview = engine.root / "preview"
     if preview.is_dir():
         print(f"Pictures: {preview}/*.png (floor plans, viewpoints, navigation graph, an episode)")
@@ -193,7 +197,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     if args.png or args.ply:
         for kind, path in (("png", args.png), ("ply", args.ply)):
             if path:
-                print(f"wrote {insp.render_view(engine, args.target, kind, path)}")
+                print(f"wrote {insp.render_view(engine, args.target, kind, path)} ({args.target})")
         return 0
     detail = (insp.object_detail(engine, args.target) if args.target.startswith("sha256:")
               else insp.unit_detail(engine, args.target))

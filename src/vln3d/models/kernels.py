@@ -44,15 +44,25 @@ def voxel_counts(pts: np.ndarray, lab: np.ndarray, vxy: int, vz: int, hxy: int, 
     int32, classes (m,) uint8, counts (m,) uint32), cells in row-major (x, y, z) order."""
     n = pts.shape[0]
     ncell = nx * nx * nz
+    # int16 millimetres take 65536 values: look the cell index up instead of dividing
+    # (exact floor division, -1 outside the grid); the tables fit in the L2 cache.
+    lut_xy = np.empty(65536, np.int32)
+    lut_z = np.empty(65536, np.int32)
+    for v in range(65536):
+        mm = v - 32768
+        ix = (mm + hxy) // vxy
+        iz = (mm + hz) // vz
+        lut_xy[v] = ix if 0 <= ix < nx else -1
+        lut_z[v] = iz if 0 <= iz < nz else -1
     cell = np.empty(n, np.int32)
     per_cell = np.zeros(ncell, np.int32)
     for i in range(n):
         c = -1
         if lab[i] < ncls:
-            ix = (np.int64(pts[i, 0]) + hxy) // vxy
-            iy = (np.int64(pts[i, 1]) + hxy) // vxy
-            iz = (np.int64(pts[i, 2]) + hz) // vz
-            if 0 <= ix < nx and 0 <= iy < nx and 0 <= iz < nz:
+            ix = lut_xy[np.int32(pts[i, 0]) + 32768]
+            iy = lut_xy[np.int32(pts[i, 1]) + 32768]
+            iz = lut_z[np.int32(pts[i, 2]) + 32768]
+            if ix >= 0 and iy >= 0 and iz >= 0:
                 c = (ix * nx + iy) * nz + iz
                 per_cell[c] += 1
         cell[i] = c

@@ -75,8 +75,21 @@ def unit_record(engine: Engine, address: str) -> tuple[Any, dict[str, Any]]:
     return stage, rec
 
 
+def first_unit(engine: Engine, stage_name: str) -> str:
+    """``stage@<first partition>`` of a stage's manifests (for ``inspect STAGE --png``)."""
+    engine.pipeline.stage(stage_name)
+    for stage, _scan, path in iter_manifests(engine.manifests_root):
+        parts = (read_manifest(path) or {}).get("partitions", {}) if stage == stage_name else {}
+        if parts:
+            return f"{stage_name}@{sorted(parts)[0]}"
+    raise Vln3dError(f"stage {stage_name!r} has no runs in the manifests under {engine.manifests_root}")
+
+
 def render_view(engine: Engine, address: str, kind: str, path: Path) -> Path:
-    """Write the stage's ``kind`` picture/export (png, ply) of one unit to ``path``."""
+    """Write the stage's ``kind`` picture/export (png, ply) of one unit to ``path``; a bare stage
+    name means its first partition."""
+    if "@" not in address:
+        address = first_unit(engine, address)
     stage, rec = unit_record(engine, address)
     fn = stage.views.get(kind)
     if fn is None:
