@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
+import importlib
 import inspect
 import re
 from collections.abc import Callable, Mapping
@@ -104,6 +105,8 @@ class Stage:
     sources: Mapping[str, Source] = field(default_factory=dict)
     # Optional pictures/exports for `pipeline inspect --png/--ply`: kind -> fn(outputs, params, path).
     views: Mapping[str, Callable[..., None]] = field(default_factory=dict)
+    # Modules (besides fn's own) whose source makes up the stage's code digest, e.g. its kernels.
+    code: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         where = f"stage {self.name!r}"
@@ -137,12 +140,15 @@ class Stage:
 
     @functools.cached_property
     def code_digest(self) -> str:
-        """sha256 of the source file defining ``fn``: recorded, not keyed; status reports drift."""
-        try:
-            src = inspect.getsource(inspect.getmodule(self.fn))  # type: ignore[arg-type]
-        except (OSError, TypeError):
-            src = self.fn.__qualname__
-        return "sha256:" + hashlib.sha256(src.encode()).hexdigest()
+        """sha256 of the source of ``fn``'s module and of the ``code`` modules: recorded, not
+        keyed; status reports drift."""
+        h = hashlib.sha256()
+        for mod in [inspect.getmodule(self.fn), *(importlib.import_module(m) for m in self.code)]:
+            try:
+                h.update(inspect.getsource(mod).encode())  # type: ignore[arg-type]
+            except (OSError, TypeError):
+                h.update(self.fn.__qualname__.encode())
+        return "sha256:" + h.hexdigest()
 
     @property
     def doc(self) -> str:

@@ -90,4 +90,5 @@ STAGE = Stage(
     outputs={"intrinsics": Array(np.float64, shape=(VIEWS, 3, 3)),
              "cam_to_vp": Array(np.float64, shape=(VIEWS, 4, 4)),
              "origin": Array(np.float64, shape=(3,)), "image_size": Array(np.int32, shape=(2,))},
+    code=("vln3d.data.check", "vln3d.data.conf", "vln3d.data.images"),
 )

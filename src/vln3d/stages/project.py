@@ -78,4 +78,5 @@ STAGE = Stage(
     sources={"depth": Source(_depth, "18 depth images")},
     outputs={"points": Array(np.int16, shape=(None, 3)), "labels": Array(np.uint8, ndim=1)},
     views={"ply": _ply},
+    code=("vln3d.models.kernels", "vln3d.data.images"),
 )

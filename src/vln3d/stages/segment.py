@@ -127,5 +127,6 @@ STAGE = Stage(
     sources={"mesh": Source(_mesh, "house_segmentations mesh + mapping table (mesh)"),
              "model": Source(_model, "model files (hf)"), "rgb": Source(_rgb, "18 colour images")},
     outputs={"labels": Compressed(np.uint8, ndim=3), "log": Mcap()},
+    code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.store.foxglove"),
 )
 assert VOID == 255

@@ -72,4 +72,5 @@ STAGE = Stage(
     outputs={"coords": Array(np.int16, shape=(None, 3)), "offsets": Array(np.int32, ndim=1),
              "classes": Array(np.uint8, ndim=1), "counts": Array(np.uint32, ndim=1)},
     views={"png": _png, "ply": _ply},
+    code=("vln3d.models.kernels",),
 )
