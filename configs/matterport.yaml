@@ -7,3 +7,5 @@ run:
 dataset:
   source: matterport
   connectivity_dir: ""
+project:
+  stride: 2               # 5.9 M points (41 MB) per viewpoint instead of 23.6 M (165 MB)
