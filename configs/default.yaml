@@ -26,7 +26,7 @@ cameras:
   max_offset_m: 0.05
 segment:
   segmenter: mesh         # mesh: ground truth from house_segmentations | hf: a local transformers model
-  mapping_table: configs/mappings/matterport_to_ade20k.tsv
+  mapping_table: ""       # "" = the shipped table (configs/mappings/ links to it), or your own file
   model_dir: ""           # hf: folder with config.json + weights (150 ADE20K classes)
   batch_size: 6
   device: auto

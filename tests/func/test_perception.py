@@ -23,7 +23,7 @@ from vln3d.stages import default_pipeline
 from vln3d.store.artifacts import load_artifact
 from vln3d.store.mcap_io import summarize_mcap
 
-TABLE = REPO / "configs" / "mappings" / "matterport_to_ade20k.tsv"
+TABLE = REPO / "configs" / "mappings" / "matterport_to_ade20k.tsv"  # the link to the shipped table
 
 
 @pytest.fixture(scope="module")

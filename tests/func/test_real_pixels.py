@@ -19,7 +19,7 @@ from vln3d.models.segmenters import HfSegmenter
 
 VIEWS = SHARED_DATA / "matterport" / "sample" / "envdrop_semantic_views" / "17DRP5sb8fy"
 VP = "10c252c90fa24ef3b698c6f54d984c5c"
-TABLE = REPO / "configs" / "mappings" / "matterport_to_ade20k.tsv"
+TABLE = REPO / "configs" / "mappings" / "matterport_to_ade20k.tsv"  # the link to the shipped table
 
 pytestmark = pytest.mark.skipif(not VIEWS.is_dir(), reason="../shared/data is not present")
 

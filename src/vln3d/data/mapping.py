@@ -1,10 +1,11 @@
-"""Matterport categories -> ADE20K train ids through the table in
-``configs/mappings/matterport_to_ade20k.tsv`` (raw_category, then category, then mpcat40;
-unmatched -> :data:`VOID`)."""
+"""Matterport categories -> ADE20K train ids through a mapping table (raw_category, then
+category, then mpcat40; unmatched -> :data:`VOID`). The default table ships in
+``vln3d/resources/matterport_to_ade20k.tsv`` (``configs/mappings/`` links to it)."""
 
 from __future__ import annotations
 
 import csv
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,11 @@ from vln3d.errors import DataError
 
 VOID = 255  # label of pixels/points with no ADE20K class; ignored by the voxelizer
 LEVELS = ("raw_category", "category", "mpcat40")
+
+
+def default_table() -> Path:
+    """The shipped mapping table."""
+    return Path(str(resources.files("vln3d.resources").joinpath("matterport_to_ade20k.tsv")))
 
 
 def read_table(path: Path) -> dict[str, dict[str, int]]:

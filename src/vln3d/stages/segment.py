@@ -22,7 +22,7 @@ from vln3d.data.categories import ade20k_palette
 from vln3d.data.conf import OPENGL_TO_OPENCV
 from vln3d.data.images import read_color
 from vln3d.data.layout import CAMERAS, VIEWS, YAWS, ScanLayout, color_name, view_index
-from vln3d.data.mapping import VOID
+from vln3d.data.mapping import VOID, default_table
 from vln3d.errors import SourceError
 from vln3d.models.segmenters import hf_segmenter, mesh_labeler
 from vln3d.pipeline import Compressed, Mcap, McapLog, Partition, Source, SourceContext, Stage
@@ -33,7 +33,8 @@ from vln3d.store import foxglove
 class Params:
     segmenter: Literal["mesh", "hf"] = "mesh"
     # Paths are not keyed: the files they name are sources, keyed by content.
-    mapping_table: str = field(default="configs/mappings/matterport_to_ade20k.tsv", metadata={"key": False})
+    # "" = the table shipped in vln3d/resources (also at configs/mappings/); or your own file
+    mapping_table: str = field(default="", metadata={"key": False})
     model_dir: str = field(default="", metadata={"key": False})
     batch_size: int = field(default=6, metadata={"key": False})
     device: str = field(default="auto", metadata={"key": False})
@@ -45,7 +46,10 @@ def _mesh(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
     if p.segmenter != "mesh":
         return {}
     path = ScanLayout(ctx.data_root, part.scan).mesh_path
-    return {f"house_segmentations/{path.name}": path, "mapping_table.tsv": Path(p.mapping_table)}
+    table = Path(p.mapping_table) if p.mapping_table else default_table()
+    if not table.is_file():
+        raise SourceError(f"segment.mapping_table {str(table)!r} does not exist")
+    return {f"house_segmentations/{path.name}": path, "mapping_table.tsv": table}
 
 
 def _model(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
