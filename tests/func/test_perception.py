@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 
 import numpy as np
@@ -30,10 +31,15 @@ TABLE = REPO / "configs" / "mappings" / "matterport_to_ade20k.tsv"  # the link t
 def ran(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("perc")
     generate(tmp / "mp", SynthParams(scans=1, width=64, height=52, episodes_per_scan=2), progress=False)
-    cfg = Config(RunOptions(), {"segment": {"mapping_table": str(TABLE)}}, "test")
+    cfg = Config(RunOptions(), {}, "test")  # the shipped mapping table, from a folder outside the repo
     eng = Engine.from_config(cfg, pipeline=default_pipeline(), store=str(tmp / "store"),
                              manifests=str(tmp / "manifests"), data_root=str(tmp / "mp"))
-    rep = run(eng, progress=False)
+    cwd = os.getcwd()
+    os.chdir(tmp)
+    try:
+        rep = run(eng, progress=False)
+    finally:
+        os.chdir(cwd)
     assert rep.ok, rep.failures
     return eng, tmp
 
