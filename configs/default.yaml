@@ -42,3 +42,11 @@ voxelize:
   half_extent_xy: 8.0
   half_extent_z: 4.0
   num_classes: 150
+sample_queries:
+  seed: 0
+  boxes: 64
+  min_cells: [4, 4, 2]
+  max_cells: [48, 48, 16]
+  matched_per_class: 8
+  tries: 64
+  num_classes: 150

@@ -5,7 +5,8 @@ Default grid (the paper): 0.125 m in x and y, 0.25 m in z, +-8 m and +-4 m aroun
 in x (half-open: a point exactly on a border belongs to the upper cell; +8 m is outside), likewise
 y and z. Stored sparse, per occupied cell the count of each class present (void ignored):
 ``coords`` (k, 3) int16 in row-major (x, y, z) order, ``offsets`` (k+1,) int32 into ``classes``
-(m,) uint8 and ``counts`` (m,) uint32 — no dense k x 150 matrix.
+(m,) uint8 and ``counts`` (m,) uint32 — no dense k x 150 matrix — and ``shape`` (3,) int16, the
+grid's size in cells, so the artifact describes itself.
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ def voxelize(points: np.ndarray, labels: np.ndarray, p: Params) -> dict[str, np.
     vxy, vz, hxy, hz, nx, nz = p.grid_mm()
     coords, offsets, classes, counts = voxel_counts(np.asarray(points), np.asarray(labels), vxy, vz, hxy, hz, nx, nz,
                                                     p.num_classes)
-    return {"coords": coords, "offsets": offsets, "classes": classes, "counts": counts}
+    return {"coords": coords, "offsets": offsets, "classes": classes, "counts": counts,
+            "shape": np.array([nx, nx, nz], dtype=np.int16)}
 
 
 def _png(outputs: dict, params: Params, path) -> None:
@@ -67,10 +69,11 @@ def _ply(outputs: dict, params: Params, path) -> None:
 
 
 STAGE = Stage(
-    "voxelize", voxelize, version="1", per="viewpoint", params=Params,
+    "voxelize", voxelize, version="2", per="viewpoint", params=Params,
     inputs={"points": "project.points", "labels": "project.labels"},
     outputs={"coords": Array(np.int16, shape=(None, 3)), "offsets": Array(np.int32, ndim=1),
-             "classes": Array(np.uint8, ndim=1), "counts": Array(np.uint32, ndim=1)},
+             "classes": Array(np.uint8, ndim=1), "counts": Array(np.uint32, ndim=1),
+             "shape": Array(np.int16, shape=(3,))},
     views={"png": _png, "ply": _ply},
     code=("vln3d.models.kernels",),
 )

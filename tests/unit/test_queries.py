@@ -1,0 +1,94 @@
+"""Region-query samplers: labels against brute force, balance, and the matched pairing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vln3d.models.queries import BoxCounter, answer, matched_queries, paper_queries
+from vln3d.pipeline import Partition
+from vln3d.stages.sample_queries import Params, sample_queries
+from vln3d.stages.voxelize import Params as VoxParams
+from vln3d.stages.voxelize import voxelize
+
+
+def grid(seed: int):
+    """A random room-like cloud: a floor, walls and a few furniture blobs, voxelized."""
+    rng = np.random.default_rng(seed)
+    parts = [np.column_stack([rng.uniform(-5, 5, (4000, 2)), np.full(4000, -1.4)])]
+    labels = [np.full(4000, 3)]  # floor
+    for x in (-5, 5):
+        parts.append(np.column_stack([np.full(2000, x), rng.uniform(-5, 5, 2000), rng.uniform(-1.4, 1.2, 2000)]))
+        labels.append(np.zeros(2000, int))  # wall
+    for c in (7, 15, 19, 23, 36):
+        centre = rng.uniform(-4, 4, 2)
+        blob = np.column_stack([centre + rng.normal(0, 0.3, (500, 2)), rng.uniform(-1.4, -0.6, 500)])
+        parts.append(blob)
+        labels.append(np.full(500, c))
+    pts = (np.concatenate(parts) * 1000).astype(np.int16)
+    return voxelize(pts, np.concatenate(labels).astype(np.uint8), VoxParams())
+
+
+def brute(g, q):
+    cells = {}
+    off = g["offsets"]
+    for i, c in enumerate(g["coords"].tolist()):
+        cells[tuple(c)] = set(g["classes"][off[i]:off[i + 1]].tolist())
+    out = []
+    for x1, y1, z1, x2, y2, z2, c in q.tolist():
+        out.append(int(any(c in cls for (x, y, z), cls in cells.items()
+                           if x1 <= x < x2 and y1 <= y < y2 and z1 <= z < z2)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_paper_queries_are_correct_and_balanced(seed):
+    g = grid(seed)
+    counter = BoxCounter(g)
+    q, lab = paper_queries(counter, np.random.default_rng(seed), 40, (4, 4, 2), (48, 48, 16))
+    assert len(q) > 50
+    np.testing.assert_array_equal(lab[:300], brute(g, q[:300]))
+    np.testing.assert_array_equal(answer(counter, q), lab)
+    for c in np.unique(q[:, 6]):
+        sel = q[:, 6] == c
+        assert lab[sel].sum() >= (1 - lab[sel]).sum()  # negatives truncated to the positives
+    boxes = {tuple(r[:6]) for r in q.tolist()}
+    for b in boxes:  # every box holds at least one occupied cell
+        assert counter.count(-1, np.array([b[:3]]), np.array([b[3:]]))[0] > 0
+
+
+def test_matched_pairs_share_class_size_and_height():
+    g = grid(2)
+    counter = BoxCounter(g)
+    q, lab = matched_queries(counter, np.random.default_rng(0), 64, (4, 4, 2), (32, 32, 12), 6, 64)
+    assert len(q) >= 20 and len(q) % 2 == 0
+    np.testing.assert_array_equal(answer(counter, q), lab)
+    np.testing.assert_array_equal(brute(g, q), lab)
+    pos, neg = q[0::2].astype(int), q[1::2].astype(int)
+    assert np.all(lab[0::2] == 1) and np.all(lab[1::2] == 0)
+    assert np.all(pos[:, 6] == neg[:, 6])
+    np.testing.assert_array_equal(pos[:, 3:6] - pos[:, :3], neg[:, 3:6] - neg[:, :3])
+    np.testing.assert_array_equal(pos[:, [2, 5]], neg[:, [2, 5]])
+    assert np.all(np.any(pos[:, :2] != neg[:, :2], axis=1))
+    # no shortcut: box volume and height say nothing about the answer
+    vol = np.prod(q[:, 3:6].astype(int) - q[:, :3], axis=1)
+    assert vol[lab == 1].mean() == vol[lab == 0].mean()
+
+
+def test_stage_is_seeded_per_partition():
+    g = grid(3)
+    a = sample_queries(**g, p=Params(), partition=Partition("s", "v1"))
+    b = sample_queries(**g, p=Params(), partition=Partition("s", "v1"))
+    c = sample_queries(**g, p=Params(), partition=Partition("s", "v2"))
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert not np.array_equal(a["paper"], c["paper"])
+    assert a["paper"].dtype == np.int16 and a["matched"].shape[1] == 7
+
+
+def test_empty_grid_gives_no_queries():
+    empty = {"coords": np.zeros((0, 3), np.int16), "offsets": np.zeros(1, np.int32),
+             "classes": np.zeros(0, np.uint8), "counts": np.zeros(0, np.uint32),
+             "shape": np.array([128, 128, 32], np.int16)}
+    out = sample_queries(**empty, p=Params(), partition=Partition("s", "v"))
+    assert all(len(v) == 0 for v in out.values())
