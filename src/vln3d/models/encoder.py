@@ -1,0 +1,64 @@
+"""The 3D semantic encoder: sparse voxel grid (K x 150 class counts) -> dense F_sem.
+
+Stem (submanifold 3^3) then ``len(widths)`` stages of [strided 2^3 sparse conv -> BN -> ReLU ->
+submanifold 3^3 -> BN -> ReLU], halving each axis until it reaches the output size (the paper's
+128 x 128 x 32 grid -> 4 x 4 x 1 after five stages), then a dense 1x1 projection to
+``out_channels``: F_sem of shape (B, out_channels, 4, 4), i.e. 16 tokens (2048 in the paper).
+Input features are log(1 + count). Backend: the pure-PyTorch gather-scatter convolutions of
+:mod:`vln3d.models.sparse_conv`, which run anywhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from vln3d.models.sparse_conv import SparseBatchNorm, SparseConv3d, SparseReLU, SparseTensor, SubMConv3d
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    in_channels: int = 150
+    widths: tuple[int, ...] = (32, 64, 128, 256, 512)
+    out_channels: int = 2048  # the paper's F_sem width
+    grid: tuple[int, int, int] = (128, 128, 32)
+    out_xy: int = 4
+
+
+class SemanticEncoder(nn.Module):
+    """Sparse grid -> (B, out_channels, out_xy, out_xy)."""
+
+    def __init__(self, cfg: EncoderConfig = EncoderConfig()) -> None:
+        super().__init__()
+        self.cfg = cfg
+        c = cfg.widths[0]
+        self.stem = nn.ModuleList([SubMConv3d(cfg.in_channels, c, 3, bias=False), SparseBatchNorm(c), SparseReLU()])
+        size = list(cfg.grid)
+        blocks = []
+        prev = c
+        for w in cfg.widths:
+            stride = tuple(2 if size[a] > (cfg.out_xy if a < 2 else 1) else 1 for a in range(3))
+            kernel = tuple(2 if s == 2 else 1 for s in stride)
+            size = [n // s for n, s in zip(size, stride, strict=True)]
+            blocks.append(nn.ModuleList([SparseConv3d(prev, w, kernel, stride, bias=False), SparseBatchNorm(w),
+                                         SparseReLU(), SubMConv3d(w, w, 3, bias=False), SparseBatchNorm(w),
+                                         SparseReLU()]))
+            prev = w
+        if size != [cfg.out_xy, cfg.out_xy, 1]:
+            raise ValueError(f"{len(cfg.widths)} stages take the {cfg.grid} grid to {size}, not "
+                             f"{[cfg.out_xy, cfg.out_xy, 1]}: use more stages or another output size")
+        self.blocks = nn.ModuleList(blocks)
+        self.head = nn.Conv2d(prev, cfg.out_channels, 1)
+
+    def forward(self, coords: torch.Tensor, feats: torch.Tensor, batch_size: int) -> torch.Tensor:
+        """``coords`` (K, 4) (batch, x, y, z), ``feats`` (K, in_channels) counts -> F_sem."""
+        x = SparseTensor(coords.long(), torch.log1p(feats), tuple(self.cfg.grid), batch_size)
+        for m in self.stem:
+            x = m(x)
+        for block in self.blocks:
+            for m in block:
+                x = m(x)
+        dense = x.dense()[..., 0]  # (B, C, out_xy, out_xy): z is down to one cell
+        return self.head(dense)

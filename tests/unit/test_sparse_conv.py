@@ -1,0 +1,86 @@
+"""The pure-PyTorch sparse convolutions equal dense conv3d at the active sites, forward and
+backward, to 1e-4."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from vln3d.models.sparse_conv import SparseConv3d, SparseTensor, SubMConv3d
+
+
+def random_sparse(seed: int, spatial=(9, 8, 7), batch=2, cin=5, density=0.25) -> SparseTensor:
+    g = torch.Generator().manual_seed(seed)
+    mask = torch.rand((batch, *spatial), generator=g) < density
+    coords = mask.nonzero()
+    feats = torch.randn((len(coords), cin), generator=g, dtype=torch.float64)
+    return SparseTensor(coords, feats.requires_grad_(True), spatial, batch)
+
+
+def dense_input(x: SparseTensor) -> torch.Tensor:
+    return x.dense().detach().requires_grad_(True)
+
+
+@pytest.mark.parametrize("kernel", [1, 3, (3, 1, 3)])
+def test_submanifold_equals_dense(kernel):
+    x = random_sparse(0)
+    conv = SubMConv3d(5, 4, kernel).double()
+    y = conv(x)
+    d = dense_input(x)
+    pad = tuple(k // 2 for k in conv.kernel)
+    ref = F.conv3d(d, conv.weight, conv.bias, padding=pad)
+    c = x.coords
+    ref_active = ref[c[:, 0], :, c[:, 1], c[:, 2], c[:, 3]]
+    torch.testing.assert_close(y.feats, ref_active, atol=1e-4, rtol=1e-4)
+    r = torch.randn_like(y.feats)
+    (y.feats * r).sum().backward()
+    gw, gb, gx = conv.weight.grad.clone(), conv.bias.grad.clone(), x.feats.grad.clone()
+    conv.zero_grad()
+    (ref_active * r).sum().backward()
+    torch.testing.assert_close(gw, conv.weight.grad, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(gb, conv.bias.grad, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(gx, d.grad[c[:, 0], :, c[:, 1], c[:, 2], c[:, 3]], atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize("kernel, stride, padding", [(2, 2, 0), (3, 2, 1), ((3, 3, 2), (2, 2, 1), (1, 1, 0))])
+def test_strided_equals_dense(kernel, stride, padding):
+    x = random_sparse(1)
+    conv = SparseConv3d(5, 3, kernel, stride, padding).double()
+    y = conv(x)
+    d = dense_input(x)
+    ref = F.conv3d(d, conv.weight, conv.bias, stride=stride, padding=padding)
+    assert tuple(ref.shape[2:]) == y.spatial
+    # active output sites = those whose receptive field holds an active input
+    occ = F.conv3d(_occupancy(x), torch.ones(1, 1, *conv.kernel, dtype=torch.float64), stride=stride,
+                   padding=padding)
+    expect = (occ[:, 0] > 0).nonzero()
+    assert torch.equal(torch.unique(y.coords, dim=0), torch.unique(expect, dim=0))
+    c = y.coords
+    ref_active = ref[c[:, 0], :, c[:, 1], c[:, 2], c[:, 3]]
+    torch.testing.assert_close(y.feats, ref_active, atol=1e-4, rtol=1e-4)
+    r = torch.randn_like(y.feats)
+    (y.feats * r).sum().backward()
+    gw, gx = conv.weight.grad.clone(), x.feats.grad.clone()
+    conv.zero_grad()
+    (ref_active * r).sum().backward()
+    torch.testing.assert_close(gw, conv.weight.grad, atol=1e-4, rtol=1e-4)
+    xc = x.coords
+    torch.testing.assert_close(gx, d.grad[xc[:, 0], :, xc[:, 1], xc[:, 2], xc[:, 3]], atol=1e-4, rtol=1e-4)
+
+
+def _occupancy(x: SparseTensor) -> torch.Tensor:
+    occ = torch.zeros((x.batch_size, 1, *x.spatial), dtype=torch.float64)
+    c = x.coords
+    occ[c[:, 0], 0, c[:, 1], c[:, 2], c[:, 3]] = 1
+    return occ
+
+
+def test_float32_and_empty_inputs():
+    x = random_sparse(2)
+    x32 = SparseTensor(x.coords, x.feats.detach().float(), x.spatial, x.batch_size)
+    conv = SubMConv3d(5, 6)
+    assert conv(x32).feats.dtype == torch.float32
+    empty = SparseTensor(x.coords[:0], x32.feats[:0], x.spatial, 2)
+    assert conv(empty).feats.shape == (0, 6)
+    assert SparseConv3d(5, 6)(empty).feats.shape == (0, 6)
