@@ -1,8 +1,8 @@
 """The 3D semantic encoder: sparse voxel grid (K x 150 class counts) -> dense F_sem.
 
-Stem (submanifold 3^3) then ``len(widths)`` stages of [strided 2^3 sparse conv -> BN -> ReLU ->
-submanifold 3^3 -> BN -> ReLU], halving each axis until it reaches the output size (the paper's
-128 x 128 x 32 grid -> 4 x 4 x 1 after five stages), then a dense 1x1 projection to
+Stem (pointwise 150 -> widths[0], then submanifold 3^3) then ``len(widths)`` stages of [strided 2^3
+sparse conv -> BN -> ReLU -> submanifold 3^3 -> BN -> ReLU], halving each axis until it reaches the
+output size (the paper's 128 x 128 x 32 grid -> 4 x 4 x 1 after five stages), then a dense 1x1 projection to
 ``out_channels``: F_sem of shape (B, out_channels, 4, 4), i.e. 16 tokens (2048 in the paper).
 Input features are log(1 + count). Backend: the pure-PyTorch gather-scatter convolutions of
 :mod:`vln3d.models.sparse_conv`, which run anywhere.
@@ -34,7 +34,10 @@ class SemanticEncoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         c = cfg.widths[0]
-        self.stem = nn.ModuleList([SubMConv3d(cfg.in_channels, c, 3, bias=False), SparseBatchNorm(c), SparseReLU()])
+        # a pointwise projection of the 150 class counts first, then a 3^3 submanifold conv:
+        # 27 times fewer multiply-adds on the widest input than a 150-channel 3^3 conv
+        self.stem = nn.ModuleList([SubMConv3d(cfg.in_channels, c, 1, bias=False), SparseBatchNorm(c), SparseReLU(),
+                                   SubMConv3d(c, c, 3, bias=False), SparseBatchNorm(c), SparseReLU()])
         size = list(cfg.grid)
         blocks = []
         prev = c

@@ -16,7 +16,7 @@ Runs on any device; on a GPU the ``spconv`` backend is usually faster (see :mod:
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import nn
@@ -28,6 +28,8 @@ class SparseTensor:
     feats: torch.Tensor  # (K, C)
     spatial: tuple[int, int, int]
     batch_size: int
+    # kernel maps computed for these coordinates, shared by every layer that uses them
+    maps: dict = field(default_factory=dict, repr=False, compare=False)
 
     def keys(self) -> torch.Tensor:
         return hash_coords(self.coords, self.spatial)
@@ -40,7 +42,7 @@ class SparseTensor:
         return out
 
     def replace(self, feats: torch.Tensor) -> SparseTensor:
-        return SparseTensor(self.coords, feats, self.spatial, self.batch_size)
+        return SparseTensor(self.coords, feats, self.spatial, self.batch_size, self.maps)
 
 
 def hash_coords(coords: torch.Tensor, spatial: tuple[int, int, int]) -> torch.Tensor:
@@ -72,24 +74,57 @@ class _SparseConvBase(nn.Module):
         self.bias = nn.Parameter(torch.zeros(cout)) if bias else None
         nn.init.kaiming_uniform_(self.weight, a=5**0.5)
 
-    def _gather_scatter(self, x: SparseTensor, out_coords: torch.Tensor, in_pos) -> torch.Tensor:
-        """Sum over kernel offsets of W[o] @ x[in_pos(o)] for every output site."""
-        keys = x.keys()
-        sorted_keys, order = torch.sort(keys)
-        out = x.feats.new_zeros((len(out_coords), self.weight.shape[0]))
+    def _kernel_map(self, x: SparseTensor, out_coords: torch.Tensor, in_pos) -> list:
+        """Per kernel offset, the (output rows, input rows) it connects."""
+        sorted_keys, order = torch.sort(x.keys())
+        bound = torch.tensor(x.spatial, device=x.coords.device)
+        pairs = []
         for o in self.offsets:
             src = in_pos(out_coords, o)
-            inside = ((src[:, 1:] >= 0) & (src[:, 1:] < torch.tensor(x.spatial, device=src.device))).all(1)
-            idx = torch.full((len(src),), -1, dtype=torch.long, device=src.device)
-            if inside.any():
-                idx[inside] = _lookup(sorted_keys, order, hash_coords(src[inside], x.spatial))
+            inside = ((src[:, 1:] >= 0) & (src[:, 1:] < bound)).all(1)
+            rows = inside.nonzero().squeeze(1)
+            idx = _lookup(sorted_keys, order, hash_coords(src[rows], x.spatial)) if len(rows) else rows
             hit = idx >= 0
-            if hit.any():
-                w = self.weight[:, :, o[0], o[1], o[2]]  # (Cout, Cin)
-                out = out.index_add(0, hit.nonzero().squeeze(1), x.feats[idx[hit]] @ w.t())
+            pairs.append((rows[hit], idx[hit]))
+        return pairs
+
+    def _gather_scatter(self, x: SparseTensor, n_out: int, pairs: list) -> torch.Tensor:
+        """Sum over kernel offsets of W[o] @ x[in] scattered to the output rows."""
+        w = self.weight.flatten(2).permute(2, 1, 0)  # (offsets, Cin, Cout), offsets in itertools order
+        out = _GatherScatter.apply(x.feats, w, n_out, pairs)
         if self.bias is not None:
             out = out + self.bias
         return out
+
+
+class _GatherScatter(torch.autograd.Function):
+    """out[o_rows] += feats[i_rows] @ W[o] over offsets; saves only ``feats`` and ``W`` (the
+    gathered rows are recomputed in backward), so memory stays at the activations."""
+
+    @staticmethod
+    def forward(ctx, feats: torch.Tensor, w: torch.Tensor, n_out: int, pairs: list) -> torch.Tensor:
+        out = feats.new_zeros((n_out, w.shape[2]))
+        for k, (o_rows, i_rows) in enumerate(pairs):
+            if len(o_rows):
+                out.index_add_(0, o_rows, feats[i_rows] @ w[k])
+        ctx.save_for_backward(feats, w)
+        ctx.pairs = pairs
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out: torch.Tensor):
+        feats, w = ctx.saved_tensors
+        grad_feats = torch.zeros_like(feats) if ctx.needs_input_grad[0] else None
+        grad_w = torch.zeros_like(w) if ctx.needs_input_grad[1] else None
+        for k, (o_rows, i_rows) in enumerate(ctx.pairs):
+            if not len(o_rows):
+                continue
+            g = grad_out[o_rows]
+            if grad_feats is not None:
+                grad_feats.index_add_(0, i_rows, g @ w[k].t())
+            if grad_w is not None:
+                grad_w[k] = feats[i_rows].t() @ g
+        return grad_feats, grad_w, None, None
 
 
 class SubMConv3d(_SparseConvBase):
@@ -102,12 +137,15 @@ class SubMConv3d(_SparseConvBase):
         self.pad = tuple(k // 2 for k in self.kernel)
 
     def forward(self, x: SparseTensor) -> SparseTensor:
-        pad = torch.tensor([0, *self.pad], device=x.coords.device)
+        key = ("subm", self.kernel)
+        if key not in x.maps:
+            pad = torch.tensor([0, *self.pad], device=x.coords.device)
 
-        def in_pos(q: torch.Tensor, o: tuple[int, int, int]) -> torch.Tensor:
-            return q - pad + torch.tensor([0, *o], device=q.device)
+            def in_pos(q: torch.Tensor, o: tuple[int, int, int]) -> torch.Tensor:
+                return q - pad + torch.tensor([0, *o], device=q.device)
 
-        return x.replace(self._gather_scatter(x, x.coords, in_pos))
+            x.maps[key] = self._kernel_map(x, x.coords, in_pos)
+        return x.replace(self._gather_scatter(x, len(x.coords), x.maps[key]))
 
 
 class SparseConv3d(_SparseConvBase):
@@ -124,25 +162,31 @@ class SparseConv3d(_SparseConvBase):
                      zip(spatial, self.padding, self.kernel, self.stride, strict=True))  # type: ignore[return-value]
 
     def forward(self, x: SparseTensor) -> SparseTensor:
+        spatial = self.out_spatial(x.spatial)
+        key = ("conv", self.kernel, self.stride, self.padding)
+        if key not in x.maps:
+            x.maps[key] = self._output_map(x, spatial)
+        out_coords, pairs = x.maps[key]
+        return SparseTensor(out_coords, self._gather_scatter(x, len(out_coords), pairs), spatial, x.batch_size)
+
+    def _output_map(self, x: SparseTensor, spatial: tuple[int, int, int]) -> tuple[torch.Tensor, list]:
+        """Output sites (every site whose receptive field holds an active input) and the map."""
         dev = x.coords.device
         stride = torch.tensor([1, *self.stride], device=dev)
         pad = torch.tensor([0, *self.padding], device=dev)
-        spatial = self.out_spatial(x.spatial)
         bound = torch.tensor([x.batch_size, *spatial], device=dev)
         cands = []
         for o in self.offsets:  # q = (p + pad - o) / stride where that is a whole site
             num = x.coords + pad - torch.tensor([0, *o], device=dev)
             ok = ((num % stride) == 0).all(1)
             q = torch.div(num[ok], stride, rounding_mode="floor")
-            ok = ((q >= 0) & (q < bound)).all(1)
-            cands.append(q[ok])
-        out_coords = torch.unique(torch.cat(cands), dim=0) if cands else x.coords[:0]
+            cands.append(q[((q >= 0) & (q < bound)).all(1)])
+        out_coords = torch.unique(torch.cat(cands), dim=0)
 
         def in_pos(q: torch.Tensor, o: tuple[int, int, int]) -> torch.Tensor:
             return q * stride - pad + torch.tensor([0, *o], device=dev)
 
-        feats = self._gather_scatter(x, out_coords, in_pos)
-        return SparseTensor(out_coords, feats, spatial, x.batch_size)
+        return out_coords, self._kernel_map(x, out_coords, in_pos)
 
 
 class SparseBatchNorm(nn.BatchNorm1d):

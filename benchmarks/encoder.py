@@ -1,0 +1,130 @@
+"""Encoder forward + backward throughput (CPU): our pure-PyTorch sparse convolutions against the
+same network built from dense ``conv3d``, same inputs, same run; peak memory of each.
+
+Input: batch 4 of surface-like grids (walls, floors and box surfaces in the 128 x 128 x 32 grid,
+about 51 k occupied cells each, 1-3 classes per cell). spconv is not measured here: its CPU
+build gives wrong results with more than one thread and its backward asserts CUDA.
+
+    python benchmarks/encoder.py [--repeats 3] [--cells 51000] [--batch 4] [--no-dense]
+Each variant runs in its own process so that its peak RSS is its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def surface_grid(rng: np.random.Generator, cells: int) -> dict[str, np.ndarray]:
+    occ = np.zeros((128, 128, 32), dtype=np.int16)
+    occ[:, :, 0] = 3 + 1  # floor (class id + 1)
+    while np.count_nonzero(occ) < cells:
+        kind = rng.integers(3)
+        if kind == 0:  # a wall parallel to y
+            x = rng.integers(128)
+            occ[x, rng.integers(0, 64):rng.integers(64, 128), :20] = 1
+        elif kind == 1:  # a wall parallel to x
+            y = rng.integers(128)
+            occ[rng.integers(0, 64):rng.integers(64, 128), y, :20] = 1
+        else:  # the surface of a piece of furniture
+            lo = rng.integers(0, 120, 3)
+            lo[2] = 1
+            hi = lo + rng.integers(3, 12, 3)
+            box = occ[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]]
+            box[...] = rng.integers(5, 150)
+            box[1:-1, 1:-1, 1:-1] = 0
+    coords = np.argwhere(occ > 0)[:cells]
+    k = len(coords)
+    extra = rng.integers(0, 3, k)
+    classes = [np.unique(np.r_[occ[tuple(c)] - 1, rng.integers(0, 150, e)]) for c, e in zip(coords, extra, strict=True)]
+    offsets = np.r_[0, np.cumsum([len(c) for c in classes])].astype(np.int32)
+    cls = np.concatenate(classes).astype(np.uint8)
+    return {"coords": coords.astype(np.int16), "offsets": offsets, "classes": cls,
+            "counts": rng.integers(1, 200, len(cls)).astype(np.uint32), "shape": np.array([128, 128, 32], np.int16)}
+
+
+def dense_encoder(widths, out_channels, torch, nn):
+    layers = [nn.Conv3d(150, widths[0], 1, bias=False), nn.BatchNorm3d(widths[0]), nn.ReLU(),
+              nn.Conv3d(widths[0], widths[0], 3, padding=1, bias=False), nn.BatchNorm3d(widths[0]), nn.ReLU()]
+    prev = widths[0]
+    for w in widths:
+        layers += [nn.Conv3d(prev, w, 2, stride=2, bias=False), nn.BatchNorm3d(w), nn.ReLU(),
+                   nn.Conv3d(w, w, 3, padding=1, bias=False), nn.BatchNorm3d(w), nn.ReLU()]
+        prev = w
+    body = nn.Sequential(*layers)
+    head = nn.Conv2d(prev, out_channels, 1)
+    return lambda x: head(body(x)[..., 0]), list(body.parameters()) + list(head.parameters())
+
+
+def child(variant: str, repeats: int, cells: int, batch: int) -> None:
+    import torch
+    from torch import nn
+
+    from vln3d.models.encoder import EncoderConfig, SemanticEncoder
+    from vln3d.models.voxels import sparse_batch
+
+    rng = np.random.default_rng(0)
+    coords, feats = sparse_batch([surface_grid(rng, cells) for _ in range(batch)])
+    cfg = EncoderConfig()
+    c, f = torch.from_numpy(coords), torch.from_numpy(feats)
+    if variant == "sparse":
+        enc = SemanticEncoder(cfg)
+
+        def step() -> None:
+            enc(c, f, batch).square().mean().backward()
+    else:
+        net, _ = dense_encoder(cfg.widths, cfg.out_channels, torch, nn)
+        dense = torch.zeros((batch, 150, 128, 128, 32))
+        dense[c[:, 0], :, c[:, 1], c[:, 2], c[:, 3]] = torch.log1p(f)
+
+        def step() -> None:
+            net(dense).square().mean().backward()
+
+    step()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - t0)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MiB on Linux
+    print(json.dumps({"variant": variant, "seconds": statistics.median(times), "peak_mib": peak,
+                      "cells": len(coords), "threads": torch.get_num_threads()}))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--cells", type=int, default=51000)
+    ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--no-dense", action="store_true")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        child(args.child, args.repeats, args.cells, args.batch)
+        return
+    rows = []
+    for variant in ["sparse"] + ([] if args.no_dense else ["dense"]):
+        out = subprocess.run([sys.executable, __file__, "--child", variant, "--repeats", str(args.repeats),
+                              "--cells", str(args.cells), "--batch", str(args.batch)],
+                             capture_output=True, text=True, check=True)
+        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    base = rows[-1]["seconds"]
+    print(f"encoder forward+backward, batch {args.batch}, {rows[0]['cells'] // args.batch} cells/sample, "
+          f"{rows[0]['threads']} threads, medians of {args.repeats}")
+    print("| variant | seconds / batch | viewpoints / s | peak RSS (MiB) | vs dense conv3d |")
+    print("|---|---|---|---|---|")
+    names = {"sparse": "pure-PyTorch sparse (ours)", "dense": "dense conv3d"}
+    for r in rows:
+        print(f"| {names[r['variant']]} | {r['seconds']:.2f} | {args.batch / r['seconds']:.2f} | {r['peak_mib']:.0f} | "
+              f"{base / r['seconds']:.2f}x |")
+
+
+if __name__ == "__main__":
+    main()
