@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -91,3 +92,39 @@ def test_two_concurrent_runs_on_one_store(tmp_path):
     assert verify.returncode == 0, verify.stdout
     status = subprocess.run(pipeline_cmd(cfg, tmp_path, "status", "--strict"), env=env, capture_output=True)
     assert status.returncode == 0
+
+
+def test_a_killed_resumable_stage_resumes_from_its_checkpoint(tmp_path):
+    log = tmp_path / "computed.log"
+    cfg = tmp_path / "train.yaml"
+    cfg.write_text("run:\n  pipeline: engine_stages:TRAIN_PIPELINE\ntrain:\n  steps: 30\n  sleep_s: 0.1\n")
+    env = cli_env(log)
+    proc = subprocess.Popen(pipeline_cmd(cfg, tmp_path, "run", "--quiet"), env=env, start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while sum(line.startswith("train ") for line in read_log(log)) < 8:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = sum(line.startswith("train ") for line in read_log(log))
+    assert list((tmp_path / "store" / "work").iterdir())  # the checkpoint survived the kill
+    log.unlink()
+    rerun = subprocess.run(pipeline_cmd(cfg, tmp_path, "run", "--quiet", "--json"), env=env, capture_output=True,
+                           text=True)
+    assert rerun.returncode == 0, rerun.stderr
+    steps = [int(line.split("step")[1]) for line in read_log(log) if line.startswith("train ")]
+    assert steps[0] >= done - 1 and steps[-1] == 29  # resumed, not restarted
+    assert not list((tmp_path / "store" / "work").iterdir())  # scratch removed after the commit
+    # the result equals an uninterrupted run
+    other = tmp_path / "other"
+    other.mkdir()
+    fresh = subprocess.run(pipeline_cmd(cfg, other, "run", "--quiet"), env={**env, "VLN3D_TEST_LOG": ""},
+                           capture_output=True, text=True)
+    assert fresh.returncode == 0
+    a = json.loads(subprocess.run(pipeline_cmd(cfg, tmp_path, "inspect", "train@*", "--json"), env=env,
+                                  capture_output=True, text=True).stdout)["outputs"]["model"]["content"]
+    b = json.loads(subprocess.run(pipeline_cmd(cfg, other, "inspect", "train@*", "--json"), env=env,
+                                  capture_output=True, text=True).stdout)["outputs"]["model"]["content"]
+    assert a == b and a["steps"] == 30

@@ -127,3 +127,34 @@ SOURCE_PIPELINE = Pipeline(
            sources={"text": Source(resolve_text)}, outputs={"data": Array(np.uint8, ndim=1)}),),
     Dataset(partitions, DataParams),
 )
+
+
+@dataclass(frozen=True)
+class TrainParams:
+    steps: int = 20
+    sleep_s: float = 0.0
+
+
+def train(sums: Mapping[str, np.ndarray], p: TrainParams, workdir: Path) -> dict[str, object]:
+    """A resumable "training" loop: one checkpoint per step in ``workdir``."""
+    ckpt = workdir / "step.json"
+    state = {"step": 0, "value": 0.0}
+    if ckpt.exists():
+        state = __import__("json").loads(ckpt.read_text())
+    while state["step"] < p.steps:
+        log("train", f"step{state['step']}")
+        state["value"] = state["value"] * 0.5 + sum(float(np.asarray(sums[k])[0]) for k in sorted(sums))
+        state["step"] += 1
+        if p.sleep_s:
+            time.sleep(p.sleep_s)
+        tmp = workdir / "step.json.tmp"
+        tmp.write_text(__import__("json").dumps(state))
+        os.replace(tmp, ckpt)
+    return {"model": {"value": round(state["value"], 6), "steps": state["step"]}}
+
+
+TRAIN_PIPELINE = Pipeline(
+    (*CHAIN, Stage("train", train, version="1", per="all", params=TrainParams, inputs={"sums": "total.sum"},
+                   outputs={"model": Json()}, resumable=True)),
+    Dataset(partitions, DataParams),
+)

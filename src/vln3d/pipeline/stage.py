@@ -107,6 +107,9 @@ class Stage:
     views: Mapping[str, Callable[..., None]] = field(default_factory=dict)
     # Modules (besides fn's own) whose source makes up the stage's code digest, e.g. its kernels.
     code: tuple[str, ...] = ()
+    # Long stages (training): fn gets ``workdir``, a folder kept across kills for its key, to
+    # checkpoint into and resume from; removed once the unit's record is committed.
+    resumable: bool = False
 
     def __post_init__(self) -> None:
         where = f"stage {self.name!r}"
@@ -126,11 +129,12 @@ class Stage:
                 raise DagError(f"{where}: input {arg!r} must be written 'stage.output', got {inp.ref!r}")
         object.__setattr__(self, "inputs", inputs)
         clash = set(inputs) & set(self.sources)
-        if clash or {"p", "partition"} & (set(inputs) | set(self.sources)):
+        if clash or {"p", "partition", "workdir"} & (set(inputs) | set(self.sources)):
             raise DagError(f"{where}: argument names clash: {sorted(clash) or ['p/partition']}")
         sig = inspect.signature(self.fn)
         accepts_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
-        missing = [a for a in [*inputs, *self.sources, "p"] if a not in sig.parameters]
+        needed = [*inputs, *self.sources, "p", *(["workdir"] if self.resumable else [])]
+        missing = [a for a in needed if a not in sig.parameters]
         if missing and not accepts_any:
             raise DagError(f"{where}: {self.fn.__name__}() has no argument(s) {missing}")
 

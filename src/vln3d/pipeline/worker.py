@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import platform
+import shutil
 import socket
 import sys
 import time
@@ -104,9 +105,11 @@ def execute(pipeline: Pipeline, store_root: Path, task: Task) -> Result:
             if rec is not None:
                 return Result(task.stage, task.partition, task.key, "cached", rec["outputs"], rec)
         try:
-            record = _compute(stage, objects, task)
+            record = _compute(stage, objects, task, Path(store_root))
             records.write(record)
             records.clear_failure(task.key)
+            if stage.resumable:
+                shutil.rmtree(work_dir(Path(store_root), task.key), ignore_errors=True)
         except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
             msg = f"{type(e).__name__}: {e}"
             records.write_failure(task.key, {
@@ -119,8 +122,16 @@ def execute(pipeline: Pipeline, store_root: Path, task: Task) -> Result:
                   seconds=time.perf_counter() - t0)
 
 
-def _compute(stage: Stage, objects: ObjectStore, task: Task) -> dict[str, Any]:
+def work_dir(store_root: Path, key: str) -> Path:
+    """The resumable scratch folder of one key (kept across kills until the record commits)."""
+    return store_root / "work" / key.removeprefix("sha256:")
+
+
+def _compute(stage: Stage, objects: ObjectStore, task: Task, store_root: Path) -> dict[str, Any]:
     kwargs: dict[str, Any] = {"p": task.params}
+    if stage.resumable:
+        kwargs["workdir"] = work_dir(store_root, task.key)
+        kwargs["workdir"].mkdir(parents=True, exist_ok=True)
     for arg, meta in task.inputs.items():
         if "kind" in meta:
             kwargs[arg] = load_artifact(objects, meta)

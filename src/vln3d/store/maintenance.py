@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -99,6 +100,13 @@ def gc(store_root: Path, manifests_root: Path | None = None, *, dry: bool = Fals
                 rep.tmp_removed += 1
                 if not dry:
                     p.unlink()
+    work = Path(store_root) / "work"
+    if work.is_dir():  # scratch of finished keys (a crash between commit and cleanup)
+        for d in work.iterdir():
+            if records.exists("sha256:" + d.name):
+                rep.tmp_removed += 1
+                if not dry:
+                    shutil.rmtree(d, ignore_errors=True)
     if not dry and (Path(store_root) / "failed").is_dir():
         for p in (Path(store_root) / "failed").rglob("*.json"):
             if records.exists("sha256:" + p.stem):
