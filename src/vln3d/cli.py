@@ -148,9 +148,11 @@ def _render_run(report: RunReport, engine: Engine) -> None:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    rows = status(_engine(args), stages=args.stage)
+    engine = _engine(args)
+    rows = status(engine, stages=args.stage)
     if args.json:
-        _print_json([r.as_dict(detail=args.detail) for r in rows])
+        _print_json({"stages": [r.as_dict(detail=args.detail) for r in rows],
+                     "problems": [{"scan": s, "viewpoint": v, "cause": c} for s, v, c in engine.problems]})
     else:
         print(f"{'stage':<18} {'scan':<16} {'state':<8} {'fresh':>6} {'stale':>6} {'missing':>8}  cause")
         for r in rows:
@@ -160,7 +162,12 @@ def cmd_status(args: argparse.Namespace) -> int:
                 for u in r.units:
                     if u["state"] != "FRESH":
                         print(f"    {u['state']:<8} {u['unit']}: {u['cause']}")
-    fresh = all(r.state == "FRESH" for r in rows)
+    problems = engine.problems
+    if problems and not args.json:
+        print(f"dataset problems ({len(problems)}):")
+        for scan, vp, why in problems[:20]:
+            print(f"    dataset@{scan} {vp!r}: {why}")
+    fresh = all(r.state == "FRESH" for r in rows) and not problems
     return 1 if args.strict and not fresh else 0
 
 

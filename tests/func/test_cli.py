@@ -33,7 +33,7 @@ def test_run_status_inspect_dag(cli):
     assert "done 8" in err  # progress lines
     code, out, _ = cli("status", "--strict", "--json")
     assert code == 0
-    rows = json.loads(out)
+    rows = json.loads(out)["stages"]
     assert {r["state"] for r in rows} == {"FRESH"} and len(rows) == 7
     code, out, _ = cli("run", "--json")
     rep = json.loads(out)

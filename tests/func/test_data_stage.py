@@ -49,7 +49,7 @@ def first_vp(root, scan="synth000000"):
 
 def test_cameras_in_the_viewpoint_frame(data, tmp_path):
     eng = engine(tmp_path, data)
-    rep = run(eng, progress=False)
+    rep = run(eng, stages=["cameras"], progress=False)
     assert rep.ok, rep.failures
     n = sum(len(v) for v in eng.universe.values())
     assert rep.stages[0].ran == n
@@ -72,7 +72,7 @@ def test_cameras_in_the_viewpoint_frame(data, tmp_path):
 
 
 def run_keep_going(tmp_path, data):
-    rep = run(engine(tmp_path, data), keep_going=True, progress=False)
+    rep = run(engine(tmp_path, data), stages=["cameras"], keep_going=True, progress=False)
     return rep, dict(rep.failures)
 
 
@@ -130,12 +130,15 @@ def test_bad_viewpoint_id_is_reported_and_the_rest_completes(data, tmp_path):
     doc = json.loads(path.read_text())
     doc[1]["image_id"] = "../../etc"
     path.write_text(json.dumps(doc))
-    rep = run(engine(tmp_path, data), keep_going=True, progress=False)
+    rep = run(engine(tmp_path, data), stages=["cameras"], keep_going=True, progress=False)
     assert [u for u, _ in rep.failures] == ["dataset@synth000000"]
     assert "'../../etc'" in rep.failures[0][1] and "invalid viewpoint id" in rep.failures[0][1]
     assert rep.stages[0].ran == sum(len(v) for v in engine(tmp_path, data).universe.values())
-    stopped = run(engine(tmp_path / "x", data), progress=False)
+    stopped = run(engine(tmp_path / "x", data), stages=["cameras"], progress=False)
     assert not stopped.stages  # without --keep-going nothing runs
+    code = main(["status", "--strict", "--data-root", str(data), "--store", str(tmp_path / "store"),
+                 "--manifests", str(tmp_path / "manifests")])
+    assert code == 1  # a rejected viewpoint keeps status from being clean
 
 
 def test_graph_not_in_the_schema_is_a_clear_error(data, tmp_path, capsys):
@@ -163,12 +166,12 @@ def test_check_data_lists_every_problem(data, capsys):
 def test_synthetic_dataset_is_built_once_per_store(tmp_path):
     sections = {"dataset": {"synthetic": {"scans": 1, "width": 40, "height": 32, "episodes_per_scan": 2}}}
     eng = engine(tmp_path, sections=sections)
-    assert run(eng, progress=False).ok
+    assert run(eng, stages=["cameras"], progress=False).ok
     root = eng.root
     assert root.parent == tmp_path / "store" / "datasets" and (root / "preview").is_dir()
     stamp = (root / "synthetic.json").stat().st_mtime_ns
     again = engine(tmp_path, sections=sections)
-    rep = run(again, progress=False)
+    rep = run(again, stages=["cameras"], progress=False)
     assert again.root == root and (root / "synthetic.json").stat().st_mtime_ns == stamp
     assert rep.stages[0].ran == 0 and rep.stages[0].cached > 0
     other = engine(tmp_path, sections={"dataset": {"synthetic": {**sections["dataset"]["synthetic"], "seed": 1}}})
