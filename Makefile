@@ -24,7 +24,9 @@ $(STAMP): pyproject.toml
 demo: setup  ## the main job on the embedded demo, then a picture of one voxel grid
 	$(BIN)/pipeline run
 	$(BIN)/pipeline inspect voxelize --png out/demo-voxels.png
-	@echo "Pictures: out/demo-voxels.png (a viewpoint's 3D semantic grid) and the floor plans listed above"
+	$(BIN)/pipeline inspect pretrain --png out/demo-pretrain.png
+	@echo "Pictures: out/demo-voxels.png (a viewpoint's 3D semantic grid), out/demo-pretrain.png (pretraining"
+	@echo "curves) and the floor plans listed above. Metrics: pipeline inspect 'pretrain@*'"
 
 test: setup  ## lint + the whole test suite
 	$(BIN)/ruff check src tests benchmarks

@@ -50,3 +50,37 @@ sample_queries:
   matched_per_class: 8
   tries: 64
   num_classes: 150
+pretrain:
+  seed: 0
+  steps: 100              # a CPU demo; configs/paper.yaml trains for real
+  batch_size: 4
+  queries_per_viewpoint: 64
+  lr: 0.001
+  weight_decay: 0.01
+  train_on: paper         # paper | matched | both
+  val_fraction: 0.2       # held-out viewpoints (by hash) when val_scans is empty
+  val_scans: []
+  checkpoint_every: 50
+  eval_every: 50
+  augment: true
+  augmentation:
+    rotate_deg: 180.0
+    scale: [0.9, 1.1]
+    translate_cells: 4.0
+    noise_cells: 0.25
+    drop: 0.0
+    spurious: 0.0
+    num_classes: 150
+  encoder:
+    in_channels: 150
+    widths: [16, 32, 64, 64, 128]
+    out_channels: 2048    # F_sem = 2048 x 4 x 4, as in the paper
+    grid: [128, 128, 32]
+    out_xy: 4
+  head:
+    dim: 2048
+    heads: 64
+    class_dim: 64
+    hidden: 256
+    fourier: 0
+    num_classes: 150

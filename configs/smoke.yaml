@@ -8,3 +8,7 @@ dataset:
     width: 160
     height: 128
     episodes_per_scan: 8
+pretrain:
+  steps: 10
+  eval_every: 5
+  checkpoint_every: 5

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from grids import brute, grid
-from vln3d.models.queries import BoxCounter, answer, matched_queries, paper_queries
+from vln3d.models.queries import BoxCounter, answer, answer_sparse, matched_queries, paper_queries
 from vln3d.pipeline import Partition
 from vln3d.stages.sample_queries import Params, sample_queries
 
@@ -19,6 +19,7 @@ def test_paper_queries_are_correct_and_balanced(seed):
     assert len(q) > 50
     np.testing.assert_array_equal(lab[:300], brute(g, q[:300]))
     np.testing.assert_array_equal(answer(counter, q), lab)
+    np.testing.assert_array_equal(answer_sparse(g, q), lab)
     for c in np.unique(q[:, 6]):
         sel = q[:, 6] == c
         assert lab[sel].sum() >= (1 - lab[sel]).sum()  # negatives truncated to the positives

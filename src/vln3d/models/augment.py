@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vln3d.models.queries import BoxCounter, answer
+from vln3d.models.queries import answer_sparse
 
 
 @dataclass(frozen=True)
@@ -70,7 +70,7 @@ def augment(grid: Mapping[str, np.ndarray], queries: np.ndarray, rng: np.random.
         hi = np.clip(np.ceil(mapped.max(1)), lo + 1, shape).astype(np.int64)
         lo[:, 2], hi[:, 2] = q[:, 2], q[:, 5]  # rotation about z and xy shifts keep the height range
         q = np.column_stack([lo, hi, q[:, 6]])
-    labels = answer(BoxCounter(out, p.num_classes), q) if len(q) else np.zeros(0, np.uint8)
+    labels = answer_sparse(out, q)
     return out, q.astype(np.int16), labels
 
 

@@ -127,3 +127,24 @@ def answer(counter: BoxCounter, queries: np.ndarray) -> np.ndarray:
         sel = q[:, 6] == c
         out[sel] = counter.contains(int(c), q[sel, :3], q[sel, 3:6])
     return out
+
+
+def answer_sparse(grid: Mapping[str, np.ndarray], queries: np.ndarray) -> np.ndarray:
+    """The same labels as :func:`answer`, straight from the sparse cells (cheap for a few
+    queries on a fresh grid, e.g. after augmentation: no integral volumes to build)."""
+    q = np.asarray(queries).astype(np.int64)
+    out = np.zeros(len(q), dtype=np.uint8)
+    if not len(q):
+        return out
+    coords = np.asarray(grid["coords"]).astype(np.int64)
+    cell = np.repeat(np.arange(len(coords)), np.diff(np.asarray(grid["offsets"]).astype(np.int64)))
+    classes = np.asarray(grid["classes"]).astype(np.int64)
+    for c in np.unique(q[:, 6]):
+        sel = np.flatnonzero(q[:, 6] == c)
+        pts = coords[cell[classes == c]]
+        if not len(pts):
+            continue
+        lo, hi = q[sel, None, :3], q[sel, None, 3:6]
+        inside = np.all((pts[None] >= lo) & (pts[None] < hi), axis=2)
+        out[sel] = inside.any(1)
+    return out

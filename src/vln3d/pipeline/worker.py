@@ -7,6 +7,7 @@ loop, a process pool, or a remote worker on a shared filesystem.
 from __future__ import annotations
 
 import dataclasses
+import os
 import platform
 import shutil
 import socket
@@ -109,7 +110,7 @@ def execute(pipeline: Pipeline, store_root: Path, task: Task) -> Result:
             records.write(record)
             records.clear_failure(task.key)
             if stage.resumable:
-                shutil.rmtree(work_dir(Path(store_root), task.key), ignore_errors=True)
+                _finish_workdir(Path(store_root), task.key)
         except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
             msg = f"{type(e).__name__}: {e}"
             records.write_failure(task.key, {
@@ -125,6 +126,18 @@ def execute(pipeline: Pipeline, store_root: Path, task: Task) -> Result:
 def work_dir(store_root: Path, key: str) -> Path:
     """The resumable scratch folder of one key (kept across kills until the record commits)."""
     return store_root / "work" / key.removeprefix("sha256:")
+
+
+def _finish_workdir(store_root: Path, key: str) -> None:
+    """Keep ``workdir/logs`` as ``<store>/logs/<key>/`` (e.g. TensorBoard), drop the rest."""
+    wd = work_dir(store_root, key)
+    logs = wd / "logs"
+    if logs.is_dir():
+        dest = store_root / "logs" / key.removeprefix("sha256:")
+        shutil.rmtree(dest, ignore_errors=True)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(logs, dest)
+    shutil.rmtree(wd, ignore_errors=True)
 
 
 def _compute(stage: Stage, objects: ObjectStore, task: Task, store_root: Path) -> dict[str, Any]:

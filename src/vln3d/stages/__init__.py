@@ -9,7 +9,7 @@ def default_pipeline() -> Pipeline:
     """The pipeline `pipeline run` uses when the config names none: the Matterport3D stages
     over the dataset (a synthetic demo scan unless --data-root is given)."""
     from vln3d.data.dataset import MATTERPORT
-    from vln3d.stages import cameras, project, sample_queries, segment, voxelize
+    from vln3d.stages import cameras, pretrain, project, sample_queries, segment, voxelize
 
-    return Pipeline((cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE),
-                    MATTERPORT)
+    stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE)
+    return Pipeline(stages, MATTERPORT)

@@ -1,0 +1,140 @@
+"""The region-query pretraining loop: encoder + head, AdamW, checkpoints in a work folder.
+
+Deterministic and resumable: the batch of step t is drawn from rng([seed, t]), so a run resumed
+from its last checkpoint (weights, optimizer state and step, written atomically) continues
+exactly where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from vln3d.models.augment import AugmentParams, augment
+from vln3d.models.encoder import EncoderConfig, SemanticEncoder
+from vln3d.models.region_query import HeadConfig, RegionQueryHead, tokens
+from vln3d.models.voxels import sparse_batch
+
+
+class RegionQueryModel(nn.Module):
+    """F_sem encoder + region-query head."""
+
+    def __init__(self, enc: EncoderConfig, head: HeadConfig) -> None:
+        super().__init__()
+        if head.dim != enc.out_channels:
+            raise ValueError(f"head.dim {head.dim} must equal encoder.out_channels {enc.out_channels}")
+        self.encoder = SemanticEncoder(enc)
+        self.head = RegionQueryHead(head)
+
+    def forward(self, grids: Sequence[Mapping[str, np.ndarray]], queries: torch.Tensor) -> torch.Tensor:
+        coords, feats = sparse_batch(grids, self.encoder.cfg.in_channels)
+        f_sem = self.encoder(torch.from_numpy(coords), torch.from_numpy(feats), len(grids))
+        return self.head(tokens(f_sem), queries, tuple(self.encoder.cfg.grid))
+
+
+def pad_queries(qs: Sequence[np.ndarray], labels: Sequence[np.ndarray]) -> tuple[torch.Tensor, ...]:
+    n = max((len(q) for q in qs), default=0)
+    Q = torch.zeros((len(qs), max(n, 1), 7), dtype=torch.long)
+    L = torch.zeros((len(qs), max(n, 1)), dtype=torch.long)
+    M = torch.zeros((len(qs), max(n, 1)), dtype=torch.bool)
+    for i, (q, lab) in enumerate(zip(qs, labels, strict=True)):
+        Q[i, : len(q)] = torch.from_numpy(np.asarray(q).astype(np.int64))
+        L[i, : len(q)] = torch.from_numpy(np.asarray(lab).astype(np.int64))
+        M[i, : len(q)] = True
+    return Q, L, M
+
+
+def balanced_accuracy(pred: np.ndarray, label: np.ndarray) -> tuple[float, float]:
+    """(accuracy, balanced accuracy = mean of the true-positive and true-negative rates)."""
+    if len(label) == 0:
+        return float("nan"), float("nan")
+    acc = float(np.mean(pred == label))
+    rates = [float(np.mean(pred[label == v] == v)) for v in (0, 1) if np.any(label == v)]
+    return acc, float(np.mean(rates))
+
+
+@dataclass
+class Batch:
+    grids: list
+    queries: list
+    labels: list
+
+
+def evaluate(model: RegionQueryModel, items: Sequence[tuple[Mapping, np.ndarray, np.ndarray]],
+             batch_size: int = 4) -> dict[str, float]:
+    """Accuracy and balanced accuracy over (grid, queries, labels) items, no augmentation."""
+    model.eval()
+    preds, labs = [], []
+    with torch.no_grad():
+        for i in range(0, len(items), batch_size):
+            chunk = [it for it in items[i:i + batch_size] if len(it[1])]
+            if not chunk:
+                continue
+            Q, L, M = pad_queries([c[1] for c in chunk], [c[2] for c in chunk])
+            logits = model([c[0] for c in chunk], Q)
+            preds.append(logits.argmax(-1)[M].numpy())
+            labs.append(L[M].numpy())
+    model.train()
+    if not preds:
+        return {"acc": float("nan"), "bacc": float("nan"), "n": 0}
+    acc, bacc = balanced_accuracy(np.concatenate(preds), np.concatenate(labs))
+    return {"acc": round(acc, 4), "bacc": round(bacc, 4), "n": int(sum(len(x) for x in labs))}
+
+
+def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch], steps: int, lr: float,
+          weight_decay: float, seed: int, workdir: Path, checkpoint_every: int,
+          on_eval: Callable[[int], dict[str, Any]] | None = None, eval_every: int = 0,
+          log: Callable[[int, float], None] | None = None) -> list[dict[str, Any]]:
+    """Train for ``steps``, resuming from ``workdir`` if a checkpoint is there; returns the curve."""
+    from safetensors.torch import load_file, save_file
+
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
+    state_path, weights, optim = workdir / "state.json", workdir / "model.safetensors", workdir / "optim.pt"
+    start, curve = 0, []
+    if state_path.exists():
+        state = json.loads(state_path.read_text())
+        model.load_state_dict(load_file(weights))
+        opt.load_state_dict(torch.load(optim, weights_only=True))
+        start, curve = state["step"], state["curve"]
+    model.train()
+    for step in range(start, steps):
+        torch.manual_seed(seed * 1_000_003 + step)
+        b = draw(np.random.default_rng([seed, step]))
+        Q, L, M = pad_queries(b.queries, b.labels)
+        logits = model(b.grids, Q)
+        loss = nn.functional.cross_entropy(logits[M], L[M])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        point: dict[str, Any] = {"step": step + 1, "loss": round(float(loss.detach()), 5)}
+        if on_eval is not None and eval_every and ((step + 1) % eval_every == 0 or step + 1 == steps):
+            point.update(on_eval(step + 1))
+        curve.append(point)
+        if log is not None:
+            log(step + 1, float(loss.detach()))
+        if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
+            _atomic(lambda p: save_file(model.state_dict(), p), weights)
+            _atomic(lambda p: torch.save(opt.state_dict(), p), optim)
+            done = {"step": step + 1, "curve": curve}
+            _atomic(lambda p, d=done: Path(p).write_text(json.dumps(d)), state_path)
+    return curve
+
+
+def _atomic(write: Callable[[str], None], path: Path) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    write(str(tmp))
+    os.replace(tmp, path)
+
+
+def augmented(grid: Mapping, queries: np.ndarray, rng: np.random.Generator, p: AugmentParams | None):
+    if p is None:
+        return grid, queries, None
+    return augment(grid, queries, rng, p)

@@ -1,0 +1,140 @@
+"""pretrain: the sparse 3D encoder trained on region queries (per="all").
+
+Training viewpoints are every viewpoint not held out; held-out viewpoints are those of
+``val_scans`` or, when it is empty, a ``val_fraction`` of viewpoints chosen by a hash of their
+id. Outputs: ``weights`` (safetensors of encoder + head) and ``metrics`` (accuracy and balanced
+accuracy on train and held-out viewpoints, on paper-style and matched queries, plus the loss
+curve). Resumable: checkpoints go to the unit's work folder, so a killed run continues from its
+last checkpoint. TensorBoard event files go to ``workdir/logs``, which the engine keeps under
+``<store>/logs/<key>/`` (they hold wall times, so they are logs, not content-addressed outputs).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from vln3d.models.augment import AugmentParams
+from vln3d.models.encoder import EncoderConfig
+from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, train
+from vln3d.models.region_query import HeadConfig
+from vln3d.pipeline import Blob, Json, Stage
+
+GRID_KEYS = ("coords", "offsets", "classes", "counts", "shape")
+
+
+@dataclass(frozen=True)
+class Params:
+    seed: int = 0
+    steps: int = 100
+    batch_size: int = 4  # viewpoints per step
+    queries_per_viewpoint: int = 64
+    lr: float = 1e-3  # the paper: 4e-5 (configs/paper.yaml)
+    weight_decay: float = 0.01
+    train_on: Literal["paper", "matched", "both"] = "paper"
+    val_fraction: float = 0.2
+    val_scans: tuple[str, ...] = ()
+    checkpoint_every: int = 50
+    eval_every: int = 50
+    augment: bool = True
+    augmentation: AugmentParams = field(default_factory=AugmentParams)
+    encoder: EncoderConfig = field(default_factory=lambda: EncoderConfig(widths=(16, 32, 64, 64, 128)))
+    head: HeadConfig = field(default_factory=lambda: HeadConfig(heads=64, hidden=256))
+
+
+def held_out(pid: str, p: Params) -> bool:
+    scan = pid.split("/", 1)[0]
+    if p.val_scans:
+        return scan in p.val_scans
+    h = int.from_bytes(hashlib.sha256(f"{p.seed}:{pid}".encode()).digest()[:8], "little") / 2**64
+    return h < p.val_fraction
+
+
+def pretrain(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping, shape: Mapping,
+             paper: Mapping, paper_labels: Mapping, matched: Mapping, matched_labels: Mapping, p: Params,
+             workdir: Path) -> dict[str, object]:
+    """Train the encoder and region-query head; evaluate on train and held-out viewpoints."""
+    import torch
+    from torch.utils.tensorboard import SummaryWriter
+
+    torch.manual_seed(p.seed)
+    ids = sorted(coords)
+    grids = {i: {k: np.asarray(src[i]) for k, src in zip(GRID_KEYS, (coords, offsets, classes, counts, shape),
+                                                          strict=True)} for i in ids}
+    for i in ids:
+        if tuple(grids[i]["shape"]) != tuple(p.encoder.grid):
+            raise ValueError(f"{i}: grid {tuple(grids[i]['shape'])} does not match encoder.grid {p.encoder.grid}")
+    train_ids = [i for i in ids if not held_out(i, p)]
+    val_ids = [i for i in ids if held_out(i, p)]
+    if not train_ids:
+        raise ValueError("no training viewpoints: lower val_fraction or change val_scans")
+    q_train = {i: _select(paper, paper_labels, matched, matched_labels, i, p.train_on) for i in train_ids}
+    model = RegionQueryModel(p.encoder, p.head)
+    aug = p.augmentation if p.augment else None
+
+    def draw(rng: np.random.Generator) -> Batch:
+        batch = Batch([], [], [])
+        for i in rng.choice(train_ids, size=min(p.batch_size, len(train_ids)), replace=False):
+            q, lab = q_train[i]
+            pick = rng.permutation(len(q))[: p.queries_per_viewpoint]
+            g, q2, lab2 = augmented(grids[i], q[pick], rng, aug)
+            batch.grids.append(g)
+            batch.queries.append(q2)
+            batch.labels.append(lab[pick] if lab2 is None else lab2)
+        return batch
+
+    def items(which: list[str], kind: str):
+        src = (paper, paper_labels) if kind == "paper" else (matched, matched_labels)
+        return [(grids[i], np.asarray(src[0][i]), np.asarray(src[1][i])) for i in which]
+
+    def on_eval(step: int) -> dict[str, object]:
+        out = {}
+        for split, which in (("train", train_ids[:64]), ("val", val_ids)):
+            for kind in ("paper", "matched"):
+                out[f"{split}_{kind}"] = evaluate(model, items(which, kind), p.batch_size)
+        return out
+
+    writer = SummaryWriter(str(workdir / "logs" / "tensorboard"))
+    try:
+        curve = train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every,
+                      on_eval, p.eval_every, log=lambda s, v: writer.add_scalar("loss/train", v, s))
+        final = {k: v for k, v in curve[-1].items() if k not in ("step", "loss")}
+        for name, m in final.items():
+            writer.add_scalar(f"bacc/{name}", m["bacc"], p.steps)
+    finally:
+        writer.close()
+    from safetensors.torch import save
+
+    metrics = {"final": final, "curve": curve, "train_viewpoints": len(train_ids), "val_viewpoints": len(val_ids)}
+    return {"weights": save(model.state_dict()), "metrics": metrics}
+
+
+def _select(paper, paper_labels, matched, matched_labels, i: str, which: str):
+    parts = []
+    if which in ("paper", "both"):
+        parts.append((np.asarray(paper[i]), np.asarray(paper_labels[i])))
+    if which in ("matched", "both"):
+        parts.append((np.asarray(matched[i]), np.asarray(matched_labels[i])))
+    return np.concatenate([q for q, _ in parts]), np.concatenate([lab for _, lab in parts])
+
+
+def _png(outputs: dict, params: Params, path: Path) -> None:
+    from vln3d.viz.curves import training_png
+
+    training_png(outputs["metrics"], path)
+
+
+STAGE = Stage(
+    "pretrain", pretrain, version="1", per="all", params=Params,
+    inputs={**{k: f"voxelize.{k}" for k in GRID_KEYS},
+            **{k: f"sample_queries.{k}" for k in ("paper", "paper_labels", "matched", "matched_labels")}},
+    outputs={"weights": Blob("safetensors"), "metrics": Json()},
+    views={"png": _png}, resumable=True,
+    code=("vln3d.models.pretraining", "vln3d.models.encoder", "vln3d.models.region_query",
+          "vln3d.models.sparse_conv", "vln3d.models.augment", "vln3d.models.voxels"),
+)

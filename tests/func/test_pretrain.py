@@ -1,0 +1,85 @@
+"""pretrain on synthetic viewpoints: outputs, determinism, resume, and the paper's F_sem shape."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from vln3d.config import Config, RunOptions
+from vln3d.data.synthetic.generate import SynthParams, generate
+from vln3d.models.encoder import EncoderConfig
+from vln3d.models.pretraining import Batch, RegionQueryModel, train
+from vln3d.models.region_query import HeadConfig
+from vln3d.pipeline import Engine, run
+from vln3d.pipeline.inspect import unit_record
+from vln3d.stages import default_pipeline
+from vln3d.store.artifacts import load_artifact
+
+TINY = {"steps": 6, "eval_every": 3, "checkpoint_every": 2, "batch_size": 2, "queries_per_viewpoint": 16,
+        "encoder": {"widths": [8, 8, 8, 8, 8], "out_channels": 64}, "head": {"dim": 64, "heads": 4, "hidden": 32}}
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pre") / "mp"
+    generate(root, SynthParams(scans=1, width=48, height=40, episodes_per_scan=2), progress=False)
+    return root
+
+
+def engine(tmp, data):
+    return Engine.from_config(Config(RunOptions(), {"pretrain": TINY}, "t"), pipeline=default_pipeline(),
+                              store=str(tmp / "store"), manifests=str(tmp / "m"), data_root=str(data))
+
+
+def test_pretrain_outputs_are_complete_and_deterministic(tmp_path, data):
+    eng = engine(tmp_path / "a", data)
+    assert run(eng, stages=["pretrain"], progress=False).ok
+    _, rec = unit_record(eng, "pretrain@*")
+    metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
+    for name in ("train_paper", "val_paper", "train_matched", "val_matched"):
+        assert 0.0 <= metrics["final"][name]["bacc"] <= 1.0 and metrics["final"][name]["n"] > 0
+    assert [c["step"] for c in metrics["curve"]] == list(range(1, 7))
+    assert metrics["train_viewpoints"] > metrics["val_viewpoints"] > 0
+    from safetensors.torch import load_file
+
+    model = RegionQueryModel(EncoderConfig(widths=(8, 8, 8, 8, 8), out_channels=64), HeadConfig(dim=64, heads=4,
+                                                                                                hidden=32))
+    model.load_state_dict(load_file(load_artifact(eng.objects, rec["outputs"]["weights"])))
+    assert list((eng.store_root / "logs").glob("*/tensorboard/events.out.tfevents.*"))
+    assert not (eng.store_root / "work").exists() or not list((eng.store_root / "work").iterdir())
+    other = engine(tmp_path / "b", data)
+    run(other, stages=["pretrain"], progress=False)
+    _, rec2 = unit_record(other, "pretrain@*")
+    assert rec2["outputs"]["weights"]["digest"] == rec["outputs"]["weights"]["digest"]  # bit-reproducible
+
+
+def test_training_resumes_exactly(tmp_path):
+    cfg_e, cfg_h = EncoderConfig(widths=(8, 8, 8), grid=(32, 32, 8), out_channels=16), HeadConfig(dim=16, heads=2,
+                                                                                                   hidden=16)
+    rng0 = np.random.default_rng(0)
+    coords = np.unique(rng0.integers(0, [32, 32, 8], (300, 3)), axis=0).astype(np.int16)
+    grid = {"coords": coords, "offsets": np.arange(len(coords) + 1, dtype=np.int32),
+            "classes": rng0.integers(0, 150, len(coords)).astype(np.uint8),
+            "counts": np.ones(len(coords), np.uint32), "shape": np.array([32, 32, 8], np.int16)}
+
+    def draw(rng):
+        q = np.column_stack([rng.integers(0, 16, (8, 3)), rng.integers(16, 32, (8, 3)), rng.integers(0, 150, 8)])
+        q[:, 2], q[:, 5] = 0, 8
+        return Batch([grid], [q.astype(np.int16)], [rng.integers(0, 2, 8).astype(np.uint8)])
+
+    def fresh():
+        torch.manual_seed(0)
+        return RegionQueryModel(cfg_e, cfg_h)
+
+    straight = fresh()
+    (tmp_path / "a").mkdir()
+    train(straight, draw, 6, 1e-3, 0.0, 0, tmp_path / "a", 2)
+    resumed = fresh()
+    (tmp_path / "b").mkdir()
+    train(resumed, draw, 4, 1e-3, 0.0, 0, tmp_path / "b", 2)  # "killed" after step 4
+    again = fresh()
+    curve = train(again, draw, 6, 1e-3, 0.0, 0, tmp_path / "b", 2)  # a new process resumes
+    assert [c["step"] for c in curve] == list(range(1, 7))
+    for (k, a), (_, b) in zip(straight.state_dict().items(), again.state_dict().items(), strict=True):
+        torch.testing.assert_close(a, b, atol=0, rtol=0, msg=k)
