@@ -84,3 +84,6 @@ pretrain:
     hidden: 256
     fourier: 0
     num_classes: 150
+encode:
+  batch_size: 8
+  device: auto

@@ -72,6 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
     _common(g, partitions=False)
     g.add_argument("--dry", action="store_true")
     g.add_argument("--json", action="store_true")
+    e = sub.add_parser("export", help="write artifacts in formats other codebases read")
+    _common(e, partitions=False)
+    e.add_argument("what", choices=["features"], help="features: F_sem of every encoded viewpoint")
+    e.add_argument("--format", choices=["hdf5"], default="hdf5")
+    e.add_argument("--out", required=True, type=Path)
     y = sub.add_parser("synth", help="write synthetic scans in the Matterport3D layout")
     y.add_argument("--out", required=True, help="new folder to create")
     y.add_argument("--scans", type=int, default=1)
@@ -287,7 +292,24 @@ def cmd_check_data(args: argparse.Namespace) -> int:
     return 0 if all(r.ok for r in reports) else 1
 
 
-COMMANDS = {"run": cmd_run, "status": cmd_status, "dag": cmd_dag, "inspect": cmd_inspect,
+def cmd_export(args: argparse.Namespace) -> int:
+    from vln3d.models.features import FeatureStore, export_hdf5
+
+    engine = _engine(args)
+    try:
+        import h5py  # noqa: F401
+    except ImportError:
+        raise Vln3dError("exporting HDF5 needs h5py: pip install 'vln3d[hdf5]'") from None
+    store = FeatureStore(engine.store_root, engine.manifests_root)
+    if not store.scans:
+        raise Vln3dError(f"no encoded scans in the manifests under {engine.manifests_root}: run --stage encode")
+    n = export_hdf5(store, args.out)
+    print(f"wrote {n} viewpoints ({len(store.scans)} scans) to {args.out}: one dataset per '<scan>_<viewpoint>', "
+          "float16 (16, 2048)")
+    return 0
+
+
+COMMANDS = {"export": cmd_export, "run": cmd_run, "status": cmd_status, "dag": cmd_dag, "inspect": cmd_inspect,
             "verify": cmd_verify, "gc": cmd_gc, "synth": cmd_synth, "check-data": cmd_check_data}
 
 

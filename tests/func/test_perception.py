@@ -37,7 +37,7 @@ def ran(tmp_path_factory):
     cwd = os.getcwd()
     os.chdir(tmp)
     try:
-        rep = run(eng, progress=False)
+        rep = run(eng, stages=["voxelize"], progress=False)
     finally:
         os.chdir(cwd)
     assert rep.ok, rep.failures

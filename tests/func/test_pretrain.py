@@ -32,9 +32,15 @@ def engine(tmp, data):
                               store=str(tmp / "store"), manifests=str(tmp / "m"), data_root=str(data))
 
 
-def test_pretrain_outputs_are_complete_and_deterministic(tmp_path, data):
-    eng = engine(tmp_path / "a", data)
-    assert run(eng, stages=["pretrain"], progress=False).ok
+@pytest.fixture(scope="module")
+def encoded(tmp_path_factory, data):
+    eng = engine(tmp_path_factory.mktemp("enc"), data)
+    assert run(eng, stages=["encode"], progress=False).ok
+    return eng
+
+
+def test_pretrain_outputs_are_complete_and_deterministic(tmp_path, data, encoded):
+    eng = encoded
     _, rec = unit_record(eng, "pretrain@*")
     metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
     for name in ("train_paper", "val_paper", "train_matched", "val_matched"):
@@ -83,3 +89,41 @@ def test_training_resumes_exactly(tmp_path):
     assert [c["step"] for c in curve] == list(range(1, 7))
     for (k, a), (_, b) in zip(straight.state_dict().items(), again.state_dict().items(), strict=True):
         torch.testing.assert_close(a, b, atol=0, rtol=0, msg=k)
+
+
+def test_encode_feature_store_and_hdf5_export(tmp_path, data, encoded):
+    import h5py
+
+    from vln3d.cli import main
+    from vln3d.models.features import FeatureStore
+    from vln3d.models.voxels import sparse_batch
+
+    eng = encoded
+    scan = next(iter(eng.universe))
+    fs = FeatureStore(eng.store_root, eng.manifests_root)
+    assert fs.scans == [scan]
+    vps = sorted(eng.universe[scan])
+    assert sorted(vp for _, vp in fs.viewpoints()) == vps
+    feat = fs.get(scan, vps[3])
+    assert feat.shape == (16, 64) and feat.dtype == np.float16 and not feat.flags.writeable
+    # the stored tokens are what the pretrained encoder gives for that viewpoint
+    _, rec = unit_record(eng, "pretrain@*")
+    from safetensors.torch import load_file
+
+    model = RegionQueryModel(EncoderConfig(widths=(8, 8, 8, 8, 8), out_channels=64),
+                             HeadConfig(dim=64, heads=4, hidden=32)).eval()
+    model.load_state_dict(load_file(load_artifact(eng.objects, rec["outputs"]["weights"])))
+    _, vrec = unit_record(eng, f"voxelize@{scan}/{vps[3]}")
+    grid = {k: load_artifact(eng.objects, m) for k, m in vrec["outputs"].items()}
+    c, f = sparse_batch([grid])
+    with torch.no_grad():
+        ref = model.encoder(torch.from_numpy(c), torch.from_numpy(f), 1).flatten(2).transpose(1, 2)[0]
+    torch.testing.assert_close(torch.tensor(np.asarray(feat), dtype=torch.float32), ref, atol=2e-2, rtol=2e-3)
+    out = tmp_path / "features.h5"
+    assert main(["export", "features", "--out", str(out), "--store", str(eng.store_root), "--manifests",
+                 str(eng.manifests_root), "--data-root", str(data)]) == 0
+    with h5py.File(out) as h:
+        assert len(h) == len(vps)
+        np.testing.assert_array_equal(h[f"{scan}_{vps[3]}"][()], np.asarray(feat))
+    with pytest.raises(Exception, match="no features"):
+        fs.get(scan, "nope")

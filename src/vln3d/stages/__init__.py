@@ -9,7 +9,8 @@ def default_pipeline() -> Pipeline:
     """The pipeline `pipeline run` uses when the config names none: the Matterport3D stages
     over the dataset (a synthetic demo scan unless --data-root is given)."""
     from vln3d.data.dataset import MATTERPORT
-    from vln3d.stages import cameras, pretrain, project, sample_queries, segment, voxelize
+    from vln3d.stages import cameras, encode, pretrain, project, sample_queries, segment, voxelize
 
-    stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE)
+    stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
+              encode.STAGE)
     return Pipeline(stages, MATTERPORT)

@@ -2,7 +2,8 @@
 
 Training viewpoints are every viewpoint not held out; held-out viewpoints are those of
 ``val_scans`` or, when it is empty, a ``val_fraction`` of viewpoints chosen by a hash of their
-id. Outputs: ``weights`` (safetensors of encoder + head) and ``metrics`` (accuracy and balanced
+id. Outputs: ``weights`` (safetensors of encoder + head), ``config`` (their configs, so
+``encode`` rebuilds the same network) and ``metrics`` (accuracy and balanced
 accuracy on train and held-out viewpoints, on paper-style and matched queries, plus the loss
 curve). Resumable: checkpoints go to the unit's work folder, so a killed run continues from its
 last checkpoint. TensorBoard event files go to ``workdir/logs``, which the engine keeps under
@@ -11,6 +12,7 @@ last checkpoint. TensorBoard event files go to ``workdir/logs``, which the engin
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -111,7 +113,8 @@ def pretrain(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mappin
     from safetensors.torch import save
 
     metrics = {"final": final, "curve": curve, "train_viewpoints": len(train_ids), "val_viewpoints": len(val_ids)}
-    return {"weights": save(model.state_dict()), "metrics": metrics}
+    config = {"encoder": dataclasses.asdict(p.encoder), "head": dataclasses.asdict(p.head)}
+    return {"weights": save(model.state_dict()), "config": config, "metrics": metrics}
 
 
 def _select(paper, paper_labels, matched, matched_labels, i: str, which: str):
@@ -130,10 +133,10 @@ def _png(outputs: dict, params: Params, path: Path) -> None:
 
 
 STAGE = Stage(
-    "pretrain", pretrain, version="1", per="all", params=Params,
+    "pretrain", pretrain, version="2", per="all", params=Params,
     inputs={**{k: f"voxelize.{k}" for k in GRID_KEYS},
             **{k: f"sample_queries.{k}" for k in ("paper", "paper_labels", "matched", "matched_labels")}},
-    outputs={"weights": Blob("safetensors"), "metrics": Json()},
+    outputs={"weights": Blob("safetensors"), "config": Json(), "metrics": Json()},
     views={"png": _png}, resumable=True,
     code=("vln3d.models.pretraining", "vln3d.models.encoder", "vln3d.models.region_query",
           "vln3d.models.sparse_conv", "vln3d.models.augment", "vln3d.models.voxels"),

@@ -1,0 +1,63 @@
+"""encode: the pretrained encoder over every viewpoint of a scan -> F_sem in the feature store.
+
+Per scan: ``features`` (N, 16, 2048) float16 (row i = ``index["viewpoints"][i]``, 16 tokens of
+the 4 x 4 F_sem, row-major) and ``index``. Read with :class:`vln3d.models.features.FeatureStore`;
+``pipeline export features --format hdf5`` writes the layout existing VLN codebases read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vln3d.models.encoder import EncoderConfig
+from vln3d.models.region_query import HeadConfig, tokens
+from vln3d.pipeline import Array, Json, Stage
+
+GRID_KEYS = ("coords", "offsets", "classes", "counts", "shape")
+
+
+@dataclass(frozen=True)
+class Params:
+    batch_size: int = 8
+    device: str = field(default="auto", metadata={"key": False})
+
+
+def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping, shape: Mapping, weights: Path,
+           config: dict, p: Params) -> dict[str, object]:
+    """F_sem (N, 16, 2048) float16 for the scan's viewpoints, in sorted viewpoint order."""
+    import torch
+    from safetensors.torch import load_file
+
+    from vln3d.models.pretraining import RegionQueryModel
+    from vln3d.models.voxels import sparse_batch
+
+    enc_cfg = EncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["encoder"].items()})
+    head_cfg = HeadConfig(**config["head"])
+    model = RegionQueryModel(enc_cfg, head_cfg)
+    model.load_state_dict(load_file(str(weights)))
+    device = ("cuda" if torch.cuda.is_available() else "cpu") if p.device == "auto" else p.device
+    encoder = model.encoder.to(device).eval()
+    ids = sorted(coords)
+    out = []
+    with torch.inference_mode():
+        for i in range(0, len(ids), p.batch_size):
+            chunk = ids[i:i + p.batch_size]
+            grids = [{k: np.asarray(src[v]) for k, src in zip(GRID_KEYS, (coords, offsets, classes, counts, shape),
+                                                               strict=True)} for v in chunk]
+            c, f = sparse_batch(grids, enc_cfg.in_channels)
+            f_sem = encoder(torch.from_numpy(c).to(device), torch.from_numpy(f).to(device), len(chunk))
+            out.append(tokens(f_sem).to("cpu", torch.float16).numpy())
+    feats = np.concatenate(out) if out else np.zeros((0, enc_cfg.out_xy**2, enc_cfg.out_channels), np.float16)
+    return {"features": feats, "index": {"viewpoints": [v.split("/", 1)[1] for v in ids]}}
+
+
+STAGE = Stage(
+    "encode", encode, version="1", per="scan", params=Params,
+    inputs={**{k: f"voxelize.{k}" for k in GRID_KEYS}, "weights": "pretrain.weights", "config": "pretrain.config"},
+    outputs={"features": Array(np.float16, ndim=3), "index": Json()},
+    code=("vln3d.models.encoder", "vln3d.models.sparse_conv", "vln3d.models.voxels", "vln3d.models.pretraining"),
+)
