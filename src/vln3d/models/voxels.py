@@ -11,6 +11,14 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+GRID_KEYS = ("coords", "offsets", "classes", "counts", "shape")  # the outputs of the voxelize stage
+
+
+def gather_grids(inputs: Sequence[Mapping[str, np.ndarray]], ids: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
+    """Per-viewpoint grids from the five per-output mappings a coarser stage receives
+    (coords, offsets, classes, counts, shape, each ``{partition id: array}``)."""
+    return {i: {k: np.asarray(src[i]) for k, src in zip(GRID_KEYS, inputs, strict=True)} for i in ids}
+
 
 def sparse_batch(grids: Sequence[Mapping[str, np.ndarray]], num_classes: int = 150) -> tuple[np.ndarray, np.ndarray]:
     """Stack voxelize outputs (coords, offsets, classes, counts) of several viewpoints."""

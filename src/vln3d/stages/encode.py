@@ -15,9 +15,8 @@ import numpy as np
 
 from vln3d.models.encoder import EncoderConfig
 from vln3d.models.region_query import HeadConfig, tokens
+from vln3d.models.voxels import GRID_KEYS, gather_grids
 from vln3d.pipeline import Array, Json, Stage
-
-GRID_KEYS = ("coords", "offsets", "classes", "counts", "shape")
 
 
 @dataclass(frozen=True)
@@ -42,13 +41,12 @@ def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping,
     device = ("cuda" if torch.cuda.is_available() else "cpu") if p.device == "auto" else p.device
     encoder = model.encoder.to(device).eval()
     ids = sorted(coords)
+    grids = gather_grids((coords, offsets, classes, counts, shape), ids)
     out = []
     with torch.inference_mode():
         for i in range(0, len(ids), p.batch_size):
             chunk = ids[i:i + p.batch_size]
-            grids = [{k: np.asarray(src[v]) for k, src in zip(GRID_KEYS, (coords, offsets, classes, counts, shape),
-                                                               strict=True)} for v in chunk]
-            c, f = sparse_batch(grids, enc_cfg.in_channels)
+            c, f = sparse_batch([grids[v] for v in chunk], enc_cfg.in_channels)
             f_sem = encoder(torch.from_numpy(c).to(device), torch.from_numpy(f).to(device), len(chunk))
             out.append(tokens(f_sem).to("cpu", torch.float16).numpy())
     feats = np.concatenate(out) if out else np.zeros((0, enc_cfg.out_xy**2, enc_cfg.out_channels), np.float16)

@@ -25,9 +25,8 @@ from vln3d.models.augment import AugmentParams
 from vln3d.models.encoder import EncoderConfig
 from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, train
 from vln3d.models.region_query import HeadConfig
+from vln3d.models.voxels import GRID_KEYS, gather_grids
 from vln3d.pipeline import Blob, Json, Stage
-
-GRID_KEYS = ("coords", "offsets", "classes", "counts", "shape")
 
 
 @dataclass(frozen=True)
@@ -66,8 +65,7 @@ def pretrain(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mappin
 
     torch.manual_seed(p.seed)
     ids = sorted(coords)
-    grids = {i: {k: np.asarray(src[i]) for k, src in zip(GRID_KEYS, (coords, offsets, classes, counts, shape),
-                                                          strict=True)} for i in ids}
+    grids = gather_grids((coords, offsets, classes, counts, shape), ids)
     for i in ids:
         if tuple(grids[i]["shape"]) != tuple(p.encoder.grid):
             raise ValueError(f"{i}: grid {tuple(grids[i]['shape'])} does not match encoder.grid {p.encoder.grid}")

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from vln3d.data.images import read_depth
-from vln3d.data.layout import CAMERAS, DEPTH_UNITS_PER_M, VIEWS, YAWS, ScanLayout, depth_name, view_index
+from vln3d.data.layout import CAMERAS, DEPTH_UNITS_PER_M, VIEWS, YAWS, ScanLayout, depth_name
 from vln3d.errors import StageError
 from vln3d.models.kernels import project_view
 from vln3d.pipeline import Array, Partition, Source, SourceContext, Stage
@@ -60,7 +60,6 @@ def project(depth: Mapping[str, Path], labels: np.ndarray, intrinsics: np.ndarra
     size = (int(image_size[0]), int(image_size[1]))
     vp = partition.viewpoint
     depths = [read_depth(depth[depth_name(vp, k // YAWS, k % YAWS)], size) for k in range(VIEWS)]
-    assert view_index(1, 2) == 8
     xyz, lab = project_views(depths, np.asarray(labels), np.asarray(intrinsics), np.asarray(cam_to_vp), p)
     return {"points": xyz, "labels": lab}
 

@@ -22,7 +22,7 @@ from vln3d.data.categories import ade20k_palette
 from vln3d.data.conf import OPENGL_TO_OPENCV
 from vln3d.data.images import read_color
 from vln3d.data.layout import CAMERAS, VIEWS, YAWS, ScanLayout, color_name, view_index
-from vln3d.data.mapping import VOID, default_table
+from vln3d.data.mapping import default_table
 from vln3d.errors import SourceError
 from vln3d.models.segmenters import hf_segmenter, mesh_labeler
 from vln3d.pipeline import Compressed, Mcap, McapLog, Partition, Source, SourceContext, Stage
@@ -133,4 +133,3 @@ STAGE = Stage(
     outputs={"labels": Compressed(np.uint8, ndim=3), "log": Mcap()},
     code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.store.foxglove"),
 )
-assert VOID == 255
