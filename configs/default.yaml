@@ -84,6 +84,8 @@ pretrain:
     hidden: 256
     fourier: 0
     num_classes: 150
+  threads: 1              # bit-reproducible weights; 0 = all cores (faster, last bits may differ)
 encode:
   batch_size: 8
   device: auto
+  threads: 1

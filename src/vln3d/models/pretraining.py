@@ -7,9 +7,10 @@ exactly where it stopped.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -126,6 +127,17 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
             done = {"step": step + 1, "curve": curve}
             _atomic(lambda p, d=done: Path(p).write_text(json.dumps(d)), state_path)
     return curve
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run with ``n`` torch threads (0 = all cores), restoring the previous setting."""
+    prev = torch.get_num_threads()
+    torch.set_num_threads(n if n > 0 else (os.cpu_count() or 1))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(prev)
 
 
 def _atomic(write: Callable[[str], None], path: Path) -> None:

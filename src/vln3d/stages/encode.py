@@ -23,6 +23,7 @@ from vln3d.pipeline import Array, Json, Stage
 class Params:
     batch_size: int = 8
     device: str = field(default="auto", metadata={"key": False})
+    threads: int = field(default=1, metadata={"key": False})  # 1: bit-reproducible; 0: all cores
 
 
 def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping, shape: Mapping, weights: Path,
@@ -31,7 +32,7 @@ def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping,
     import torch
     from safetensors.torch import load_file
 
-    from vln3d.models.pretraining import RegionQueryModel
+    from vln3d.models.pretraining import RegionQueryModel, torch_threads
     from vln3d.models.voxels import sparse_batch
 
     enc_cfg = EncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["encoder"].items()})
@@ -43,7 +44,7 @@ def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping,
     ids = sorted(coords)
     grids = gather_grids((coords, offsets, classes, counts, shape), ids)
     out = []
-    with torch.inference_mode():
+    with torch.inference_mode(), torch_threads(p.threads):
         for i in range(0, len(ids), p.batch_size):
             chunk = ids[i:i + p.batch_size]
             c, f = sparse_batch([grids[v] for v in chunk], enc_cfg.in_channels)

@@ -23,7 +23,7 @@ import numpy as np
 
 from vln3d.models.augment import AugmentParams
 from vln3d.models.encoder import EncoderConfig
-from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, train
+from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, torch_threads, train
 from vln3d.models.region_query import HeadConfig
 from vln3d.models.voxels import GRID_KEYS, gather_grids
 from vln3d.pipeline import Blob, Json, Stage
@@ -46,6 +46,9 @@ class Params:
     augmentation: AugmentParams = field(default_factory=AugmentParams)
     encoder: EncoderConfig = field(default_factory=lambda: EncoderConfig(widths=(16, 32, 64, 64, 128)))
     head: HeadConfig = field(default_factory=lambda: HeadConfig(heads=64, hidden=256))
+    # 1 keeps the weights bit-reproducible from run to run; more threads (0 = all cores) are
+    # faster, but their parallel reductions can differ in the last bits between runs.
+    threads: int = field(default=1, metadata={"key": False})
 
 
 def held_out(pid: str, p: Params) -> bool:
@@ -60,6 +63,14 @@ def pretrain(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mappin
              paper: Mapping, paper_labels: Mapping, matched: Mapping, matched_labels: Mapping, p: Params,
              workdir: Path) -> dict[str, object]:
     """Train the encoder and region-query head; evaluate on train and held-out viewpoints."""
+
+    with torch_threads(p.threads):
+        return _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matched, matched_labels,
+                         p, workdir)
+
+
+def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matched, matched_labels, p: Params,
+              workdir: Path) -> dict[str, object]:
     import torch
     from torch.utils.tensorboard import SummaryWriter
 
