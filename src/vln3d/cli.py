@@ -7,13 +7,14 @@ under --strict, corrupt objects); 2 bad usage, config or input.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 import orjson
 
-from vln3d.config import apply_overrides, load_config
+from vln3d.config import Config, apply_overrides, load_config
 from vln3d.errors import Vln3dError
 from vln3d.pipeline import inspect as insp
 from vln3d.pipeline.engine import Engine
@@ -93,12 +94,16 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _engine(args: argparse.Namespace) -> Engine:
+def _config(args: argparse.Namespace) -> Config:
+    """The config file, then --set overrides, then --pipeline."""
     config = apply_overrides(load_config(args.config), args.set)
     if args.pipeline:
-        config = type(config)(run=type(config.run)(**{**config.run.__dict__, "pipeline": args.pipeline}),
-                              sections=config.sections, source=config.source)
-    return Engine.from_config(config, store=args.store, manifests=args.manifests,
+        config = dataclasses.replace(config, run=dataclasses.replace(config.run, pipeline=args.pipeline))
+    return config
+
+
+def _engine(args: argparse.Namespace, config: Config | None = None) -> Engine:
+    return Engine.from_config(config or _config(args), store=args.store, manifests=args.manifests,
                               data_root=args.data_root, scans=getattr(args, "scan", ()),
                               viewpoints=getattr(args, "viewpoint", ()))
 
@@ -108,8 +113,8 @@ def _print_json(obj: object) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    config = apply_overrides(load_config(args.config), args.set)
-    engine = _engine(args)
+    config = _config(args)
+    engine = _engine(args, config)
     report = run(engine, stages=args.stage, force=args.force, dry=args.dry,
                  keep_going=args.keep_going or config.run.keep_going,
                  jobs=args.jobs or config.run.jobs, executor=args.executor or config.run.executor,

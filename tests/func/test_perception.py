@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 
 import numpy as np
 import pytest
@@ -141,7 +140,7 @@ def test_inspect_png_and_ply(ran, tmp_path, capsys):
     assert "has no --png view" in capsys.readouterr().err
 
 
-def test_depth_holes_and_limits_are_dropped(ran, tmp_path):
+def test_depth_holes_and_limits_are_dropped():
     from vln3d.stages.project import Params, project_views
 
     depth = np.full((4, 5), 8000, np.uint16)  # 2 m
@@ -157,7 +156,6 @@ def test_depth_holes_and_limits_are_dropped(ran, tmp_path):
     x = (4 + 0.5 - 2.5) / 5 * 2000
     y = (4 - 3.5 - 2.0) / 5 * 2000
     assert [round(x), round(y), -2000] in pts.tolist()
-    shutil.rmtree(tmp_path)
 
 
 def test_hf_segmenter_through_the_stage(ran, tmp_path):

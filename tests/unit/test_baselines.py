@@ -45,7 +45,7 @@ def test_shortcuts_work_on_paper_queries_and_fail_on_matched_ones():
     assert tile_m > 0.7  # the information is in the grid
 
 
-def test_histogram_mlp_runs_and_predicts_both_answers():
+def test_histogram_mlp_runs_and_gives_one_answer_per_query():
     train, test = items(range(0, 4), "paper"), items(range(4, 6), "paper")
     pred = histogram_mlp(train, test, max_epochs=20, patience=3)
     assert len(pred) == sum(len(i[1]) for i in test) and set(np.unique(pred)) <= {0, 1}
