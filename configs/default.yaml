@@ -8,6 +8,7 @@ dataset:
   source: auto            # synthetic unless --data-root is given
   scans: []               # default: every scan with a graph and a scan folder
   connectivity_dir: ""    # default: <data-root>/connectivity
+  r2r_dir: ""             # R2R_<split>.json; default: <data-root>/r2r
   synthetic:
     scans: 1
     seed: 0

@@ -16,6 +16,7 @@ import orjson
 
 from vln3d.config import Config, apply_overrides, load_config
 from vln3d.errors import Vln3dError
+from vln3d.nav import cli as nav_cli
 from vln3d.pipeline import inspect as insp
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.runner import RunReport, run
@@ -91,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--connectivity-dir", help="graphs (default: <data-root>/connectivity)")
     c.add_argument("--headers-only", action="store_true", help="do not decode images (faster)")
     c.add_argument("--json", action="store_true")
+    nav_cli.add_parsers(sub)
     return ap
 
 
@@ -315,7 +317,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 COMMANDS = {"export": cmd_export, "run": cmd_run, "status": cmd_status, "dag": cmd_dag, "inspect": cmd_inspect,
-            "verify": cmd_verify, "gc": cmd_gc, "synth": cmd_synth, "check-data": cmd_check_data}
+            "verify": cmd_verify, "gc": cmd_gc, "synth": cmd_synth, "check-data": cmd_check_data, **nav_cli.COMMANDS}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

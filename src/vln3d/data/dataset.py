@@ -33,6 +33,7 @@ class MatterportParams:
     source: Literal["auto", "synthetic", "matterport"] = "auto"
     scans: tuple[str, ...] = ()  # default: every scan with a graph and a scan folder
     connectivity_dir: str = ""  # default: <data-root>/connectivity
+    r2r_dir: str = ""  # R2R_<split>.json files; default: <data-root>/r2r (synthetic scans write theirs there)
     synthetic: SynthParams = field(default_factory=SynthParams)
 
 
@@ -44,6 +45,12 @@ def resolve_source(p: MatterportParams, data_root: Path | None) -> str:
 
 def connectivity_dir(p: MatterportParams, data_root: Path) -> Path:
     return Path(p.connectivity_dir) if p.connectivity_dir else Path(data_root) / "connectivity"
+
+
+def r2r_dir(p: object, data_root: Path) -> Path:
+    """Where the R2R annotations of a dataset live (``dataset.r2r_dir`` or ``<data-root>/r2r``)."""
+    configured = getattr(p, "r2r_dir", "")
+    return Path(configured) if configured else Path(data_root) / "r2r"
 
 
 def synthetic_root(store_root: Path, sp: SynthParams) -> Path:

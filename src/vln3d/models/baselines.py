@@ -123,3 +123,21 @@ def histogram_mlp(train: Sequence[Item], test: Sequence[Item], seed: int = 0, ma
     Xs = np.concatenate([histogram_features(g, q) for g, q, _ in test]) if test else np.zeros((0, X.shape[1]))
     with torch.no_grad():
         return model(torch.from_numpy(Xs.astype(np.float32))).argmax(1).numpy().astype(np.uint8)
+
+
+def all_baselines(train: Sequence[Item], test: Sequence[Item], seed: int = 0, tiles: Sequence[int] = (32, 8),
+                  max_epochs: int = 200, patience: int = 10) -> dict[str, dict[str, float]]:
+    """Accuracy and balanced accuracy of every reference above on ``test``, fitted on ``train``
+    (keys: class_prior, volume_rule, tile_<cells> for each tile size, histogram_mlp)."""
+    from vln3d.models.pretraining import balanced_accuracy
+
+    _, truth = _cat(test)
+    preds = {"class_prior": class_prior(train, test), "volume_rule": volume_rule(train, test)}
+    for t in tiles:
+        preds[f"tile_{t}"] = tile_rule(test, t)
+    preds["histogram_mlp"] = histogram_mlp(train, test, seed, max_epochs, patience)
+    out = {}
+    for name, pred in preds.items():
+        acc, bacc = balanced_accuracy(pred, truth)
+        out[name] = {"acc": round(acc, 4), "bacc": round(bacc, 4), "n": len(truth)}
+    return out

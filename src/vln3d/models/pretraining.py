@@ -19,26 +19,67 @@ import numpy as np
 import torch
 from torch import nn
 
+from vln3d.checkpoint import atomic_write
 from vln3d.models.augment import AugmentParams, augment
+from vln3d.models.box_head import BoxPoolHead, dense_targets
 from vln3d.models.encoder import EncoderConfig, SemanticEncoder
 from vln3d.models.region_query import HeadConfig, RegionQueryHead, tokens
 from vln3d.models.voxels import sparse_batch
+from vln3d.progress import Progress
 
 
 class RegionQueryModel(nn.Module):
-    """F_sem encoder + region-query head."""
+    """F_sem encoder + region-query head (the paper's attention head or the box-pooling head)."""
 
     def __init__(self, enc: EncoderConfig, head: HeadConfig) -> None:
         super().__init__()
         if head.dim != enc.out_channels:
             raise ValueError(f"head.dim {head.dim} must equal encoder.out_channels {enc.out_channels}")
+        if head.kind not in ("attention", "box"):
+            raise ValueError(f"head.kind {head.kind!r}: use 'attention' or 'box'")
         self.encoder = SemanticEncoder(enc)
-        self.head = RegionQueryHead(head)
+        self.kind = head.kind
+        if head.kind == "attention":
+            self.head = RegionQueryHead(head)
+        else:
+            self.head = BoxPoolHead(head.dim, head.num_classes, enc.out_xy, head.decode_xy, head.decode_z,
+                                    head.decode_width)
+
+    def f_sem(self, grids: Sequence[Mapping[str, np.ndarray]]) -> torch.Tensor:
+        coords, feats = sparse_batch(grids, self.encoder.cfg.in_channels)
+        return self.encoder(torch.from_numpy(coords), torch.from_numpy(feats), len(grids))
 
     def forward(self, grids: Sequence[Mapping[str, np.ndarray]], queries: torch.Tensor) -> torch.Tensor:
-        coords, feats = sparse_batch(grids, self.encoder.cfg.in_channels)
-        f_sem = self.encoder(torch.from_numpy(coords), torch.from_numpy(feats), len(grids))
-        return self.head(tokens(f_sem), queries, tuple(self.encoder.cfg.grid))
+        """Two-way answer logits (B, Q, 2) for query rows (B, Q, 7)."""
+        return self.answer(self.f_sem(grids), queries)[0]
+
+    def answer(self, f_sem: torch.Tensor, queries: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(answer logits, the box head's decoded map or None)."""
+        grid = tuple(self.encoder.cfg.grid)
+        if self.kind == "attention":
+            return self.head(tokens(f_sem), queries, grid), None
+        maps = self.head.decode(f_sem)
+        return self.head.pool(maps, queries, grid), maps
+
+    def loss(self, grids: Sequence[Mapping[str, np.ndarray]], queries: torch.Tensor, labels: torch.Tensor,
+             mask: torch.Tensor, dense_weight: float = 0.0) -> torch.Tensor:
+        """Cross-entropy on the queries, plus ``dense_weight`` x the box head's per-map-cell loss."""
+        logits, maps = self.answer(self.f_sem(grids), queries)
+        loss = nn.functional.cross_entropy(logits[mask], labels[mask])
+        if dense_weight > 0:
+            if maps is None:
+                raise ValueError("pretrain.dense_weight needs head.kind: box")
+            target = dense_targets(grids, maps.shape[1], tuple(maps.shape[2:]))
+            loss = loss + dense_weight * balanced_bce(maps, target)
+        return loss
+
+
+def balanced_bce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy with positives and negatives weighted equally (positives are rare)."""
+    per = nn.functional.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    pos = target > 0.5
+    parts = [per[m].mean() for m in (pos, ~pos) if bool(m.any())]
+    return torch.stack(parts).mean()
 
 
 def pad_queries(qs: Sequence[np.ndarray], labels: Sequence[np.ndarray]) -> tuple[torch.Tensor, ...]:
@@ -93,8 +134,10 @@ def evaluate(model: RegionQueryModel, items: Sequence[tuple[Mapping, np.ndarray,
 def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch], steps: int, lr: float,
           weight_decay: float, seed: int, workdir: Path, checkpoint_every: int,
           on_eval: Callable[[int], dict[str, Any]] | None = None, eval_every: int = 0,
-          log: Callable[[int, float], None] | None = None) -> list[dict[str, Any]]:
-    """Train for ``steps``, resuming from ``workdir`` if a checkpoint is there; returns the curve."""
+          log: Callable[[int, float], None] | None = None, dense_weight: float = 0.0,
+          progress: Progress | None = None) -> list[dict[str, Any]]:
+    """Train for ``steps``, resuming from ``workdir`` if a checkpoint is there; returns the curve.
+    A non-finite loss stops the run with an error naming the step (its last checkpoint stays)."""
     from safetensors.torch import load_file, save_file
 
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
@@ -105,13 +148,18 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
         model.load_state_dict(load_file(weights))
         opt.load_state_dict(torch.load(optim, weights_only=True))
         start, curve = state["step"], state["curve"]
+    if progress is not None and start:
+        progress.update("cached", start)
     model.train()
     for step in range(start, steps):
         torch.manual_seed(seed * 1_000_003 + step)
         b = draw(np.random.default_rng([seed, step]))
         Q, L, M = pad_queries(b.queries, b.labels)
-        logits = model(b.grids, Q)
-        loss = nn.functional.cross_entropy(logits[M], L[M])
+        loss = model.loss(b.grids, Q, L, M, dense_weight)
+        if not torch.isfinite(loss):
+            last = start_of(step, checkpoint_every)
+            raise FloatingPointError(f"training loss is {float(loss)} at step {step + 1}: lower the learning rate "
+                                     f"(a rerun resumes from the checkpoint of step {last})")
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -121,12 +169,19 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
         curve.append(point)
         if log is not None:
             log(step + 1, float(loss.detach()))
+        if progress is not None:
+            progress.update("ok")
         if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
-            _atomic(lambda p: save_file(model.state_dict(), p), weights)
-            _atomic(lambda p: torch.save(opt.state_dict(), p), optim)
+            atomic_write(lambda p: save_file(model.state_dict(), p), weights)
+            atomic_write(lambda p: torch.save(opt.state_dict(), p), optim)
             done = {"step": step + 1, "curve": curve}
-            _atomic(lambda p, d=done: Path(p).write_text(json.dumps(d)), state_path)
+            atomic_write(lambda p, d=done: Path(p).write_text(json.dumps(d)), state_path)
     return curve
+
+
+def start_of(step: int, every: int) -> int:
+    """The step of the last checkpoint written before 0-based ``step``."""
+    return step // every * every
 
 
 @contextlib.contextmanager
@@ -140,13 +195,8 @@ def torch_threads(n: int) -> Iterator[None]:
         torch.set_num_threads(prev)
 
 
-def _atomic(write: Callable[[str], None], path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(str(tmp))
-    os.replace(tmp, path)
-
-
 def augmented(grid: Mapping, queries: np.ndarray, rng: np.random.Generator, p: AugmentParams | None):
+    """``augment`` when ``p`` is given; else the inputs unchanged (labels None: keep the stored ones)."""
     if p is None:
         return grid, queries, None
     return augment(grid, queries, rng, p)

@@ -9,8 +9,27 @@ def default_pipeline() -> Pipeline:
     """The pipeline `pipeline run` uses when the config names none: the Matterport3D stages
     over the dataset (a synthetic demo scan unless --data-root is given)."""
     from vln3d.data.dataset import MATTERPORT
-    from vln3d.stages import cameras, encode, pretrain, project, sample_queries, segment, voxelize
+    from vln3d.stages import (
+        cameras,
+        encode,
+        encode_instructions,
+        pretrain,
+        project,
+        sample_queries,
+        segment,
+        train_navigator,
+        voxelize,
+    )
 
     stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
-              encode.STAGE)
+              encode.STAGE, encode_instructions.STAGE, train_navigator.STAGE)
     return Pipeline(stages, MATTERPORT)
+
+
+def navigation_pipeline() -> Pipeline:
+    """Instructions and the navigator only, over the scans of the R2R files (no images needed):
+    the no-vision ablation on real R2R. ``--data-root`` holds r2r/ and connectivity/."""
+    from vln3d.nav.dataset import R2R_GRAPHS
+    from vln3d.stages import encode_instructions, train_navigator
+
+    return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS)

@@ -27,6 +27,7 @@ from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluat
 from vln3d.models.region_query import HeadConfig
 from vln3d.models.voxels import GRID_KEYS, gather_grids
 from vln3d.pipeline import Blob, Json, Stage
+from vln3d.progress import Progress
 
 
 @dataclass(frozen=True)
@@ -38,6 +39,7 @@ class Params:
     lr: float = 1e-3  # the paper: 4e-5 (configs/paper.yaml)
     weight_decay: float = 0.01
     train_on: Literal["paper", "matched", "both"] = "paper"
+    dense_weight: float = 0.0  # box head only: weight of the per-map-cell presence loss
     val_fraction: float = 0.2
     val_scans: tuple[str, ...] = ()
     checkpoint_every: int = 50
@@ -111,9 +113,12 @@ def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matc
         return out
 
     writer = SummaryWriter(str(workdir / "logs" / "tensorboard"))
+    progress = Progress("pretrain steps", p.steps)
     try:
         curve = train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every,
-                      on_eval, p.eval_every, log=lambda s, v: writer.add_scalar("loss/train", v, s))
+                      on_eval, p.eval_every, log=lambda s, v: writer.add_scalar("loss/train", v, s),
+                      dense_weight=p.dense_weight, progress=progress)
+        progress.close()
         final = {k: v for k, v in curve[-1].items() if k not in ("step", "loss")}
         for name, m in final.items():
             writer.add_scalar(f"bacc/{name}", m["bacc"], p.steps)

@@ -1,0 +1,23 @@
+# The no-vision ablation on real R2R (docs/results.md): language + candidate angle features, visual
+# input zeroed, trained on R2R train and evaluated on val_seen / val_unseen with the real graphs.
+# Runs from the project root with the public data in ../shared/data:
+#   pipeline run --config configs/r2r-blind.yaml
+run:
+  pipeline: vln3d.stages:navigation_pipeline
+  manifests: manifests/r2r-blind
+dataset:
+  connectivity_dir: ../shared/data/matterport/connectivity
+  r2r_dir: ../shared/data/r2r
+  splits: [train, val_seen, val_unseen]
+encode_instructions:
+  splits: [train, val_seen, val_unseen]
+  max_tokens: 80
+train_navigator:
+  visual: none
+  schedule:
+    iterations: 3000
+    batch_size: 64
+    lr: 0.0001
+    checkpoint_every: 100
+    eval_every: 500
+    eval_limit: 500

@@ -1,0 +1,1 @@
+"""Vision-and-language navigation on the connectivity graphs: environment, metrics, navigator."""

@@ -1,0 +1,57 @@
+"""`pipeline evaluate`: score a submission file on an R2R split."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from vln3d.errors import Vln3dError
+
+R2R_ENV, CONNECTIVITY_ENV = "VLN3D_R2R_DIR", "VLN3D_CONNECTIVITY_DIR"
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    e = sub.add_parser("evaluate", help="score trajectories (R2R submission format) on a split")
+    e.add_argument("--split", required=True, help="train | val_seen | val_unseen | any R2R_<split>.json")
+    e.add_argument("--trajectories", required=True, type=Path, help="submission JSON")
+    e.add_argument("--r2r-dir", type=Path, help=f"folder with R2R_<split>.json (default: ${R2R_ENV})")
+    e.add_argument("--connectivity-dir", type=Path, help=f"graphs (default: ${CONNECTIVITY_ENV})")
+    e.add_argument("--allow-missing", action="store_true", help="score a subset of the split's instructions")
+    e.add_argument("--json", action="store_true")
+
+
+def data_dir(given: Path | None, env: str, flag: str) -> Path:
+    """A data folder from its flag, else its environment variable; an error names both."""
+    if given is not None:
+        return given
+    if os.environ.get(env):
+        return Path(os.environ[env])
+    raise Vln3dError(f"give {flag} or set ${env}")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from vln3d.data.r2r import load_split
+    from vln3d.nav.metrics import GraphCache, evaluate, load_submission
+
+    r2r = data_dir(args.r2r_dir, R2R_ENV, "--r2r-dir")
+    conn = data_dir(args.connectivity_dir, CONNECTIVITY_ENV, "--connectivity-dir")
+    episodes = load_split(r2r, args.split)
+    sub = load_submission(args.trajectories)
+    means, _ = evaluate(sub, episodes, GraphCache(conn), allow_missing=args.allow_missing)
+    if args.json:
+        import orjson
+
+        sys.stdout.write(orjson.dumps({"split": args.split, **means}, option=orjson.OPT_INDENT_2).decode() + "\n")
+    else:
+        print(format_metrics(args.split, means))
+    return 0
+
+
+def format_metrics(split: str, m: dict[str, float]) -> str:
+    return (f"{split}: {int(m['episodes'])} instructions  NE {m['ne']:.2f} m  SR {m['sr']:.3f}  OSR {m['osr']:.3f}  "
+            f"SPL {m['spl']:.3f}  TL {m['tl']:.2f} m  nDTW {m['ndtw']:.3f}  SDTW {m['sdtw']:.3f}")
+
+
+COMMANDS = {"evaluate": cmd_evaluate}

@@ -1,0 +1,100 @@
+"""The 3DSR navigator (the paper's section 3.3): an LSTM with cross-modal attention over F_sem.
+
+    h0, c0, g0   = linear(f_L*)
+    v_t          = psi(Attn(g_t, K=V=F_sem_t), g_t)
+    h_t+1, c_t+1 = LSTMCell([v_t; angle(a_t-1)], (h_t, c_t))
+    Q^L          = psi(Attn(h_t+1, K=V=f_L), h_t+1)
+    g_t+1        = psi(Attn(Q^L, K=V=F_sem_t), Q^L)
+    logit_k      = g_t+1^T W angle(candidate k)        (+ a learned STOP vector in place of an angle)
+
+psi(a, q) = q + MLP_GELU([a; q]) (two layers, a residual). F_sem_t is the 16 x 2048 feature of the
+agent's viewpoint, projected to the hidden size; ``visual="none"`` (the no-vision ablation) feeds
+zeros instead. A critic V(h_t+1) serves A2C.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from vln3d.nav.env import ANGLE_DIM
+
+
+@dataclass(frozen=True)
+class NavigatorConfig:
+    hidden: int = 256  # the paper: 1024 (configs/paper.yaml)
+    heads: int = 8
+    visual_dim: int = 2048
+    text_dim: int = 384  # the language model's width (MiniLM 384, bert-base 768)
+    dropout: float = 0.1
+
+
+class Psi(nn.Module):
+    """psi(a, q) = q + MLP([a; q]): two GELU layers with a residual."""
+
+    def __init__(self, dim: int, dropout: float) -> None:
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(2 * dim, dim), nn.GELU(), nn.Dropout(dropout), nn.Linear(dim, dim))
+        self.norm = nn.LayerNorm(dim)
+
+    def forward(self, a: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        return self.norm(q + self.mlp(torch.cat([a, q], dim=-1)))
+
+
+class CrossAttn(nn.Module):
+    """One query vector attending to a token set, followed by psi."""
+
+    def __init__(self, dim: int, heads: int, dropout: float) -> None:
+        super().__init__()
+        self.attn = nn.MultiheadAttention(dim, heads, dropout=dropout, batch_first=True)
+        self.psi = Psi(dim, dropout)
+
+    def forward(self, q: torch.Tensor, kv: torch.Tensor, pad: torch.Tensor | None = None) -> torch.Tensor:
+        a, _ = self.attn(q[:, None], kv, kv, key_padding_mask=pad, need_weights=False)
+        return self.psi(a[:, 0], q)
+
+
+class Navigator(nn.Module):
+    """One decision step at a time; the state is (h, c, g)."""
+
+    def __init__(self, cfg: NavigatorConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.hidden
+        self.text_proj = nn.Sequential(nn.Linear(cfg.text_dim, d), nn.LayerNorm(d))
+        self.vis_proj = nn.Sequential(nn.Linear(cfg.visual_dim, d), nn.LayerNorm(d))
+        self.init = nn.Linear(cfg.text_dim, 3 * d)
+        self.see = CrossAttn(d, cfg.heads, cfg.dropout)
+        self.read = CrossAttn(d, cfg.heads, cfg.dropout)
+        self.look = CrossAttn(d, cfg.heads, cfg.dropout)
+        self.lstm = nn.LSTMCell(d + ANGLE_DIM, d)
+        self.bilinear = nn.Linear(d, ANGLE_DIM, bias=False)
+        self.stop = nn.Parameter(torch.randn(ANGLE_DIM) * 0.1)
+        self.critic = nn.Sequential(nn.Linear(d, d // 2), nn.GELU(), nn.Linear(d // 2, 1))
+        self.drop = nn.Dropout(cfg.dropout)
+
+    def start(self, sentence: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(h0, c0, g0) from f_L* (B, text_dim)."""
+        h, c, g = torch.tanh(self.init(sentence)).chunk(3, dim=-1)
+        return h, c, g
+
+    def step(self, state: tuple[torch.Tensor, ...], text: torch.Tensor, text_pad: torch.Tensor,
+             visual: torch.Tensor, prev_angle: torch.Tensor, cand_angles: torch.Tensor, cand_mask: torch.Tensor
+             ) -> tuple[tuple[torch.Tensor, ...], torch.Tensor, torch.Tensor]:
+        """One step: text (B, T, text_dim) with its padding mask, visual (B, 16, visual_dim),
+        prev_angle (B, 128), cand_angles (B, K, 128) with cand_mask (B, K) True for real candidates.
+        Returns (new state, logits (B, K + 1) with STOP last, value (B,))."""
+        h, c, g = state
+        vis = self.vis_proj(visual)
+        txt = self.text_proj(text)
+        v = self.see(g, vis)
+        h, c = self.lstm(torch.cat([self.drop(v), prev_angle], dim=-1), (h, c))
+        q_l = self.read(h, txt, text_pad)
+        g = self.look(q_l, vis)
+        w = self.bilinear(self.drop(g))  # (B, 128)
+        logits = torch.einsum("bd,bkd->bk", w, cand_angles)
+        logits = logits.masked_fill(~cand_mask, float("-inf"))
+        stop = (w * self.stop).sum(-1, keepdim=True)
+        return (h, c, g), torch.cat([logits, stop], dim=1), self.critic(h)[:, 0]

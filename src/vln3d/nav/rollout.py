@@ -1,0 +1,160 @@
+"""Rollouts of the navigator in the graph environment: teacher forcing (IL), sampling (A2C) and
+greedy decoding (evaluation).
+
+Rewards follow Recurrent-VLN-BERT: at STOP, +2 + 2 nDTW on success (< 3 m) and -2 otherwise; per
+move, +1 / -1 as the graph distance to the goal falls / rises (0 if unchanged), plus the change
+in nDTW, minus 2 (1 - d) when an agent that was within d <= 1 m of the goal moves away from it.
+A2C: discounted returns bootstrapped by the critic for agents still going, advantage = return -
+value, loss = policy gradient + 0.5 value error - entropy bonus, averaged over the steps taken.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import torch
+from torch import nn
+
+from vln3d.data.r2r import Episode
+from vln3d.nav.env import ANGLE_DIM, NavEnv, angle_feature
+from vln3d.nav.language import LastLayer, token_mask
+from vln3d.nav.metrics import SUCCESS_M, dtw
+from vln3d.nav.model import Navigator
+
+Feedback = Literal["teacher", "sample", "argmax"]
+
+
+@dataclass(frozen=True)
+class RLParams:
+    discount: float = 0.9
+    entropy: float = 0.01
+    value: float = 0.5
+
+
+class Instructions:
+    """instr_id -> cached frozen-layer states (T, d) and token count, over per-scan arrays."""
+
+    def __init__(self, states: Mapping[str, np.ndarray], lengths: Mapping[str, np.ndarray],
+                 index: Mapping[str, Mapping]) -> None:
+        self.states, self.lengths = states, lengths
+        self.where = {iid: (scan, i) for scan, idx in index.items() for i, iid in enumerate(idx["instr_ids"])}
+
+    def batch(self, instr_ids: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        rows, lens = [], []
+        for iid in instr_ids:
+            try:
+                scan, i = self.where[iid]
+            except KeyError:
+                raise KeyError(f"instr_id {iid} has no encoded instruction (run encode_instructions)") from None
+            rows.append(np.asarray(self.states[scan][i], dtype=np.float32))
+            lens.append(int(self.lengths[scan][i]))
+        n = torch.tensor(lens, dtype=torch.long)
+        t = max(1, int(n.max()))
+        return torch.from_numpy(np.stack(rows)[:, :t]), n
+
+
+VisualFn = Callable[[str, str], np.ndarray]  # (scan, viewpoint) -> (16, visual_dim)
+
+
+def rollout(model: Navigator, lang: LastLayer, env: NavEnv, items: Sequence[tuple[Episode, int]],
+            instructions: Instructions, visual: VisualFn | None, feedback: Feedback,
+            rl: RLParams | None = None, rng: torch.Generator | None = None) -> dict[str, torch.Tensor | list]:
+    """Run one batch; returns ``il`` (teacher cross-entropy), ``rl`` (A2C loss, when ``rl`` is
+    given and ``feedback`` is "sample"), ``submission`` and ``steps`` (decisions taken)."""
+    agents = env.reset(items)
+    b = len(agents)
+    states, lengths = instructions.batch([a.instr_id for a in agents])
+    text, sentence = lang(states, lengths)
+    pad = token_mask(lengths, text.shape[1])
+    state = model.start(sentence)
+    prev = torch.zeros(b, ANGLE_DIM)
+    il_terms, logps, ents, values, rewards, alive = [], [], [], [], [], []
+    last_dist = np.array([a.graph.distance(a.viewpoint, a.goal) for a in agents])
+    last_ndtw = np.array([_ndtw(a) for a in agents])
+    vis_dim = model.cfg.visual_dim
+    for _ in range(env.max_steps):
+        live = np.array([not a.done for a in agents])
+        if not live.any():
+            break
+        cands = [env.candidates(i) for i in range(b)]
+        k = max(1, max(len(c) for c in cands))
+        ang = np.zeros((b, k, ANGLE_DIM), np.float32)
+        cmask = np.zeros((b, k), bool)
+        for i, cs in enumerate(cands):
+            if cs:
+                ang[i, : len(cs)] = angle_feature([c.rel_heading for c in cs], [c.rel_elevation for c in cs])
+                cmask[i, : len(cs)] = True
+        if visual is None:
+            vis = torch.zeros(b, 16, vis_dim)
+        else:
+            vis = torch.from_numpy(np.stack([np.asarray(visual(a.episode.scan, a.viewpoint), np.float32)
+                                             for a in agents]))
+        state, logits, value = model.step(state, text, pad, vis, prev, torch.from_numpy(ang), torch.from_numpy(cmask))
+        teacher = np.array([env.teacher(i, cands[i]) if live[i] else 0 for i in range(b)])
+        teacher_m = np.where(teacher == np.array([len(c) for c in cands]), k, teacher)  # STOP is column k
+        live_t = torch.from_numpy(live)
+        il_terms.append(nn.functional.cross_entropy(logits[live_t], torch.from_numpy(teacher_m)[live_t],
+                                                    reduction="sum"))
+        if feedback == "teacher":
+            chosen = teacher_m
+        elif feedback == "argmax":
+            chosen = logits.argmax(1).numpy()
+        else:
+            probs = torch.softmax(logits.detach(), 1)
+            chosen = torch.multinomial(probs, 1, generator=rng)[:, 0].numpy()
+        if rl is not None and feedback == "sample":
+            logp = torch.log_softmax(logits, 1)
+            logps.append(logp.gather(1, torch.from_numpy(chosen)[:, None])[:, 0])
+            ents.append(-(logp.exp() * logp.masked_fill(torch.isinf(logp), 0)).sum(1))
+            values.append(value)
+        env_actions = [len(cands[i]) if chosen[i] == k else int(chosen[i]) for i in range(b)]
+        stopped = [live[i] and env_actions[i] == len(cands[i]) for i in range(b)]
+        prev = torch.from_numpy(np.where(np.array(stopped)[:, None] | (chosen[:, None] == k), 0.0,
+                                         ang[np.arange(b), np.minimum(chosen, k - 1)]).astype(np.float32))
+        env.step([env_actions[i] if live[i] else 0 for i in range(b)], cands)
+        dist = np.array([a.graph.distance(a.viewpoint, a.goal) for a in agents])
+        ndtw = np.array([_ndtw(a) for a in agents])
+        r = np.zeros(b)
+        for i in range(b):
+            if not live[i]:
+                continue
+            if stopped[i]:
+                r[i] = 2.0 + 2.0 * ndtw[i] if dist[i] < SUCCESS_M else -2.0
+            else:
+                delta = last_dist[i] - dist[i]
+                r[i] = (1.0 if delta > 0 else -1.0 if delta < 0 else 0.0) + ndtw[i] - last_ndtw[i]
+                if last_dist[i] <= 1.0 and dist[i] > last_dist[i]:
+                    r[i] -= (1.0 - last_dist[i]) * 2.0
+        rewards.append(r)
+        alive.append(live)
+        last_dist, last_ndtw = dist, ndtw
+    n_steps = max(1, int(sum(m.sum() for m in alive)))
+    out: dict[str, torch.Tensor | list] = {"il": torch.stack(il_terms).sum() / n_steps if il_terms
+                                           else torch.zeros(()), "submission": env.submission(), "steps": n_steps}
+    if rl is not None and feedback == "sample" and logps:
+        out["rl"] = _a2c(logps, ents, values, rewards, alive, agents, rl, n_steps)
+    return out
+
+
+def _a2c(logps, ents, values, rewards, alive, agents, rl: RLParams, n_steps: int) -> torch.Tensor:
+    # agents that chose STOP end with return 0; those cut off by the step limit are bootstrapped
+    # with the critic's value at their last decision
+    ret = np.array([0.0 if a.stopped else float(values[-1][i].detach()) for i, a in enumerate(agents)])
+    loss = torch.zeros(())
+    for t in reversed(range(len(rewards))):
+        ret = rewards[t] + rl.discount * ret * alive[t]
+        mask = torch.from_numpy(alive[t].astype(np.float32))
+        r_t = torch.from_numpy(ret.astype(np.float32))
+        adv = r_t - values[t].detach()
+        loss = loss + (-logps[t] * adv * mask).sum() + rl.value * (((r_t - values[t]) ** 2) * mask).sum() \
+            - rl.entropy * (ents[t] * mask).sum()
+    return loss / n_steps
+
+
+def _ndtw(agent) -> float:
+    dedup = [v for i, v in enumerate(agent.path) if i == 0 or v != agent.path[i - 1]]
+    return math.exp(-dtw(agent.graph, dedup, agent.episode.path) / (len(agent.episode.path) * SUCCESS_M))

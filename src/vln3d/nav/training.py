@@ -1,0 +1,141 @@
+"""The navigator's training loop (IL + A2C) and its evaluation on R2R splits.
+
+Each iteration draws a batch of (episode, instruction) pairs with rng([seed, iteration]), runs a
+teacher-forced rollout (IL loss, weight ``il_weight``) and, when ``rl`` is on, a sampled rollout
+(A2C), then one AdamW step with gradient clipping. Checkpoints (weights, optimizer, iteration,
+curve) go to the work folder atomically, so a killed run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from vln3d.checkpoint import atomic_write
+from vln3d.data.r2r import Episode
+from vln3d.nav.env import NavEnv
+from vln3d.nav.language import LastLayer
+from vln3d.nav.metrics import evaluate as score
+from vln3d.nav.metrics import parse_submission
+from vln3d.nav.model import Navigator
+from vln3d.nav.rollout import Instructions, RLParams, VisualFn, rollout
+from vln3d.progress import Progress
+
+
+@dataclass(frozen=True)
+class Schedule:
+    iterations: int = 200
+    batch_size: int = 32
+    lr: float = 1e-4  # the paper: 4e-5 on augmented data, 1e-5 on R2R train (configs)
+    weight_decay: float = 0.01
+    il_weight: float = 0.2
+    rl: bool = True
+    clip: float = 2.0
+    checkpoint_every: int = 50
+    eval_every: int = 100
+    eval_limit: int = 0  # instructions per split scored at intermediate evaluations (0 = all)
+
+
+class Agent(nn.Module):
+    """Language last layer + navigator: everything that is trained."""
+
+    def __init__(self, lang: LastLayer, nav: Navigator) -> None:
+        super().__init__()
+        self.lang, self.nav = lang, nav
+
+
+def pairs(episodes: Sequence[Episode]) -> list[tuple[Episode, int]]:
+    return [(e, k) for e in episodes for k in range(len(e.instructions))]
+
+
+def run_split(agent: Agent, env: NavEnv, items: Sequence[tuple[Episode, int]], instructions: Instructions,
+              visual: VisualFn | None, batch_size: int = 64) -> list[dict]:
+    """Greedy trajectories (submission format) for ``items``."""
+    agent.eval()
+    out: list[dict] = []
+    with torch.no_grad():
+        for i in range(0, len(items), batch_size):
+            out += rollout(agent.nav, agent.lang, env, items[i:i + batch_size], instructions, visual,
+                           "argmax")["submission"]
+    agent.train()
+    return out
+
+
+def evaluate_splits(agent: Agent, env: NavEnv, splits: dict[str, Sequence[Episode]], instructions: Instructions,
+                    visual: VisualFn | None, limit: int = 0) -> tuple[dict[str, dict], dict[str, list]]:
+    """(metrics per split, trajectories per split); ``limit`` > 0 scores the first pairs only."""
+    metrics, trajs = {}, {}
+    for name, eps in splits.items():
+        items = pairs(eps)
+        if limit:
+            items = items[:limit]
+        sub = run_split(agent, env, items, instructions, visual)
+        m, _ = score(parse_submission(sub, name), eps, env.graph_of, allow_missing=bool(limit))
+        metrics[name] = {k: round(v, 4) for k, v in m.items()}
+        trajs[name] = sub
+    return metrics, trajs
+
+
+def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]], instructions: Instructions,
+          visual: VisualFn | None, s: Schedule, rl: RLParams, seed: int, workdir: Path,
+          on_eval: Callable[[int], dict[str, Any]] | None = None,
+          log: Callable[[int, dict[str, float]], None] | None = None) -> list[dict[str, Any]]:
+    """Train for ``s.iterations``, resuming from ``workdir``; returns the curve."""
+    from safetensors.torch import load_file, save_file
+
+    opt = torch.optim.AdamW(agent.parameters(), lr=s.lr, weight_decay=s.weight_decay)
+    workdir.mkdir(parents=True, exist_ok=True)
+    state_path, weights, optim = workdir / "state.json", workdir / "agent.safetensors", workdir / "optim.pt"
+    start, curve = 0, []
+    if state_path.exists():
+        st = json.loads(state_path.read_text())
+        agent.load_state_dict(load_file(weights))
+        opt.load_state_dict(torch.load(optim, weights_only=True))
+        start, curve = st["iteration"], st["curve"]
+    progress = Progress("navigator iters", s.iterations)
+    if start:
+        progress.update("cached", start)
+    agent.train()
+    for it in range(start, s.iterations):
+        torch.manual_seed(seed * 1_000_003 + it)
+        rng = np.random.default_rng([seed, it])
+        batch = [train_items[i] for i in rng.choice(len(train_items), size=min(s.batch_size, len(train_items)),
+                                                    replace=False)]
+        il = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher")
+        loss = s.il_weight * il["il"]
+        point: dict[str, Any] = {"iteration": it + 1, "il": round(float(il["il"].detach()), 4)}
+        if s.rl:
+            gen = torch.Generator().manual_seed(seed * 7919 + it)
+            sampled = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "sample", rl, gen)
+            loss = loss + sampled["rl"]
+            point["rl"] = round(float(sampled["rl"].detach()), 4)
+            point["sampled_sr"] = round(float(np.mean([a.stopped and a.graph.distance(a.viewpoint, a.goal) < 3.0
+                                                     for a in env.agents])), 4)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"navigator loss is {float(loss)} at iteration {it + 1}: lower the learning rate")
+        opt.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(agent.parameters(), s.clip)
+        opt.step()
+        if on_eval is not None and s.eval_every and ((it + 1) % s.eval_every == 0 or it + 1 == s.iterations):
+            agent.eval()
+            point.update(on_eval(it + 1))
+            agent.train()
+        curve.append(point)
+        if log is not None:
+            log(it + 1, {k: v for k, v in point.items() if isinstance(v, float)})
+        progress.update("ok")
+        if (it + 1) % s.checkpoint_every == 0 or it + 1 == s.iterations:
+            atomic_write(lambda p: save_file(agent.state_dict(), p), weights)
+            atomic_write(lambda p: torch.save(opt.state_dict(), p), optim)
+            done = {"iteration": it + 1, "curve": curve}
+            atomic_write(lambda p, d=done: Path(p).write_text(json.dumps(d)), state_path)
+    progress.close()
+    return curve

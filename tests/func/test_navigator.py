@@ -1,0 +1,129 @@
+"""Language split at the last layer, the navigator learning a toy task, A2C returns, resume."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vln3d.data.connectivity import NavGraph
+from vln3d.data.r2r import Episode
+from vln3d.errors import SourceError
+from vln3d.nav import language
+from vln3d.nav.env import NavEnv
+from vln3d.nav.model import Navigator, NavigatorConfig
+from vln3d.nav.rollout import Instructions, RLParams, _a2c, rollout
+from vln3d.nav.training import Agent, Schedule, evaluate_splits, pairs, train
+
+
+def test_minilm_last_layer_on_cached_states_equals_the_full_model(tmp_path: Path) -> None:
+    from safetensors.torch import save_file
+
+    tok, bert = language.load(language.model_dir(""))
+    texts = ["Walk past the sofa and stop at the door.", "Turn left."]
+    states, lengths = language.frozen_states(tok, bert, texts, 32)
+    assert states.dtype == np.float16 and states.shape == (2, 32, 384) and list(lengths) == [12, 5]
+    layer = language.LastLayer.of(bert)
+    tokens, sentence = layer(torch.from_numpy(states), torch.from_numpy(lengths).long())
+    full = bert(**tok(texts, padding="max_length", max_length=32, return_tensors="pt")).last_hidden_state
+    for i, n in enumerate(lengths):
+        torch.testing.assert_close(tokens[i, :n], full[i, :n], atol=2e-2, rtol=0)
+    torch.testing.assert_close(sentence, tokens[:, 0])
+    # rebuilt from the saved config + weights, as train_navigator does
+    save_file(bert.encoder.layer[-1].state_dict(), tmp_path / "last.safetensors")
+    from vln3d.stages.encode_instructions import _config_json
+
+    again = language.LastLayer.saved(_config_json(bert.config), tmp_path / "last.safetensors").eval()
+    torch.testing.assert_close(again(torch.from_numpy(states), torch.from_numpy(lengths).long())[0], tokens)
+
+
+def test_a_missing_model_folder_names_the_path(tmp_path: Path) -> None:
+    with pytest.raises(SourceError, match=f"{tmp_path / 'nope'} has no config.json"):
+        language.model_dir(str(tmp_path / "nope"))
+
+
+def _toy(tmp_path: Path):
+    """A star graph: two instructions, 'east' and 'north', each of its own random states."""
+    from transformers import BertConfig, BertModel
+
+    torch.manual_seed(0)
+    pos = np.array([[0, 0, 0], [0, 4, 0], [4, 0, 0], [-4, 0, 0]], float)
+    ids = tuple(f"{i:032x}" for i in range(4))
+    poses = np.tile(np.eye(4), (4, 1, 1))
+    poses[:, :3, 3] = pos
+    adj = np.zeros((4, 4), bool)
+    adj[0, 1:] = adj[1:, 0] = True
+    g = NavGraph("toy", ids, poses, np.ones(4, bool), np.full(4, 1.5), adj, adj)
+    eps = [Episode(1, "toy", (ids[0], ids[2]), 0.0, ("east",), 4.0),
+           Episode(2, "toy", (ids[0], ids[1]), 0.0, ("north",), 4.0)]
+    rng = np.random.default_rng(0)
+    states = {"toy": rng.normal(size=(2, 6, 32)).astype(np.float16)}
+    instr = Instructions(states, {"toy": np.array([6, 6], np.int16)}, {"toy": {"instr_ids": ["1_0", "2_0"]}})
+    bert = BertModel(BertConfig(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64))
+    lang = language.LastLayer.of(bert)
+    nav = Navigator(NavigatorConfig(hidden=32, heads=2, visual_dim=8, text_dim=32, dropout=0.0))
+    return g, eps, instr, Agent(lang, nav)
+
+
+def test_the_navigator_learns_a_toy_task_with_il_and_a2c(tmp_path: Path) -> None:
+    g, eps, instr, agent = _toy(tmp_path)
+    env = NavEnv(lambda s: g, max_steps=4)
+    before, _ = evaluate_splits(agent, env, {"toy": eps}, instr, None)
+    s = Schedule(iterations=60, batch_size=2, lr=3e-3, il_weight=1.0, rl=True, checkpoint_every=20, eval_every=0)
+    curve = train(agent, env, pairs(eps), instr, None, s, RLParams(), 0, tmp_path)
+    after, trajs = evaluate_splits(agent, env, {"toy": eps}, instr, None)
+    assert before["toy"]["sr"] < 1.0
+    assert after["toy"]["sr"] == 1.0 and after["toy"]["spl"] == pytest.approx(1.0)
+    assert curve[-1]["il"] < curve[0]["il"]
+    assert {t["instr_id"] for t in trajs["toy"]} == {"1_0", "2_0"}
+
+
+def test_training_resumes_from_its_checkpoint(tmp_path: Path) -> None:
+    s = Schedule(iterations=6, batch_size=2, lr=1e-3, rl=True, checkpoint_every=3, eval_every=0)
+    g, eps, instr, a1 = _toy(tmp_path)
+    full = train(a1, NavEnv(lambda _: g, 4), pairs(eps), instr, None, s, RLParams(), 0, tmp_path / "a")
+    g, eps, instr, a2 = _toy(tmp_path)
+    half = Schedule(**{**s.__dict__, "iterations": 3})
+    train(a2, NavEnv(lambda _: g, 4), pairs(eps), instr, None, half, RLParams(), 0, tmp_path / "b")
+    g, eps, instr, a3 = _toy(tmp_path)  # a fresh process would start from new weights: the checkpoint wins
+    resumed = train(a3, NavEnv(lambda _: g, 4), pairs(eps), instr, None, s, RLParams(), 0, tmp_path / "b")
+    assert [c["il"] for c in resumed] == [c["il"] for c in full]
+    for (k, v), w in zip(a1.state_dict().items(), a3.state_dict().values(), strict=True):
+        torch.testing.assert_close(v, w, msg=k)
+
+
+class _A:
+    def __init__(self, stopped: bool) -> None:
+        self.stopped = stopped
+
+
+def test_a2c_returns_bootstrap_only_agents_cut_off_by_the_step_limit() -> None:
+    # agent 0 stops at step 1 (reward 3); agent 1 moves twice (+1, +1) and is cut off, value 5 at its end
+    rewards = [np.array([1.0, 1.0]), np.array([3.0, 1.0])]
+    alive = [np.array([True, True]), np.array([True, True])]
+    values = [torch.zeros(2, requires_grad=True), torch.tensor([0.0, 5.0], requires_grad=True)]
+    logps = [torch.zeros(2, requires_grad=True), torch.zeros(2, requires_grad=True)]
+    ents = [torch.zeros(2), torch.zeros(2)]
+    rl = RLParams(discount=0.9, entropy=0.0, value=0.5)
+    loss = _a2c(logps, ents, values, rewards, alive, [_A(True), _A(False)], rl, 4)
+    # value errors: agent 0 returns [1 + .9 * 3, 3], agent 1 [1 + .9 * (1 + .9 * 5), 1 + .9 * 5]
+    r0 = [1 + 0.9 * 3, 3.0]
+    r1 = [1 + 0.9 * (1 + 0.9 * 5), 1 + 0.9 * 5]
+    expect = 0.5 * ((r0[0] - 0) ** 2 + (r1[0] - 0) ** 2 + (r0[1] - 0) ** 2 + (r1[1] - 5) ** 2) / 4
+    assert float(loss) == pytest.approx(expect)
+
+
+def test_rollout_feeds_zeros_without_vision_and_features_with_it(tmp_path: Path) -> None:
+    g, eps, instr, agent = _toy(tmp_path)
+    seen: list[tuple[str, str]] = []
+
+    def visual(scan: str, vp: str) -> np.ndarray:
+        seen.append((scan, vp))
+        return np.ones((16, 8), np.float16)
+
+    out = rollout(agent.nav, agent.lang, NavEnv(lambda s: g, 3), pairs(eps), instr, visual, "argmax")
+    assert seen[:2] == [("toy", g.ids[0])] * 2 and out["steps"] >= 2
+    assert math.isfinite(float(out["il"]))

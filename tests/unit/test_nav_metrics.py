@@ -1,0 +1,109 @@
+"""R2R scoring: the official shortest-path submission, hand-checked numbers, rejected trajectories."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import SHARED_DATA
+
+from vln3d.cli import main
+from vln3d.data.connectivity import NavGraph
+from vln3d.data.r2r import Episode, load_split
+from vln3d.errors import DataError
+from vln3d.nav.metrics import GraphCache, evaluate, load_submission, parse_submission, score_path
+
+R2R = SHARED_DATA / "r2r"
+CONN = SHARED_DATA / "matterport" / "connectivity"
+REFERENCE = R2R / "reference" / "val_unseen_shortest_agent.json"
+
+
+def line_graph(xs: list[float]) -> NavGraph:
+    """Viewpoints v0..vn on the x axis, joined in a chain."""
+    n = len(xs)
+    ids = tuple(f"{i:032x}" for i in range(n))
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, 0, 3] = xs
+    adj = np.zeros((n, n), bool)
+    for i in range(n - 1):
+        adj[i, i + 1] = adj[i + 1, i] = True
+    return NavGraph("scanA", ids, poses, np.ones(n, bool), np.full(n, 1.5), adj, adj)
+
+
+def test_reference_submission_scores_perfectly_on_val_unseen() -> None:
+    eps = load_split(R2R, "val_unseen")
+    means, per = evaluate(load_submission(REFERENCE), eps, GraphCache(CONN))
+    assert means["episodes"] == 2349
+    assert means["ne"] == pytest.approx(0.0, abs=1e-9)
+    assert means["sr"] == 1.0 and means["osr"] == 1.0 and means["spl"] == pytest.approx(1.0)
+    assert means["tl"] == pytest.approx(9.48, abs=0.005)
+    assert means["ndtw"] > 0.99
+
+
+def test_hand_checked_numbers_on_a_chain() -> None:
+    g = line_graph([0.0, 2.0, 4.0, 6.0, 8.0])
+    v = g.ids
+    ep = Episode(1, "scanA", (v[0], v[1], v[2], v[3]), 0.0, ("go",), 6.0)
+    # stops one node short: NE 2 m (success), TL 4, SPL = 6 / max(4, 6) = 1
+    s = score_path(g, ep, [v[0], v[1], v[2]], "1_0")
+    assert (s.ne, s.sr, s.tl, s.spl) == (2.0, 1.0, 4.0, 1.0)
+    # overshoots and comes back: TL 10, SPL 6 / 10, oracle success
+    s = score_path(g, ep, [v[0], v[1], v[2], v[3], v[4], v[3]], "1_0")
+    assert s.sr == 1.0 and s.tl == 10.0 and s.spl == pytest.approx(0.6)
+    # stays at the start: NE 6, failure, osr 0, nDTW = exp(-(0+2+4+6) / (4 * 3))
+    s = score_path(g, ep, [v[0]], "1_0")
+    assert (s.sr, s.osr, s.spl) == (0.0, 0.0, 0.0)
+    assert s.ndtw == pytest.approx(math.exp(-12 / 12))
+    # the exact reference path: nDTW 1; turning in place (repeated viewpoints) adds nothing
+    s = score_path(g, ep, [v[0], v[0], v[1], v[2], v[3], v[3]], "1_0")
+    assert s.ndtw == pytest.approx(1.0) and s.tl == 6.0 and s.steps == 3
+
+
+@pytest.mark.parametrize("path,message", [
+    ([1, 2], "starts at"),
+    ([0, 2], "does not join"),
+])
+def test_invalid_trajectories_name_the_instr_id(path: list[int], message: str) -> None:
+    g = line_graph([0.0, 2.0, 4.0])
+    ep = Episode(7, "scanA", (g.ids[0], g.ids[1], g.ids[2]), 0.0, ("go",), 4.0)
+    with pytest.raises(DataError, match=rf"instr_id 7_0: .*{message}"):
+        score_path(g, ep, [g.ids[i] for i in path], "7_0")
+
+
+def test_missing_unknown_and_duplicate_ids_are_rejected() -> None:
+    g = line_graph([0.0, 2.0])
+    ep = Episode(3, "scanA", g.ids, 0.0, ("a", "b"), 2.0)
+    one = {"3_0": [g.ids[0], g.ids[1]]}
+    with pytest.raises(DataError, match="instr_id 3_1 has no trajectory"):
+        evaluate(one, [ep], lambda s: g)
+    means, _ = evaluate(one, [ep], lambda s: g, allow_missing=True)
+    assert means["episodes"] == 1 and means["sr"] == 1.0
+    with pytest.raises(DataError, match="instr_id 9_0 is not in the split"):
+        evaluate({**one, "9_0": [g.ids[0]]}, [ep], lambda s: g, allow_missing=True)
+    entry = {"instr_id": "3_0", "trajectory": [[g.ids[0], 0.0, 0.0]]}
+    with pytest.raises(DataError, match="instr_id 3_0 appears twice"):
+        parse_submission([entry, entry], "sub.json")
+    with pytest.raises(DataError, match=r"sub.json: instr_id 3_0: step 0"):
+        parse_submission([{"instr_id": "3_0", "trajectory": [[g.ids[0]]]}], "sub.json")
+
+
+def test_cli_evaluate(tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    assert main(["evaluate", "--split", "val_unseen", "--trajectories", str(REFERENCE), "--r2r-dir", str(R2R),
+                 "--connectivity-dir", str(CONN), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["sr"] == 1.0 and out["spl"] == pytest.approx(1.0) and round(out["tl"], 2) == 9.48
+    monkeypatch.delenv("VLN3D_R2R_DIR", raising=False)
+    assert main(["evaluate", "--split", "val_unseen", "--trajectories", str(REFERENCE)]) == 2
+    assert "--r2r-dir or set $VLN3D_R2R_DIR" in capsys.readouterr().err
+    monkeypatch.setenv("VLN3D_R2R_DIR", str(R2R))
+    monkeypatch.setenv("VLN3D_CONNECTIVITY_DIR", str(CONN))
+    data = json.loads(REFERENCE.read_text())
+    other = next(d for d in data if d["trajectory"][0][0] != data[5]["trajectory"][0][0])
+    data[5]["trajectory"].insert(0, [other["trajectory"][0][0], 0.0, 0.0])  # a wrong start
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    assert main(["evaluate", "--split", "val_unseen", "--trajectories", str(bad)]) == 2
+    assert f"instr_id {data[5]['instr_id']}" in capsys.readouterr().err
