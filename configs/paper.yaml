@@ -13,3 +13,14 @@ pretrain:
   head:
     heads: 64             # the paper's 64 attention heads
     hidden: 1024
+encode_instructions:
+  model_dir: models/bert-base-uncased   # a local copy (config.json, weights, vocab); nothing is downloaded
+train_navigator:
+  model:
+    hidden: 1024          # the paper's hidden size
+    text_dim: 768         # bert-base-uncased
+  schedule:               # stage 2 of the paper's schedule: R2R train
+    iterations: 20000
+    batch_size: 256
+    lr: 0.00001
+    eval_every: 1000

@@ -15,9 +15,9 @@ encode_instructions:
 train_navigator:
   visual: none
   schedule:
-    iterations: 3000
+    iterations: 1800
     batch_size: 64
-    lr: 0.0001
+    lr: 0.00025
     checkpoint_every: 100
-    eval_every: 500
+    eval_every: 300
     eval_limit: 500

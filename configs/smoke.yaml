@@ -12,3 +12,9 @@ pretrain:
   steps: 10
   eval_every: 5
   checkpoint_every: 5
+train_navigator:
+  schedule:
+    iterations: 4
+    batch_size: 8
+    eval_every: 2
+    checkpoint_every: 2

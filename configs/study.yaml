@@ -1,5 +1,7 @@
-# The region-query study of docs/results.md: ten synthetic scans, two of them held out.
-# python studies/region_query.py runs it (pretrain variants + baselines on the same held-out queries).
+# The region-query study of docs/results.md: ten synthetic scans, two of them held out (their
+# episodes are also the synthetic val_unseen split). The pretrain section is the study's chosen
+# design; python studies/region_query.py runs it and the other variants (--set overrides of this
+# file) on the same held-out queries, with the baselines.
 base: default.yaml
 run:
   manifests: manifests/study
@@ -10,3 +12,15 @@ dataset:
     height: 128
 pretrain:
   val_scans: [synth000008, synth000009]
+  steps: 3000
+  eval_every: 500
+  lr: 0.001
+  train_on: both
+  dense_weight: 1.0
+  dense_pos_weight: 3.0
+  baselines: true
+  encoder:
+    widths: [16, 32, 64, 128, 256]
+  head:
+    kind: box
+    skip_stage: 2

@@ -9,6 +9,7 @@ Euclidean distance between positions.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import json
 from dataclasses import dataclass, field
@@ -97,8 +98,17 @@ class NavGraph:
 
     def distance(self, a: str, b: str) -> float:
         """Shortest-path length along the graph (metres); inf when unreachable."""
-        self._idx(b)
-        return self._dijkstra(a)[0].get(b, float("inf"))
+        return float(self.distances[self._idx(a), self._idx(b)])
+
+    @functools.cached_property
+    def distances(self) -> np.ndarray:
+        """All-pairs shortest-path lengths (n, n), metres (Floyd-Warshall, computed once)."""
+        diff = self.positions[:, None, :] - self.positions[None, :, :]
+        d = np.where(self.adjacency, np.linalg.norm(diff, axis=-1), np.inf)
+        np.fill_diagonal(d, 0.0)
+        for k in range(len(d)):
+            np.minimum(d, d[:, k, None] + d[None, k, :], out=d)
+        return d
 
     def shortest_path(self, a: str, b: str) -> list[str]:
         """Viewpoints from ``a`` to ``b`` inclusive; a DataError when unreachable."""

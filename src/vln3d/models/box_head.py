@@ -5,8 +5,10 @@ query of 16 untagged tokens and has to learn where each token lies from content 
 makes geometry explicit instead. F_sem (B, D, 4, 4) — the very tensor the navigator receives — is
 decoded by a small transposed-conv stack to per-class logits on a ``decode_xy`` x ``decode_xy`` x
 ``decode_z`` map (16 x 16 x 4 = 1 m x 1 m x 2 m cells on the paper's grid), and "is class c in box
-B?" is answered by a noisy-OR over the map cells the box overlaps, each weighted by the fraction
-of it inside the box: P(c in B) = 1 - prod_i (1 - p_ic) ** w_iB. F_sem stays the only path from
+B?" is answered from the map cells the box overlaps, each weighted by the fraction w_iB of it inside
+the box: by default the best-covered evidence, max_i (logit_ic + log w_iB), or a noisy-OR,
+P(c in B) = 1 - prod_i (1 - p_ic) ** w_iB (which many slightly positive cells of a large box
+inflate); then a learned affine calibration. F_sem stays the only path from
 the encoder to the answer, so whatever the head learns about where things are has to be in F_sem.
 
 The same map also gives a dense target — the class presence of every map cell, i.e. the region
@@ -26,8 +28,13 @@ from torch import nn
 class BoxPoolHead(nn.Module):
     """F_sem -> per-class logits map; queries answered by overlap-weighted noisy-OR pooling."""
 
-    def __init__(self, dim: int, num_classes: int, in_xy: int, decode_xy: int, decode_z: int, width: int) -> None:
+    def __init__(self, dim: int, num_classes: int, in_xy: int, decode_xy: int, decode_z: int, width: int,
+                 pool: str = "max") -> None:
         super().__init__()
+        if pool not in ("max", "noisy_or"):
+            raise ValueError(f"head.pool {pool!r}: use 'max' or 'noisy_or'")
+        self.pool_kind = pool
+        self.calibration = nn.Parameter(torch.tensor([1.0, 0.0]))  # answer logit = a * pooled + b
         if decode_xy % in_xy or (decode_xy // in_xy) & (decode_xy // in_xy - 1):
             raise ValueError(f"head.decode_xy {decode_xy} must be {in_xy} times a power of two")
         self.num_classes, self.decode_xy, self.decode_z = num_classes, decode_xy, decode_z
@@ -40,11 +47,17 @@ class BoxPoolHead(nn.Module):
         self.decoder = nn.Sequential(*layers)
         nn.init.constant_(layers[-1].bias, -4.0)  # most map cells hold a given class rarely
 
-    def decode(self, f_sem: torch.Tensor) -> torch.Tensor:
-        """(B, D, in_xy, in_xy) -> logits (B, num_classes, decode_xy, decode_xy, decode_z)."""
+    def add_skip(self, channels: int) -> None:
+        """Also read an encoder stage at the map's resolution: a pointwise map to class logits,
+        added to the decoded ones (see :class:`vln3d.models.pretraining.RegionQueryModel`)."""
+        self.skip = nn.Conv3d(channels, self.num_classes, 1)
+
+    def decode(self, f_sem: torch.Tensor, skip: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, D, in_xy, in_xy) [+ stage features (B, C, X, Y, Z)] -> logits (B, classes, X, Y, Z)."""
         m = self.decoder(f_sem)
         b, _, h, w = m.shape
-        return m.view(b, self.num_classes, self.decode_z, h, w).permute(0, 1, 3, 4, 2)
+        maps = m.view(b, self.num_classes, self.decode_z, h, w).permute(0, 1, 3, 4, 2)
+        return maps if skip is None else maps + self.skip(skip)
 
     def pool(self, maps: torch.Tensor, queries: torch.Tensor, grid: tuple[int, int, int]) -> torch.Tensor:
         """Maps (B, C, X, Y, Z) and queries (B, Q, 7) -> two-way logits (B, Q, 2) = [0, logit P]."""
@@ -57,9 +70,15 @@ class BoxPoolHead(nn.Module):
         wx = _overlap(rows[:, 0], rows[:, 3], maps.shape[2], sx)
         wy = _overlap(rows[:, 1], rows[:, 4], maps.shape[3], sy)
         wz = _overlap(rows[:, 2], rows[:, 5], maps.shape[4], sz)
-        w = wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]
-        log_absent = (-(w * nn.functional.softplus(logits)).flatten(1).sum(1)).clamp(max=-1e-7)  # log(1 - P)
-        logit = torch.log(-torch.expm1(log_absent)) - log_absent
+        w = (wx[:, :, None, None] * wy[:, None, :, None] * wz[:, None, None, :]).flatten(1)
+        logits = logits.flatten(1)
+        if self.pool_kind == "max":
+            # the best-covered evidence: max over overlapped cells of logit + log(fraction inside)
+            pooled = (logits + torch.log(w.clamp(min=1e-6))).masked_fill(w <= 0, -1e4).max(1).values
+        else:
+            log_absent = (-(w * nn.functional.softplus(logits)).sum(1)).clamp(max=-1e-7)  # log(1 - P)
+            pooled = torch.log(-torch.expm1(log_absent)) - log_absent
+        logit = self.calibration[0] * pooled + self.calibration[1]
         return torch.stack([torch.zeros_like(logit), logit], dim=-1).view(b, q, 2)
 
 

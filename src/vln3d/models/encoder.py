@@ -57,11 +57,26 @@ class SemanticEncoder(nn.Module):
 
     def forward(self, coords: torch.Tensor, feats: torch.Tensor, batch_size: int) -> torch.Tensor:
         """``coords`` (K, 4) (batch, x, y, z), ``feats`` (K, in_channels) counts -> F_sem."""
+        return self.features(coords, feats, batch_size)[0]
+
+    def features(self, coords: torch.Tensor, feats: torch.Tensor, batch_size: int, keep: int = -1
+                 ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(F_sem, the dense (B, C, X, Y, Z) output of stage ``keep``, or None when ``keep`` < 0)."""
         x = SparseTensor(coords.long(), torch.log1p(feats), tuple(self.cfg.grid), batch_size)
         for m in self.stem:
             x = m(x)
-        for block in self.blocks:
+        kept = None
+        for i, block in enumerate(self.blocks):
             for m in block:
                 x = m(x)
+            if i == keep:
+                kept = x.dense()
         dense = x.dense()[..., 0]  # (B, C, out_xy, out_xy): z is down to one cell
-        return self.head(dense)
+        return self.head(dense), kept
+
+    def stage_shape(self, stage: int) -> tuple[int, tuple[int, int, int]]:
+        """(channels, spatial size) of the output of ``stage``."""
+        size = list(self.cfg.grid)
+        for _ in range(stage + 1):
+            size = [n // 2 if n > (self.cfg.out_xy if a < 2 else 1) else n for a, n in enumerate(size)]
+        return self.cfg.widths[stage], (size[0], size[1], size[2])

@@ -43,34 +43,64 @@ class RegionQueryModel(nn.Module):
             self.head = RegionQueryHead(head)
         else:
             self.head = BoxPoolHead(head.dim, head.num_classes, enc.out_xy, head.decode_xy, head.decode_z,
-                                    head.decode_width)
+                                    head.decode_width, head.pool)
+        self.skip_stage = head.skip_stage if head.kind == "box" else -1
+        if self.skip_stage >= 0:
+            if not 0 <= self.skip_stage < len(enc.widths):
+                raise ValueError(f"head.skip_stage {self.skip_stage}: the encoder has stages 0..{len(enc.widths) - 1}")
+            ch, size = self.encoder.stage_shape(self.skip_stage)
+            if size != (head.decode_xy, head.decode_xy, head.decode_z):
+                raise ValueError(f"head.skip_stage {self.skip_stage} is {size}, not the map's "
+                                 f"{(head.decode_xy, head.decode_xy, head.decode_z)}: change decode_xy / decode_z")
+            self.head.add_skip(ch)
+        self.use_skip = self.skip_stage >= 0  # False: answer from F_sem alone (evaluation of F_sem)
+
+    def encode(self, grids: Sequence[Mapping[str, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(F_sem, the skip stage's dense features or None)."""
+        coords, feats = sparse_batch(grids, self.encoder.cfg.in_channels)
+        return self.encoder.features(torch.from_numpy(coords), torch.from_numpy(feats), len(grids), self.skip_stage)
 
     def f_sem(self, grids: Sequence[Mapping[str, np.ndarray]]) -> torch.Tensor:
-        coords, feats = sparse_batch(grids, self.encoder.cfg.in_channels)
-        return self.encoder(torch.from_numpy(coords), torch.from_numpy(feats), len(grids))
+        return self.encode(grids)[0]
 
     def forward(self, grids: Sequence[Mapping[str, np.ndarray]], queries: torch.Tensor) -> torch.Tensor:
         """Two-way answer logits (B, Q, 2) for query rows (B, Q, 7)."""
-        return self.answer(self.f_sem(grids), queries)[0]
+        f_sem, skip = self.encode(grids)
+        return self.answer(f_sem, queries, skip if self.use_skip else None)[0]
 
-    def answer(self, f_sem: torch.Tensor, queries: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def answer(self, f_sem: torch.Tensor, queries: torch.Tensor, skip: torch.Tensor | None = None
+               ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(answer logits, the box head's decoded map or None)."""
         grid = tuple(self.encoder.cfg.grid)
         if self.kind == "attention":
             return self.head(tokens(f_sem), queries, grid), None
-        maps = self.head.decode(f_sem)
+        maps = self.head.decode(f_sem, skip)
         return self.head.pool(maps, queries, grid), maps
 
     def loss(self, grids: Sequence[Mapping[str, np.ndarray]], queries: torch.Tensor, labels: torch.Tensor,
-             mask: torch.Tensor, dense_weight: float = 0.0) -> torch.Tensor:
-        """Cross-entropy on the queries, plus ``dense_weight`` x the box head's per-map-cell loss."""
-        logits, maps = self.answer(self.f_sem(grids), queries)
-        loss = nn.functional.cross_entropy(logits[mask], labels[mask])
-        if dense_weight > 0:
-            if maps is None:
-                raise ValueError("pretrain.dense_weight needs head.kind: box")
-            target = dense_targets(grids, maps.shape[1], tuple(maps.shape[2:]))
-            loss = loss + dense_weight * balanced_bce(maps, target)
+             mask: torch.Tensor, dense_weight: float = 0.0, dense_pos_weight: float = 0.0) -> torch.Tensor:
+        """Cross-entropy on the queries, plus ``dense_weight`` x the box head's per-map-cell loss
+        (binary cross-entropy with positives weighted ``dense_pos_weight``; 0 = balanced).
+        With a skip stage, both the full head and the F_sem-only path are trained (the same
+        losses on each), so F_sem has to carry what it can on its own."""
+        f_sem, skip = self.encode(grids)
+        paths = [None] if skip is None else [skip, None]
+        loss = torch.zeros(())
+        target = None
+        for s in paths:
+            logits, maps = self.answer(f_sem, queries, s)
+            loss = loss + nn.functional.cross_entropy(logits[mask], labels[mask])
+            if dense_weight > 0:
+                if maps is None:
+                    raise ValueError("pretrain.dense_weight needs head.kind: box")
+                if target is None:
+                    target = dense_targets(grids, maps.shape[1], tuple(maps.shape[2:]))
+                if dense_pos_weight > 0:
+                    dense = nn.functional.binary_cross_entropy_with_logits(
+                        maps, target, pos_weight=torch.tensor(dense_pos_weight))
+                else:
+                    dense = balanced_bce(maps, target)
+                loss = loss + dense_weight * dense
         return loss
 
 
@@ -135,7 +165,7 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
           weight_decay: float, seed: int, workdir: Path, checkpoint_every: int,
           on_eval: Callable[[int], dict[str, Any]] | None = None, eval_every: int = 0,
           log: Callable[[int, float], None] | None = None, dense_weight: float = 0.0,
-          progress: Progress | None = None) -> list[dict[str, Any]]:
+          progress: Progress | None = None, dense_pos_weight: float = 0.0) -> list[dict[str, Any]]:
     """Train for ``steps``, resuming from ``workdir`` if a checkpoint is there; returns the curve.
     A non-finite loss stops the run with an error naming the step (its last checkpoint stays)."""
     from safetensors.torch import load_file, save_file
@@ -155,7 +185,7 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
         torch.manual_seed(seed * 1_000_003 + step)
         b = draw(np.random.default_rng([seed, step]))
         Q, L, M = pad_queries(b.queries, b.labels)
-        loss = model.loss(b.grids, Q, L, M, dense_weight)
+        loss = model.loss(b.grids, Q, L, M, dense_weight, dense_pos_weight)
         if not torch.isfinite(loss):
             last = start_of(step, checkpoint_every)
             raise FloatingPointError(f"training loss is {float(loss)} at step {step + 1}: lower the learning rate "

@@ -27,6 +27,8 @@ class HeadConfig:
     decode_xy: int = 16  # box head: map cells per side (16 = 1 m on the paper's grid)
     decode_z: int = 4  # box head: map cells in height (4 = 2 m)
     decode_width: int = 256  # box head: decoder channels
+    pool: Literal["max", "noisy_or"] = "max"  # box head: how map cells inside the box combine
+    skip_stage: int = -1  # box head: also read this encoder stage's output (-1: F_sem only); see box_head
 
 
 def tokens(f_sem: torch.Tensor) -> torch.Tensor:

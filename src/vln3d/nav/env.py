@@ -113,8 +113,12 @@ class NavEnv:
         cands = self.candidates(i) if cands is None else cands
         if a.viewpoint == a.goal:
             return len(cands)
-        nxt = a.graph.shortest_path(a.viewpoint, a.goal)[1]
-        return [c.viewpoint for c in cands].index(nxt)
+        g = a.graph
+        goal = g.index[a.goal]
+        to_goal = [c.distance + g.distances[g.index[c.viewpoint], goal] for c in cands]
+        if not cands or not np.isfinite(min(to_goal)):
+            raise ValueError(f"{a.instr_id}: the goal {a.goal} cannot be reached from {a.viewpoint}")
+        return int(np.argmin(to_goal))  # on the shortest path (the first such candidate on ties)
 
     def step(self, actions: Sequence[int], cands: Sequence[Sequence[Candidate]] | None = None) -> list[bool]:
         """Apply one action per agent; returns which agents are done afterwards."""

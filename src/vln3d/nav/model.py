@@ -44,16 +44,38 @@ class Psi(nn.Module):
 
 
 class CrossAttn(nn.Module):
-    """One query vector attending to a token set, followed by psi."""
+    """One query vector attending to a token set (multi-head), followed by psi. The keys and
+    values of a token set that stays fixed over an episode (the instruction) are projected once
+    with :meth:`keys` and passed back in at every step."""
 
     def __init__(self, dim: int, heads: int, dropout: float) -> None:
         super().__init__()
-        self.attn = nn.MultiheadAttention(dim, heads, dropout=dropout, batch_first=True)
+        if dim % heads:
+            raise ValueError(f"hidden {dim} must be a multiple of heads {heads}")
+        self.heads = heads
+        self.q = nn.Linear(dim, dim)
+        self.kv = nn.Linear(dim, 2 * dim)
+        self.out = nn.Linear(dim, dim)
+        self.drop = nn.Dropout(dropout)
         self.psi = Psi(dim, dropout)
 
-    def forward(self, q: torch.Tensor, kv: torch.Tensor, pad: torch.Tensor | None = None) -> torch.Tensor:
-        a, _ = self.attn(q[:, None], kv, kv, key_padding_mask=pad, need_weights=False)
-        return self.psi(a[:, 0], q)
+    def keys(self, tokens: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, T, dim) -> keys and values (B, heads, T, dim / heads)."""
+        b, t, d = tokens.shape
+        k, v = self.kv(tokens).view(b, t, 2, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        return k, v
+
+    def forward(self, q: torch.Tensor, kv: torch.Tensor | tuple[torch.Tensor, torch.Tensor],
+                pad: torch.Tensor | None = None) -> torch.Tensor:
+        """``q`` (B, dim); ``kv`` tokens (B, T, dim) or their :meth:`keys`; ``pad`` (B, T) True = ignore."""
+        k, v = self.keys(kv) if isinstance(kv, torch.Tensor) else kv
+        b, d = q.shape
+        qh = self.q(q).view(b, self.heads, 1, d // self.heads)
+        att = (qh @ k.transpose(-1, -2)) / (d // self.heads) ** 0.5  # (B, H, 1, T)
+        if pad is not None:
+            att = att.masked_fill(pad[:, None, None, :], float("-inf"))
+        a = (self.drop(torch.softmax(att, -1)) @ v).reshape(b, d)
+        return self.psi(self.out(a), q)
 
 
 class Navigator(nn.Module):
@@ -80,18 +102,21 @@ class Navigator(nn.Module):
         h, c, g = torch.tanh(self.init(sentence)).chunk(3, dim=-1)
         return h, c, g
 
-    def step(self, state: tuple[torch.Tensor, ...], text: torch.Tensor, text_pad: torch.Tensor,
-             visual: torch.Tensor, prev_angle: torch.Tensor, cand_angles: torch.Tensor, cand_mask: torch.Tensor
-             ) -> tuple[tuple[torch.Tensor, ...], torch.Tensor, torch.Tensor]:
-        """One step: text (B, T, text_dim) with its padding mask, visual (B, 16, visual_dim),
-        prev_angle (B, 128), cand_angles (B, K, 128) with cand_mask (B, K) True for real candidates.
-        Returns (new state, logits (B, K + 1) with STOP last, value (B,))."""
+    def text_keys(self, text: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """f_L (B, T, text_dim) -> the reading attention's keys and values, once per episode."""
+        return self.read.keys(self.text_proj(text))
+
+    def step(self, state: tuple[torch.Tensor, ...], text_kv: tuple[torch.Tensor, torch.Tensor],
+             text_pad: torch.Tensor, visual: torch.Tensor, prev_angle: torch.Tensor, cand_angles: torch.Tensor,
+             cand_mask: torch.Tensor) -> tuple[tuple[torch.Tensor, ...], torch.Tensor, torch.Tensor]:
+        """One step: the instruction's :meth:`text_keys` with its padding mask (B, T), visual
+        (B, 16, visual_dim), prev_angle (B, 128), cand_angles (B, K, 128) with cand_mask (B, K)
+        True for real candidates. Returns (new state, logits (B, K + 1) with STOP last, value (B,))."""
         h, c, g = state
         vis = self.vis_proj(visual)
-        txt = self.text_proj(text)
         v = self.see(g, vis)
         h, c = self.lstm(torch.cat([self.drop(v), prev_angle], dim=-1), (h, c))
-        q_l = self.read(h, txt, text_pad)
+        q_l = self.read(h, text_kv, text_pad)
         g = self.look(q_l, vis)
         w = self.bilinear(self.drop(g))  # (B, 128)
         logits = torch.einsum("bd,bkd->bk", w, cand_angles)

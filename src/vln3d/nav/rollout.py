@@ -60,16 +60,27 @@ class Instructions:
 VisualFn = Callable[[str, str], np.ndarray]  # (scan, viewpoint) -> (16, visual_dim)
 
 
+Text = tuple[torch.Tensor, torch.Tensor, torch.Tensor]  # (f_L, f_L*, padding mask)
+
+
+def encode_text(lang: LastLayer, instructions: Instructions, instr_ids: Sequence[str]) -> Text:
+    """The fine-tuned last layer over a batch's cached states: (f_L, f_L*, padding mask)."""
+    states, lengths = instructions.batch(instr_ids)
+    text, sentence = lang(states, lengths)
+    return text, sentence, token_mask(lengths, text.shape[1])
+
+
 def rollout(model: Navigator, lang: LastLayer, env: NavEnv, items: Sequence[tuple[Episode, int]],
             instructions: Instructions, visual: VisualFn | None, feedback: Feedback,
-            rl: RLParams | None = None, rng: torch.Generator | None = None) -> dict[str, torch.Tensor | list]:
+            rl: RLParams | None = None, rng: torch.Generator | None = None, text: Text | None = None
+            ) -> dict[str, torch.Tensor | list]:
     """Run one batch; returns ``il`` (teacher cross-entropy), ``rl`` (A2C loss, when ``rl`` is
-    given and ``feedback`` is "sample"), ``submission`` and ``steps`` (decisions taken)."""
+    given and ``feedback`` is "sample"), ``submission`` and ``steps`` (decisions taken).
+    ``text``: the batch's :func:`encode_text`, when two rollouts of one batch share it."""
     agents = env.reset(items)
     b = len(agents)
-    states, lengths = instructions.batch([a.instr_id for a in agents])
-    text, sentence = lang(states, lengths)
-    pad = token_mask(lengths, text.shape[1])
+    tokens, sentence, pad = text if text is not None else encode_text(lang, instructions, [a.instr_id for a in agents])
+    text_kv = model.text_keys(tokens)
     state = model.start(sentence)
     prev = torch.zeros(b, ANGLE_DIM)
     il_terms, logps, ents, values, rewards, alive = [], [], [], [], [], []
@@ -93,7 +104,8 @@ def rollout(model: Navigator, lang: LastLayer, env: NavEnv, items: Sequence[tupl
         else:
             vis = torch.from_numpy(np.stack([np.asarray(visual(a.episode.scan, a.viewpoint), np.float32)
                                              for a in agents]))
-        state, logits, value = model.step(state, text, pad, vis, prev, torch.from_numpy(ang), torch.from_numpy(cmask))
+        state, logits, value = model.step(state, text_kv, pad, vis, prev, torch.from_numpy(ang),
+                                          torch.from_numpy(cmask))
         teacher = np.array([env.teacher(i, cands[i]) if live[i] else 0 for i in range(b)])
         teacher_m = np.where(teacher == np.array([len(c) for c in cands]), k, teacher)  # STOP is column k
         live_t = torch.from_numpy(live)

@@ -25,13 +25,13 @@ from vln3d.nav.language import LastLayer
 from vln3d.nav.metrics import evaluate as score
 from vln3d.nav.metrics import parse_submission
 from vln3d.nav.model import Navigator
-from vln3d.nav.rollout import Instructions, RLParams, VisualFn, rollout
+from vln3d.nav.rollout import Instructions, RLParams, VisualFn, encode_text, rollout
 from vln3d.progress import Progress
 
 
 @dataclass(frozen=True)
 class Schedule:
-    iterations: int = 200
+    iterations: int = 60  # a CPU demo; configs/r2r-blind.yaml and configs/paper.yaml train for real
     batch_size: int = 32
     lr: float = 1e-4  # the paper: 4e-5 on augmented data, 1e-5 on R2R train (configs)
     weight_decay: float = 0.01
@@ -39,7 +39,7 @@ class Schedule:
     rl: bool = True
     clip: float = 2.0
     checkpoint_every: int = 50
-    eval_every: int = 100
+    eval_every: int = 20
     eval_limit: int = 0  # instructions per split scored at intermediate evaluations (0 = all)
 
 
@@ -108,12 +108,13 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
         rng = np.random.default_rng([seed, it])
         batch = [train_items[i] for i in rng.choice(len(train_items), size=min(s.batch_size, len(train_items)),
                                                     replace=False)]
-        il = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher")
+        text = encode_text(agent.lang, instructions, [f"{e.path_id}_{k}" for e, k in batch])
+        il = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text)
         loss = s.il_weight * il["il"]
         point: dict[str, Any] = {"iteration": it + 1, "il": round(float(il["il"].detach()), 4)}
         if s.rl:
             gen = torch.Generator().manual_seed(seed * 7919 + it)
-            sampled = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "sample", rl, gen)
+            sampled = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "sample", rl, gen, text)
             loss = loss + sampled["rl"]
             point["rl"] = round(float(sampled["rl"].detach()), 4)
             point["sampled_sr"] = round(float(np.mean([a.stopped and a.graph.distance(a.viewpoint, a.goal) < 3.0

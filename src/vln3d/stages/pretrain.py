@@ -40,6 +40,8 @@ class Params:
     weight_decay: float = 0.01
     train_on: Literal["paper", "matched", "both"] = "paper"
     dense_weight: float = 0.0  # box head only: weight of the per-map-cell presence loss
+    dense_pos_weight: float = 0.0  # its weight on present cells (0 = positives and negatives balanced)
+    baselines: bool = False  # also fit and score the non-encoder baselines on the same held-out queries
     val_fraction: float = 0.2
     val_scans: tuple[str, ...] = ()
     checkpoint_every: int = 50
@@ -110,6 +112,13 @@ def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matc
         for split, which in (("train", train_ids[:64]), ("val", val_ids)):
             for kind in ("paper", "matched"):
                 out[f"{split}_{kind}"] = evaluate(model, items(which, kind), p.batch_size)
+        if model.skip_stage >= 0:  # the same held-out queries answered from F_sem alone
+            model.use_skip = False
+            try:
+                for kind in ("paper", "matched"):
+                    out[f"val_{kind}_fsem"] = evaluate(model, items(val_ids, kind), p.batch_size)
+            finally:
+                model.use_skip = True
         return out
 
     writer = SummaryWriter(str(workdir / "logs" / "tensorboard"))
@@ -117,7 +126,8 @@ def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matc
     try:
         curve = train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every,
                       on_eval, p.eval_every, log=lambda s, v: writer.add_scalar("loss/train", v, s),
-                      dense_weight=p.dense_weight, progress=progress)
+                      dense_weight=p.dense_weight, progress=progress,
+                      dense_pos_weight=p.dense_pos_weight)
         progress.close()
         final = {k: v for k, v in curve[-1].items() if k not in ("step", "loss")}
         for name, m in final.items():
@@ -127,6 +137,11 @@ def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matc
     from safetensors.torch import save
 
     metrics = {"final": final, "curve": curve, "train_viewpoints": len(train_ids), "val_viewpoints": len(val_ids)}
+    if p.baselines and val_ids:
+        from vln3d.models.baselines import all_baselines
+
+        metrics["baselines"] = {f"val_{kind}": all_baselines(items(train_ids, kind), items(val_ids, kind), p.seed)
+                                for kind in ("paper", "matched")}
     config = {"encoder": dataclasses.asdict(p.encoder), "head": dataclasses.asdict(p.head)}
     return {"weights": save(model.state_dict()), "config": config, "metrics": metrics}
 

@@ -1,0 +1,15 @@
+# The navigator on the study's synthetic scans (docs/results.md): trained on the eight seen
+# scans' train episodes, evaluated on val_seen and on the two held-out scans (val_unseen), with
+# F_sem from the study's pretrained encoder. The no-vision ablation is the same run with
+# --set train_navigator.visual=none; python studies/navigation.py runs both.
+base: study.yaml
+run:
+  manifests: manifests/nav-synthetic
+train_navigator:
+  visual: f_sem
+  schedule:
+    iterations: 600
+    batch_size: 32
+    lr: 0.00025
+    checkpoint_every: 100
+    eval_every: 100

@@ -1,0 +1,94 @@
+"""The navigation results of docs/results.md.
+
+    python studies/navigation.py            # synthetic: 3D features vs the no-vision ablation
+    python studies/navigation.py --real     # also read back the real-R2R no-vision run
+
+Synthetic: configs/nav-synthetic.yaml twice (visual f_sem and none), same seed and schedule,
+through the pipeline (cached; manifests under <store>/study-manifests/nav-*). Real: the
+train_navigator unit of ``pipeline run --config configs/r2r-blind.yaml`` (manifests/r2r-blind),
+which this script does not start (about an hour on 2 CPU cores). Writes docs/results/navigation.json
+and docs/results/navigation_curves.png and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from vln3d.config import apply_overrides, load_config
+from vln3d.pipeline import Engine, run
+from vln3d.store.artifacts import load_artifact
+from vln3d.store.manifests import read_manifest
+from vln3d.store.objects import ObjectStore
+
+ROOT = Path(__file__).resolve().parents[1]
+VARIANTS = {"synthetic 3D (F_sem)": [], "synthetic no-vision": ["train_navigator.visual=none"]}
+
+
+def _metrics(store: Path, manifests: Path) -> dict:
+    entry = read_manifest(manifests / "train_navigator" / "_all.lock.json")["partitions"]["*"]
+    return load_artifact(ObjectStore(store), entry["outputs"]["metrics"])
+
+
+def run_variant(name: str, overrides: list[str], store: Path) -> dict:
+    config = apply_overrides(load_config(str(ROOT / "configs" / "nav-synthetic.yaml")), overrides)
+    manifests = store / "study-manifests" / ("nav-" + name.split()[1])
+    report = run(Engine.from_config(config, store=str(store), manifests=str(manifests)), stages=["train_navigator"])
+    if report.failed:
+        raise SystemExit(f"{name}: {report.failed}")
+    return {"overrides": overrides, "metrics": _metrics(store, manifests)}
+
+
+def table(results: dict[str, dict]) -> str:
+    rows = ["| run | split | instructions | NE (m) | SR | OSR | SPL | TL (m) | nDTW |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for name, r in results.items():
+        for split, m in r["metrics"]["final"].items():
+            rows.append(f"| {name} | {split} | {int(m['episodes'])} | {m['ne']:.2f} | {m['sr']:.3f} | {m['osr']:.3f} | "
+                        f"{m['spl']:.3f} | {m['tl']:.2f} | {m['ndtw']:.3f} |")
+    return "\n".join(rows)
+
+
+def curves_png(results: dict[str, dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 4), dpi=100, squeeze=False)
+    for ax, (name, r) in zip(axes[0], results.items(), strict=True):
+        curve = r["metrics"]["curve"]
+        for split in r["metrics"]["final"]:
+            ev = [c for c in curve if f"{split}_sr" in c]
+            ax.plot([c["iteration"] for c in ev], [c[f"{split}_sr"] for c in ev], marker="o", label=f"{split} SR")
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel("iteration")
+        ax.set_ylim(0, 1)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    ap.add_argument("--store", type=Path, default=ROOT / "store")
+    ap.add_argument("--real", action="store_true", help="include the real-R2R no-vision run (must have run)")
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = {name: run_variant(name, o, args.store) for name, o in VARIANTS.items()}
+    if args.real:
+        results["real R2R no-vision"] = {"config": "configs/r2r-blind.yaml",
+                                         "metrics": _metrics(args.store, ROOT / "manifests" / "r2r-blind")}
+    (args.out / "navigation.json").write_text(json.dumps(results, indent=1) + "\n")
+    curves_png(results, args.out / "navigation_curves.png")
+    print(table(results))
+    print(f"\nwrote {args.out / 'navigation.json'} and {args.out / 'navigation_curves.png'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,123 @@
+"""The region-query study of docs/results.md: pretraining variants on the same held-out queries.
+
+    python studies/region_query.py                 # every variant (cached ones are read back)
+    python studies/region_query.py --only box-skip # one variant
+
+Each variant is configs/study.yaml plus ``--set`` overrides, run through the pipeline (so each
+is a cached, content-addressed pretrain unit; manifests go to <store>/study-manifests/<name>).
+Writes docs/results/region_query.json and docs/results/region_query_*.png and prints a markdown
+table: balanced accuracy on held-out scans' paper-style and matched queries, the F_sem-only path
+where the head has one, and the baselines fitted on the same training viewpoints.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from vln3d.config import apply_overrides, load_config
+from vln3d.pipeline import Engine, run
+from vln3d.store.artifacts import load_artifact
+from vln3d.store.manifests import read_manifest
+from vln3d.store.objects import ObjectStore
+
+ROOT = Path(__file__).resolve().parents[1]
+VARIANTS: dict[str, list[str]] = {
+    # the paper's head (one attention query over 16 tokens) and encoder widths, trained on paper queries
+    "paper-head": ["pretrain.head.kind=attention", "pretrain.head.skip_stage=-1", "pretrain.dense_weight=0",
+                   "pretrain.train_on=paper", "pretrain.encoder.widths=[16,32,64,64,128]", "pretrain.steps=400",
+                   "pretrain.eval_every=100", "pretrain.baselines=false"],
+    # the box head decoding F_sem alone (F_sem is the only path to the answer), balanced dense loss
+    "box-fsem": ["pretrain.head.skip_stage=-1", "pretrain.dense_pos_weight=0", "pretrain.steps=600",
+                 "pretrain.eval_every=200", "pretrain.lr=0.003", "pretrain.baselines=false"],
+    # configs/study.yaml as it is: the box head also reading the encoder's 1 m stage
+    "box-skip": [],
+}
+
+
+def run_variant(name: str, overrides: list[str], store: Path) -> dict:
+    config = apply_overrides(load_config(str(ROOT / "configs" / "study.yaml")), overrides)
+    manifests = store / "study-manifests" / name
+    engine = Engine.from_config(config, store=str(store), manifests=str(manifests))
+    t0 = time.monotonic()
+    report = run(engine, stages=["pretrain"])
+    if report.failed:
+        raise SystemExit(f"{name}: {report.failed}")
+    entry = read_manifest(manifests / "pretrain" / "_all.lock.json")["partitions"]["*"]
+    metrics = load_artifact(ObjectStore(store), entry["outputs"]["metrics"])
+    return {"overrides": overrides, "metrics": metrics, "wall_s_this_call": round(time.monotonic() - t0, 1)}
+
+
+def table(results: dict[str, dict]) -> str:
+    rows = ["| variant | val paper bacc | val matched bacc | matched, F_sem only | train matched bacc |",
+            "|---|---|---|---|---|"]
+    for name, r in results.items():
+        f = r["metrics"]["final"]
+        fsem = f.get("val_matched_fsem", {}).get("bacc", "-")
+        rows.append(f"| {name} | {f['val_paper']['bacc']:.3f} | {f['val_matched']['bacc']:.3f} | {fsem} | "
+                    f"{f['train_matched']['bacc']:.3f} |")
+    for r in results.values():
+        if "baselines" in r["metrics"]:
+            b = r["metrics"]["baselines"]
+            rows += ["", "| baseline (same held-out queries) | val paper bacc | val matched bacc |", "|---|---|---|"]
+            for k in b["val_paper"]:
+                rows.append(f"| {k} | {b['val_paper'][k]['bacc']:.3f} | {b['val_matched'][k]['bacc']:.3f} |")
+            break
+    return "\n".join(rows)
+
+
+def curves_png(results: dict[str, dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), dpi=100)
+    for ax, kind in zip(axes, ("paper", "matched"), strict=True):
+        for name, r in results.items():
+            ev = [c for c in r["metrics"]["curve"] if f"val_{kind}" in c]
+            ax.plot([c["step"] for c in ev], [c[f"val_{kind}"]["bacc"] for c in ev], marker="o", label=name)
+            fs = [c for c in ev if f"val_{kind}_fsem" in c]
+            if fs:
+                ax.plot([c["step"] for c in fs], [c[f"val_{kind}_fsem"]["bacc"] for c in fs], marker=".", ls="--",
+                        label=f"{name} (F_sem only)")
+        base = next((r["metrics"]["baselines"][f"val_{kind}"] for r in results.values() if "baselines" in r["metrics"]),
+                    None)
+        for k, style in (("histogram_mlp", "-."), ("tile_32", ":"), ("tile_8", ":")):
+            if base and k in base:
+                ax.axhline(base[k]["bacc"], ls=style, color="0.4", lw=1)
+                ax.text(ax.get_xlim()[0], base[k]["bacc"], f" {k}", va="bottom", fontsize=7, color="0.3")
+        ax.axhline(0.5, color="0.7", lw=0.8)
+        ax.set_title(f"held-out {kind} queries")
+        ax.set_xlabel("pretraining step (batch of 4 viewpoints)")
+        ax.set_ylabel("balanced accuracy")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    ap.add_argument("--store", type=Path, default=ROOT / "store")
+    ap.add_argument("--only", action="append", default=[], choices=sorted(VARIANTS))
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = args.out / "region_query.json"
+    results = json.loads(path.read_text()) if path.exists() else {}
+    for name in args.only or list(VARIANTS):
+        results[name] = run_variant(name, VARIANTS[name], args.store)
+        path.write_text(json.dumps(results, indent=1) + "\n")
+    results = {k: results[k] for k in VARIANTS if k in results}
+    curves_png(results, args.out / "region_query_curves.png")
+    print(table(results))
+    print(f"\nwrote {path} and {args.out / 'region_query_curves.png'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
