@@ -25,8 +25,10 @@ demo: setup  ## the main job on the embedded demo, then a picture of one voxel g
 	$(BIN)/pipeline run
 	$(BIN)/pipeline inspect voxelize --png out/demo-voxels.png
 	$(BIN)/pipeline inspect pretrain --png out/demo-pretrain.png
+	$(BIN)/pipeline inspect train_navigator --png out/demo-navigator.png
 	@echo "Pictures: out/demo-voxels.png (a viewpoint's 3D semantic grid), out/demo-pretrain.png (pretraining"
-	@echo "curves) and the floor plans listed above. Metrics: pipeline inspect 'pretrain@*'"
+	@echo "curves), out/demo-navigator.png (navigator training: losses, SR/SPL) and the floor plans listed above."
+	@echo "Metrics: pipeline inspect 'pretrain@*' and pipeline inspect 'train_navigator@*' (NE/SR/SPL per split)"
 
 test: setup  ## lint + the whole test suite
 	$(BIN)/ruff check src tests benchmarks
@@ -41,6 +43,7 @@ bench: setup  ## every benchmark (about 15 minutes: dvc's own populate is slow);
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/voxelize.py
 	$(BIN)/python benchmarks/encoder.py
 	$(BIN)/python benchmarks/features.py
+	$(BIN)/python benchmarks/navigator.py
 
 clean:
 	rm -rf store .pytest_cache .ruff_cache
