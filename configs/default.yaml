@@ -61,6 +61,7 @@ pretrain:
   train_on: paper         # paper | matched | both
   dense_weight: 0.0       # box head: weight of the per-map-cell presence loss
   dense_pos_weight: 0.0   # its weight on present cells (0 = balanced)
+  fsem_weight: 1.0        # box head with a skip stage: weight of the F_sem-only path's losses
   baselines: false        # also score the non-encoder baselines on the held-out queries
   val_fraction: 0.2       # held-out viewpoints (by hash) when val_scans is empty
   val_scans: []

@@ -18,9 +18,11 @@ pretrain:
   train_on: both
   dense_weight: 1.0
   dense_pos_weight: 3.0
+  fsem_weight: 0.25
   baselines: true
   encoder:
     widths: [16, 32, 64, 128, 256]
   head:
     kind: box
     skip_stage: 2
+    pool: noisy_or

@@ -36,8 +36,8 @@ def run_variant(name: str, overrides: list[str], store: Path) -> dict:
     config = apply_overrides(load_config(str(ROOT / "configs" / "nav-synthetic.yaml")), overrides)
     manifests = store / "study-manifests" / ("nav-" + name.split()[1])
     report = run(Engine.from_config(config, store=str(store), manifests=str(manifests)), stages=["train_navigator"])
-    if report.failed:
-        raise SystemExit(f"{name}: {report.failed}")
+    if report.failures:
+        raise SystemExit(f"{name}: {report.failures}")
     return {"overrides": overrides, "metrics": _metrics(store, manifests)}
 
 

@@ -33,7 +33,9 @@ VARIANTS: dict[str, list[str]] = {
     # the box head decoding F_sem alone (F_sem is the only path to the answer), balanced dense loss
     "box-fsem": ["pretrain.head.skip_stage=-1", "pretrain.dense_pos_weight=0", "pretrain.steps=600",
                  "pretrain.eval_every=200", "pretrain.lr=0.003", "pretrain.baselines=false"],
-    # configs/study.yaml as it is: the box head also reading the encoder's 1 m stage
+    # the box head also reading the encoder's 1 m stage, max pooling, both paths weighted equally
+    "box-skip-max": ["pretrain.head.pool=max", "pretrain.fsem_weight=1.0", "pretrain.baselines=false"],
+    # configs/study.yaml as it is: noisy-OR pooling, the F_sem-only path weighted 0.25
     "box-skip": [],
 }
 
@@ -44,8 +46,8 @@ def run_variant(name: str, overrides: list[str], store: Path) -> dict:
     engine = Engine.from_config(config, store=str(store), manifests=str(manifests))
     t0 = time.monotonic()
     report = run(engine, stages=["pretrain"])
-    if report.failed:
-        raise SystemExit(f"{name}: {report.failed}")
+    if report.failures:
+        raise SystemExit(f"{name}: {report.failures}")
     entry = read_manifest(manifests / "pretrain" / "_all.lock.json")["partitions"]["*"]
     metrics = load_artifact(ObjectStore(store), entry["outputs"]["metrics"])
     return {"overrides": overrides, "metrics": metrics, "wall_s_this_call": round(time.monotonic() - t0, 1)}

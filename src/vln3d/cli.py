@@ -76,8 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true")
     e = sub.add_parser("export", help="write artifacts in formats other codebases read")
     _common(e, partitions=False)
-    e.add_argument("what", choices=["features"], help="features: F_sem of every encoded viewpoint")
-    e.add_argument("--format", choices=["hdf5"], default="hdf5")
+    e.add_argument("what", choices=["features", "trajectories"],
+                   help="features: F_sem of every encoded viewpoint (HDF5); trajectories: the trained "
+                        "navigator's greedy trajectories of one split (leaderboard JSON)")
+    e.add_argument("--format", choices=["hdf5", "json"], help="hdf5 for features, json for trajectories")
+    e.add_argument("--split", help="trajectories: the evaluation split (e.g. val_unseen)")
     e.add_argument("--out", required=True, type=Path)
     y = sub.add_parser("synth", help="write synthetic scans in the Matterport3D layout")
     y.add_argument("--out", required=True, help="new folder to create")
@@ -303,6 +306,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     from vln3d.models.features import FeatureStore, export_hdf5
 
     engine = _engine(args)
+    if args.what == "trajectories":
+        return _export_trajectories(engine, args)
     try:
         import h5py  # noqa: F401
     except ImportError:
@@ -313,6 +318,24 @@ def cmd_export(args: argparse.Namespace) -> int:
     n = export_hdf5(store, args.out)
     print(f"wrote {n} viewpoints ({len(store.scans)} scans) to {args.out}: one dataset per '<scan>_<viewpoint>', "
           "float16 (16, 2048)")
+    return 0
+
+
+def _export_trajectories(engine: Engine, args: argparse.Namespace) -> int:
+    from vln3d.store.artifacts import load_artifact
+    from vln3d.store.manifests import manifest_path, read_manifest
+    from vln3d.store.objects import ObjectStore
+
+    path = manifest_path(engine.manifests_root, "train_navigator", "_all")
+    entry = (read_manifest(path) or {}).get("partitions", {}).get("*")
+    if entry is None:
+        raise Vln3dError(f"no train_navigator result in {path}: run --stage train_navigator")
+    trajs = load_artifact(ObjectStore(engine.store_root), entry["outputs"]["trajectories"])
+    if args.split not in trajs:
+        raise Vln3dError(f"--split {args.split!r}: the navigator was evaluated on {sorted(trajs)}")
+    args.out.write_bytes(orjson.dumps(trajs[args.split]))
+    print(f"wrote {len(trajs[args.split])} trajectories ({args.split}) to {args.out}; score them with "
+          f"pipeline evaluate --split {args.split} --trajectories {args.out}")
     return 0
 
 

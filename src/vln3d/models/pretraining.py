@@ -78,18 +78,23 @@ class RegionQueryModel(nn.Module):
         return self.head.pool(maps, queries, grid), maps
 
     def loss(self, grids: Sequence[Mapping[str, np.ndarray]], queries: torch.Tensor, labels: torch.Tensor,
-             mask: torch.Tensor, dense_weight: float = 0.0, dense_pos_weight: float = 0.0) -> torch.Tensor:
+             mask: torch.Tensor, dense_weight: float = 0.0, dense_pos_weight: float = 0.0,
+             fsem_weight: float = 1.0) -> torch.Tensor:
         """Cross-entropy on the queries, plus ``dense_weight`` x the box head's per-map-cell loss
         (binary cross-entropy with positives weighted ``dense_pos_weight``; 0 = balanced).
         With a skip stage, both the full head and the F_sem-only path are trained (the same
-        losses on each), so F_sem has to carry what it can on its own."""
+        losses on each, the latter weighted ``fsem_weight``), so F_sem has to carry what it can
+        on its own."""
         f_sem, skip = self.encode(grids)
-        paths = [None] if skip is None else [skip, None]
+        paths = [(None, 1.0)] if skip is None else [(skip, 1.0), (None, fsem_weight)]
         loss = torch.zeros(())
         target = None
-        for s in paths:
+        for s, weight in paths:
+            if weight <= 0:
+                continue
+            part = torch.zeros(())
             logits, maps = self.answer(f_sem, queries, s)
-            loss = loss + nn.functional.cross_entropy(logits[mask], labels[mask])
+            part = part + nn.functional.cross_entropy(logits[mask], labels[mask])
             if dense_weight > 0:
                 if maps is None:
                     raise ValueError("pretrain.dense_weight needs head.kind: box")
@@ -100,7 +105,8 @@ class RegionQueryModel(nn.Module):
                         maps, target, pos_weight=torch.tensor(dense_pos_weight))
                 else:
                     dense = balanced_bce(maps, target)
-                loss = loss + dense_weight * dense
+                part = part + dense_weight * dense
+            loss = loss + weight * part
         return loss
 
 
@@ -164,9 +170,10 @@ def evaluate(model: RegionQueryModel, items: Sequence[tuple[Mapping, np.ndarray,
 def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch], steps: int, lr: float,
           weight_decay: float, seed: int, workdir: Path, checkpoint_every: int,
           on_eval: Callable[[int], dict[str, Any]] | None = None, eval_every: int = 0,
-          log: Callable[[int, float], None] | None = None, dense_weight: float = 0.0,
-          progress: Progress | None = None, dense_pos_weight: float = 0.0) -> list[dict[str, Any]]:
+          log: Callable[[int, float], None] | None = None, progress: Progress | None = None,
+          loss_args: Mapping[str, float] | None = None) -> list[dict[str, Any]]:
     """Train for ``steps``, resuming from ``workdir`` if a checkpoint is there; returns the curve.
+    ``loss_args`` go to :meth:`RegionQueryModel.loss` (dense_weight, dense_pos_weight, fsem_weight).
     A non-finite loss stops the run with an error naming the step (its last checkpoint stays)."""
     from safetensors.torch import load_file, save_file
 
@@ -185,7 +192,7 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
         torch.manual_seed(seed * 1_000_003 + step)
         b = draw(np.random.default_rng([seed, step]))
         Q, L, M = pad_queries(b.queries, b.labels)
-        loss = model.loss(b.grids, Q, L, M, dense_weight, dense_pos_weight)
+        loss = model.loss(b.grids, Q, L, M, **(loss_args or {}))
         if not torch.isfinite(loss):
             last = start_of(step, checkpoint_every)
             raise FloatingPointError(f"training loss is {float(loss)} at step {step + 1}: lower the learning rate "

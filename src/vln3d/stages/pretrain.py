@@ -41,6 +41,7 @@ class Params:
     train_on: Literal["paper", "matched", "both"] = "paper"
     dense_weight: float = 0.0  # box head only: weight of the per-map-cell presence loss
     dense_pos_weight: float = 0.0  # its weight on present cells (0 = positives and negatives balanced)
+    fsem_weight: float = 1.0  # box head with a skip stage: weight of the F_sem-only path's losses
     baselines: bool = False  # also fit and score the non-encoder baselines on the same held-out queries
     val_fraction: float = 0.2
     val_scans: tuple[str, ...] = ()
@@ -126,8 +127,9 @@ def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matc
     try:
         curve = train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every,
                       on_eval, p.eval_every, log=lambda s, v: writer.add_scalar("loss/train", v, s),
-                      dense_weight=p.dense_weight, progress=progress,
-                      dense_pos_weight=p.dense_pos_weight)
+                      progress=progress, loss_args={"dense_weight": p.dense_weight,
+                                                    "dense_pos_weight": p.dense_pos_weight,
+                                                    "fsem_weight": p.fsem_weight})
         progress.close()
         final = {k: v for k, v in curve[-1].items() if k not in ("step", "loss")}
         for name, m in final.items():
