@@ -16,6 +16,7 @@ pretrain:
 encode_instructions:
   model_dir: models/bert-base-uncased   # a local copy (config.json, weights, vocab); nothing is downloaded
 train_navigator:
+  init_weights: models/navigator-stage1.safetensors   # stage 1: configs/paper-stage1.yaml
   model:
     hidden: 1024          # the paper's hidden size
     text_dim: 768         # bert-base-uncased

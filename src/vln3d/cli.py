@@ -76,9 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true")
     e = sub.add_parser("export", help="write artifacts in formats other codebases read")
     _common(e, partitions=False)
-    e.add_argument("what", choices=["features", "trajectories"],
+    e.add_argument("what", choices=["features", "trajectories", "navigator"],
                    help="features: F_sem of every encoded viewpoint (HDF5); trajectories: the trained "
-                        "navigator's greedy trajectories of one split (leaderboard JSON)")
+                        "navigator's greedy trajectories of one split (leaderboard JSON); navigator: its "
+                        "weights (safetensors, for train_navigator.init_weights)")
     e.add_argument("--format", choices=["hdf5", "json"], help="hdf5 for features, json for trajectories")
     e.add_argument("--split", help="trajectories: the evaluation split (e.g. val_unseen)")
     e.add_argument("--out", required=True, type=Path)
@@ -306,8 +307,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     from vln3d.models.features import FeatureStore, export_hdf5
 
     engine = _engine(args)
-    if args.what == "trajectories":
-        return _export_trajectories(engine, args)
+    if args.what in ("trajectories", "navigator"):
+        return _export_navigator(engine, args)
     try:
         import h5py  # noqa: F401
     except ImportError:
@@ -321,7 +322,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def _export_trajectories(engine: Engine, args: argparse.Namespace) -> int:
+def _export_navigator(engine: Engine, args: argparse.Namespace) -> int:
     from vln3d.store.artifacts import load_artifact
     from vln3d.store.manifests import manifest_path, read_manifest
     from vln3d.store.objects import ObjectStore
@@ -330,7 +331,12 @@ def _export_trajectories(engine: Engine, args: argparse.Namespace) -> int:
     entry = (read_manifest(path) or {}).get("partitions", {}).get("*")
     if entry is None:
         raise Vln3dError(f"no train_navigator result in {path}: run --stage train_navigator")
-    trajs = load_artifact(ObjectStore(engine.store_root), entry["outputs"]["trajectories"])
+    objects = ObjectStore(engine.store_root)
+    if args.what == "navigator":
+        args.out.write_bytes(Path(load_artifact(objects, entry["outputs"]["weights"])).read_bytes())
+        print(f"wrote the navigator's weights to {args.out} (use: --set train_navigator.init_weights={args.out})")
+        return 0
+    trajs = load_artifact(objects, entry["outputs"]["trajectories"])
     if args.split not in trajs:
         raise Vln3dError(f"--split {args.split!r}: the navigator was evaluated on {sorted(trajs)}")
     args.out.write_bytes(orjson.dumps(trajs[args.split]))

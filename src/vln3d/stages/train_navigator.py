@@ -17,10 +17,11 @@ from typing import Literal
 
 import numpy as np
 
+from vln3d.errors import SourceError
 from vln3d.nav.model import NavigatorConfig
 from vln3d.nav.rollout import RLParams
 from vln3d.nav.training import Schedule
-from vln3d.pipeline import Blob, Json, Stage
+from vln3d.pipeline import Blob, Json, Partition, Source, SourceContext, Stage
 
 LANGUAGE_INPUTS = ("states", "lengths", "index", "episodes", "graph", "last_layer", "language")
 
@@ -37,22 +38,35 @@ class Params:
     model: NavigatorConfig = field(default_factory=NavigatorConfig)
     schedule: Schedule = field(default_factory=Schedule)
     rl: RLParams = field(default_factory=RLParams)
+    # start from these weights (e.g. stage 1 of the paper's schedule, written by
+    # `pipeline export navigator`); hashed as a source, so a new file retrains
+    init_weights: str = ""
     threads: int = field(default=1, metadata={"key": False})
 
 
+def _init_file(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
+    if not p.init_weights:
+        return {}
+    path = Path(p.init_weights)
+    if not path.is_file():
+        raise SourceError(f"train_navigator.init_weights {p.init_weights!r} is not a file: give a safetensors file "
+                          "written by `pipeline export navigator --out FILE`")
+    return {"init.safetensors": path}
+
+
 def train_navigator(states: Mapping, lengths: Mapping, index: Mapping, episodes: Mapping, graph: Mapping,
-                    last_layer: Mapping, language: Mapping, p: Params, workdir: Path,
+                    last_layer: Mapping, language: Mapping, init: Mapping, p: Params, workdir: Path,
                     features: Mapping | None = None, feature_index: Mapping | None = None) -> dict[str, object]:
     """Train on ``train_split``, evaluate greedy decoding on ``eval_splits``."""
     from vln3d.models.pretraining import torch_threads
 
     with torch_threads(p.threads):
-        return _train(states, lengths, index, episodes, graph, last_layer, language, p, workdir, features,
+        return _train(states, lengths, index, episodes, graph, last_layer, language, init, p, workdir, features,
                       feature_index)
 
 
-def _train(states, lengths, index, episodes, graph, last_layer, language, p: Params, workdir: Path, features,
-           feature_index) -> dict[str, object]:
+def _train(states, lengths, index, episodes, graph, last_layer, language, init, p: Params, workdir: Path,
+           features, feature_index) -> dict[str, object]:
     import torch
     from safetensors.torch import save
     from torch.utils.tensorboard import SummaryWriter
@@ -82,6 +96,13 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, p: Par
                          f"{language[scans[0]]['config']['hidden_size']}")
     lang = LastLayer.saved(language[scans[0]]["config"], Path(last_layer[scans[0]]), p.sentence)
     agent = Agent(lang, Navigator(p.model))
+    if init:
+        from safetensors.torch import load_file
+
+        try:
+            agent.load_state_dict(load_file(str(init["init.safetensors"])))
+        except RuntimeError as e:
+            raise ValueError(f"train_navigator.init_weights {p.init_weights}: does not fit this model ({e})") from None
     instructions = Instructions(states, lengths, index)
     env = NavEnv(graphs.__getitem__, p.max_steps)
     eval_env = NavEnv(graphs.__getitem__, p.eval_max_steps)
@@ -126,6 +147,7 @@ def _png(outputs: dict, params: Params, path: Path) -> None:
 
 
 _COMMON = dict(version="1", per="all", params=Params, resumable=True, views={"png": _png},
+               sources={"init": Source(_init_file, "initial weights (init_weights)")},
                outputs={"weights": Blob("safetensors"), "metrics": Json(), "trajectories": Json()},
                code=("vln3d.nav.env", "vln3d.nav.model", "vln3d.nav.rollout", "vln3d.nav.training",
                      "vln3d.nav.language", "vln3d.nav.metrics"))
