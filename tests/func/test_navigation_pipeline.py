@@ -47,6 +47,19 @@ def test_synthetic_scan_with_f_sem(tmp_path: Path) -> None:
     states = load_artifact(eng.objects, rec_i["outputs"]["states"])
     assert states.dtype == np.float16 and states.shape[1:] == (80, 384)
     assert len(json.loads(out.read_text())) == final["episodes"]
+    # stage 2 of a schedule starts from exported weights: a hashed source, so another file retrains
+    weights = tmp_path / "stage1.safetensors"
+    assert main(["export", "navigator", "--out", str(weights), "--store", str(tmp_path / "store"),
+                 "--manifests", str(tmp_path / "m"), "--data-root", str(data)]) == 0
+    nav2 = {**TINY_NAV, "init_weights": str(weights), "schedule": {**TINY_NAV["schedule"], "iterations": 1}}
+    eng2 = Engine.from_config(Config(RunOptions(), {"pretrain": TINY_PRETRAIN, "train_navigator": nav2}, "t"),
+                              pipeline=default_pipeline(), store=str(tmp_path / "store"),
+                              manifests=str(tmp_path / "m"), data_root=str(data))
+    rep = run(eng2, stages=["train_navigator"], progress=False)
+    assert rep.ok and [s.ran for s in rep.stages if s.stage == "train_navigator"] == [1]
+    weights.unlink()
+    rep = run(eng2, stages=["train_navigator"], force=True, keep_going=True, progress=False)
+    assert "init_weights" in str(rep.failures) and "is not a file" in str(rep.failures)
 
 
 def test_no_vision_pipeline_on_real_graphs(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
