@@ -39,8 +39,9 @@ class Params:
     schedule: Schedule = field(default_factory=Schedule)
     rl: RLParams = field(default_factory=RLParams)
     # start from these weights (e.g. stage 1 of the paper's schedule, written by
-    # `pipeline export navigator`); hashed as a source, so a new file retrains
-    init_weights: str = ""
+    # `pipeline export navigator`); the file's content is keyed as the source "init", its path
+    # is not (moving the file retrains nothing, another file retrains)
+    init_weights: str = field(default="", metadata={"key": False})
     threads: int = field(default=1, metadata={"key": False})
 
 
