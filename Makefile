@@ -31,7 +31,7 @@ demo: setup  ## the main job on the embedded demo, then a picture of one voxel g
 	@echo "Metrics: pipeline inspect 'pretrain@*' and pipeline inspect 'train_navigator@*' (NE/SR/SPL per split)"
 
 test: setup  ## lint + the whole test suite
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks studies
 	$(BIN)/python -m pytest -q
 
 smoke: setup  ## one scan end to end, nothing stale after, manifests unchanged
