@@ -5,6 +5,10 @@
 base: study.yaml
 run:
   manifests: manifests/nav-synthetic
+dataset:
+  synthetic:
+    episodes_per_scan: 96   # the study's scans (episodes are drawn last: same scans, same grids,
+                            # so pretrain and encode are the study's, cached), four times the episodes
 train_navigator:
   visual: f_sem
   schedule:

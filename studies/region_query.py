@@ -30,11 +30,9 @@ VARIANTS: dict[str, list[str]] = {
     "paper-head": ["pretrain.head.kind=attention", "pretrain.head.skip_stage=-1", "pretrain.dense_weight=0",
                    "pretrain.train_on=paper", "pretrain.encoder.widths=[16,32,64,64,128]", "pretrain.steps=400",
                    "pretrain.eval_every=100", "pretrain.baselines=false"],
-    # the box head decoding F_sem alone (F_sem is the only path to the answer), balanced dense loss
-    "box-fsem": ["pretrain.head.skip_stage=-1", "pretrain.dense_pos_weight=0", "pretrain.steps=600",
-                 "pretrain.eval_every=200", "pretrain.lr=0.003", "pretrain.baselines=false"],
-    # the box head also reading the encoder's 1 m stage, max pooling, both paths weighted equally
-    "box-skip-max": ["pretrain.head.pool=max", "pretrain.fsem_weight=1.0", "pretrain.baselines=false"],
+    # the same box head and losses without the skip: F_sem is the only path to the answer
+    "box-fsem": ["pretrain.head.skip_stage=-1", "pretrain.steps=600", "pretrain.eval_every=200",
+                 "pretrain.baselines=false"],
     # configs/study.yaml as it is: noisy-OR pooling, the F_sem-only path weighted 0.25
     "box-skip": [],
 }

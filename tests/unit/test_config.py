@@ -71,3 +71,12 @@ def test_unknown_section_and_stage_key_are_errors(tmp_path, make_engine):
     cfg = Config(RunOptions(), {"gen": {"seeed": 1}}, source="my.yaml")
     with pytest.raises(ConfigError, match=r"my.yaml: gen: unknown key 'seeed'"):
         Engine.from_config(cfg, pipeline=pipe)
+
+
+def test_base_merges_nested_sections_key_by_key(tmp_path):
+    from vln3d.config import load_config
+
+    (tmp_path / "base.yaml").write_text("dataset:\n  synthetic:\n    scans: 10\n    width: 160\n")
+    (tmp_path / "child.yaml").write_text("base: base.yaml\ndataset:\n  synthetic:\n    episodes_per_scan: 96\n")
+    synth = load_config(tmp_path / "child.yaml").sections["dataset"]["synthetic"]
+    assert synth == {"scans": 10, "width": 160, "episodes_per_scan": 96}

@@ -161,9 +161,10 @@ class Planner:
         params = self.engine.params[stage.name]
         for name, src in stage.sources.items():
             files = src.resolve(part, params, ctx)
-            digests = {f: self._sources.digest(Path(path)) for f, path in sorted(files.items())}
             unit.sources[name] = {f: str(path) for f, path in files.items()}
-            unit.source_digests[name] = tree_digest(digests)
+            if files:  # a source with no files (an option not in use) is not part of the key
+                digests = {f: self._sources.digest(Path(path)) for f, path in sorted(files.items())}
+                unit.source_digests[name] = tree_digest(digests)
 
     def _cause(self, stage: Stage, unit: Unit, entry: dict[str, Any] | None, force: bool) -> tuple[str, str]:
         if force:
