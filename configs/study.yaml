@@ -26,3 +26,4 @@ pretrain:
     kind: box
     skip_stage: 2
     pool: noisy_or
+    hidden: 512           # the attention head's MLP width: unused by the box head; 512 as in the recorded run
