@@ -30,9 +30,6 @@ VARIANTS: dict[str, list[str]] = {
     "paper-head": ["pretrain.head.kind=attention", "pretrain.head.skip_stage=-1", "pretrain.dense_weight=0",
                    "pretrain.train_on=paper", "pretrain.encoder.widths=[16,32,64,64,128]", "pretrain.steps=400",
                    "pretrain.eval_every=100", "pretrain.baselines=false"],
-    # the same box head and losses without the skip: F_sem is the only path to the answer
-    "box-fsem": ["pretrain.head.skip_stage=-1", "pretrain.steps=600", "pretrain.eval_every=200",
-                 "pretrain.baselines=false"],
     # configs/study.yaml as it is: noisy-OR pooling, the F_sem-only path weighted 0.25
     "box-skip": [],
 }

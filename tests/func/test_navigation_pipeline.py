@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
 
+from conftest import SHARED_DATA
 from vln3d.cli import main
 from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate

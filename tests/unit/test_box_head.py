@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from grids import brute, grid
 
+from grids import brute, grid
 from vln3d.models.box_head import BoxPoolHead, _overlap, dense_targets
 from vln3d.models.encoder import EncoderConfig
 from vln3d.models.pretraining import RegionQueryModel
@@ -20,7 +20,7 @@ def aligned_queries(g, rng: np.random.Generator, n: int = 200) -> np.ndarray:
     lo = rng.integers(0, [16, 16, 4], (n, 3))
     hi = lo + rng.integers(1, 5, (n, 3))
     hi = np.minimum(hi, [16, 16, 4])
-    classes = rng.choice(np.unique(g["classes"]).tolist() + [99], n)
+    classes = rng.choice([*np.unique(g["classes"]).tolist(), 99], n)
     return np.column_stack([lo * 8, hi * 8, classes]).astype(np.int64)
 
 
@@ -51,7 +51,7 @@ def test_skip_stage_must_match_the_map() -> None:
     enc = EncoderConfig(widths=(8, 8, 8, 8, 8), out_channels=16)
     with pytest.raises(ValueError, match=r"head.skip_stage 1 is \(32, 32, 8\), not the map's \(16, 16, 4\)"):
         RegionQueryModel(enc, HeadConfig(kind="box", dim=16, skip_stage=1))
-    with pytest.raises(ValueError, match="head.skip_stage 7"):
+    with pytest.raises(ValueError, match=r"head\.skip_stage 7"):
         RegionQueryModel(enc, HeadConfig(kind="box", dim=16, skip_stage=7))
 
 

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
 
+from conftest import SHARED_DATA
 from vln3d.data.connectivity import NavGraph
 from vln3d.data.r2r import Episode, load_split
 from vln3d.nav.env import NavEnv, angle_feature, candidates

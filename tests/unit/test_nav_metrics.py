@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA
 
+from conftest import SHARED_DATA
 from vln3d.cli import main
 from vln3d.data.connectivity import NavGraph
 from vln3d.data.r2r import Episode, load_split
@@ -35,7 +35,7 @@ def line_graph(xs: list[float]) -> NavGraph:
 
 def test_reference_submission_scores_perfectly_on_val_unseen() -> None:
     eps = load_split(R2R, "val_unseen")
-    means, per = evaluate(load_submission(REFERENCE), eps, GraphCache(CONN))
+    means, _ = evaluate(load_submission(REFERENCE), eps, GraphCache(CONN))
     assert means["episodes"] == 2349
     assert means["ne"] == pytest.approx(0.0, abs=1e-9)
     assert means["sr"] == 1.0 and means["osr"] == 1.0 and means["spl"] == pytest.approx(1.0)
