@@ -12,33 +12,18 @@ and docs/results/navigation_curves.png and prints a markdown table.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
-from vln3d.config import apply_overrides, load_config
-from vln3d.pipeline import Engine, run
-from vln3d.store.artifacts import load_artifact
-from vln3d.store.manifests import read_manifest
-from vln3d.store.objects import ObjectStore
+from common import ROOT, engine, metrics, parser, run_stage
 
-ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = {"synthetic 3D (F_sem)": [], "synthetic no-vision": ["train_navigator.visual=none"]}
 
 
-def _metrics(store: Path, manifests: Path) -> dict:
-    entry = read_manifest(manifests / "train_navigator" / "_all.lock.json")["partitions"]["*"]
-    return load_artifact(ObjectStore(store), entry["outputs"]["metrics"])
-
-
 def run_variant(name: str, overrides: list[str], store: Path) -> dict:
-    config = apply_overrides(load_config(str(ROOT / "configs" / "nav-synthetic.yaml")), overrides)
-    manifests = store / "study-manifests" / ("nav-" + name.split()[1])
-    report = run(Engine.from_config(config, store=str(store), manifests=str(manifests)), stages=["train_navigator"])
-    if report.failures:
-        raise SystemExit(f"{name}: {report.failures}")
-    return {"overrides": overrides, "metrics": _metrics(store, manifests)}
+    eng = engine("nav-synthetic.yaml", overrides, store, store / "study-manifests" / ("nav-" + name.split()[1]))
+    return {"overrides": overrides, "metrics": run_stage(name, eng, "train_navigator")}
 
 
 def table(results: dict[str, dict]) -> str:
@@ -73,16 +58,15 @@ def curves_png(results: dict[str, dict], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
-    ap.add_argument("--store", type=Path, default=ROOT / "store")
+    ap = parser(__doc__)
     ap.add_argument("--real", action="store_true", help="include the real-R2R no-vision run (must have run)")
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     results = {name: run_variant(name, o, args.store) for name, o in VARIANTS.items()}
     if args.real:
+        real = engine("r2r-blind.yaml", [], args.store, ROOT / "manifests" / "r2r-blind")
         results["real R2R no-vision"] = {"config": "configs/r2r-blind.yaml",
-                                         "metrics": _metrics(args.store, ROOT / "manifests" / "r2r-blind")}
+                                         "metrics": metrics(real, "train_navigator")}
     (args.out / "navigation.json").write_text(json.dumps(results, indent=1) + "\n")
     curves_png(results, args.out / "navigation_curves.png")
     print(table(results))

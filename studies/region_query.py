@@ -12,19 +12,12 @@ where the head has one, and the baselines fitted on the same training viewpoints
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
-from vln3d.config import apply_overrides, load_config
-from vln3d.pipeline import Engine, run
-from vln3d.store.artifacts import load_artifact
-from vln3d.store.manifests import read_manifest
-from vln3d.store.objects import ObjectStore
+from common import engine, parser, run_stage, unit_seconds
 
-ROOT = Path(__file__).resolve().parents[1]
 VARIANTS: dict[str, list[str]] = {
     # the paper's head (one attention query over 16 tokens) and encoder widths, trained on paper queries
     "paper-head": ["pretrain.head.kind=attention", "pretrain.head.skip_stage=-1", "pretrain.dense_weight=0",
@@ -36,16 +29,9 @@ VARIANTS: dict[str, list[str]] = {
 
 
 def run_variant(name: str, overrides: list[str], store: Path) -> dict:
-    config = apply_overrides(load_config(str(ROOT / "configs" / "study.yaml")), overrides)
-    manifests = store / "study-manifests" / name
-    engine = Engine.from_config(config, store=str(store), manifests=str(manifests))
-    t0 = time.monotonic()
-    report = run(engine, stages=["pretrain"])
-    if report.failures:
-        raise SystemExit(f"{name}: {report.failures}")
-    entry = read_manifest(manifests / "pretrain" / "_all.lock.json")["partitions"]["*"]
-    metrics = load_artifact(ObjectStore(store), entry["outputs"]["metrics"])
-    return {"overrides": overrides, "metrics": metrics, "wall_s_this_call": round(time.monotonic() - t0, 1)}
+    eng = engine("study.yaml", overrides, store, store / "study-manifests" / name)
+    metrics = run_stage(name, eng, "pretrain")
+    return {"overrides": overrides, "metrics": metrics, "unit_seconds": unit_seconds(eng, "pretrain")}
 
 
 def table(results: dict[str, dict]) -> str:
@@ -98,10 +84,8 @@ def curves_png(results: dict[str, dict], path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
-    ap.add_argument("--store", type=Path, default=ROOT / "store")
+    ap = parser(__doc__)
     ap.add_argument("--only", action="append", default=[], choices=sorted(VARIANTS))
-    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "region_query.json"

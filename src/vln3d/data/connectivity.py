@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from vln3d.data.jsonfile import read_json
 from vln3d.errors import DataError
 from vln3d.ids import check_id
 
@@ -164,12 +165,7 @@ def load_graph(connectivity_dir: Path, scan: str) -> NavGraph:
     """Read ``<connectivity_dir>/<scan>_connectivity.json``."""
     check_id("scan", scan)
     path = graph_path(connectivity_dir, scan)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise DataError(f"no connectivity graph for scan {scan}: {path} does not exist") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"{path}: not readable JSON ({e})") from None
+    data = read_json(path, f"no connectivity graph for scan {scan}: {path} does not exist")
     return parse_graph(data, scan, str(path))
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vln3d.data.jsonfile import read_json
 from vln3d.errors import DataError
 from vln3d.ids import check_id
 
@@ -79,13 +80,7 @@ def parse_episodes(data: Any, where: str) -> list[Episode]:
 
 def load_episodes(path: Path) -> list[Episode]:
     """Read one R2R JSON file."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise DataError(f"R2R annotations {path} do not exist") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"{path}: not readable JSON ({e})") from None
-    return parse_episodes(data, str(path))
+    return parse_episodes(read_json(path, f"R2R annotations {path} do not exist"), str(path))
 
 
 def split_path(r2r_dir: Path, split: str) -> Path:

@@ -8,7 +8,6 @@ exactly where it stopped.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -19,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from vln3d.checkpoint import atomic_write
+from vln3d.checkpoint import load_checkpoint, save_checkpoint
 from vln3d.models.augment import AugmentParams, augment
 from vln3d.models.box_head import BoxPoolHead, dense_targets
 from vln3d.models.encoder import EncoderConfig, SemanticEncoder
@@ -175,16 +174,9 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
     """Train for ``steps``, resuming from ``workdir`` if a checkpoint is there; returns the curve.
     ``loss_args`` go to :meth:`RegionQueryModel.loss` (dense_weight, dense_pos_weight, fsem_weight).
     A non-finite loss stops the run with an error naming the step (its last checkpoint stays)."""
-    from safetensors.torch import load_file, save_file
-
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
-    state_path, weights, optim = workdir / "state.json", workdir / "model.safetensors", workdir / "optim.pt"
-    start, curve = 0, []
-    if state_path.exists():
-        state = json.loads(state_path.read_text())
-        model.load_state_dict(load_file(weights))
-        opt.load_state_dict(torch.load(optim, weights_only=True))
-        start, curve = state["step"], state["curve"]
+    state = load_checkpoint(workdir, model, opt, "model.safetensors")
+    start, curve = (state["step"], state["curve"]) if state else (0, [])
     if progress is not None and start:
         progress.update("cached", start)
     model.train()
@@ -209,10 +201,7 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
         if progress is not None:
             progress.update("ok")
         if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
-            atomic_write(lambda p: save_file(model.state_dict(), p), weights)
-            atomic_write(lambda p: torch.save(opt.state_dict(), p), optim)
-            done = {"step": step + 1, "curve": curve}
-            atomic_write(lambda p, d=done: Path(p).write_text(json.dumps(d)), state_path)
+            save_checkpoint(workdir, model, opt, "model.safetensors", {"step": step + 1, "curve": curve})
     return curve
 
 

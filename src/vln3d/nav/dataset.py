@@ -7,12 +7,12 @@ For runs that need no images (the no-vision ablation on real R2R): ``--data-root
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 from vln3d.data.connectivity import list_scans, load_graph
 from vln3d.data.dataset import connectivity_dir, r2r_dir
+from vln3d.data.r2r import load_episodes
 from vln3d.errors import ConfigError, DataError
 from vln3d.pipeline.dag import Dataset, Partitions
 
@@ -41,13 +41,7 @@ def partitions(p: NavDatasetParams, root: Path) -> Partitions:
     graphs = set(list_scans(conn))
     wanted: set[str] = set()
     for split in p.splits:
-        path = r2r_dir(p, root) / f"R2R_{split}.json"
-        try:
-            wanted |= {str(e["scan"]) for e in json.loads(path.read_text())}
-        except FileNotFoundError:
-            raise DataError(f"R2R annotations {path} do not exist (dataset.splits lists {split!r})") from None
-        except (OSError, ValueError, KeyError, TypeError) as e:
-            raise DataError(f"{path}: not an R2R file ({e})") from None
+        wanted |= {e.scan for e in load_episodes(r2r_dir(p, root) / f"R2R_{split}.json")}  # dataset.splits
     scans = sorted(p.scans or wanted)
     missing = [s for s in scans if s not in graphs]
     if missing:

@@ -12,7 +12,6 @@ rejected with an error naming its instr_id; so are missing and duplicate instr_i
 from __future__ import annotations
 
 import itertools
-import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from vln3d.data.connectivity import NavGraph, load_graph
+from vln3d.data.jsonfile import read_json
 from vln3d.data.r2r import Episode
 from vln3d.errors import DataError
 
@@ -45,13 +45,7 @@ class Scores:
 
 def load_submission(path: Path) -> dict[str, list[str]]:
     """``instr_id -> visited viewpoints`` (headings dropped) from a submission file."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise DataError(f"trajectory file {path} does not exist") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DataError(f"{path}: not readable JSON ({e})") from None
-    return parse_submission(data, str(path))
+    return parse_submission(read_json(path, f"trajectory file {path} does not exist"), str(path))
 
 
 def parse_submission(data: Any, where: str) -> dict[str, list[str]]:

@@ -8,7 +8,6 @@ curve) go to the work folder atomically, so a killed run resumes where it stoppe
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from vln3d.checkpoint import atomic_write
+from vln3d.checkpoint import load_checkpoint, save_checkpoint
 from vln3d.data.r2r import Episode
 from vln3d.nav.env import NavEnv
 from vln3d.nav.language import LastLayer
@@ -88,17 +87,10 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
           on_eval: Callable[[int], dict[str, Any]] | None = None,
           log: Callable[[int, dict[str, float]], None] | None = None) -> list[dict[str, Any]]:
     """Train for ``s.iterations``, resuming from ``workdir``; returns the curve."""
-    from safetensors.torch import load_file, save_file
-
     opt = torch.optim.AdamW(agent.parameters(), lr=s.lr, weight_decay=s.weight_decay)
     workdir.mkdir(parents=True, exist_ok=True)
-    state_path, weights, optim = workdir / "state.json", workdir / "agent.safetensors", workdir / "optim.pt"
-    start, curve = 0, []
-    if state_path.exists():
-        st = json.loads(state_path.read_text())
-        agent.load_state_dict(load_file(weights))
-        opt.load_state_dict(torch.load(optim, weights_only=True))
-        start, curve = st["iteration"], st["curve"]
+    state = load_checkpoint(workdir, agent, opt, "agent.safetensors")
+    start, curve = (state["iteration"], state["curve"]) if state else (0, [])
     progress = Progress("navigator iters", s.iterations)
     if start:
         progress.update("cached", start)
@@ -134,9 +126,6 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
             log(it + 1, {k: v for k, v in point.items() if isinstance(v, float)})
         progress.update("ok")
         if (it + 1) % s.checkpoint_every == 0 or it + 1 == s.iterations:
-            atomic_write(lambda p: save_file(agent.state_dict(), p), weights)
-            atomic_write(lambda p: torch.save(opt.state_dict(), p), optim)
-            done = {"iteration": it + 1, "curve": curve}
-            atomic_write(lambda p, d=done: Path(p).write_text(json.dumps(d)), state_path)
+            save_checkpoint(workdir, agent, opt, "agent.safetensors", {"iteration": it + 1, "curve": curve})
     progress.close()
     return curve

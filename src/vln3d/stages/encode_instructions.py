@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vln3d.data.connectivity import graph_path
+from vln3d.data.connectivity import graph_path, parse_graph
 from vln3d.data.dataset import connectivity_dir, r2r_dir
+from vln3d.data.jsonfile import read_json
 from vln3d.data.r2r import load_episodes
 from vln3d.pipeline import Array, Blob, Json, Partition, Source, SourceContext, Stage
 
@@ -70,8 +71,10 @@ def encode_instructions(r2r: dict[str, Path], graph: dict[str, Path], model: dic
 
         states, lengths = frozen_states(tok, bert, texts, p.max_tokens, p.batch_size)
     (graph_file,) = graph.values()
+    raw_graph = read_json(graph_file, f"no connectivity graph for scan {scan}: {graph_file} does not exist")
+    parse_graph(raw_graph, scan, str(graph_file))  # a broken graph fails here, naming the file
     return {"states": states, "lengths": lengths, "index": {"instr_ids": ids, "splits": splits},
-            "episodes": episodes, "graph": json.loads(Path(graph_file).read_text()),
+            "episodes": episodes, "graph": raw_graph,
             "last_layer": save(bert.encoder.layer[-1].state_dict()),
             "language": {"config": _config_json(bert.config), "max_tokens": p.max_tokens}}
 
