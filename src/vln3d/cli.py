@@ -324,20 +324,16 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def _export_navigator(engine: Engine, args: argparse.Namespace) -> int:
     from vln3d.store.artifacts import load_artifact
-    from vln3d.store.manifests import manifest_path, read_manifest
-    from vln3d.store.objects import ObjectStore
 
-    path = manifest_path(engine.manifests_root, "train_navigator", "_all")
-    entry = (read_manifest(path) or {}).get("partitions", {}).get("*")
-    if entry is None:
-        raise Vln3dError(f"no train_navigator result in {path}: run --stage train_navigator")
-    objects = ObjectStore(engine.store_root)
+    _, rec = insp.unit_record(engine, "train_navigator@*")
     if args.what == "navigator":
-        args.out.write_bytes(Path(load_artifact(objects, entry["outputs"]["weights"])).read_bytes())
+        args.out.write_bytes(Path(load_artifact(engine.objects, rec["outputs"]["weights"])).read_bytes())
         print(f"wrote the navigator's weights to {args.out} (use: --set train_navigator.init_weights={args.out})")
         return 0
-    trajs = load_artifact(objects, entry["outputs"]["trajectories"])
+    trajs = load_artifact(engine.objects, rec["outputs"]["trajectories"])
     if args.split not in trajs:
+        if args.split is None:
+            raise Vln3dError(f"export trajectories needs --split (one of {sorted(trajs)})")
         raise Vln3dError(f"--split {args.split!r}: the navigator was evaluated on {sorted(trajs)}")
     args.out.write_bytes(orjson.dumps(trajs[args.split]))
     print(f"wrote {len(trajs[args.split])} trajectories ({args.split}) to {args.out}; score them with "
