@@ -118,12 +118,23 @@ def test_a2c_returns_bootstrap_only_agents_cut_off_by_the_step_limit() -> None:
 
 def test_rollout_feeds_zeros_without_vision_and_features_with_it(tmp_path: Path) -> None:
     g, eps, instr, agent = _toy(tmp_path)
+    agent.eval()
     seen: list[tuple[str, str]] = []
 
-    def visual(scan: str, vp: str) -> np.ndarray:
-        seen.append((scan, vp))
-        return np.ones((16, 8), np.float16)
+    def features(value: float):
+        def visual(scan: str, vp: str) -> np.ndarray:
+            seen.append((scan, vp))
+            return np.full((16, 8), value, np.float16)
+        return visual
 
-    out = rollout(agent.nav, agent.lang, NavEnv(lambda s: g, 3), pairs(eps), instr, visual, "argmax")
-    assert seen[:2] == [("toy", g.ids[0])] * 2 and out["steps"] >= 2
-    assert math.isfinite(float(out["il"]))
+    def il(visual) -> float:
+        with torch.no_grad():
+            out = rollout(agent.nav, agent.lang, NavEnv(lambda s: g, 3), pairs(eps), instr, visual, "teacher")
+        return float(out["il"])
+
+    blind = il(None)
+    assert seen == []
+    assert il(features(0.0)) == pytest.approx(blind)  # no vision = zeros in place of F_sem
+    assert seen[:2] == [("toy", g.ids[0])] * 2  # read by (scan, viewpoint) at every step
+    assert il(features(1.0)) != pytest.approx(blind)  # the features reach the decision
+    assert math.isfinite(blind)

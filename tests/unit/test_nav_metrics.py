@@ -107,3 +107,17 @@ def test_cli_evaluate(tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch
     bad.write_text(json.dumps(data))
     assert main(["evaluate", "--split", "val_unseen", "--trajectories", str(bad)]) == 2
     assert f"instr_id {data[5]['instr_id']}" in capsys.readouterr().err
+
+
+def test_unreadable_inputs_name_the_file(tmp_path: Path) -> None:
+    from vln3d.nav.dataset import NavDatasetParams, partitions
+
+    bad = tmp_path / "sub.json"
+    bad.write_text("[{")
+    with pytest.raises(DataError, match=f"{bad}: not readable JSON"):
+        load_submission(bad)
+    with pytest.raises(DataError, match=f"trajectory file {tmp_path / 'none.json'} does not exist"):
+        load_submission(tmp_path / "none.json")
+    p = NavDatasetParams(connectivity_dir=str(CONN), r2r_dir=str(tmp_path), splits=("val_unseen",))
+    with pytest.raises(DataError, match=f"R2R annotations {tmp_path / 'R2R_val_unseen.json'} do not exist"):
+        partitions(p, tmp_path)
