@@ -12,8 +12,8 @@ dataset:
 train_navigator:
   visual: f_sem
   schedule:
-    iterations: 600
+    iterations: 1200
     batch_size: 32
     lr: 0.00025
     checkpoint_every: 100
-    eval_every: 100
+    eval_every: 200

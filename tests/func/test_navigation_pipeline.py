@@ -26,6 +26,14 @@ TINY_NAV = {"model": {"hidden": 32, "heads": 2, "visual_dim": 64},
             "eval_splits": ["val_seen"]}
 
 
+def _weight_names(eng: Engine, rec: dict) -> list[str]:
+    from safetensors import safe_open
+
+    path = load_artifact(eng.objects, rec["outputs"]["weights"])
+    with safe_open(str(path), "pt") as f:
+        return list(f.keys())
+
+
 def test_synthetic_scan_with_f_sem(tmp_path: Path) -> None:
     data = tmp_path / "mp"
     generate(data, SynthParams(scans=1, width=48, height=40, episodes_per_scan=8), progress=False)
@@ -37,6 +45,7 @@ def test_synthetic_scan_with_f_sem(tmp_path: Path) -> None:
     metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
     assert metrics["visual"] == "f_sem" and [c["iteration"] for c in metrics["curve"]] == [1, 2, 3]
     assert "val_seen_sr" in metrics["curve"][1]
+    assert [k for k in _weight_names(eng, rec) if "vis_pos" in k]  # F_sem tokens with positions
     final = metrics["final"]["val_seen"]
     out = tmp_path / "traj.json"
     assert main(["export", "trajectories", "--split", "val_seen", "--out", str(out), "--store",
@@ -75,6 +84,7 @@ def test_no_vision_pipeline_on_real_graphs(tmp_path: Path, capsys: pytest.Captur
     _, rec = unit_record(eng, "train_navigator@*")
     metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
     assert metrics["visual"] == "none" and metrics["final"]["val_unseen"]["episodes"] > 100
+    assert not [k for k in _weight_names(eng, rec) if "vis_pos" in k]  # the ablation has no token positions
     bad = dict(sections, train_navigator={**sections["train_navigator"], "visual": "f_sem"})
     eng2 = Engine.from_config(Config(RunOptions(), bad, "t"), pipeline=navigation_pipeline(),
                               store=str(tmp_path / "store"), manifests=str(tmp_path / "m2"))

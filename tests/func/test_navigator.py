@@ -45,8 +45,9 @@ def test_a_missing_model_folder_names_the_path(tmp_path: Path) -> None:
         language.model_dir(str(tmp_path / "nope"))
 
 
-def _toy(tmp_path: Path):
-    """A star graph: two instructions, 'east' and 'north', each of its own random states."""
+def _toy(tmp_path: Path, positions: bool = True, same_text: bool = False):
+    """A star graph: two instructions, 'east' and 'north', each of its own random states
+    (``same_text``: one text for both, so that only what the agent sees tells them apart)."""
     from transformers import BertConfig, BertModel
 
     torch.manual_seed(0)
@@ -61,10 +62,12 @@ def _toy(tmp_path: Path):
            Episode(2, "toy", (ids[0], ids[1]), 0.0, ("north",), 4.0)]
     rng = np.random.default_rng(0)
     states = {"toy": rng.normal(size=(2, 6, 32)).astype(np.float16)}
+    if same_text:
+        states["toy"][1] = states["toy"][0]
     instr = Instructions(states, {"toy": np.array([6, 6], np.int16)}, {"toy": {"instr_ids": ["1_0", "2_0"]}})
     bert = BertModel(BertConfig(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64))
     lang = language.LastLayer.of(bert)
-    nav = Navigator(NavigatorConfig(hidden=32, heads=2, visual_dim=8, text_dim=32, dropout=0.0))
+    nav = Navigator(NavigatorConfig(hidden=32, heads=2, visual_dim=8, text_dim=32, dropout=0.0, positions=positions))
     return g, eps, instr, Agent(lang, nav)
 
 
@@ -117,7 +120,7 @@ def test_a2c_returns_bootstrap_only_agents_cut_off_by_the_step_limit() -> None:
 
 
 def test_rollout_feeds_zeros_without_vision_and_features_with_it(tmp_path: Path) -> None:
-    g, eps, instr, agent = _toy(tmp_path)
+    g, eps, instr, agent = _toy(tmp_path, positions=False)  # the no-vision ablation's model
     agent.eval()
     seen: list[tuple[str, str]] = []
 
@@ -138,3 +141,41 @@ def test_rollout_feeds_zeros_without_vision_and_features_with_it(tmp_path: Path)
     assert seen[:2] == [("toy", g.ids[0])] * 2  # read by (scan, viewpoint) at every step
     assert il(features(1.0)) != pytest.approx(blind)  # the features reach the decision
     assert math.isfinite(blind)
+
+
+def test_token_positions_tell_the_agent_which_way_the_target_is(tmp_path: Path) -> None:
+    """One text for both episodes; the target's F_sem cell (east or north of the start) is the
+    only difference. With egocentric token positions the agent learns both; without them the 16
+    tokens are a bag, both episodes look alike and at most one can succeed."""
+    east, north = 3 * 4 + 2, 2 * 4 + 3  # cells centred at (6, 2) and (2, 6): token = ix * 4 + iy
+
+    def visual(scan: str, vp: str) -> np.ndarray:
+        f = np.zeros((16, 8), np.float16)
+        if vp == f"{0:032x}":
+            f[east if scan == "toy" else north] = 1.0
+        return f
+
+    def sr(positions: bool) -> float:
+        g, eps, instr, agent = _toy(tmp_path / str(positions), positions, same_text=True)
+        g2 = NavGraph("toy2", g.ids, g.poses, g.included, g.heights, g.visible, g.unobstructed)
+        eps = [eps[0], Episode(2, "toy2", eps[1].path, 0.0, ("north",), 4.0)]
+        env = NavEnv({"toy": g, "toy2": g2}.__getitem__, max_steps=4)
+        s = Schedule(iterations=120, batch_size=2, lr=3e-3, il_weight=1.0, rl=False, checkpoint_every=120,
+                     eval_every=0)
+        train(agent, env, pairs(eps), instr, visual, s, RLParams(), 0, tmp_path / f"w{positions}")
+        return evaluate_splits(agent, env, {"toy": eps}, instr, visual)[0]["toy"]["sr"]
+
+    assert sr(True) == 1.0
+    assert sr(False) <= 0.5
+
+
+def test_token_positions_are_relative_to_the_heading() -> None:
+    from vln3d.nav.model import token_positions
+
+    p = token_positions(np.array([math.pi / 4, 0.0, math.pi]), 16, 8.0)
+    assert p.shape == (3, 16, 3)
+    np.testing.assert_allclose(p[0, 15], [0.0, 1.0, math.hypot(6, 6) / 8], atol=1e-6)  # (6, 6) dead ahead
+    np.testing.assert_allclose(p[1, 11, :2], [math.sin(math.atan2(2, 6)), math.cos(math.atan2(2, 6))], atol=1e-6)
+    np.testing.assert_allclose(p[2, 0, :2], [math.sin(math.pi / 4), math.cos(math.pi / 4)], atol=1e-6)  # right-front
+    with pytest.raises(ValueError, match="square grid"):
+        token_positions(np.zeros(1), 12, 8.0)

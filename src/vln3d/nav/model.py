@@ -10,12 +10,20 @@
 psi(a, q) = q + MLP_GELU([a; q]) (two layers, a residual). F_sem_t is the 16 x 2048 feature of the
 agent's viewpoint, projected to the hidden size; ``visual="none"`` (the no-vision ablation) feeds
 zeros instead. A critic V(h_t+1) serves A2C.
+
+Token positions (``positions``, on by default; our addition, the paper does not say how its
+attention sees where a token is): F_sem's 4 x 4 cells lie in world axes around the viewpoint,
+while candidates are given relative to the agent's heading, so a bag of 16 tokens cannot tell the
+agent which way the bed is. Each token gets an embedding of its cell centre's direction relative
+to the current heading and its distance (:func:`token_positions`), added to the projected feature.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -29,6 +37,22 @@ class NavigatorConfig:
     visual_dim: int = 2048
     text_dim: int = 384  # the language model's width (MiniLM 384, bert-base 768)
     dropout: float = 0.1
+    positions: bool = True  # egocentric token positions (module docstring); off for the no-vision ablation
+    extent_m: float = 8.0  # half-width of the area F_sem covers (the voxel grid's +-8 m)
+
+
+def token_positions(headings: np.ndarray, tokens: int, extent_m: float) -> np.ndarray:
+    """(B,) agent headings (radians, clockwise from world +y, as the simulator) -> (B, tokens, 3)
+    float32 [sin, cos] of each F_sem cell centre's heading relative to the agent, and its distance
+    / ``extent_m``. Tokens are the row-major (x, y) cells of a square grid over +-``extent_m``."""
+    n = math.isqrt(tokens)
+    if n * n != tokens:
+        raise ValueError(f"{tokens} visual tokens do not form a square grid")
+    centres = -extent_m + (2 * extent_m / n) * (np.arange(n) + 0.5)
+    dx, dy = np.repeat(centres, n), np.tile(centres, n)  # token t = ix * n + iy
+    rel = np.arctan2(dx, dy)[None, :] - np.asarray(headings, np.float64)[:, None]
+    dist = np.broadcast_to(np.hypot(dx, dy) / extent_m, rel.shape)
+    return np.stack([np.sin(rel), np.cos(rel), dist], axis=-1).astype(np.float32)
 
 
 class Psi(nn.Module):
@@ -96,6 +120,8 @@ class Navigator(nn.Module):
         self.stop = nn.Parameter(torch.randn(ANGLE_DIM) * 0.1)
         self.critic = nn.Sequential(nn.Linear(d, d // 2), nn.GELU(), nn.Linear(d // 2, 1))
         self.drop = nn.Dropout(cfg.dropout)
+        # built last, so that the other weights initialise as without it
+        self.vis_pos = nn.Sequential(nn.Linear(3, d), nn.GELU(), nn.Linear(d, d)) if cfg.positions else None
 
     def start(self, sentence: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(h0, c0, g0) from f_L* (B, text_dim)."""
@@ -107,13 +133,22 @@ class Navigator(nn.Module):
         return self.read.keys(self.text_proj(text))
 
     def step(self, state: tuple[torch.Tensor, ...], text_kv: tuple[torch.Tensor, torch.Tensor],
-             text_pad: torch.Tensor, visual: torch.Tensor, prev_angle: torch.Tensor, cand_angles: torch.Tensor,
-             cand_mask: torch.Tensor) -> tuple[tuple[torch.Tensor, ...], torch.Tensor, torch.Tensor]:
+             text_pad: torch.Tensor, visual: torch.Tensor | None, prev_angle: torch.Tensor, cand_angles: torch.Tensor,
+             cand_mask: torch.Tensor, vis_pos: torch.Tensor | None = None
+             ) -> tuple[tuple[torch.Tensor, ...], torch.Tensor, torch.Tensor]:
         """One step: the instruction's :meth:`text_keys` with its padding mask (B, T), visual
-        (B, 16, visual_dim), prev_angle (B, 128), cand_angles (B, K, 128) with cand_mask (B, K)
-        True for real candidates. Returns (new state, logits (B, K + 1) with STOP last, value (B,))."""
+        (B, 16, visual_dim) or None (no vision: zeros), prev_angle (B, 128), cand_angles
+        (B, K, 128) with cand_mask (B, K) True for real candidates, vis_pos (B, 16, 3) the
+        :func:`token_positions` (required with visual input when the model has ``positions``).
+        Returns (new state, logits (B, K + 1) with STOP last, value (B,))."""
         h, c, g = state
+        if visual is None:  # no vision: zeros in place of F_sem, and no positions
+            visual = h.new_zeros(h.shape[0], 16, self.cfg.visual_dim)
+        elif self.vis_pos is not None and vis_pos is None:
+            raise ValueError("this navigator has token positions: pass vis_pos (token_positions)")
         vis = self.vis_proj(visual)
+        if self.vis_pos is not None and vis_pos is not None:
+            vis = vis + self.vis_pos(vis_pos)
         v = self.see(g, vis)
         h, c = self.lstm(torch.cat([self.drop(v), prev_angle], dim=-1), (h, c))
         q_l = self.read(h, text_kv, text_pad)

@@ -23,7 +23,7 @@ from vln3d.data.r2r import Episode
 from vln3d.nav.env import ANGLE_DIM, NavEnv, angle_feature
 from vln3d.nav.language import LastLayer, token_mask
 from vln3d.nav.metrics import SUCCESS_M, dtw
-from vln3d.nav.model import Navigator
+from vln3d.nav.model import Navigator, token_positions
 
 Feedback = Literal["teacher", "sample", "argmax"]
 
@@ -86,7 +86,6 @@ def rollout(model: Navigator, lang: LastLayer, env: NavEnv, items: Sequence[tupl
     il_terms, logps, ents, values, rewards, alive = [], [], [], [], [], []
     last_dist = np.array([a.graph.distance(a.viewpoint, a.goal) for a in agents])
     last_ndtw = np.array([_ndtw(a) for a in agents])
-    vis_dim = model.cfg.visual_dim
     for _ in range(env.max_steps):
         live = np.array([not a.done for a in agents])
         if not live.any():
@@ -99,13 +98,15 @@ def rollout(model: Navigator, lang: LastLayer, env: NavEnv, items: Sequence[tupl
             if cs:
                 ang[i, : len(cs)] = angle_feature([c.rel_heading for c in cs], [c.rel_elevation for c in cs])
                 cmask[i, : len(cs)] = True
-        if visual is None:
-            vis = torch.zeros(b, 16, vis_dim)
-        else:
+        pos = vis = None
+        if visual is not None:
             vis = torch.from_numpy(np.stack([np.asarray(visual(a.episode.scan, a.viewpoint), np.float32)
                                              for a in agents]))
+            if model.vis_pos is not None:
+                pos = torch.from_numpy(token_positions(np.array([a.heading for a in agents]), vis.shape[1],
+                                                       model.cfg.extent_m))
         state, logits, value = model.step(state, text_kv, pad, vis, prev, torch.from_numpy(ang),
-                                          torch.from_numpy(cmask))
+                                          torch.from_numpy(cmask), pos)
         teacher = np.array([env.teacher(i, cands[i]) if live[i] else 0 for i in range(b)])
         teacher_m = np.where(teacher == np.array([len(c) for c in cands]), k, teacher)  # STOP is column k
         live_t = torch.from_numpy(live)

@@ -11,7 +11,7 @@ checkpoints go to the unit's work folder; TensorBoard logs to ``workdir/logs``.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -96,7 +96,8 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
         raise ValueError(f"model.text_dim {p.model.text_dim} != the language model's hidden_size "
                          f"{language[scans[0]]['config']['hidden_size']}")
     lang = LastLayer.saved(language[scans[0]]["config"], Path(last_layer[scans[0]]), p.sentence)
-    agent = Agent(lang, Navigator(p.model))
+    # no vision, no token positions: the ablation's model is the navigator without its visual input
+    agent = Agent(lang, Navigator(p.model if p.visual == "f_sem" else replace(p.model, positions=False)))
     if init:
         from safetensors.torch import load_file
 
@@ -147,7 +148,8 @@ def _png(outputs: dict, params: Params, path: Path) -> None:
     navigator_png(outputs["metrics"], path)
 
 
-_COMMON = dict(version="1", per="all", params=Params, resumable=True, views={"png": _png},
+_COMMON = dict(version="2",  # 2: F_sem tokens with egocentric positions
+               per="all", params=Params, resumable=True, views={"png": _png},
                sources={"init": Source(_init_file, "initial weights (init_weights)")},
                outputs={"weights": Blob("safetensors"), "metrics": Json(), "trajectories": Json()},
                code=("vln3d.nav.env", "vln3d.nav.model", "vln3d.nav.rollout", "vln3d.nav.training",
