@@ -23,8 +23,9 @@ import torch
 from vln3d.data.r2r import load_split
 from vln3d.nav import language
 from vln3d.nav.env import NavEnv
+from vln3d.nav.fusion import single
 from vln3d.nav.metrics import GraphCache, evaluate, parse_submission
-from vln3d.nav.model import Navigator, NavigatorConfig
+from vln3d.nav.model import NavigatorConfig
 from vln3d.nav.rollout import Instructions, RLParams
 from vln3d.nav.training import Agent, Schedule, pairs, run_split, train
 
@@ -61,9 +62,9 @@ def main() -> None:
     def visual(scan: str, vp: str) -> np.ndarray:
         return feats[slot.setdefault((scan, vp), len(slot) % len(feats))]
 
-    def fresh() -> Agent:
+    def fresh(seeing: bool) -> Agent:
         torch.manual_seed(0)
-        return Agent(language.LastLayer.of(bert), Navigator(NavigatorConfig()))
+        return Agent(language.LastLayer.of(bert), single(NavigatorConfig(positions=seeing)))
 
     env = NavEnv(graphs, 15)
 
@@ -78,11 +79,11 @@ def main() -> None:
         def go() -> None:
             s = Schedule(iterations=args.iters, batch_size=args.batch, rl=rl, eval_every=0,
                          checkpoint_every=10**9)
-            train(fresh(), env, items, instr, vis, s, RLParams(), 0, Path(tempfile.mkdtemp()))
+            train(fresh(bool(vis)), env, items, instr, vis, s, RLParams(), 0, Path(tempfile.mkdtemp()))
         return go
 
-    cases = {"environment only (baseline)": env_only, "IL only, no vision": trainer(False, None),
-             "IL + A2C, no vision": trainer(True, None), "IL + A2C, F_sem": trainer(True, visual)}
+    cases = {"environment only (baseline)": env_only, "IL only, no vision": trainer(False, {}),
+             "IL + A2C, no vision": trainer(True, {}), "IL + A2C, F_sem": trainer(True, {"3d": visual})}
     rows = []
     for name, fn in cases.items():
         times = []
@@ -100,7 +101,7 @@ def main() -> None:
         print(f"| {name} | {eps_s:.1f} | {base / eps_s:.2f}x |")
     print("\nevaluation (greedy, batch 64, no vision, untrained model: every episode runs 15 steps)")
     print("| split | instructions | encode (s) | rollouts (s) | scoring (s) |\n|---|---|---|---|---|")
-    agent = fresh()
+    agent = fresh(False)
     eval_env = NavEnv(graphs, 15)
     for split in ("val_seen", "val_unseen"):
         eps = load_split(SHARED / "r2r", split)
@@ -108,7 +109,7 @@ def main() -> None:
         si = encode(eps, tok, bert)
         t_enc = time.perf_counter() - t
         t = time.perf_counter()
-        sub = run_split(agent, eval_env, pairs(eps), si, None)
+        sub = run_split(agent, eval_env, pairs(eps), si, {})
         t_roll = time.perf_counter() - t
         t = time.perf_counter()
         evaluate(parse_submission(sub, split), eps, graphs)

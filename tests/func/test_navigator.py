@@ -14,7 +14,8 @@ from vln3d.data.r2r import Episode
 from vln3d.errors import SourceError
 from vln3d.nav import language
 from vln3d.nav.env import NavEnv
-from vln3d.nav.model import Navigator, NavigatorConfig
+from vln3d.nav.fusion import single
+from vln3d.nav.model import NavigatorConfig
 from vln3d.nav.rollout import Instructions, RLParams, _a2c, rollout
 from vln3d.nav.training import Agent, Schedule, evaluate_splits, pairs, train
 
@@ -45,7 +46,7 @@ def test_a_missing_model_folder_names_the_path(tmp_path: Path) -> None:
         language.model_dir(str(tmp_path / "nope"))
 
 
-def _toy(tmp_path: Path, positions: bool = True, same_text: bool = False):
+def _toy(tmp_path: Path, positions: bool = False, same_text: bool = False):
     """A star graph: two instructions, 'east' and 'north', each of its own random states
     (``same_text``: one text for both, so that only what the agent sees tells them apart)."""
     from transformers import BertConfig, BertModel
@@ -67,17 +68,17 @@ def _toy(tmp_path: Path, positions: bool = True, same_text: bool = False):
     instr = Instructions(states, {"toy": np.array([6, 6], np.int16)}, {"toy": {"instr_ids": ["1_0", "2_0"]}})
     bert = BertModel(BertConfig(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64))
     lang = language.LastLayer.of(bert)
-    nav = Navigator(NavigatorConfig(hidden=32, heads=2, visual_dim=8, text_dim=32, dropout=0.0, positions=positions))
+    nav = single(NavigatorConfig(hidden=32, heads=2, visual_dim=8, text_dim=32, dropout=0.0, positions=positions))
     return g, eps, instr, Agent(lang, nav)
 
 
 def test_the_navigator_learns_a_toy_task_with_il_and_a2c(tmp_path: Path) -> None:
     g, eps, instr, agent = _toy(tmp_path)
     env = NavEnv(lambda s: g, max_steps=4)
-    before, _ = evaluate_splits(agent, env, {"toy": eps}, instr, None)
+    before, _ = evaluate_splits(agent, env, {"toy": eps}, instr, {})
     s = Schedule(iterations=60, batch_size=2, lr=3e-3, il_weight=1.0, rl=True, checkpoint_every=20, eval_every=0)
-    curve = train(agent, env, pairs(eps), instr, None, s, RLParams(), 0, tmp_path)
-    after, trajs = evaluate_splits(agent, env, {"toy": eps}, instr, None)
+    curve = train(agent, env, pairs(eps), instr, {}, s, RLParams(), 0, tmp_path)
+    after, trajs = evaluate_splits(agent, env, {"toy": eps}, instr, {})
     assert before["toy"]["sr"] < 1.0
     assert after["toy"]["sr"] == 1.0 and after["toy"]["spl"] == pytest.approx(1.0)
     assert curve[-1]["il"] < curve[0]["il"]
@@ -87,12 +88,12 @@ def test_the_navigator_learns_a_toy_task_with_il_and_a2c(tmp_path: Path) -> None
 def test_training_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     s = Schedule(iterations=6, batch_size=2, lr=1e-3, rl=True, checkpoint_every=3, eval_every=0)
     g, eps, instr, a1 = _toy(tmp_path)
-    full = train(a1, NavEnv(lambda _: g, 4), pairs(eps), instr, None, s, RLParams(), 0, tmp_path / "a")
+    full = train(a1, NavEnv(lambda _: g, 4), pairs(eps), instr, {}, s, RLParams(), 0, tmp_path / "a")
     g, eps, instr, a2 = _toy(tmp_path)
     half = Schedule(**{**s.__dict__, "iterations": 3})
-    train(a2, NavEnv(lambda _: g, 4), pairs(eps), instr, None, half, RLParams(), 0, tmp_path / "b")
+    train(a2, NavEnv(lambda _: g, 4), pairs(eps), instr, {}, half, RLParams(), 0, tmp_path / "b")
     g, eps, instr, a3 = _toy(tmp_path)  # a fresh process would start from new weights: the checkpoint wins
-    resumed = train(a3, NavEnv(lambda _: g, 4), pairs(eps), instr, None, s, RLParams(), 0, tmp_path / "b")
+    resumed = train(a3, NavEnv(lambda _: g, 4), pairs(eps), instr, {}, s, RLParams(), 0, tmp_path / "b")
     assert [c["il"] for c in resumed] == [c["il"] for c in full]
     for (k, v), w in zip(a1.state_dict().items(), a3.state_dict().values(), strict=True):
         torch.testing.assert_close(v, w, msg=k)
@@ -128,14 +129,14 @@ def test_rollout_feeds_zeros_without_vision_and_features_with_it(tmp_path: Path)
         def visual(scan: str, vp: str) -> np.ndarray:
             seen.append((scan, vp))
             return np.full((16, 8), value, np.float16)
-        return visual
+        return {"3d": visual}
 
     def il(visual) -> float:
         with torch.no_grad():
             out = rollout(agent.nav, agent.lang, NavEnv(lambda s: g, 3), pairs(eps), instr, visual, "teacher")
         return float(out["il"])
 
-    blind = il(None)
+    blind = il({})
     assert seen == []
     assert il(features(0.0)) == pytest.approx(blind)  # no vision = zeros in place of F_sem
     assert seen[:2] == [("toy", g.ids[0])] * 2  # read by (scan, viewpoint) at every step
@@ -162,8 +163,8 @@ def test_token_positions_tell_the_agent_which_way_the_target_is(tmp_path: Path) 
         env = NavEnv({"toy": g, "toy2": g2}.__getitem__, max_steps=4)
         s = Schedule(iterations=120, batch_size=2, lr=3e-3, il_weight=1.0, rl=False, checkpoint_every=120,
                      eval_every=0)
-        train(agent, env, pairs(eps), instr, visual, s, RLParams(), 0, tmp_path / f"w{positions}")
-        return evaluate_splits(agent, env, {"toy": eps}, instr, visual)[0]["toy"]["sr"]
+        train(agent, env, pairs(eps), instr, {"3d": visual}, s, RLParams(), 0, tmp_path / f"w{positions}")
+        return evaluate_splits(agent, env, {"toy": eps}, instr, {"3d": visual})[0]["toy"]["sr"]
 
     assert sr(True) == 1.0
     assert sr(False) <= 0.5

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -39,6 +40,9 @@ class NavigatorConfig:
     dropout: float = 0.1
     positions: bool = True  # egocentric token positions (module docstring); off for the no-vision ablation
     extent_m: float = 8.0  # half-width of the area F_sem covers (the voxel grid's +-8 m)
+    # "grid": F_sem's cells (positions: direction + distance); "views": the 36 RGB views
+    # (positions: their angle features relative to the heading), the paper's RGB branch
+    tokens: Literal["grid", "views"] = "grid"
 
 
 def token_positions(headings: np.ndarray, tokens: int, extent_m: float) -> np.ndarray:
@@ -121,7 +125,20 @@ class Navigator(nn.Module):
         self.critic = nn.Sequential(nn.Linear(d, d // 2), nn.GELU(), nn.Linear(d // 2, 1))
         self.drop = nn.Dropout(cfg.dropout)
         # built last, so that the other weights initialise as without it
-        self.vis_pos = nn.Sequential(nn.Linear(3, d), nn.GELU(), nn.Linear(d, d)) if cfg.positions else None
+        pos_dim = 3 if cfg.tokens == "grid" else ANGLE_DIM
+        self.vis_pos = nn.Sequential(nn.Linear(pos_dim, d), nn.GELU(), nn.Linear(d, d)) if cfg.positions else None
+
+    def positions(self, headings: np.ndarray, tokens: int) -> torch.Tensor | None:
+        """The ``vis_pos`` this branch needs for agents facing ``headings`` (None without positions)."""
+        if self.vis_pos is None:
+            return None
+        if self.cfg.tokens == "grid":
+            return torch.from_numpy(token_positions(headings, tokens, self.cfg.extent_m))
+        from vln3d.models.views import VIEW_COUNT, view_angle_features
+
+        if tokens != VIEW_COUNT:
+            raise ValueError(f"the RGB branch expects {VIEW_COUNT} view features per viewpoint, got {tokens}")
+        return torch.from_numpy(view_angle_features(headings))
 
     def start(self, sentence: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(h0, c0, g0) from f_L* (B, text_dim)."""
@@ -143,7 +160,7 @@ class Navigator(nn.Module):
         Returns (new state, logits (B, K + 1) with STOP last, value (B,))."""
         h, c, g = state
         if visual is None:  # no vision: zeros in place of F_sem, and no positions
-            visual = h.new_zeros(h.shape[0], 16, self.cfg.visual_dim)
+            visual = h.new_zeros(h.shape[0], 16 if self.cfg.tokens == "grid" else 36, self.cfg.visual_dim)
         elif self.vis_pos is not None and vis_pos is None:
             raise ValueError("this navigator has token positions: pass vis_pos (token_positions)")
         vis = self.vis_proj(visual)

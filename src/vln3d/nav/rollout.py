@@ -21,9 +21,9 @@ from torch import nn
 
 from vln3d.data.r2r import Episode
 from vln3d.nav.env import ANGLE_DIM, NavEnv, angle_feature
+from vln3d.nav.fusion import Fused, distill_terms
 from vln3d.nav.language import LastLayer, token_mask
 from vln3d.nav.metrics import SUCCESS_M, dtw
-from vln3d.nav.model import Navigator, token_positions
 
 Feedback = Literal["teacher", "sample", "argmax"]
 
@@ -57,7 +57,8 @@ class Instructions:
         return torch.from_numpy(np.stack(rows)[:, :t]), n
 
 
-VisualFn = Callable[[str, str], np.ndarray]  # (scan, viewpoint) -> (16, visual_dim)
+VisualFn = Callable[[str, str], np.ndarray]  # (scan, viewpoint) -> (tokens, visual_dim)
+Visual = Mapping[str, VisualFn]  # branch ("3d", "rgb") -> its features; {} = no vision
 
 
 Text = tuple[torch.Tensor, torch.Tensor, torch.Tensor]  # (f_L, f_L*, padding mask)
@@ -70,20 +71,26 @@ def encode_text(lang: LastLayer, instructions: Instructions, instr_ids: Sequence
     return text, sentence, token_mask(lengths, text.shape[1])
 
 
-def rollout(model: Navigator, lang: LastLayer, env: NavEnv, items: Sequence[tuple[Episode, int]],
-            instructions: Instructions, visual: VisualFn | None, feedback: Feedback,
-            rl: RLParams | None = None, rng: torch.Generator | None = None, text: Text | None = None
-            ) -> dict[str, torch.Tensor | list]:
+def rollout(model: Fused, lang: LastLayer, env: NavEnv, items: Sequence[tuple[Episode, int]],
+            instructions: Instructions, visual: Visual, feedback: Feedback,
+            rl: RLParams | None = None, rng: torch.Generator | None = None, text: Text | None = None,
+            distill: tuple[str, str] | None = None) -> dict[str, torch.Tensor | list]:
     """Run one batch; returns ``il`` (teacher cross-entropy), ``rl`` (A2C loss, when ``rl`` is
-    given and ``feedback`` is "sample"), ``submission`` and ``steps`` (decisions taken).
-    ``text``: the batch's :func:`encode_text`, when two rollouts of one batch share it."""
+    given and ``feedback`` is "sample"), ``distill`` (when ``distill`` = (teacher, student)
+    branches: :func:`~vln3d.nav.fusion.distill_terms` per decision, teacher forcing),
+    ``submission`` and ``steps`` (decisions taken). ``text``: the batch's :func:`encode_text`,
+    when two rollouts of one batch share it."""
+    names = model.acting if distill is None else tuple(dict.fromkeys((*model.acting, *distill)))
+    for k in names:
+        if k not in visual and model.branches[k].vis_pos is not None:
+            raise ValueError(f"the {k} branch sees F_sem / views with positions, but no {k} features were given")
     agents = env.reset(items)
     b = len(agents)
     tokens, sentence, pad = text if text is not None else encode_text(lang, instructions, [a.instr_id for a in agents])
-    text_kv = model.text_keys(tokens)
-    state = model.start(sentence)
+    text_kv = model.text_keys(tokens, names)
+    state = model.start(sentence, names)
     prev = torch.zeros(b, ANGLE_DIM)
-    il_terms, logps, ents, values, rewards, alive = [], [], [], [], [], []
+    il_terms, logps, ents, values, rewards, alive, dist_terms = [], [], [], [], [], [], []
     last_dist = np.array([a.graph.distance(a.viewpoint, a.goal) for a in agents])
     last_ndtw = np.array([_ndtw(a) for a in agents])
     for _ in range(env.max_steps):
@@ -98,20 +105,23 @@ def rollout(model: Navigator, lang: LastLayer, env: NavEnv, items: Sequence[tupl
             if cs:
                 ang[i, : len(cs)] = angle_feature([c.rel_heading for c in cs], [c.rel_elevation for c in cs])
                 cmask[i, : len(cs)] = True
-        pos = vis = None
-        if visual is not None:
-            vis = torch.from_numpy(np.stack([np.asarray(visual(a.episode.scan, a.viewpoint), np.float32)
-                                             for a in agents]))
-            if model.vis_pos is not None:
-                pos = torch.from_numpy(token_positions(np.array([a.heading for a in agents]), vis.shape[1],
-                                                       model.cfg.extent_m))
-        state, logits, value = model.step(state, text_kv, pad, vis, prev, torch.from_numpy(ang),
-                                          torch.from_numpy(cmask), pos)
+        headings = np.array([a.heading for a in agents])
+        obs = {}
+        for name in names:
+            if name in visual:
+                vis = torch.from_numpy(np.stack([np.asarray(visual[name](a.episode.scan, a.viewpoint), np.float32)
+                                                 for a in agents]))
+                obs[name] = (vis, model.branches[name].positions(headings, vis.shape[1]))
+        state, logits, value, each = model.step(state, text_kv, pad, obs, prev, torch.from_numpy(ang),
+                                                torch.from_numpy(cmask))
         teacher = np.array([env.teacher(i, cands[i]) if live[i] else 0 for i in range(b)])
         teacher_m = np.where(teacher == np.array([len(c) for c in cands]), k, teacher)  # STOP is column k
         live_t = torch.from_numpy(live)
-        il_terms.append(nn.functional.cross_entropy(logits[live_t], torch.from_numpy(teacher_m)[live_t],
-                                                    reduction="sum"))
+        if distill is not None:
+            dist_terms.append(distill_terms(each[distill[1]], each[distill[0]], live_t))
+        if logits is not None:
+            il_terms.append(nn.functional.cross_entropy(logits[live_t], torch.from_numpy(teacher_m)[live_t],
+                                                        reduction="sum"))
         if feedback == "teacher":
             chosen = teacher_m
         elif feedback == "argmax":
@@ -148,6 +158,8 @@ def rollout(model: Navigator, lang: LastLayer, env: NavEnv, items: Sequence[tupl
     n_steps = max(1, int(sum(m.sum() for m in alive)))
     out: dict[str, torch.Tensor | list] = {"il": torch.stack(il_terms).sum() / n_steps if il_terms
                                            else torch.zeros(()), "submission": env.submission(), "steps": n_steps}
+    if dist_terms:
+        out["distill"] = torch.stack(dist_terms).sum() / n_steps
     if rl is not None and feedback == "sample" and logps:
         out["rl"] = _a2c(logps, ents, values, rewards, alive, agents, rl, n_steps)
     return out

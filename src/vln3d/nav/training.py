@@ -2,8 +2,11 @@
 
 Each iteration draws a batch of (episode, instruction) pairs with rng([seed, iteration]), runs a
 teacher-forced rollout (IL loss, weight ``il_weight``) and, when ``rl`` is on, a sampled rollout
-(A2C), then one AdamW step with gradient clipping. Checkpoints (weights, optimizer, iteration,
-curve) go to the work folder atomically, so a killed run resumes where it stopped.
+(A2C), then one AdamW step with gradient clipping. With ``distill_iterations``, that many
+iterations come first in which only a student branch learns, to mimic a teacher branch on
+teacher-forced rollouts (cross-modal distillation; the instruction encoder is held fixed).
+Checkpoints (weights, optimizer, iteration, curve) go to the work folder atomically, so a killed
+run resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -20,11 +23,11 @@ from torch import nn
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
 from vln3d.data.r2r import Episode
 from vln3d.nav.env import NavEnv
+from vln3d.nav.fusion import Fused
 from vln3d.nav.language import LastLayer
 from vln3d.nav.metrics import evaluate as score
 from vln3d.nav.metrics import parse_submission
-from vln3d.nav.model import Navigator
-from vln3d.nav.rollout import Instructions, RLParams, VisualFn, encode_text, rollout
+from vln3d.nav.rollout import Instructions, RLParams, Visual, encode_text, rollout
 from vln3d.progress import Progress
 
 
@@ -40,12 +43,13 @@ class Schedule:
     checkpoint_every: int = 50
     eval_every: int = 20
     eval_limit: int = 0  # instructions per split scored at intermediate evaluations (0 = all)
+    distill_iterations: int = 0  # first, the student branch mimics the teacher (RGB*: rgb mimics 3d)
 
 
 class Agent(nn.Module):
     """Language last layer + navigator: everything that is trained."""
 
-    def __init__(self, lang: LastLayer, nav: Navigator) -> None:
+    def __init__(self, lang: LastLayer, nav: Fused) -> None:
         super().__init__()
         self.lang, self.nav = lang, nav
 
@@ -55,7 +59,7 @@ def pairs(episodes: Sequence[Episode]) -> list[tuple[Episode, int]]:
 
 
 def run_split(agent: Agent, env: NavEnv, items: Sequence[tuple[Episode, int]], instructions: Instructions,
-              visual: VisualFn | None, batch_size: int = 64) -> list[dict]:
+              visual: Visual, batch_size: int = 64) -> list[dict]:
     """Greedy trajectories (submission format) for ``items``."""
     agent.eval()
     out: list[dict] = []
@@ -68,7 +72,7 @@ def run_split(agent: Agent, env: NavEnv, items: Sequence[tuple[Episode, int]], i
 
 
 def evaluate_splits(agent: Agent, env: NavEnv, splits: dict[str, Sequence[Episode]], instructions: Instructions,
-                    visual: VisualFn | None, limit: int = 0) -> tuple[dict[str, dict], dict[str, list]]:
+                    visual: Visual, limit: int = 0) -> tuple[dict[str, dict], dict[str, list]]:
     """(metrics per split, trajectories per split); ``limit`` > 0 scores the first pairs only."""
     metrics, trajs = {}, {}
     for name, eps in splits.items():
@@ -83,28 +87,43 @@ def evaluate_splits(agent: Agent, env: NavEnv, splits: dict[str, Sequence[Episod
 
 
 def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]], instructions: Instructions,
-          visual: VisualFn | None, s: Schedule, rl: RLParams, seed: int, workdir: Path,
+          visual: Visual, s: Schedule, rl: RLParams, seed: int, workdir: Path,
           on_eval: Callable[[int], dict[str, Any]] | None = None,
-          log: Callable[[int, dict[str, float]], None] | None = None) -> list[dict[str, Any]]:
-    """Train for ``s.iterations``, resuming from ``workdir``; returns the curve."""
+          log: Callable[[int, dict[str, float]], None] | None = None,
+          distill: tuple[str, str] | None = None) -> list[dict[str, Any]]:
+    """Train for ``s.distill_iterations`` (``distill`` = (teacher, student) branches) and then
+    ``s.iterations``, resuming from ``workdir``; returns the curve."""
+    if s.distill_iterations and distill is None:
+        raise ValueError("schedule.distill_iterations > 0 needs a teacher and a student branch (visual: rgb or "
+                         "f_sem+rgb, init_weights from a trained 3D run)")
+    total = s.distill_iterations + s.iterations
     opt = torch.optim.AdamW(agent.parameters(), lr=s.lr, weight_decay=s.weight_decay)
     workdir.mkdir(parents=True, exist_ok=True)
     state = load_checkpoint(workdir, agent, opt, "agent.safetensors")
     start, curve = (state["iteration"], state["curve"]) if state else (0, [])
-    progress = Progress("navigator iters", s.iterations)
+    progress = Progress("navigator iters", total)
     if start:
         progress.update("cached", start)
     agent.train()
-    for it in range(start, s.iterations):
+    for it in range(start, total):
         torch.manual_seed(seed * 1_000_003 + it)
         rng = np.random.default_rng([seed, it])
         batch = [train_items[i] for i in rng.choice(len(train_items), size=min(s.batch_size, len(train_items)),
                                                     replace=False)]
-        text = encode_text(agent.lang, instructions, [f"{e.path_id}_{k}" for e, k in batch])
-        il = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text)
-        loss = s.il_weight * il["il"]
-        point: dict[str, Any] = {"iteration": it + 1, "il": round(float(il["il"].detach()), 4)}
-        if s.rl:
+        ids = [f"{e.path_id}_{k}" for e, k in batch]
+        if it < s.distill_iterations:
+            with torch.no_grad():
+                text = encode_text(agent.lang, instructions, ids)
+            out = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text,
+                          distill=distill)
+            loss = out["distill"]
+            point: dict[str, Any] = {"iteration": it + 1, "distill": round(float(loss.detach()), 4)}
+        else:
+            text = encode_text(agent.lang, instructions, ids)
+            il = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text)
+            loss = s.il_weight * il["il"]
+            point = {"iteration": it + 1, "il": round(float(il["il"].detach()), 4)}
+        if s.rl and it >= s.distill_iterations:
             gen = torch.Generator().manual_seed(seed * 7919 + it)
             sampled = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "sample", rl, gen, text)
             loss = loss + sampled["rl"]
@@ -117,7 +136,7 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
         loss.backward()
         nn.utils.clip_grad_norm_(agent.parameters(), s.clip)
         opt.step()
-        if on_eval is not None and s.eval_every and ((it + 1) % s.eval_every == 0 or it + 1 == s.iterations):
+        if on_eval is not None and s.eval_every and ((it + 1) % s.eval_every == 0 or it + 1 == total):
             agent.eval()
             point.update(on_eval(it + 1))
             agent.train()
@@ -125,7 +144,7 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
         if log is not None:
             log(it + 1, {k: v for k, v in point.items() if isinstance(v, float)})
         progress.update("ok")
-        if (it + 1) % s.checkpoint_every == 0 or it + 1 == s.iterations:
+        if (it + 1) % s.checkpoint_every == 0 or it + 1 == total:
             save_checkpoint(workdir, agent, opt, "agent.safetensors", {"iteration": it + 1, "curve": curve})
     progress.close()
     return curve

@@ -33,3 +33,23 @@ def navigation_pipeline() -> Pipeline:
     from vln3d.stages import encode_instructions, train_navigator
 
     return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS)
+
+
+def rgb_pipeline() -> Pipeline:
+    """The default pipeline plus the RGB branch's features, extracted from the colour images
+    (``rgb_extract`` per viewpoint, ``rgb_features`` per scan): the paper's five settings
+    (``pipeline ablate``)."""
+    from vln3d.stages import rgb, train_navigator
+
+    base = default_pipeline()
+    stages = tuple(s for s in base.stages if s.name != "train_navigator")
+    return Pipeline((*stages, rgb.EXTRACT_STAGE, rgb.GATHER_STAGE, train_navigator.RGB_STAGE), base.dataset)
+
+
+def rgb_tsv_pipeline() -> Pipeline:
+    """Instructions, RGB features imported from an R2R feature TSV (``rgb_features.tsv``) and the
+    navigator (``visual: rgb``), over the scans of the R2R files: the standard RGB agent on real R2R."""
+    from vln3d.nav.dataset import R2R_GRAPHS
+    from vln3d.stages import encode_instructions, rgb, train_navigator
+
+    return Pipeline((encode_instructions.STAGE, rgb.TSV_STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS)

@@ -2,7 +2,10 @@
 
 Inputs: every scan's ``encode_instructions`` outputs and, for ``visual: f_sem``, the ``encode``
 feature store (read per step by (scan, viewpoint), memory-mapped). ``visual: none`` is the
-no-vision ablation (zeros in place of F_sem). Outputs: ``weights`` (safetensors: the fine-tuned
+no-vision ablation (zeros in place of F_sem). ``rgb`` and ``f_sem+rgb`` add the RGB branch over
+``rgb_features`` (:mod:`vln3d.nav.fusion`; the pipelines of :mod:`vln3d.stages` that have it);
+``schedule.distill_iterations`` first distils the 3D branch of ``init_weights`` into the RGB
+branch (the paper's RGB*), then trains the acting branches. Outputs: ``weights`` (safetensors: the fine-tuned
 language layer + navigator), ``metrics`` (NE/SR/OSR/SPL/TL/nDTW/SDTW per evaluation split, the
 training curve) and ``trajectories`` (per split, the official submission format). Resumable:
 checkpoints go to the unit's work folder; TensorBoard logs to ``workdir/logs``.
@@ -29,7 +32,8 @@ LANGUAGE_INPUTS = ("states", "lengths", "index", "episodes", "graph", "last_laye
 @dataclass(frozen=True)
 class Params:
     seed: int = 0
-    visual: Literal["f_sem", "none"] = "f_sem"  # none = the no-vision ablation
+    # the acting branches: f_sem (3D), rgb, f_sem+rgb (their average); none = the no-vision ablation
+    visual: Literal["f_sem", "rgb", "f_sem+rgb", "none"] = "f_sem"
     train_split: str = "train"
     eval_splits: tuple[str, ...] = ("val_seen", "val_unseen")
     max_steps: int = 15  # actions per episode in training
@@ -57,17 +61,18 @@ def _init_file(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path
 
 def train_navigator(states: Mapping, lengths: Mapping, index: Mapping, episodes: Mapping, graph: Mapping,
                     last_layer: Mapping, language: Mapping, init: Mapping, p: Params, workdir: Path,
-                    features: Mapping | None = None, feature_index: Mapping | None = None) -> dict[str, object]:
+                    features: Mapping | None = None, feature_index: Mapping | None = None,
+                    rgb: Mapping | None = None, rgb_index: Mapping | None = None) -> dict[str, object]:
     """Train on ``train_split``, evaluate greedy decoding on ``eval_splits``."""
     from vln3d.models.pretraining import torch_threads
 
     with torch_threads(p.threads):
-        return _train(states, lengths, index, episodes, graph, last_layer, language, init, p, workdir, features,
-                      feature_index)
+        return _train(states, lengths, index, episodes, graph, last_layer, language, init, p, workdir,
+                      {"f_sem": (features, feature_index), "rgb": (rgb, rgb_index)})
 
 
 def _train(states, lengths, index, episodes, graph, last_layer, language, init, p: Params, workdir: Path,
-           features, feature_index) -> dict[str, object]:
+           stores: dict) -> dict[str, object]:
     import torch
     from safetensors.torch import save
     from torch.utils.tensorboard import SummaryWriter
@@ -76,7 +81,6 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
     from vln3d.data.r2r import parse_episodes
     from vln3d.nav.env import NavEnv
     from vln3d.nav.language import LastLayer
-    from vln3d.nav.model import Navigator
     from vln3d.nav.rollout import Instructions
     from vln3d.nav.training import Agent, evaluate_splits, pairs, train
 
@@ -91,20 +95,15 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
     empty = [s for s in p.eval_splits if not split_eps[s]]  # e.g. val_unseen of a one-scan demo
     if len(empty) == len(p.eval_splits):
         raise ValueError(f"eval_splits {list(p.eval_splits)} have no episodes in the encoded scans")
-    visual = _visual(p, features, feature_index)
+    visual = {b: _lookup(stores[src], src, p.visual) for b, src in (("3d", "f_sem"), ("rgb", "rgb"))
+              if src in p.visual.split("+") or (b == "3d" and p.schedule.distill_iterations)}
     if p.model.text_dim != int(language[scans[0]]["config"]["hidden_size"]):
         raise ValueError(f"model.text_dim {p.model.text_dim} != the language model's hidden_size "
                          f"{language[scans[0]]['config']['hidden_size']}")
     lang = LastLayer.saved(language[scans[0]]["config"], Path(last_layer[scans[0]]), p.sentence)
-    # no vision, no token positions: the ablation's model is the navigator without its visual input
-    agent = Agent(lang, Navigator(p.model if p.visual == "f_sem" else replace(p.model, positions=False)))
-    if init:
-        from safetensors.torch import load_file
-
-        try:
-            agent.load_state_dict(load_file(str(init["init.safetensors"])))
-        except RuntimeError as e:
-            raise ValueError(f"train_navigator.init_weights {p.init_weights}: does not fit this model ({e})") from None
+    nav, distill = _policy(p, stores["rgb"][0])
+    agent = Agent(lang, nav)
+    loaded = _load_init(agent, init, p, distill) if init else []
     instructions = Instructions(states, lengths, index)
     env = NavEnv(graphs.__getitem__, p.max_steps)
     eval_env = NavEnv(graphs.__getitem__, p.eval_max_steps)
@@ -117,27 +116,74 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
     writer = SummaryWriter(str(workdir / "logs" / "tensorboard"))
     try:
         curve = train(agent, env, pairs(split_eps[p.train_split]), instructions, visual, p.schedule, p.rl, p.seed,
-                      workdir, on_eval, log=lambda it, d: [writer.add_scalar(k, v, it) for k, v in d.items()])
+                      workdir, on_eval, log=lambda it, d: [writer.add_scalar(k, v, it) for k, v in d.items()],
+                      distill=distill)
     finally:
         writer.close()
     final, trajs = evaluate_splits(agent, eval_env, evals, instructions, visual)
     metrics = {"final": final, "curve": curve, "train_instructions": len(pairs(split_eps[p.train_split])),
-               "visual": p.visual, "empty_splits": empty}
+               "visual": p.visual, "branches": list(nav.branches), "acting": list(nav.acting),
+               "initialised": loaded, "empty_splits": empty}
     return {"weights": save(agent.state_dict()), "metrics": metrics, "trajectories": trajs}
 
 
-def _visual(p: Params, features: Mapping | None, feature_index: Mapping | None):
-    if p.visual == "none":
-        return None
-    if features is None or feature_index is None:
-        raise ValueError("visual: f_sem needs the encode stage's features; this pipeline has none (use visual: none)")
-    rows = {s: {vp: i for i, vp in enumerate(feature_index[s]["viewpoints"])} for s in feature_index}
+def _policy(p: Params, rgb: Mapping | None):
+    """The branches this run builds, which of them act, and the distillation pair (or None)."""
+    from vln3d.nav.fusion import Fused
+
+    branches: dict[str, NavigatorConfig] = {}
+    if p.visual == "none":  # no vision, no token positions: the navigator without its visual input
+        branches["3d"] = replace(p.model, positions=False)
+    if "f_sem" in p.visual.split("+") or p.schedule.distill_iterations:
+        branches["3d"] = p.model
+    if "rgb" in p.visual.split("+"):
+        dims = {int(a.shape[-1]) for a in rgb.values()} if rgb else set()
+        if len(dims) != 1:
+            raise ValueError(f"visual: {p.visual} needs rgb_features of one width, got {sorted(dims)}")
+        branches["rgb"] = replace(p.model, tokens="views", visual_dim=dims.pop())
+    acting = [b for b, src in (("3d", "f_sem"), ("rgb", "rgb"), ("3d", "none")) if src in p.visual.split("+")]
+    distill = None
+    if p.schedule.distill_iterations:
+        if "rgb" not in branches:
+            raise ValueError("schedule.distill_iterations distils the 3D branch into the RGB branch: "
+                             f"visual must be rgb or f_sem+rgb, not {p.visual}")
+        if not p.init_weights:
+            raise ValueError("schedule.distill_iterations needs init_weights: a trained 3D navigator "
+                             "(`pipeline export navigator`), the teacher")
+        distill = ("3d", "rgb")
+    return Fused(branches, acting), distill
+
+
+def _load_init(agent, init: Mapping, p: Params, distill) -> list[str]:
+    """Load init_weights; whole branches may be absent (a new RGB branch), nothing else. Returns
+    the branches that were initialised."""
+    from safetensors.torch import load_file
+
+    state = load_file(str(init["init.safetensors"]))
+    missing, unexpected = agent.load_state_dict(state, strict=False)
+    have = sorted({k.split(".")[2] for k in state if k.startswith("nav.branches.")})
+    partial = [k for k in missing if not k.startswith("nav.branches.") or k.split(".")[2] in have]
+    if unexpected or partial:
+        raise ValueError(f"train_navigator.init_weights {p.init_weights}: does not fit this model "
+                         f"(unexpected {unexpected[:3]}, missing {partial[:3]})")
+    if distill is not None and distill[0] not in have:
+        raise ValueError(f"train_navigator.init_weights {p.init_weights} has no {distill[0]} branch to distil from")
+    return have
+
+
+def _lookup(store: tuple[Mapping | None, Mapping | None], name: str, visual: str):
+    features, index = store
+    if features is None or index is None:
+        stage = "encode" if name == "f_sem" else "rgb_features"
+        raise ValueError(f"visual: {visual} needs the {stage} stage's features; this pipeline has none "
+                         f"(use visual: none, or a pipeline with {stage})")
+    rows = {s: {vp: i for i, vp in enumerate(index[s]["viewpoints"])} for s in index}
 
     def get(scan: str, vp: str) -> np.ndarray:
         try:
             return features[scan][rows[scan][vp]]
         except KeyError:
-            raise KeyError(f"no F_sem for {scan}/{vp} in the feature store") from None
+            raise KeyError(f"no {name} features for {scan}/{vp} in the feature store") from None
 
     return get
 
@@ -152,9 +198,14 @@ _COMMON = dict(version="2",  # 2: F_sem tokens with egocentric positions
                per="all", params=Params, resumable=True, views={"png": _png},
                sources={"init": Source(_init_file, "initial weights (init_weights)")},
                outputs={"weights": Blob("safetensors"), "metrics": Json(), "trajectories": Json()},
-               code=("vln3d.nav.env", "vln3d.nav.model", "vln3d.nav.rollout", "vln3d.nav.training",
+               code=("vln3d.nav.env", "vln3d.nav.model", "vln3d.nav.fusion", "vln3d.nav.rollout", "vln3d.nav.training",
                      "vln3d.nav.language", "vln3d.nav.metrics"))
 LANGUAGE = {k: f"encode_instructions.{k}" for k in LANGUAGE_INPUTS}
 STAGE = Stage("train_navigator", train_navigator,
               inputs={**LANGUAGE, "features": "encode.features", "feature_index": "encode.index"}, **_COMMON)
 BLIND_STAGE = Stage("train_navigator", train_navigator, inputs=LANGUAGE, **_COMMON)
+RGB = {"rgb": "rgb_features.features", "rgb_index": "rgb_features.index"}
+RGB_STAGE = Stage("train_navigator", train_navigator,  # both branches' features: the paper's five settings
+                  inputs={**LANGUAGE, "features": "encode.features", "feature_index": "encode.index", **RGB},
+                  **_COMMON)
+RGB_ONLY_STAGE = Stage("train_navigator", train_navigator, inputs={**LANGUAGE, **RGB}, **_COMMON)

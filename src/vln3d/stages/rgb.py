@@ -1,0 +1,161 @@
+"""RGB view features for the navigator's RGB branch (the paper's section 3.4), two ways in:
+
+* ``rgb_extract`` (per viewpoint): the 36 discretised views resampled from the viewpoint's 18
+  undistorted colour images (:func:`vln3d.models.views.render_views`), through a ResNet from a
+  local checkpoint -> ``features`` (36, D) float32; then ``rgb_features`` (per scan) gathers them.
+* ``rgb_features`` from a TSV (per scan; :data:`TSV_STAGE`): the R2R release files
+  (``ResNet-152-imagenet.tsv``) imported as they are, streaming and validated, each scan checked
+  against its connectivity graph.
+
+Both give per scan ``features`` (N, 36, D) float32 (row i = ``index["viewpoints"][i]``) and
+``index`` (viewpoints, image_w, image_h, vfov); ``pipeline export rgb --out FILE.tsv`` writes the
+release format back, bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vln3d.data.connectivity import graph_path
+from vln3d.data.dataset import connectivity_dir
+from vln3d.data.layout import CAMERAS, YAWS, ScanLayout, color_name, view_index
+from vln3d.errors import DataError, SourceError
+from vln3d.pipeline import Array, Json, Partition, Source, SourceContext, Stage
+
+
+@dataclass(frozen=True)
+class ExtractParams:
+    backbone: str = "resnet152"  # resnet18 / 34 / 50 / 101 / 152 (torchvision parameter names)
+    # a local checkpoint (torchvision's resnet152-*.pth, or .safetensors): its content is keyed
+    # as the source "weights", its path is not
+    weights: str = field(default="", metadata={"key": False})
+    view_width: int = 640  # the rendered views (the simulator's 640 x 480, VFOV 60)
+    view_height: int = 480
+    vfov: int = 60
+    input_size: int = 224  # each view resized to this square for the backbone (0 = as rendered)
+    threads: int = field(default=1, metadata={"key": False})
+
+
+def _weights(part: Partition, p: ExtractParams, ctx: SourceContext) -> dict[str, Path]:
+    path = Path(p.weights)
+    if not p.weights or not path.is_file():
+        raise SourceError(f"rgb_extract.weights {p.weights!r} is not a file: give a local {p.backbone} checkpoint "
+                          "(torchvision .pth or .safetensors); nothing is downloaded")
+    return {"backbone" + path.suffix: path}
+
+
+def _colour(part: Partition, p: ExtractParams, ctx: SourceContext) -> dict[str, Path]:
+    lay = ScanLayout(ctx.data_root, part.scan)
+    return {color_name(part.viewpoint, c, y): lay.color_path(part.viewpoint, c, y)
+            for c in range(CAMERAS) for y in range(YAWS)}
+
+
+def rgb_extract(intrinsics: np.ndarray, cam_to_vp: np.ndarray, images: Mapping[str, Path], weights: Mapping[str, Path],
+                p: ExtractParams, partition: Partition) -> dict[str, object]:
+    """The 36 views' pooled backbone features (36, D) float32 for one viewpoint, and the views'
+    size and field of view (``view``)."""
+    from vln3d.data.images import read_color
+    from vln3d.models.pretraining import torch_threads
+    from vln3d.models.resnet import load_backbone, view_features
+    from vln3d.models.views import render_views
+
+    vp = partition.viewpoint
+    imgs = [None] * (CAMERAS * YAWS)
+    for c in range(CAMERAS):
+        for y in range(YAWS):
+            imgs[view_index(c, y)] = read_color(images[color_name(vp, c, y)])
+    shapes = {im.shape for im in imgs}
+    if len(shapes) != 1:
+        raise DataError(f"{partition.id}: the 18 colour images differ in size {sorted(shapes)}")
+    views = render_views(np.stack(imgs), intrinsics, cam_to_vp, p.view_width, p.view_height, p.vfov)
+    (path,) = weights.values()
+    with torch_threads(p.threads):
+        model = load_backbone(p.backbone, path)
+        feats = view_features(model, views, p.input_size)
+    return {"features": feats, "view": {"image_w": p.view_width, "image_h": p.view_height, "vfov": p.vfov}}
+
+
+@dataclass(frozen=True)
+class GatherParams:
+    pass
+
+
+def rgb_gather(features: Mapping[str, np.ndarray], view: Mapping[str, dict], p: GatherParams,
+               partition: Partition) -> dict[str, object]:
+    """A scan's viewpoints' ``rgb_extract`` features in one (N, 36, D) array, sorted by viewpoint."""
+    ids = sorted(features)
+    feats = np.stack([np.asarray(features[v], np.float32) for v in ids])
+    return {"features": feats, "index": {"viewpoints": [v.split("/", 1)[1] for v in ids], **view[ids[0]]}}
+
+
+@dataclass(frozen=True)
+class TsvParams:
+    # the release file; its content is keyed as the source "tsv", its path is not
+    tsv: str = field(default="", metadata={"key": False})
+    dim: int = 2048
+    image_w: int = 640  # what the index records (the TSV's own values are checked against them)
+    image_h: int = 480
+    vfov: int = 60
+
+
+def _tsv(part: Partition, p: TsvParams, ctx: SourceContext) -> dict[str, Path]:
+    path = Path(p.tsv)
+    if not p.tsv or not path.is_file():
+        raise SourceError(f"rgb_features.tsv {p.tsv!r} is not a file: give the R2R feature TSV "
+                          "(e.g. ResNet-152-imagenet.tsv)")
+    return {"features.tsv": path}
+
+
+def _graph(part: Partition, p: TsvParams, ctx: SourceContext) -> dict[str, Path]:
+    path = graph_path(connectivity_dir(ctx.dataset, ctx.data_root), part.scan)
+    return {path.name: path}
+
+
+def rgb_import(tsv: Mapping[str, Path], graph: Mapping[str, Path], p: TsvParams,
+               partition: Partition) -> dict[str, object]:
+    """The scan's rows of the TSV, validated, every included viewpoint of its graph present."""
+    from vln3d.data.connectivity import parse_graph
+    from vln3d.data.jsonfile import read_json
+    from vln3d.data.rgb_tsv import read_tsv
+
+    (path,) = tsv.values()
+    (gfile,) = graph.values()
+    rows = sorted(read_tsv(path, p.dim, partition.scan), key=lambda r: r.viewpoint)
+    for r in rows:
+        if (r.image_w, r.image_h, r.vfov) != (p.image_w, p.image_h, p.vfov):
+            raise DataError(f"{path}: {r.scan}/{r.viewpoint} has image_w, image_h, vfov "
+                            f"{(r.image_w, r.image_h, r.vfov)}, config says {(p.image_w, p.image_h, p.vfov)}")
+    have = {r.viewpoint for r in rows}
+    g = parse_graph(read_json(gfile, f"no connectivity graph for scan {partition.scan}: {gfile} does not exist"),
+                    partition.scan, str(gfile))
+    missing = [v for v in g.included_ids if v not in have]
+    if missing:
+        raise DataError(f"{path}: scan {partition.scan} lacks {len(missing)} of its graph's viewpoints "
+                        f"(first: {missing[0]})")
+    feats = np.stack([r.features for r in rows]) if rows else np.zeros((0, 36, p.dim), np.float32)
+    return {"features": feats, "index": {"viewpoints": [r.viewpoint for r in rows], "image_w": p.image_w,
+                                         "image_h": p.image_h, "vfov": p.vfov}}
+
+
+EXTRACT_STAGE = Stage(
+    "rgb_extract", rgb_extract, version="1", per="viewpoint", params=ExtractParams,
+    inputs={"intrinsics": "cameras.intrinsics", "cam_to_vp": "cameras.cam_to_vp"},
+    sources={"images": Source(_colour, "18 colour images"), "weights": Source(_weights, "backbone checkpoint")},
+    outputs={"features": Array(np.float32, ndim=2), "view": Json()},
+    code=("vln3d.models.views", "vln3d.models.resnet", "vln3d.data.images"),
+)
+GATHER_STAGE = Stage(
+    "rgb_features", rgb_gather, version="1", per="scan", params=GatherParams,
+    inputs={"features": "rgb_extract.features", "view": "rgb_extract.view"},
+    outputs={"features": Array(np.float32, ndim=3), "index": Json()},
+)
+TSV_STAGE = Stage(
+    "rgb_features", rgb_import, version="1", per="scan", params=TsvParams,
+    sources={"tsv": Source(_tsv, "R2R view-feature TSV"), "graph": Source(_graph, "connectivity graph")},
+    outputs={"features": Array(np.float32, ndim=3), "index": Json()},
+    code=("vln3d.data.rgb_tsv",),
+)
