@@ -76,10 +76,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true")
     e = sub.add_parser("export", help="write artifacts in formats other codebases read")
     _common(e, partitions=False)
-    e.add_argument("what", choices=["features", "trajectories", "navigator"],
+    e.add_argument("what", choices=["features", "trajectories", "navigator", "rgb"],
                    help="features: F_sem of every encoded viewpoint (HDF5); trajectories: the trained "
                         "navigator's greedy trajectories of one split (leaderboard JSON); navigator: its "
-                        "weights (safetensors, for train_navigator.init_weights)")
+                        "weights (safetensors, for train_navigator.init_weights); rgb: the rgb_features "
+                        "store as an R2R feature TSV (ResNet-152-imagenet.tsv format)")
     e.add_argument("--format", choices=["hdf5", "json"], help="hdf5 for features, json for trajectories")
     e.add_argument("--split", help="trajectories: the evaluation split (e.g. val_unseen)")
     e.add_argument("--out", required=True, type=Path)
@@ -304,11 +305,18 @@ def cmd_check_data(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from vln3d.models.features import FeatureStore, export_hdf5
+    from vln3d.models.features import FeatureStore, export_hdf5, export_rgb_tsv
 
     engine = _engine(args)
     if args.what in ("trajectories", "navigator"):
         return _export_navigator(engine, args)
+    if args.what == "rgb":
+        rgb = FeatureStore(engine.store_root, engine.manifests_root, stage="rgb_features")
+        if not rgb.scans:
+            raise Vln3dError(f"no rgb_features in the manifests under {engine.manifests_root}: run --stage rgb_features")
+        n = export_rgb_tsv(rgb, args.out)
+        print(f"wrote {n} viewpoints ({len(rgb.scans)} scans) to {args.out} (R2R feature TSV)")
+        return 0
     try:
         import h5py  # noqa: F401
     except ImportError:

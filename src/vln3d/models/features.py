@@ -58,11 +58,30 @@ class FeatureStore:
         except KeyError:
             raise Vln3dError(f"viewpoint {viewpoint!r} has no features in scan {scan}") from None
 
+    def index(self, scan: str) -> dict[str, Any]:
+        """The scan's ``index`` output (its viewpoints in row order, and what else the stage records)."""
+        self._scan(scan)
+        return load_artifact(self.objects, self._entries[scan]["index"])
+
     def viewpoints(self) -> Iterator[tuple[str, str]]:
         """Every (scan, viewpoint) with features, scan by scan."""
         for scan in self.scans:
             for vp in self._scan(scan)[1]:
                 yield scan, vp
+
+
+def export_rgb_tsv(store: FeatureStore, out: Path) -> int:
+    """The ``rgb_features`` store as an R2R feature TSV (sorted by scan, then viewpoint); returns the count."""
+    from vln3d.data.rgb_tsv import Row, write_tsv
+
+    def rows() -> Iterator[Row]:
+        for scan in store.scans:
+            idx = store.index(scan)
+            for vp in sorted(idx["viewpoints"]):
+                yield Row(scan, vp, int(idx["image_w"]), int(idx["image_h"]), int(idx["vfov"]),
+                          np.asarray(store.get(scan, vp)))
+
+    return write_tsv(rows(), Path(out))
 
 
 def export_hdf5(store: FeatureStore, out: Path) -> int:

@@ -1,0 +1,113 @@
+"""The RGB branch end to end on a synthetic scan: features extracted from the colour images
+through a tiny ResNet, the five settings' building blocks (RGB, fused, RGB* by distillation),
+and the TSV round trip (export -> import through the TSV pipeline gives the same features)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from test_navigation_pipeline import TINY_NAV, TINY_PRETRAIN, _weight_names
+from vln3d.cli import main
+from vln3d.config import Config, RunOptions
+from vln3d.data.synthetic.generate import SynthParams, generate
+from vln3d.models.resnet import ResNet
+from vln3d.pipeline import Engine, run
+from vln3d.pipeline.inspect import unit_record
+from vln3d.stages import rgb_pipeline, rgb_tsv_pipeline
+from vln3d.store.artifacts import load_artifact
+
+
+@pytest.fixture(scope="module")
+def scan(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    root = tmp_path_factory.mktemp("rgb")
+    generate(root / "mp", SynthParams(scans=1, width=48, height=40, episodes_per_scan=8), progress=False)
+    torch.manual_seed(0)
+    torch.save(ResNet("resnet18").state_dict(), root / "r18.pth")
+    return root / "mp", root / "r18.pth"
+
+
+def _engine(tmp: Path, data: Path, weights: Path, nav: dict, pipeline=None, sections: dict | None = None) -> Engine:
+    extract = {"backbone": "resnet18", "weights": str(weights), "view_width": 40, "view_height": 30,
+               "input_size": 32}
+    sec = {"pretrain": TINY_PRETRAIN, "rgb_extract": extract, "train_navigator": {**TINY_NAV, **nav},
+           **(sections or {})}
+    return Engine.from_config(Config(RunOptions(), sec, "t"), pipeline=pipeline or rgb_pipeline(),
+                              store=str(tmp / "store"), manifests=str(tmp / "m"), data_root=str(data))
+
+
+def _metrics(eng: Engine) -> dict:
+    _, rec = unit_record(eng, "train_navigator@*")
+    return load_artifact(eng.objects, rec["outputs"]["metrics"])
+
+
+def test_fused_and_distilled_rgb_branches(tmp_path: Path, scan: tuple[Path, Path]) -> None:
+    data, weights = scan
+    eng = _engine(tmp_path, data, weights, {"visual": "f_sem+rgb"})
+    rep = run(eng, progress=False)
+    assert rep.ok, rep.failures
+    _, rec = unit_record(eng, "rgb_features@synth000000")
+    feats = load_artifact(eng.objects, rec["outputs"]["features"])
+    assert feats.dtype == np.float32 and feats.shape[1:] == (36, 512) and np.isfinite(feats).all()
+    assert feats.std(axis=1).mean() > 0  # the 36 views differ
+    m = _metrics(eng)
+    assert m["branches"] == ["3d", "rgb"] and m["acting"] == ["3d", "rgb"] and "val_seen" in m["final"]
+    # RGB*: stage 1 trains 3D only; its weights are the teacher the RGB branch first mimics
+    eng3d = _engine(tmp_path, data, weights, {"visual": "f_sem"})
+    assert run(eng3d, stages=["train_navigator"], progress=False).ok
+    assert main(["export", "navigator", "--out", str(tmp_path / "3d.safetensors"), "--store", str(tmp_path / "store"),
+                 "--manifests", str(tmp_path / "m"), "--data-root", str(data)]) == 0
+    star = {"visual": "rgb", "init_weights": str(tmp_path / "3d.safetensors"),
+            "schedule": {**TINY_NAV["schedule"], "distill_iterations": 2}}
+    eng_s = _engine(tmp_path, data, weights, star)
+    rep = run(eng_s, stages=["train_navigator"], progress=False)
+    assert rep.ok, rep.failures
+    m = _metrics(eng_s)
+    assert m["acting"] == ["rgb"] and m["initialised"] == ["3d"]
+    assert [("distill" in c, "il" in c) for c in m["curve"]] == [(True, False)] * 2 + [(False, True)] * 3
+    assert m["curve"][0]["distill"] > 0
+    _, rec = unit_record(eng_s, "train_navigator@*")
+    names = _weight_names(eng_s, rec)
+    assert any(k.startswith("nav.branches.rgb.") for k in names)
+    # distillation without a teacher is refused, naming the setting
+    bad = _engine(tmp_path, data, weights, {"visual": "rgb", "schedule": {**TINY_NAV["schedule"],
+                                                                          "distill_iterations": 2}})
+    rep = run(bad, stages=["train_navigator"], keep_going=True, progress=False)
+    assert not rep.ok and "distill_iterations needs init_weights" in str(rep.failures)
+
+
+def test_tsv_export_and_import_round_trip(tmp_path: Path, scan: tuple[Path, Path]) -> None:
+    data, weights = scan
+    eng = _engine(tmp_path, data, weights, {"visual": "rgb"})
+    assert run(eng, stages=["rgb_features"], progress=False).ok
+    tsv = tmp_path / "feats.tsv"
+    assert main(["export", "rgb", "--out", str(tsv), "--store", str(tmp_path / "store"), "--manifests",
+                 str(tmp_path / "m"), "--data-root", str(data)]) == 0
+    _, rec = unit_record(eng, "rgb_features@synth000000")
+    extracted = load_artifact(eng.objects, rec["outputs"]["features"])
+    sections = {"dataset": {"connectivity_dir": str(data / "connectivity"), "r2r_dir": str(data / "r2r")},
+                "rgb_features": {"tsv": str(tsv), "dim": 512, "image_w": 40, "image_h": 30}}
+    eng2 = Engine.from_config(Config(RunOptions(), {**sections, "train_navigator": {**TINY_NAV, "visual": "rgb"}},
+                                     "t"), pipeline=rgb_tsv_pipeline(), store=str(tmp_path / "store2"),
+                              manifests=str(tmp_path / "m2"))
+    rep = run(eng2, progress=False)
+    assert rep.ok, rep.failures
+    _, rec2 = unit_record(eng2, "rgb_features@synth000000")
+    imported = load_artifact(eng2.objects, rec2["outputs"]["features"])
+    assert imported.tobytes() == np.asarray(extracted).tobytes()
+    assert _metrics(eng2)["acting"] == ["rgb"]
+    main(["export", "rgb", "--out", str(tmp_path / "again.tsv"), "--store", str(tmp_path / "store2"),
+          "--manifests", str(tmp_path / "m2")])
+    assert (tmp_path / "again.tsv").read_bytes() == tsv.read_bytes()
+    # a TSV that lacks one of the scan's viewpoints is refused, naming the file and scan
+    lines = tsv.read_bytes().split(b"\r\n")
+    (tmp_path / "short.tsv").write_bytes(b"\r\n".join(lines[1:]))
+    sections["rgb_features"]["tsv"] = str(tmp_path / "short.tsv")
+    eng3 = Engine.from_config(Config(RunOptions(), {**sections, "train_navigator": {**TINY_NAV, "visual": "rgb"}},
+                                     "t"), pipeline=rgb_tsv_pipeline(), store=str(tmp_path / "store3"),
+                              manifests=str(tmp_path / "m3"))
+    rep = run(eng3, stages=["rgb_features"], keep_going=True, progress=False)
+    assert not rep.ok and "short.tsv: scan synth000000 lacks 1 of its graph's viewpoints" in str(rep.failures)
