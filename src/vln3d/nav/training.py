@@ -112,6 +112,7 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
                                                     replace=False)]
         ids = [f"{e.path_id}_{k}" for e, k in batch]
         if it < s.distill_iterations:
+            agent.nav.branches[distill[0]].eval()  # the teacher's outputs without dropout
             with torch.no_grad():
                 text = encode_text(agent.lang, instructions, ids)
             out = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text,
@@ -119,6 +120,7 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
             loss = out["distill"]
             point: dict[str, Any] = {"iteration": it + 1, "distill": round(float(loss.detach()), 4)}
         else:
+            agent.train()
             text = encode_text(agent.lang, instructions, ids)
             il = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text)
             loss = s.il_weight * il["il"]
