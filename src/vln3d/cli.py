@@ -313,7 +313,8 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.what == "rgb":
         rgb = FeatureStore(engine.store_root, engine.manifests_root, stage="rgb_features")
         if not rgb.scans:
-            raise Vln3dError(f"no rgb_features in the manifests under {engine.manifests_root}: run --stage rgb_features")
+            raise Vln3dError(f"no rgb_features in the manifests under {engine.manifests_root}: "
+                             "run --stage rgb_features")
         n = export_rgb_tsv(rgb, args.out)
         print(f"wrote {n} viewpoints ({len(rgb.scans)} scans) to {args.out} (R2R feature TSV)")
         return 0

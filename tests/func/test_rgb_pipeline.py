@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from test_navigation_pipeline import TINY_NAV, TINY_PRETRAIN, _weight_names
+
 from vln3d.cli import main
 from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate
