@@ -84,6 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--format", choices=["hdf5", "json"], help="hdf5 for features, json for trajectories")
     e.add_argument("--split", help="trajectories: the evaluation split (e.g. val_unseen)")
     e.add_argument("--out", required=True, type=Path)
+    b = sub.add_parser("init-backbone", help="write a randomly initialised ResNet checkpoint (tests, smoke runs; "
+                                             "real runs use torchvision's ImageNet checkpoint)")
+    b.add_argument("--name", default="resnet18", help="resnet18 / 34 / 50 / 101 / 152")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--out", required=True, type=Path, help="the .safetensors file to write")
     y = sub.add_parser("synth", help="write synthetic scans in the Matterport3D layout")
     y.add_argument("--out", required=True, help="new folder to create")
     y.add_argument("--scans", type=int, default=1)
@@ -350,7 +355,24 @@ def _export_navigator(engine: Engine, args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"export": cmd_export, "run": cmd_run, "status": cmd_status, "dag": cmd_dag, "inspect": cmd_inspect,
+def cmd_init_backbone(args: argparse.Namespace) -> int:
+    import torch
+    from safetensors.torch import save_file
+
+    from vln3d.models.resnet import ResNet
+
+    torch.manual_seed(args.seed)
+    model = ResNet(args.name)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_name(args.out.name + ".tmp")
+    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp))
+    tmp.replace(args.out)
+    print(f"wrote a randomly initialised {args.name} (seed {args.seed}, {model.dim}-d features) to {args.out}")
+    return 0
+
+
+COMMANDS = {"init-backbone": cmd_init_backbone,
+            "export": cmd_export, "run": cmd_run, "status": cmd_status, "dag": cmd_dag, "inspect": cmd_inspect,
             "verify": cmd_verify, "gc": cmd_gc, "synth": cmd_synth, "check-data": cmd_check_data, **nav_cli.COMMANDS}
 
 

@@ -72,15 +72,15 @@ def _read(path: Path) -> dict[str, Any]:
     for name, section in data.items():
         if not isinstance(section, dict):
             raise ConfigError(f"{path}: section {name!r} must be a mapping, got {type(section).__name__}")
-        merged[name] = _deep_merge(merged.get(name, {}), section)
+        merged[name] = deep_merge(merged.get(name, {}), section)
     return merged
 
 
-def _deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+def deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     """``over`` on top of ``base``; nested mappings merge key by key (lists and values replace)."""
     out = dict(base)
     for k, v in over.items():
-        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+        out[k] = deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
     return out
 
 

@@ -111,3 +111,42 @@ def test_tsv_export_and_import_round_trip(tmp_path: Path, scan: tuple[Path, Path
                               manifests=str(tmp_path / "m3"))
     rep = run(eng3, stages=["rgb_features"], keep_going=True, progress=False)
     assert not rep.ok and "short.tsv: scan synth000000 lacks 1 of its graph's viewpoints" in str(rep.failures)
+
+
+def test_ablate_writes_the_five_settings_table(tmp_path: Path, scan: tuple[Path, Path],
+                                               capsys: pytest.CaptureFixture) -> None:
+    import json
+
+    data, weights = scan
+    nav = {**TINY_NAV, "schedule": {**TINY_NAV["schedule"], "iterations": 2}}
+    cfg = {"run": {"pipeline": "vln3d.stages:rgb_pipeline", "manifests": str(tmp_path / "m")},
+           "pretrain": TINY_PRETRAIN, "train_navigator": nav,
+           "rgb_extract": {"backbone": "resnet18", "weights": str(weights), "view_width": 40, "view_height": 30,
+                           "input_size": 32},
+           "ablate": {"distill_iterations": 1, "out": str(tmp_path / "out")}}
+    (tmp_path / "ablation.yaml").write_text(json.dumps(cfg))
+    assert main(["ablate", "--config", str(tmp_path / "ablation.yaml"), "--store", str(tmp_path / "store"),
+                 "--data-root", str(data), "--quiet"]) == 0
+    table = json.loads((tmp_path / "out" / "ablation.json").read_text())
+    assert list(table["settings"]) == ["3D", "RGB", "RGB*", "3D + RGB", "3D + RGB*"]
+    acting = {k: v["acting"] for k, v in table["settings"].items()}
+    assert acting == {"3D": ["3d"], "RGB": ["rgb"], "RGB*": ["rgb"], "3D + RGB": ["3d", "rgb"],
+                      "3D + RGB*": ["3d", "rgb"]}
+    md = (tmp_path / "out" / "ablation.md").read_text()
+    assert md.startswith("| setting | val_seen TL | val_seen NE | val_seen SR | val_seen SPL |")
+    assert (tmp_path / "out" / "ablation.png").stat().st_size > 1000
+    assert (tmp_path / "out" / "3d.safetensors").is_file()
+    assert len(list((tmp_path / "m").iterdir())) == 5  # one manifest folder per setting
+    (tmp_path / "bad.yaml").write_text(json.dumps({**cfg, "ablate": {"settings": ["4D"]}}))
+    assert main(["ablate", "--config", str(tmp_path / "bad.yaml"), "--store", str(tmp_path / "store"),
+                 "--data-root", str(data), "--quiet"]) != 0
+    assert "ablate.settings ['4D']: choose from ['3D', 'RGB'" in capsys.readouterr().err
+
+
+def test_init_backbone_writes_a_loadable_checkpoint(tmp_path: Path) -> None:
+    from vln3d.models.resnet import load_backbone
+
+    assert main(["init-backbone", "--name", "resnet18", "--seed", "3", "--out", str(tmp_path / "a.safetensors")]) == 0
+    main(["init-backbone", "--name", "resnet18", "--seed", "3", "--out", str(tmp_path / "b.safetensors")])
+    assert (tmp_path / "a.safetensors").read_bytes() == (tmp_path / "b.safetensors").read_bytes()
+    assert load_backbone("resnet18", tmp_path / "a.safetensors").dim == 512

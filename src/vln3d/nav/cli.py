@@ -20,6 +20,14 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--connectivity-dir", type=Path, help=f"graphs (default: ${CONNECTIVITY_ENV})")
     e.add_argument("--allow-missing", action="store_true", help="score a subset of the split's instructions")
     e.add_argument("--json", action="store_true")
+    a = sub.add_parser("ablate", help="train and evaluate the five navigator settings (3D, RGB, RGB*, "
+                                      "3D + RGB, 3D + RGB*) and write their table")
+    a.add_argument("--config", required=True, help="an RGB-pipeline config with an ablate section")
+    a.add_argument("--store", help="artifact store (default: $VLN3D_STORE, else ./store)")
+    a.add_argument("--data-root", help="dataset root (Matterport3D layout)")
+    a.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one config value, e.g. ablate.settings=[3D,RGB] (repeatable)")
+    a.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
 def data_dir(given: Path | None, env: str, flag: str) -> Path:
@@ -49,9 +57,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_ablate(args: argparse.Namespace) -> int:
+    from vln3d.config import apply_overrides, load_config
+    from vln3d.nav.ablate import ablate, markdown
+    from vln3d.pipeline import Engine
+
+    config = apply_overrides(load_config(args.config), args.set)
+    table = ablate(config, lambda c: Engine.from_config(c, store=args.store, data_root=args.data_root),
+                   progress=not args.quiet)
+    out = Path(table["out"])
+    print(markdown(table))
+    print(f"\nwrote {out / 'ablation.md'}, {out / 'ablation.json'} and the plot {out / 'ablation.png'}")
+    return 0
+
+
 def format_metrics(split: str, m: dict[str, float]) -> str:
     return (f"{split}: {int(m['episodes'])} instructions  NE {m['ne']:.2f} m  SR {m['sr']:.3f}  OSR {m['osr']:.3f}  "
             f"SPL {m['spl']:.3f}  TL {m['tl']:.2f} m  nDTW {m['ndtw']:.3f}  SDTW {m['sdtw']:.3f}")
 
 
-COMMANDS = {"evaluate": cmd_evaluate}
+COMMANDS = {"evaluate": cmd_evaluate, "ablate": cmd_ablate}

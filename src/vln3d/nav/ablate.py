@@ -1,0 +1,145 @@
+"""`pipeline ablate`: the paper's Table 2 — five navigator settings trained and evaluated the
+same way, one table.
+
+    3D          the 3D branch alone (F_sem)
+    RGB         the RGB branch alone (36 view features)
+    RGB*        the RGB branch, first distilled from the trained 3D branch, then fine-tuned alone
+    3D + RGB    both branches trained together, actions from the average of their outputs
+    3D + RGB*   the distilled RGB branch and the trained 3D branch, fine-tuned together (stage 3)
+
+A config for the RGB pipeline (``run.pipeline: vln3d.stages:rgb_pipeline``) plus an ``ablate``
+section (:class:`AblationParams`). Each setting is the config with its ``train_navigator``
+overrides, run through the pipeline on one store (upstream stages are shared and cached) with its
+own manifests under ``<run.manifests>/<setting>``. The 3D setting runs first; its exported
+weights (``<out>/3d.safetensors``) are the teacher and initialisation of the starred settings.
+Writes ``<out>/ablation.json``, ``ablation.md`` and ``ablation.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vln3d.config import Config, build, deep_merge
+from vln3d.errors import ConfigError, Vln3dError
+
+SETTINGS: dict[str, dict[str, Any]] = {
+    "3D": {"visual": "f_sem"},
+    "RGB": {"visual": "rgb"},
+    "RGB*": {"visual": "rgb", "distill": True},
+    "3D + RGB": {"visual": "f_sem+rgb"},
+    "3D + RGB*": {"visual": "f_sem+rgb", "distill": True},
+}
+SLUGS = {"3D": "3d", "RGB": "rgb", "RGB*": "rgb-star", "3D + RGB": "3d-rgb", "3D + RGB*": "3d-rgb-star"}
+COLUMNS = ("tl", "ne", "sr", "spl")
+
+
+@dataclass(frozen=True)
+class AblationParams:
+    settings: tuple[str, ...] = tuple(SETTINGS)
+    distill_iterations: int = 100  # RGB* / 3D + RGB*: iterations of distillation before fine-tuning
+    out: str = "out/ablation"  # the table, its JSON, the plot and the 3D teacher's weights
+
+
+def split_config(config: Config) -> tuple[Config, AblationParams]:
+    """The pipeline config without its ``ablate`` section, and that section typed."""
+    sections = dict(config.sections)
+    params = build(AblationParams, sections.pop("ablate", {}), f"{config.source}: ablate")
+    unknown = [s for s in params.settings if s not in SETTINGS]
+    if unknown or not params.settings:
+        raise ConfigError(f"{config.source}: ablate.settings {unknown or '[]'}: choose from {list(SETTINGS)}")
+    return dataclasses.replace(config, sections=sections), params
+
+
+def setting_config(config: Config, name: str, params: AblationParams, teacher: Path) -> Config:
+    """``config`` with setting ``name``'s train_navigator overrides and its own manifests."""
+    over: dict[str, Any] = {"visual": SETTINGS[name]["visual"]}
+    if SETTINGS[name].get("distill"):
+        over.update(init_weights=str(teacher), schedule={"distill_iterations": params.distill_iterations})
+    sections = dict(config.sections)
+    sections["train_navigator"] = deep_merge(sections.get("train_navigator", {}), over)
+    run = dataclasses.replace(config.run, manifests=str(Path(config.run.manifests) / SLUGS[name]))
+    return Config(run, sections, f"{config.source} [{name}]")
+
+
+def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool = True) -> dict[str, Any]:
+    """Run the settings (3D first when a starred one needs it); returns the results table."""
+    from vln3d.pipeline import run
+    from vln3d.pipeline.inspect import unit_record
+    from vln3d.store.artifacts import load_artifact
+
+    base, params = split_config(config)
+    out = Path(params.out)
+    out.mkdir(parents=True, exist_ok=True)
+    teacher = out / "3d.safetensors"
+    order = list(params.settings)
+    if any(SETTINGS[s].get("distill") for s in order) and "3D" not in order:
+        order.insert(0, "3D")
+    order.sort(key=lambda s: s != "3D")
+    results: dict[str, Any] = {}
+    for name in order:
+        eng = engine_for(setting_config(base, name, params, teacher))
+        report = run(eng, stages=["train_navigator"], progress=progress)
+        if report.failures:
+            raise Vln3dError(f"ablation setting {name}: {report.failures}")
+        _, rec = unit_record(eng, "train_navigator@*")
+        if name == "3D":
+            weights = Path(load_artifact(eng.objects, rec["outputs"]["weights"])).read_bytes()
+            if not teacher.is_file() or teacher.read_bytes() != weights:
+                tmp = teacher.with_name(teacher.name + ".tmp")
+                tmp.write_bytes(weights)
+                tmp.replace(teacher)
+        metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
+        results[name] = {"manifests": str(eng.manifests_root), "acting": metrics.get("acting"),
+                         "final": metrics["final"], "seconds": round(float(rec["timing"]["seconds"]), 1),
+                         "curve": [c for c in metrics["curve"] if any(k.endswith("_sr") for k in c)]}
+    table = {"config": config.source, "out": str(out), "distill_iterations": params.distill_iterations,
+             "settings": {s: results[s] for s in params.settings}}
+    (out / "ablation.json").write_text(json.dumps(table, indent=1) + "\n")
+    (out / "ablation.md").write_text(markdown(table) + "\n")
+    plot(table, out / "ablation.png")
+    return table
+
+
+def markdown(table: dict[str, Any]) -> str:
+    """TL, NE, SR, SPL per setting on each evaluated split (the paper's Table 2 layout)."""
+    splits = sorted({s for r in table["settings"].values() for s in r["final"]})
+    head = "| setting | " + " | ".join(f"{s} {c.upper()}" for s in splits for c in COLUMNS) + " |"
+    rows = [head, "|---|" + "---|" * (len(splits) * len(COLUMNS))]
+    for name, r in table["settings"].items():
+        cells = []
+        for s in splits:
+            m = r["final"].get(s, {})
+            cells += [f"{m[c]:.2f}" if c in ("tl", "ne") else f"{m[c]:.3f}" for c in COLUMNS] if m else ["-"] * 4
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+def plot(table: dict[str, Any], path: Path) -> None:
+    """SR and SPL per setting and split as grouped bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    names = list(table["settings"])
+    splits = sorted({s for r in table["settings"].values() for s in r["final"]})
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), dpi=100)
+    width = 0.8 / max(1, len(splits))
+    for ax, metric in zip(axes, ("sr", "spl"), strict=True):
+        for j, s in enumerate(splits):
+            vals = [table["settings"][n]["final"].get(s, {}).get(metric, 0.0) for n in names]
+            ax.bar(np.arange(len(names)) + j * width, vals, width, label=s)
+        ax.set_xticks(np.arange(len(names)) + width * (len(splits) - 1) / 2, names, fontsize=8)
+        ax.set_title(metric.upper())
+        ax.set_ylim(0, 1)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"navigator settings ({table['config']})", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
