@@ -45,7 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
     _common(r)
     r.add_argument("--stage", action="append", default=[], help="run S and what it needs (repeatable)")
     r.add_argument("--jobs", "-j", type=int, help="worker processes (default 1)")
-    r.add_argument("--executor", choices=["local"], help="scheduler (default local)")
+    r.add_argument("--executor", choices=["local", "ray"], help="scheduler (default local; ray: partitions as "
+                                                                "Ray tasks, the store on a shared filesystem)")
+    r.add_argument("--address", help="--executor ray: a running cluster's address (default: start a local one "
+                                     "with --jobs CPUs)")
     r.add_argument("--keep-going", action="store_true", help="continue past failed partitions")
     r.add_argument("--force", action="store_true", help="recompute the --stage stages (or all)")
     r.add_argument("--dry", action="store_true", help="show what would run, run nothing")
@@ -130,6 +133,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     report = run(engine, stages=args.stage, force=args.force, dry=args.dry,
                  keep_going=args.keep_going or config.run.keep_going,
                  jobs=args.jobs or config.run.jobs, executor=args.executor or config.run.executor,
+                 address=args.address or config.run.ray_address,
                  progress=not (args.quiet or args.json))
     if args.json:
         _print_json(report.as_dict())

@@ -23,6 +23,17 @@ import yaml
 from vln3d.errors import ConfigError
 
 DEFAULT_PIPELINE = "vln3d.stages:default_pipeline"
+# sections a command reads (and validates) besides the pipeline's: `pipeline ablate`'s settings;
+# `pipeline run` on such a config leaves them alone
+COMMAND_SECTIONS = frozenset({"ablate"})
+
+
+@dataclass(frozen=True)
+class StageResources:
+    """What one task of a stage asks Ray for (``run.resources.<stage>``)."""
+
+    num_cpus: float = 1.0
+    num_gpus: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -34,8 +45,11 @@ class RunOptions:
     manifests: str = "manifests"
     data_root: str = ""
     jobs: int = 1
-    executor: str = "local"
+    executor: str = "local"  # local | ray
     keep_going: bool = False
+    ray_address: str = ""  # --address: a running Ray cluster ("" = start a local one)
+    ray_retries: int = 2  # Ray re-runs a task whose worker died this many times
+    resources: dict[str, StageResources] = dataclasses.field(default_factory=dict)  # per stage, for Ray
 
 
 @dataclass(frozen=True)
@@ -130,6 +144,11 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
         if value not in args:
             raise ConfigError(f"{where}: must be one of {list(args)}, got {value!r}")
         return value
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a mapping, got {type(value).__name__} {value!r}")
+        kt, vt = args if args else (Any, Any)
+        return {_coerce(k, kt, f"{where} key"): _coerce(v, vt, f"{where}.{k}") for k, v in value.items()}
     if origin in (tuple, list):
         if not isinstance(value, list | tuple):
             raise ConfigError(f"{where}: expected a list, got {type(value).__name__} {value!r}")

@@ -41,6 +41,7 @@ class GenParams:
     seed: int = 0
     sleep_s: float = 0.0
     fail: tuple[str, ...] = ()
+    crash: tuple[str, ...] = ()  # the worker process dies (os._exit) on these partitions
     label: str = "unused"  # changes the key, never the bytes (early-cutoff tests)
     note: str = field(default="", metadata={"key": False})
 
@@ -50,6 +51,8 @@ def gen(p: GenParams, partition: Partition) -> dict[str, np.ndarray]:
     log("gen", partition.id)
     if partition.id in p.fail:
         raise ValueError(f"synthetic failure of {partition.id}")
+    if partition.id in p.crash:
+        os._exit(3)
     if p.sleep_s:
         time.sleep(p.sleep_s)
     rng = np.random.default_rng(partition.seed(p.seed))

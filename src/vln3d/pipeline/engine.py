@@ -9,7 +9,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from vln3d.config import Config, build
+from vln3d.config import COMMAND_SECTIONS, Config, RunOptions, build
 from vln3d.errors import ConfigError, Vln3dError
 from vln3d.pipeline.dag import Partitions, Pipeline, load_pipeline
 from vln3d.pipeline.keys import UnhashableError, keyed_params, params_digest
@@ -31,6 +31,7 @@ class Engine:
     dataset_params: Any
     scans: Sequence[str] = ()
     viewpoints: Sequence[str] = ()
+    run_options: RunOptions = field(default_factory=RunOptions)
     objects: ObjectStore = field(init=False)
     records: RecordStore = field(init=False)
 
@@ -54,6 +55,8 @@ class Engine:
         pipe = pipeline or load_pipeline(config.run.pipeline)
         known = {"dataset", *pipe.by_name}
         for section in config.sections:
+            if section in COMMAND_SECTIONS:
+                continue
             if section not in known:
                 raise ConfigError(
                     f"{config.source}: unknown section {section!r} "
@@ -71,7 +74,7 @@ class Engine:
             manifests_root=Path(manifests or config.run.manifests),
             data_root=data_root or config.run.data_root or None,
             params=params, dataset_params=dataset_params,
-            scans=tuple(scans), viewpoints=tuple(viewpoints),
+            scans=tuple(scans), viewpoints=tuple(viewpoints), run_options=config.run,
         )
 
     @cached_property

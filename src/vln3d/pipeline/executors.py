@@ -8,11 +8,11 @@ through the same worker and store protocol on a shared filesystem.
 from __future__ import annotations
 
 import multiprocessing as mp
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.dag import Pipeline, load_pipeline
@@ -94,12 +94,21 @@ class ProcessExecutor:
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
-def make_executor(kind: str, pipeline: Pipeline, store_root: Path, jobs: int) -> Executor:
-    """The executor named by ``--executor`` (``local``; ``ray`` arrives with the cluster issue)."""
-    if kind != "local":
-        raise Vln3dError(f"unknown executor {kind!r} (available: local)")
+def make_executor(kind: str, pipeline: Pipeline, store_root: Path, jobs: int, address: str = "",
+                  resources: Mapping[str, Any] | None = None, retries: int = 2) -> Executor:
+    """The executor named by ``--executor``: ``local`` (inline for one job, else a process pool)
+    or ``ray`` (:mod:`vln3d.pipeline.ray_executor`; ``address``, ``resources`` and ``retries``
+    apply to it)."""
+    if kind not in ("local", "ray"):
+        raise Vln3dError(f"unknown executor {kind!r} (available: local, ray)")
     if jobs < 1:
         raise Vln3dError(f"--jobs must be at least 1, got {jobs}")
+    if kind == "ray":
+        from vln3d.pipeline.ray_executor import RayExecutor
+
+        return RayExecutor(pipeline, store_root, jobs, address, resources, retries)
+    if address:
+        raise Vln3dError("--address is for --executor ray")
     if jobs == 1:
         return InlineExecutor(pipeline, store_root)
     return ProcessExecutor(pipeline, store_root, jobs)

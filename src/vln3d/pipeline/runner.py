@@ -62,13 +62,15 @@ class RunReport:
 
 
 def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry: bool = False,
-        keep_going: bool = False, jobs: int = 1, executor: str = "local",
+        keep_going: bool = False, jobs: int = 1, executor: str = "local", address: str = "",
         progress: bool = True, stream: TextIO | None = None) -> RunReport:
     """Bring the selected stages (default: all) and what they need up to date.
 
     ``force`` recomputes the named stages (all when none are named) even when fresh. Without
     ``keep_going`` the first failure stops the run; with it, only the failed partitions'
-    dependents are skipped. Manifests are written for every stage that ran.
+    dependents are skipped. Manifests are written for every stage that ran. ``executor`` "ray"
+    (with ``address``, and the engine's ``run.resources`` / ``run.ray_retries``) schedules
+    partitions as Ray tasks.
     """
     pipe = engine.pipeline
     targets = list(stages) or [s.name for s in pipe.stages]
@@ -98,7 +100,8 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
                 continue
             if ex is None and any(u.state in ("STALE", "MISSING") for u in units):
                 engine.objects.ensure()
-                ex = make_executor(executor, pipe, engine.store_root, jobs)
+                ex = make_executor(executor, pipe, engine.store_root, jobs, address, engine.run_options.resources,
+                                   engine.run_options.ray_retries)
             entries = _run_stage(engine, stage, units, ex, planner, summary, report,
                                  keep_going, Progress(stage.name, len(units), out, enabled=progress))
             report.manifests_changed += _write_manifests(engine, stage, units, entries, planner.manifests)

@@ -154,6 +154,7 @@ def _compute(stage: Stage, objects: ObjectStore, task: Task, store_root: Path) -
         kwargs[name] = {f: Path(path) for f, path in files.items()}
     if stage.wants_partition:
         kwargs["partition"] = task.partition
+    code = stage.code_digest  # the source that runs, read before it runs (not after an edit mid-run)
     started = time.time()
     t0 = time.perf_counter()
     out = stage.fn(**kwargs)
@@ -161,7 +162,7 @@ def _compute(stage: Stage, objects: ObjectStore, task: Task, store_root: Path) -
     _validate(stage, task, out)
     provenance = {
         "stage": stage.name, "version": stage.version, "partition": task.partition.id,
-        "params_digest": task.params_digest, "code": stage.code_digest,
+        "params_digest": task.params_digest, "code": code,
         "inputs": ",".join(f"{k}={v}" for k, v in sorted(task.input_digests.items())),
     }
     metas = {}
@@ -175,7 +176,7 @@ def _compute(stage: Stage, objects: ObjectStore, task: Task, store_root: Path) -
         "partition": task.partition.id,
         "params": to_canonical(dataclasses.asdict(task.params), stage.name),
         "params_digest": task.params_digest, "inputs": task.input_digests,
-        "sources": task.source_digests, "outputs": metas, "code": stage.code_digest,
+        "sources": task.source_digests, "outputs": metas, "code": code,
         "env": _environment(),
         "timing": {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
                    "seconds": round(seconds, 6)},

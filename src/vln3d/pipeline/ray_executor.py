@@ -1,0 +1,84 @@
+"""The Ray executor (``pipeline run --executor ray [--address ADDR]``).
+
+Each task (one stage@partition) becomes a Ray task that imports the pipeline by reference and
+runs the same worker code as the local executors (:func:`vln3d.pipeline.worker.execute`), so
+outputs are published with the same atomic store protocol: the store must be a filesystem path
+every Ray node sees (NFS, Lustre, a shared disk). Each stage's Ray resources come from
+``run.resources`` (``{stage: {num_cpus, num_gpus}}``; default 1 CPU, no GPU). A stage that fails
+is reported for its partition as with the local executor (not retried: stage code is
+deterministic); a Ray worker that dies (killed, out of memory, a lost node) is retried
+``run.ray_retries`` times by Ray, then reported failed for its partition. Without ``--address``
+a local Ray instance is started with ``--jobs`` CPUs and stopped at the end.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from vln3d.errors import Vln3dError
+from vln3d.pipeline.dag import Pipeline, load_pipeline
+from vln3d.pipeline.worker import Result, Task, execute
+
+_PIPELINES: dict[str, Pipeline] = {}
+
+
+def _run_remote(ref: str, store_root: str, task: Task) -> Result:
+    """Runs inside a Ray worker: the pipeline is imported once per worker process."""
+    pipe = _PIPELINES.get(ref)
+    if pipe is None:
+        pipe = _PIPELINES[ref] = load_pipeline(ref)
+    return execute(pipe, Path(store_root), task)
+
+
+class RayExecutor:
+    """Runs tasks as Ray tasks and yields their results in completion order."""
+
+    def __init__(self, pipeline: Pipeline, store_root: Path, jobs: int, address: str = "",
+                 resources: Mapping[str, Any] | None = None, retries: int = 2) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise Vln3dError("--executor ray needs Ray: pip install 'vln3d[ray]'") from None
+        if not pipeline.ref:
+            raise Vln3dError("--executor ray needs a pipeline importable as 'module:attr' (run.pipeline)")
+        unknown = [s for s in (resources or {}) if s not in pipeline.by_name]
+        if unknown:
+            raise Vln3dError(f"run.resources names unknown stage(s) {unknown} (stages: {sorted(pipeline.by_name)})")
+        self.ray, self.ref, self.store_root = ray, pipeline.ref, str(Path(store_root).resolve())
+        self.resources, self.retries = dict(resources or {}), retries
+        self.owns = not ray.is_initialized()
+        if self.owns:
+            kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": jobs}
+            ray.init(**kwargs, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        self.remote = ray.remote(_run_remote)
+
+    def _options(self, stage: str) -> dict[str, Any]:
+        r = self.resources.get(stage)
+        cpus = float(getattr(r, "num_cpus", 1.0)) if r is not None else 1.0
+        gpus = float(getattr(r, "num_gpus", 0.0)) if r is not None else 0.0
+        return {"num_cpus": cpus, "num_gpus": gpus, "max_retries": self.retries, "retry_exceptions": False}
+
+    def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
+        ray = self.ray
+        pending = {self.remote.options(**self._options(t.stage)).remote(self.ref, self.store_root, t): t
+                   for t in tasks}
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    task = pending.pop(ref)
+                    try:
+                        yield ray.get(ref)
+                    except ray.exceptions.RayError as e:
+                        yield Result(task.stage, task.partition, task.key, "failed",
+                                     error=f"the Ray worker failed after {self.retries} retries "
+                                           f"({type(e).__name__}: {str(e).splitlines()[0][:300]})")
+        finally:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+
+    def close(self) -> None:
+        if self.owns:
+            self.ray.shutdown()

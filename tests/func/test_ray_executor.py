@@ -1,0 +1,69 @@
+"""The Ray executor on a local Ray cluster started by the test: the same results and manifests
+as the local executor, failures per partition (a stage error, a worker that dies), resources."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from conftest import HELPERS, read_log
+from vln3d.config import Config, RunOptions, StageResources
+from vln3d.errors import Vln3dError
+from vln3d.pipeline import Engine, load_pipeline, run
+from vln3d.store.manifests import iter_manifests
+
+pytest.importorskip("ray")
+
+
+@pytest.fixture
+def ray_env(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Ray workers are fresh processes: they find the helper stages through PYTHONPATH
+    monkeypatch.setenv("PYTHONPATH", str(HELPERS))
+    monkeypatch.setenv("RAY_DEDUP_LOGS", "0")
+
+
+def _engine(tmp: Path, name: str, sections: dict | None = None, **run_opts) -> Engine:
+    ref = "engine_stages:PIPELINE"
+    cfg = Config(RunOptions(pipeline=ref, **run_opts), sections or {}, "test")
+    return Engine.from_config(cfg, pipeline=load_pipeline(ref), store=str(tmp / f"store-{name}"),
+                              manifests=str(tmp / f"m-{name}"), data_root=str(tmp / "data"))
+
+
+def test_ray_gives_the_same_results_and_manifests(tmp_path: Path, ray_env: None, test_log: Path) -> None:
+    local = _engine(tmp_path, "local")
+    assert run(local, progress=False).ok
+    test_log.unlink()
+    ray = _engine(tmp_path, "ray", resources={"square": StageResources(num_cpus=0.5)})
+    rep = run(ray, executor="ray", jobs=2, progress=False)
+    assert rep.ok, rep.failures
+    assert [(s.stage, s.ran) for s in rep.stages] == [("gen", 8), ("square", 8), ("total", 2), ("summary", 1)]
+    assert len(read_log(test_log)) == 19  # every unit computed once, in the Ray workers
+    for _, _, p in iter_manifests(local.manifests_root):
+        assert (tmp_path / "m-ray" / p.relative_to(local.manifests_root)).read_bytes() == p.read_bytes()
+    test_log.unlink()
+    assert run(_engine(tmp_path, "ray"), executor="ray", jobs=2, progress=False).ok
+    assert read_log(test_log) == []  # all cached: nothing is scheduled
+
+
+def test_ray_reports_failures_per_partition(tmp_path: Path, ray_env: None, test_log: Path) -> None:
+    bad = {"gen": {"fail": ["s0/v1"], "crash": ["s1/v2"]}}
+    eng = _engine(tmp_path, "f", bad, ray_retries=1)
+    rep = run(eng, executor="ray", jobs=2, keep_going=True, progress=False)
+    failures = dict(rep.failures)
+    assert set(failures) == {"gen@s0/v1", "gen@s1/v2"}
+    assert "synthetic failure of s0/v1" in failures["gen@s0/v1"]
+    assert "Ray worker failed after 1 retries" in failures["gen@s1/v2"]
+    gen = next(s for s in rep.stages if s.stage == "gen")
+    assert (gen.ran, gen.failed) == (6, 2)
+    test_log.unlink(missing_ok=True)
+    rep = run(_engine(tmp_path, "f", bad, ray_retries=1), executor="ray", jobs=2, keep_going=True, progress=False)
+    # the six that succeeded are cached: only the two failed partitions are tried again
+    assert {line.split()[1] for line in read_log(test_log) if line.startswith("gen")} == {"s0/v1", "s1/v2"}
+    assert next(s for s in rep.stages if s.stage == "gen").cached == 6
+
+
+def test_ray_resources_must_name_stages(tmp_path: Path, ray_env: None) -> None:
+    eng = _engine(tmp_path, "r", resources={"nope": StageResources()})
+    with pytest.raises(Vln3dError, match=r"run.resources names unknown stage\(s\) \['nope'\]"):
+        run(eng, executor="ray", jobs=1, progress=False)
