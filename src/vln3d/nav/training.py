@@ -11,6 +11,7 @@ run resumes where it stopped.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,7 @@ from torch import nn
 
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
 from vln3d.data.r2r import Episode
+from vln3d.distributed import global_sum, is_main, rank_world, shard, wrap
 from vln3d.nav.env import NavEnv
 from vln3d.nav.fusion import Fused
 from vln3d.nav.language import LastLayer
@@ -86,6 +88,43 @@ def evaluate_splits(agent: Agent, env: NavEnv, splits: dict[str, Sequence[Episod
     return metrics, trajs
 
 
+def _iteration_loss(agent: Agent, env: NavEnv, batch: list, instructions: Instructions, visual: Visual,
+                    s: Schedule, rl: RLParams, seed: int, it: int, distill: tuple[str, str] | None,
+                    point: dict[str, Any]) -> torch.Tensor:
+    """One iteration's loss on this rank's share of the batch (distillation, or IL + A2C)."""
+    ids = [f"{e.path_id}_{k}" for e, k in batch]
+    if it < s.distill_iterations:
+        agent.nav.branches[distill[0]].eval()  # the teacher's outputs without dropout
+        with torch.no_grad():
+            text = encode_text(agent.lang, instructions, ids)
+        out = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text, distill=distill)
+        return _global(out["distill"], out["steps"], point, "distill")
+    agent.train()
+    text = encode_text(agent.lang, instructions, ids)
+    il = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text)
+    loss = s.il_weight * _global(il["il"], il["steps"], point, "il")
+    if s.rl:
+        gen = torch.Generator().manual_seed(seed * 7919 + it)
+        sampled = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "sample", rl, gen, text)
+        loss = loss + _global(sampled["rl"], sampled["steps"], point, "rl")
+        wins = sum(a.stopped and a.graph.distance(a.viewpoint, a.goal) < 3.0 for a in env.agents)
+        point["sampled_sr"] = round(global_sum(wins) / global_sum(len(env.agents)), 4)
+    return loss
+
+
+def _global(loss: torch.Tensor, steps: int, point: dict[str, Any], name: str) -> torch.Tensor:
+    """A rank's mean loss over its ``steps`` decisions, weighted so that the ranks' averaged
+    gradient is the gradient of the mean over all ranks' decisions; its global value goes to
+    ``point[name]``. In one process: the loss itself."""
+    world = rank_world()[1]
+    if world == 1:
+        point[name] = round(float(loss.detach()), 4)
+        return loss
+    total = global_sum(steps)
+    point[name] = round(global_sum(float(loss.detach()) * steps) / total, 4)
+    return loss * (steps * world / total)
+
+
 def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]], instructions: Instructions,
           visual: Visual, s: Schedule, rl: RLParams, seed: int, workdir: Path,
           on_eval: Callable[[int], dict[str, Any]] | None = None,
@@ -101,52 +140,36 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
     workdir.mkdir(parents=True, exist_ok=True)
     state = load_checkpoint(workdir, agent, opt, "agent.safetensors")
     start, curve = (state["iteration"], state["curve"]) if state else (0, [])
-    progress = Progress("navigator iters", total)
+    main = is_main()
+    progress = Progress("navigator iters", total, enabled=main)
     if start:
         progress.update("cached", start)
     agent.train()
+    run = wrap(agent)  # DistributedDataParallel in a process group (vln3d.distributed)
     for it in range(start, total):
         torch.manual_seed(seed * 1_000_003 + it)
         rng = np.random.default_rng([seed, it])
-        batch = [train_items[i] for i in rng.choice(len(train_items), size=min(s.batch_size, len(train_items)),
-                                                    replace=False)]
-        ids = [f"{e.path_id}_{k}" for e, k in batch]
-        if it < s.distill_iterations:
-            agent.nav.branches[distill[0]].eval()  # the teacher's outputs without dropout
-            with torch.no_grad():
-                text = encode_text(agent.lang, instructions, ids)
-            out = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text,
-                          distill=distill)
-            loss = out["distill"]
-            point: dict[str, Any] = {"iteration": it + 1, "distill": round(float(loss.detach()), 4)}
-        else:
-            agent.train()
-            text = encode_text(agent.lang, instructions, ids)
-            il = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text)
-            loss = s.il_weight * il["il"]
-            point = {"iteration": it + 1, "il": round(float(il["il"].detach()), 4)}
-        if s.rl and it >= s.distill_iterations:
-            gen = torch.Generator().manual_seed(seed * 7919 + it)
-            sampled = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "sample", rl, gen, text)
-            loss = loss + sampled["rl"]
-            point["rl"] = round(float(sampled["rl"].detach()), 4)
-            point["sampled_sr"] = round(float(np.mean([a.stopped and a.graph.distance(a.viewpoint, a.goal) < 3.0
-                                                     for a in env.agents])), 4)
+        batch = shard([train_items[i] for i in rng.choice(len(train_items), size=min(s.batch_size, len(train_items)),
+                                                          replace=False)])
+        point: dict[str, Any] = {"iteration": it + 1}
+
+        loss = run(functools.partial(_iteration_loss, agent, env, batch, instructions, visual, s, rl, seed, it,
+                                     distill, point))
         if not torch.isfinite(loss):
             raise FloatingPointError(f"navigator loss is {float(loss)} at iteration {it + 1}: lower the learning rate")
         opt.zero_grad()
         loss.backward()
         nn.utils.clip_grad_norm_(agent.parameters(), s.clip)
         opt.step()
-        if on_eval is not None and s.eval_every and ((it + 1) % s.eval_every == 0 or it + 1 == total):
+        if main and on_eval is not None and s.eval_every and ((it + 1) % s.eval_every == 0 or it + 1 == total):
             agent.eval()
             point.update(on_eval(it + 1))
             agent.train()
         curve.append(point)
-        if log is not None:
+        if main and log is not None:
             log(it + 1, {k: v for k, v in point.items() if isinstance(v, float)})
         progress.update("ok")
-        if (it + 1) % s.checkpoint_every == 0 or it + 1 == total:
+        if main and ((it + 1) % s.checkpoint_every == 0 or it + 1 == total):
             save_checkpoint(workdir, agent, opt, "agent.safetensors", {"iteration": it + 1, "curve": curve})
     progress.close()
     return curve

@@ -1,0 +1,121 @@
+"""Data-parallel training on one machine: ``world_size`` processes (ranks), each holding the
+model and training on its share of every batch, gradients averaged by torch's
+DistributedDataParallel (gloo on CPU, nccl on GPU).
+
+A training stage with ``distributed.world_size > 1`` calls :func:`launch`, which forks the ranks
+(memory-mapped inputs are shared, nothing is pickled), initialises the process group through a
+file in the unit's work folder and returns rank 0's result; only rank 0 writes checkpoints,
+logs and outputs. Batches are drawn exactly as in one process, then split (rank r takes items
+r, r + world, ...), and each rank's loss is weighted by its share of the global count, so the
+averaged gradient equals the one-process gradient of the whole batch (tested to float
+tolerance for the navigator).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import uuid
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+import torch
+from torch import nn
+
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class DistParams:
+    world_size: int = 1  # ranks (processes); the batch size stays global
+    backend: Literal["auto", "gloo", "nccl"] = "auto"  # auto: nccl when CUDA is available, else gloo
+
+
+def rank_world() -> tuple[int, int]:
+    """(rank, world size); (0, 1) outside a process group."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return 0, 1
+
+
+def is_main() -> bool:
+    return rank_world()[0] == 0
+
+
+def shard(items: Sequence[T]) -> list[T]:
+    """This rank's items of a batch: r, r + world, ..."""
+    rank, world = rank_world()
+    return list(items[rank::world])
+
+
+def global_sum(x: float) -> float:
+    """The sum of ``x`` over the ranks (``x`` itself in one process)."""
+    if rank_world()[1] == 1:
+        return float(x)
+    t = torch.tensor([float(x)], dtype=torch.float64)
+    torch.distributed.all_reduce(t)
+    return float(t[0])
+
+
+class _Closure(nn.Module):
+    """DDP needs the step's computation to pass through a module's ``forward``; the training loops
+    call their models' methods (rollouts, losses), so forward just runs the given closure."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, fn: Callable[[], torch.Tensor]) -> torch.Tensor:
+        return fn()
+
+
+def wrap(model: nn.Module) -> Callable[[Callable[[], torch.Tensor]], torch.Tensor]:
+    """``run(closure) -> loss``: through DistributedDataParallel in a process group (parameters
+    broadcast from rank 0 now, gradients averaged in backward), else just ``closure()``."""
+    if rank_world()[1] == 1:
+        return lambda fn: fn()
+    ddp = nn.parallel.DistributedDataParallel(_Closure(model), find_unused_parameters=True)
+    return ddp
+
+
+def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any) -> T:
+    """``fn(*args)`` on ``p.world_size`` forked ranks with a process group; rank 0's return value.
+    One rank: a plain call. A rank that raises makes the launch raise (its message included)."""
+    if p.world_size < 1:
+        raise ValueError(f"distributed.world_size must be at least 1, got {p.world_size}")
+    if p.world_size == 1:
+        return fn(*args)
+    backend = p.backend if p.backend != "auto" else ("nccl" if torch.cuda.is_available() else "gloo")
+    workdir.mkdir(parents=True, exist_ok=True)
+    tag = uuid.uuid4().hex[:12]
+    rendezvous, result = workdir / f"ddp-{tag}.rendezvous", workdir / f"ddp-{tag}.result"
+    threads = max(1, torch.get_num_threads() // p.world_size)
+    torch.multiprocessing.start_processes(_rank_main, args=(fn, args, p.world_size, backend, threads, rendezvous,
+                                                            result),
+                                          nprocs=p.world_size, start_method="fork")
+    try:
+        with open(result, "rb") as f:
+            return pickle.load(f)
+    finally:
+        for path in (rendezvous, result):
+            path.unlink(missing_ok=True)
+
+
+def _rank_main(rank: int, fn, args, world: int, backend: str, threads: int, rendezvous: Path, result: Path) -> None:
+    # a forked child must not reuse the parent's OpenMP thread pool (it would hang in the first
+    # parallel op): the ranks run their ops on ``threads`` threads of their own
+    torch.set_num_threads(threads)
+    if backend == "nccl":
+        torch.cuda.set_device(rank % torch.cuda.device_count())
+    torch.distributed.init_process_group(backend, init_method=f"file://{rendezvous}", rank=rank, world_size=world)
+    try:
+        out = fn(*args)
+        if rank == 0:
+            tmp = result.with_name(result.name + ".tmp")
+            with open(tmp, "wb") as f:
+                pickle.dump(out, f)
+            os.replace(tmp, result)
+    finally:
+        torch.distributed.destroy_process_group()

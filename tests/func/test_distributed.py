@@ -1,0 +1,77 @@
+"""Data-parallel training: two CPU ranks (gloo, forked) give the same loss curve and weights as
+one process with the whole batch (vln3d.distributed)."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from vln3d.data.connectivity import NavGraph
+from vln3d.data.r2r import Episode
+from vln3d.distributed import DistParams, launch
+from vln3d.nav import language
+from vln3d.nav.env import NavEnv
+from vln3d.nav.fusion import single
+from vln3d.nav.model import NavigatorConfig
+from vln3d.nav.rollout import Instructions, RLParams
+from vln3d.nav.training import Agent, Schedule, pairs, train
+
+
+def _toy():
+    from transformers import BertConfig, BertModel
+
+    torch.manual_seed(0)
+    pos = np.array([[0, 0, 0], [0, 4, 0], [4, 0, 0], [-4, 0, 0]], float)
+    ids = tuple(f"{i:032x}" for i in range(4))
+    poses = np.tile(np.eye(4), (4, 1, 1))
+    poses[:, :3, 3] = pos
+    adj = np.zeros((4, 4), bool)
+    adj[0, 1:] = adj[1:, 0] = True
+    g = NavGraph("toy", ids, poses, np.ones(4, bool), np.full(4, 1.5), adj, adj)
+    eps = [Episode(i + 1, "toy", path, 0.0, ("go",), 4.0) for i, path in
+           enumerate([(ids[0], ids[1]), (ids[0], ids[2]), (ids[0], ids[3]), (ids[1], ids[0], ids[2])])]
+    rng = np.random.default_rng(0)
+    instr = Instructions({"toy": rng.normal(size=(4, 6, 32)).astype(np.float16)},
+                         {"toy": np.array([6, 5, 4, 6], np.int16)},
+                         {"toy": {"instr_ids": ["1_0", "2_0", "3_0", "4_0"]}})
+    bert = BertModel(BertConfig(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64,
+                                hidden_dropout_prob=0.0, attention_probs_dropout_prob=0.0))  # no randomness
+    agent = Agent(language.LastLayer.of(bert), single(NavigatorConfig(hidden=32, heads=2, visual_dim=8, text_dim=32,
+                                                                      dropout=0.0, positions=False)))
+    return g, eps, instr, agent
+
+
+def _fit(agent: Agent, g: NavGraph, eps: list[Episode], instr: Instructions, work: Path) -> tuple[list, dict]:
+    s = Schedule(iterations=6, batch_size=4, lr=3e-3, il_weight=1.0, rl=False, checkpoint_every=3, eval_every=0)
+    curve = train(agent, NavEnv(lambda _: g, 4), pairs(eps), instr, {}, s, RLParams(), 0, work)
+    return curve, {k: v.clone() for k, v in agent.state_dict().items()}
+
+
+def test_two_ranks_match_one_process_with_the_whole_batch(tmp_path: Path) -> None:
+    g, eps, instr, agent = _toy()
+    twin = copy.deepcopy(agent)
+    one, w1 = _fit(agent, g, eps, instr, tmp_path / "one")
+    two, w2 = launch(_fit, DistParams(world_size=2), tmp_path / "two", twin, g, eps, instr, tmp_path / "two")
+    assert [p["iteration"] for p in two] == list(range(1, 7))
+    np.testing.assert_allclose([p["il"] for p in two], [p["il"] for p in one], atol=2e-4)
+    assert one[-1]["il"] < one[0]["il"]
+    for k in w1:
+        torch.testing.assert_close(w2[k], w1[k], atol=1e-4, rtol=1e-3)  # float sums in another order, through Adam
+    assert (tmp_path / "two" / "agent.safetensors").is_file()  # rank 0 checkpoints
+
+
+def test_a_failing_rank_fails_the_launch(tmp_path: Path) -> None:
+    def boom() -> None:
+        import torch.distributed as dist
+
+        if dist.get_rank() == 1:
+            raise ValueError("rank 1 broke")
+
+    with pytest.raises(Exception, match="rank 1 broke"):
+        launch(boom, DistParams(world_size=2), tmp_path)
+    with pytest.raises(ValueError, match="world_size must be at least 1"):
+        launch(boom, DistParams(world_size=0), tmp_path)
