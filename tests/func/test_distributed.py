@@ -75,3 +75,31 @@ def test_a_failing_rank_fails_the_launch(tmp_path: Path) -> None:
         launch(boom, DistParams(world_size=2), tmp_path)
     with pytest.raises(ValueError, match="world_size must be at least 1"):
         launch(boom, DistParams(world_size=0), tmp_path)
+
+
+def test_train_navigator_with_two_ranks_through_the_engine(tmp_path: Path) -> None:
+    from test_navigation_pipeline import TINY_NAV
+
+    from conftest import SHARED_DATA
+    from vln3d.config import Config, RunOptions
+    from vln3d.pipeline import Engine, run
+    from vln3d.pipeline.inspect import unit_record
+    from vln3d.stages import navigation_pipeline
+    from vln3d.store.artifacts import load_artifact
+
+    def engine(dist: dict, name: str) -> Engine:
+        sections = {"dataset": {"connectivity_dir": str(SHARED_DATA / "matterport" / "connectivity"),
+                                "r2r_dir": str(SHARED_DATA / "r2r"), "scans": ["2azQ1b91cZZ", "8WUmhLawc2A"]},
+                    "train_navigator": {**TINY_NAV, "visual": "none", "eval_splits": ["val_unseen"],
+                                        "model": {"hidden": 32, "heads": 2}, "distributed": dist}}
+        return Engine.from_config(Config(RunOptions(), sections, "t"), pipeline=navigation_pipeline(),
+                                  store=str(tmp_path / "store"), manifests=str(tmp_path / name))
+
+    one, two = engine({}, "m1"), engine({"world_size": 2}, "m2")
+    assert run(one, progress=False).ok
+    rep = run(two, progress=False)
+    assert rep.ok, rep.failures
+    k1, k2 = (unit_record(e, "train_navigator@*")[1]["key"] for e in (one, two))
+    assert k1 != k2  # world_size is keyed once it is set
+    m = load_artifact(two.objects, unit_record(two, "train_navigator@*")[1]["outputs"]["metrics"])
+    assert [c["iteration"] for c in m["curve"]] == [1, 2, 3] and m["final"]["val_unseen"]["episodes"] > 100

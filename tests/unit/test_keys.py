@@ -33,6 +33,28 @@ def test_key_false_fields_are_recorded_not_keyed():
     assert params_digest(P(a=2), "p") != params_digest(P(), "p")
 
 
+@dataclass(frozen=True)
+class Inner:
+    n: int = 1
+
+
+@dataclass(frozen=True)
+class P2:  # P plus two fields added later
+    a: int = 1
+    b: float = 0.5
+    names: tuple[str, ...] = ("x",)
+    model_dir: str = field(default="/abs/path", metadata={"key": False})
+    workers: int = field(default=1, metadata={"key": "non_default"})
+    inner: Inner = field(default_factory=Inner, metadata={"key": "non_default"})
+
+
+def test_non_default_fields_are_keyed_only_when_set():
+    assert params_digest(P2(), "p") == params_digest(P(), "p")  # adding them kept the old keys
+    assert params_digest(P2(workers=2), "p") != params_digest(P2(), "p")
+    assert params_digest(P2(inner=Inner(2)), "p") != params_digest(P2(), "p")
+    assert keyed_params(P2(workers=2), "p")["workers"] == 2
+
+
 def test_cache_key_depends_on_each_part():
     base = dict(stage="s", version="1", partition="a/b", params_dig="sha256:" + "0" * 64,
                 inputs={"x": "sha256:" + "1" * 64}, sources={})

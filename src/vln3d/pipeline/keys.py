@@ -4,7 +4,9 @@ key = sha256(canonical JSON of {key_schema, stage, version, partition, params di
 digests, source digests}). Canonical = sorted keys, compact, UTF-8, no NaN/inf, dataclasses via
 their fields; anything else (numpy scalars, paths, objects) is an error, never pickled.
 A Params field with ``metadata={"key": False}`` (e.g. a local model directory whose files are
-hashed by content as a source) is recorded but left out of the key.
+hashed by content as a source) is recorded but left out of the key. ``metadata={"key":
+"non_default"}`` keys a field only when it differs from its default, so adding a field whose
+default reproduces the old behaviour leaves existing keys (and caches) valid.
 """
 
 from __future__ import annotations
@@ -67,8 +69,16 @@ def keyed_params(params: Any, where: str) -> dict[str, Any]:
     return {
         f.name: to_canonical(getattr(params, f.name), f"{where}.{f.name}")
         for f in dataclasses.fields(params)
-        if f.metadata.get("key", True)
+        if _keyed(f, getattr(params, f.name))
     }
+
+
+def _keyed(f: dataclasses.Field, value: Any) -> bool:
+    mode = f.metadata.get("key", True)
+    if mode == "non_default":
+        default = f.default_factory() if f.default is dataclasses.MISSING else f.default  # type: ignore[misc]
+        return value != default
+    return bool(mode)
 
 
 def params_digest(params: Any, where: str) -> str:

@@ -20,6 +20,7 @@ from typing import Literal
 
 import numpy as np
 
+from vln3d.distributed import DistParams, is_main, launch
 from vln3d.errors import SourceError
 from vln3d.nav.model import NavigatorConfig
 from vln3d.nav.rollout import RLParams
@@ -47,6 +48,9 @@ class Params:
     # is not (moving the file retrains nothing, another file retrains)
     init_weights: str = field(default="", metadata={"key": False})
     threads: int = field(default=1, metadata={"key": False})
+    # world_size > 1: that many data-parallel ranks on this machine (vln3d.distributed); keyed
+    # when set (the float sums differ), absent from the key at its default
+    distributed: DistParams = field(default_factory=DistParams, metadata={"key": "non_default"})
 
 
 def _init_file(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
@@ -67,8 +71,8 @@ def train_navigator(states: Mapping, lengths: Mapping, index: Mapping, episodes:
     from vln3d.models.pretraining import torch_threads
 
     with torch_threads(p.threads):
-        return _train(states, lengths, index, episodes, graph, last_layer, language, init, p, workdir,
-                      {"f_sem": (features, feature_index), "rgb": (rgb, rgb_index)})
+        return launch(_train, p.distributed, workdir, states, lengths, index, episodes, graph, last_layer, language,
+                      init, p, workdir, {"f_sem": (features, feature_index), "rgb": (rgb, rgb_index)})
 
 
 def _train(states, lengths, index, episodes, graph, last_layer, language, init, p: Params, workdir: Path,
@@ -113,13 +117,16 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
         m, _ = evaluate_splits(agent, eval_env, evals, instructions, visual, p.schedule.eval_limit)
         return {f"{s}_{k}": v[k] for s, v in m.items() for k in ("sr", "spl", "ne")}
 
-    writer = SummaryWriter(str(workdir / "logs" / "tensorboard"))
+    writer = SummaryWriter(str(workdir / "logs" / "tensorboard")) if is_main() else None
     try:
         curve = train(agent, env, pairs(split_eps[p.train_split]), instructions, visual, p.schedule, p.rl, p.seed,
                       workdir, on_eval, log=lambda it, d: [writer.add_scalar(k, v, it) for k, v in d.items()],
                       distill=distill)
     finally:
-        writer.close()
+        if writer is not None:
+            writer.close()
+    if not is_main():
+        return {}  # rank 0 evaluates and returns the outputs
     final, trajs = evaluate_splits(agent, eval_env, evals, instructions, visual)
     metrics = {"final": final, "curve": curve, "train_instructions": len(pairs(split_eps[p.train_split])),
                "visual": p.visual, "branches": list(nav.branches), "acting": list(nav.acting),
@@ -199,6 +206,7 @@ _COMMON = dict(version="2",  # 2: F_sem tokens with egocentric positions
                sources={"init": Source(_init_file, "initial weights (init_weights)")},
                outputs={"weights": Blob("safetensors"), "metrics": Json(), "trajectories": Json()},
                code=("vln3d.nav.env", "vln3d.nav.model", "vln3d.nav.fusion", "vln3d.nav.rollout", "vln3d.nav.training",
+                     "vln3d.distributed",
                      "vln3d.nav.language", "vln3d.nav.metrics"))
 LANGUAGE = {k: f"encode_instructions.{k}" for k in LANGUAGE_INPUTS}
 STAGE = Stage("train_navigator", train_navigator,
