@@ -103,3 +103,33 @@ def test_train_navigator_with_two_ranks_through_the_engine(tmp_path: Path) -> No
     assert k1 != k2  # world_size is keyed once it is set
     m = load_artifact(two.objects, unit_record(two, "train_navigator@*")[1]["outputs"]["metrics"])
     assert [c["iteration"] for c in m["curve"]] == [1, 2, 3] and m["final"]["val_unseen"]["episodes"] > 100
+
+
+def test_pretrain_with_two_ranks_follows_the_one_process_curve(tmp_path: Path) -> None:
+    from test_navigation_pipeline import TINY_PRETRAIN
+
+    from vln3d.config import Config, RunOptions
+    from vln3d.data.synthetic.generate import SynthParams, generate
+    from vln3d.pipeline import Engine, run
+    from vln3d.pipeline.inspect import unit_record
+    from vln3d.stages import default_pipeline
+    from vln3d.store.artifacts import load_artifact
+
+    data = tmp_path / "mp"
+    generate(data, SynthParams(scans=1, width=48, height=40, episodes_per_scan=2), progress=False)
+    base = {**TINY_PRETRAIN, "steps": 4, "eval_every": 4, "checkpoint_every": 2, "batch_size": 4}
+
+    def curve(dist: dict, name: str) -> list[float]:
+        eng = Engine.from_config(Config(RunOptions(), {"pretrain": {**base, "distributed": dist}}, "t"),
+                                 pipeline=default_pipeline(), store=str(tmp_path / "store"),
+                                 manifests=str(tmp_path / name), data_root=str(data))
+        rep = run(eng, stages=["pretrain"], progress=False)
+        assert rep.ok, rep.failures
+        m = load_artifact(eng.objects, unit_record(eng, "pretrain@*")[1]["outputs"]["metrics"])
+        assert "val_paper" in m["final"] or "train_paper" in m["final"]
+        return [c["loss"] for c in m["curve"]]
+
+    one, two = curve({}, "m1"), curve({"world_size": 2}, "m2")
+    assert len(two) == 4
+    # same batches, split in two: equal up to the balanced weighting within each half
+    np.testing.assert_allclose(two, one, rtol=0.05)

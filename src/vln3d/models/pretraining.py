@@ -8,6 +8,7 @@ exactly where it stopped.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -19,6 +20,7 @@ import torch
 from torch import nn
 
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
+from vln3d.distributed import global_sum, is_main, rank_world, shard, wrap
 from vln3d.models.augment import AugmentParams, augment
 from vln3d.models.box_head import BoxPoolHead, dense_targets
 from vln3d.models.encoder import EncoderConfig, SemanticEncoder
@@ -177,14 +179,16 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
     state = load_checkpoint(workdir, model, opt, "model.safetensors")
     start, curve = (state["step"], state["curve"]) if state else (0, [])
+    main = is_main()
     if progress is not None and start:
         progress.update("cached", start)
     model.train()
+    run = wrap(model)  # DistributedDataParallel in a process group (vln3d.distributed)
     for step in range(start, steps):
         torch.manual_seed(seed * 1_000_003 + step)
         b = draw(np.random.default_rng([seed, step]))
-        Q, L, M = pad_queries(b.queries, b.labels)
-        loss = model.loss(b.grids, Q, L, M, **(loss_args or {}))
+        b = Batch(shard(b.grids), shard(b.queries), shard(b.labels))  # this rank's share (all of it in one process)
+        loss, value = run(functools.partial(_step_loss, model, b, loss_args or {}))
         if not torch.isfinite(loss):
             last = start_of(step, checkpoint_every)
             raise FloatingPointError(f"training loss is {float(loss)} at step {step + 1}: lower the learning rate "
@@ -192,17 +196,31 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
         opt.zero_grad()
         loss.backward()
         opt.step()
-        point: dict[str, Any] = {"step": step + 1, "loss": round(float(loss.detach()), 5)}
-        if on_eval is not None and eval_every and ((step + 1) % eval_every == 0 or step + 1 == steps):
+        point: dict[str, Any] = {"step": step + 1, "loss": round(value, 5)}
+        if main and on_eval is not None and eval_every and ((step + 1) % eval_every == 0 or step + 1 == steps):
             point.update(on_eval(step + 1))
         curve.append(point)
-        if log is not None:
-            log(step + 1, float(loss.detach()))
+        if main and log is not None:
+            log(step + 1, value)
         if progress is not None:
             progress.update("ok")
-        if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
+        if main and ((step + 1) % checkpoint_every == 0 or step + 1 == steps):
             save_checkpoint(workdir, model, opt, "model.safetensors", {"step": step + 1, "curve": curve})
     return curve
+
+
+def _step_loss(model: RegionQueryModel, b: Batch, loss_args: Mapping[str, float]) -> tuple[torch.Tensor, float]:
+    """The rank's loss, weighted by its share of the batch's queries so that the ranks' averaged
+    gradient is (up to the balanced weighting within each share) the whole batch's; and the
+    global loss value. In one process: the loss and its value."""
+    Q, L, M = pad_queries(b.queries, b.labels)
+    loss = model.loss(b.grids, Q, L, M, **loss_args)
+    world = rank_world()[1]
+    if world == 1:
+        return loss, float(loss.detach())
+    n = sum(len(q) for q in b.queries)
+    total = global_sum(n)
+    return loss * (n * world / total), global_sum(float(loss.detach()) * n) / total
 
 
 def start_of(step: int, every: int) -> int:

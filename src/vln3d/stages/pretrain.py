@@ -21,6 +21,7 @@ from typing import Literal
 
 import numpy as np
 
+from vln3d.distributed import DistParams, is_main, launch
 from vln3d.models.augment import AugmentParams
 from vln3d.models.encoder import EncoderConfig
 from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, torch_threads, train
@@ -54,6 +55,8 @@ class Params:
     # 1 keeps the weights bit-reproducible from run to run; more threads (0 = all cores) are
     # faster, but their parallel reductions can differ in the last bits between runs.
     threads: int = field(default=1, metadata={"key": False})
+    # world_size > 1: data-parallel ranks on this machine (vln3d.distributed); keyed only when set
+    distributed: DistParams = field(default_factory=DistParams, metadata={"key": "non_default"})
 
 
 def held_out(pid: str, p: Params) -> bool:
@@ -70,8 +73,8 @@ def pretrain(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mappin
     """Train the encoder and region-query head; evaluate on train and held-out viewpoints."""
 
     with torch_threads(p.threads):
-        return _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matched, matched_labels,
-                         p, workdir)
+        return launch(_pretrain, p.distributed, workdir, coords, offsets, classes, counts, shape, paper,
+                      paper_labels, matched, matched_labels, p, workdir)
 
 
 def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matched, matched_labels, p: Params,
@@ -122,14 +125,16 @@ def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matc
                 model.use_skip = True
         return out
 
+    loss_args = {"dense_weight": p.dense_weight, "dense_pos_weight": p.dense_pos_weight, "fsem_weight": p.fsem_weight}
+    if not is_main():  # another rank: train, and leave evaluation and outputs to rank 0
+        train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every, loss_args=loss_args)
+        return {}
     writer = SummaryWriter(str(workdir / "logs" / "tensorboard"))
     progress = Progress("pretrain steps", p.steps)
     try:
         curve = train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every,
                       on_eval, p.eval_every, log=lambda s, v: writer.add_scalar("loss/train", v, s),
-                      progress=progress, loss_args={"dense_weight": p.dense_weight,
-                                                    "dense_pos_weight": p.dense_pos_weight,
-                                                    "fsem_weight": p.fsem_weight})
+                      progress=progress, loss_args=loss_args)
         progress.close()
         final = {k: v for k, v in curve[-1].items() if k not in ("step", "loss")}
         for name, m in final.items():
@@ -170,5 +175,5 @@ STAGE = Stage(
     outputs={"weights": Blob("safetensors"), "config": Json(), "metrics": Json()},
     views={"png": _png}, resumable=True,
     code=("vln3d.models.pretraining", "vln3d.models.encoder", "vln3d.models.region_query",
-          "vln3d.models.sparse_conv", "vln3d.models.augment", "vln3d.models.voxels"),
+          "vln3d.models.sparse_conv", "vln3d.models.augment", "vln3d.models.voxels", "vln3d.distributed"),
 )
