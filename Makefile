@@ -37,13 +37,14 @@ test: setup  ## lint + the whole test suite
 smoke: setup  ## one scan end to end, nothing stale after, manifests unchanged
 	bash tests/smoke/run.sh
 
-bench: setup  ## every benchmark (about 15 minutes: dvc's own populate is slow); figures -> docs/benchmarks.md
+bench: setup  ## every benchmark (about 25 minutes: dvc's own populate is slow); figures -> docs/benchmarks.md
 	$(BIN)/python -m pip install -q -e '.[bench]'
 	$(BIN)/python benchmarks/noop_overhead.py
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/voxelize.py
 	$(BIN)/python benchmarks/encoder.py
 	$(BIN)/python benchmarks/features.py
 	$(BIN)/python benchmarks/navigator.py
+	$(BIN)/python benchmarks/scaling.py
 
 clean:
 	rm -rf store .pytest_cache .ruff_cache
