@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     data = dataset(args.work, max(args.scans), w, h)
     store = args.work / f"store-{w}x{h}"
     all_scans = sorted(p.name for p in (data / "v1" / "scans").iterdir())
-    run(engine(data, store, all_scans), progress=False)  # upstream once (and the pretrain weights)
+    run(engine(data, store, all_scans), stages=list(STAGES), progress=False)  # upstream once (+ pretrain weights)
     configs = [("local", 1), ("local", 2)] + ([] if args.no_ray else [("ray", 2)])
     rows = []
     for k in args.scans:
@@ -117,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     cdata = dataset(args.work, 1, cw, ch)
     cstore = args.work / f"store-{cw}x{ch}"
     cscan = sorted(p.name for p in (cdata / "v1" / "scans").iterdir())
-    run(engine(cdata, cstore, cscan), progress=False)
+    run(engine(cdata, cstore, cscan), stages=list(STAGES), progress=False)
     cm = measure(cdata, cstore, cscan, "local", 1, args.repeats)
     lo = {s: statistics.median(m["seconds"][s]) for s in ("project", "voxelize")}
     hi = {s: statistics.median(cm["seconds"][s]) for s in ("project", "voxelize")}

@@ -13,6 +13,7 @@ and docs/results/navigation_curves.png and prints a markdown table.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -21,9 +22,35 @@ from common import ROOT, engine, metrics, parser, run_stage
 VARIANTS = {"synthetic 3D (F_sem)": [], "synthetic no-vision": ["train_navigator.visual=none"]}
 
 
+def variant_engine(name: str, overrides: list[str], store: Path):
+    return engine("nav-synthetic.yaml", overrides, store, store / "study-manifests" / ("nav-" + name.split()[1]))
+
+
 def run_variant(name: str, overrides: list[str], store: Path) -> dict:
-    eng = engine("nav-synthetic.yaml", overrides, store, store / "study-manifests" / ("nav-" + name.split()[1]))
-    return {"overrides": overrides, "metrics": run_stage(name, eng, "train_navigator")}
+    return {"overrides": overrides, "metrics": run_stage(name, variant_engine(name, overrides, store),
+                                                         "train_navigator")}
+
+
+def successes(eng, split: str) -> dict[str, bool]:
+    """instr_id -> success (< 3 m) of the unit's greedy trajectories on ``split``."""
+    from vln3d.data.r2r import load_split
+    from vln3d.nav.metrics import GraphCache, evaluate, parse_submission
+    from vln3d.pipeline.inspect import unit_record
+    from vln3d.store.artifacts import load_artifact
+
+    _, rec = unit_record(eng, "train_navigator@*")
+    sub = parse_submission(load_artifact(eng.objects, rec["outputs"]["trajectories"])[split], split)
+    _, per = evaluate(sub, load_split(eng.root / "r2r", split), GraphCache(eng.root / "connectivity"))
+    return {iid: bool(s.sr) for iid, s in per.items()}
+
+
+def mcnemar(a: dict[str, bool], b: dict[str, bool]) -> dict[str, float]:
+    """Paired comparison on the same instructions: a-only and b-only successes, exact two-sided p."""
+    only_a = sum(a[i] and not b[i] for i in a)
+    only_b = sum(b[i] and not a[i] for i in a)
+    n, k = only_a + only_b, min(only_a, only_b)
+    p = min(1.0, 2 * sum(math.comb(n, j) for j in range(k + 1)) / 2**n) if n else 1.0
+    return {"only_3d": only_a, "only_no_vision": only_b, "p_two_sided": round(p, 4)}
 
 
 def table(results: dict[str, dict]) -> str:
@@ -63,13 +90,21 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     results = {name: run_variant(name, o, args.store) for name, o in VARIANTS.items()}
+    (a, oa), (b, ob) = VARIANTS.items()
+    paired = {split: mcnemar(successes(variant_engine(a, oa, args.store), split),
+                             successes(variant_engine(b, ob, args.store), split))
+              for split in results[a]["metrics"]["final"]}
     if args.real:
         real = engine("r2r-blind.yaml", [], args.store, ROOT / "manifests" / "r2r-blind")
         results["real R2R no-vision"] = {"config": "configs/r2r-blind.yaml",
                                          "metrics": metrics(real, "train_navigator")}
-    (args.out / "navigation.json").write_text(json.dumps(results, indent=1) + "\n")
     curves_png(results, args.out / "navigation_curves.png")
-    print(table(results))
+    results["paired success, 3D vs no-vision (McNemar)"] = paired
+    (args.out / "navigation.json").write_text(json.dumps(results, indent=1) + "\n")
+    print(table({k: v for k, v in results.items() if "metrics" in v}))
+    for split, m in paired.items():
+        print(f"{split}: 3D alone succeeds on {m['only_3d']}, no-vision alone on {m['only_no_vision']} "
+              f"(exact McNemar p = {m['p_two_sided']})")
     print(f"\nwrote {args.out / 'navigation.json'} and {args.out / 'navigation_curves.png'}", file=sys.stderr)
     return 0
 

@@ -94,9 +94,10 @@ def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool =
                 tmp.write_bytes(weights)
                 tmp.replace(teacher)
         metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
+        evals = [c for c in metrics["curve"] if any(k.endswith("_sr") and k != "sampled_sr" for k in c)]
         results[name] = {"manifests": str(eng.manifests_root), "acting": metrics.get("acting"),
                          "final": metrics["final"], "seconds": round(float(rec["timing"]["seconds"]), 1),
-                         "curve": [c for c in metrics["curve"] if any(k.endswith("_sr") for k in c)]}
+                         "curve": evals}
     table = {"config": config.source, "out": str(out), "distill_iterations": params.distill_iterations,
              "settings": {s: results[s] for s in params.settings}}
     (out / "ablation.json").write_text(json.dumps(table, indent=1) + "\n")

@@ -1,0 +1,12 @@
+# The paper's setting "3D + RGB*" alone (pipeline ablate runs all five from ../ablation.yaml):
+#   pipeline run --config configs/settings/3d-rgb-star.yaml
+# It starts from the 3D setting's weights (written by pipeline ablate, or by
+# pipeline export navigator --out out/ablation/3d.safetensors after the 3D run).
+base: ../ablation.yaml
+run:
+  manifests: store/ablation-manifests/3d-rgb-star
+train_navigator:
+  visual: f_sem+rgb
+  init_weights: out/ablation/3d.safetensors
+  schedule:
+    distill_iterations: 100
