@@ -3,8 +3,10 @@
 Real R2R episodes and graphs from ../shared/data, instructions encoded with the packaged MiniLM.
 Same run, same data: the named baseline is the environment alone (teacher rollouts without a
 model: graph lookups, candidates, rewards' distances), against IL-only training, IL + A2C
-training without vision, and IL + A2C with F_sem (random float16 features read per step from a
-memmap, as from the feature store). Then greedy evaluation of whole splits. Medians of repeats.
+training without vision, IL + A2C with F_sem (random float16 features read per step from a
+memmap, as from the feature store, with token positions), and the fused 3D + RGB navigator (36 x
+2048 float32 view features per step, two branches). Then greedy evaluation of whole splits.
+Medians of repeats.
 
     python benchmarks/navigator.py [--train 512] [--batch 64] [--iters 5] [--repeats 3] [--threads 1]
 """
@@ -15,6 +17,7 @@ import argparse
 import statistics
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +26,7 @@ import torch
 from vln3d.data.r2r import load_split
 from vln3d.nav import language
 from vln3d.nav.env import NavEnv
-from vln3d.nav.fusion import single
+from vln3d.nav.fusion import Fused
 from vln3d.nav.metrics import GraphCache, evaluate, parse_submission
 from vln3d.nav.model import NavigatorConfig
 from vln3d.nav.rollout import Instructions, RLParams
@@ -62,9 +65,17 @@ def main() -> None:
     def visual(scan: str, vp: str) -> np.ndarray:
         return feats[slot.setdefault((scan, vp), len(slot) % len(feats))]
 
-    def fresh(seeing: bool) -> Agent:
+    views = np.lib.format.open_memmap(Path(tempfile.mkdtemp()) / "v.npy", "w+", np.float32, (512, 36, 2048))
+    views[:] = np.random.default_rng(1).standard_normal(views.shape).astype(np.float32)
+
+    def rgb(scan: str, vp: str) -> np.ndarray:  # R2R's ResNet-152 view features: 36 x 2048 float32
+        return views[slot.setdefault((scan, vp), len(slot) % len(feats)) % len(views)]
+
+    def fresh(vis: dict) -> Agent:
         torch.manual_seed(0)
-        return Agent(language.LastLayer.of(bert), single(NavigatorConfig(positions=seeing)))
+        cfg = NavigatorConfig(positions=bool(vis))
+        branches = {"3d": cfg} if "rgb" not in vis else {"3d": cfg, "rgb": replace(cfg, tokens="views")}
+        return Agent(language.LastLayer.of(bert), Fused(branches, tuple(branches)))
 
     env = NavEnv(graphs, 15)
 
@@ -79,11 +90,12 @@ def main() -> None:
         def go() -> None:
             s = Schedule(iterations=args.iters, batch_size=args.batch, rl=rl, eval_every=0,
                          checkpoint_every=10**9)
-            train(fresh(bool(vis)), env, items, instr, vis, s, RLParams(), 0, Path(tempfile.mkdtemp()))
+            train(fresh(vis), env, items, instr, vis, s, RLParams(), 0, Path(tempfile.mkdtemp()))
         return go
 
     cases = {"environment only (baseline)": env_only, "IL only, no vision": trainer(False, {}),
-             "IL + A2C, no vision": trainer(True, {}), "IL + A2C, F_sem": trainer(True, {"3d": visual})}
+             "IL + A2C, no vision": trainer(True, {}), "IL + A2C, F_sem": trainer(True, {"3d": visual}),
+             "IL + A2C, F_sem + RGB (two branches, fused)": trainer(True, {"3d": visual, "rgb": rgb})}
     rows = []
     for name, fn in cases.items():
         times = []
@@ -101,7 +113,7 @@ def main() -> None:
         print(f"| {name} | {eps_s:.1f} | {base / eps_s:.2f}x |")
     print("\nevaluation (greedy, batch 64, no vision, untrained model: every episode runs 15 steps)")
     print("| split | instructions | encode (s) | rollouts (s) | scoring (s) |\n|---|---|---|---|---|")
-    agent = fresh(False)
+    agent = fresh({})
     eval_env = NavEnv(graphs, 15)
     for split in ("val_seen", "val_unseen"):
         eps = load_split(SHARED / "r2r", split)
