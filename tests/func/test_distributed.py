@@ -9,40 +9,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from toy_nav import IDS, star_graph, tiny_agent
 
 from vln3d.data.connectivity import NavGraph
 from vln3d.data.r2r import Episode
 from vln3d.distributed import DistParams, launch
-from vln3d.nav import language
 from vln3d.nav.env import NavEnv
-from vln3d.nav.fusion import single
-from vln3d.nav.model import NavigatorConfig
 from vln3d.nav.rollout import Instructions, RLParams
 from vln3d.nav.training import Agent, Schedule, pairs, train
 
 
 def _toy():
-    from transformers import BertConfig, BertModel
-
-    torch.manual_seed(0)
-    pos = np.array([[0, 0, 0], [0, 4, 0], [4, 0, 0], [-4, 0, 0]], float)
-    ids = tuple(f"{i:032x}" for i in range(4))
-    poses = np.tile(np.eye(4), (4, 1, 1))
-    poses[:, :3, 3] = pos
-    adj = np.zeros((4, 4), bool)
-    adj[0, 1:] = adj[1:, 0] = True
-    g = NavGraph("toy", ids, poses, np.ones(4, bool), np.full(4, 1.5), adj, adj)
+    g, ids = star_graph(), IDS
     eps = [Episode(i + 1, "toy", path, 0.0, ("go",), 4.0) for i, path in
            enumerate([(ids[0], ids[1]), (ids[0], ids[2]), (ids[0], ids[3]), (ids[1], ids[0], ids[2])])]
     rng = np.random.default_rng(0)
     instr = Instructions({"toy": rng.normal(size=(4, 6, 32)).astype(np.float16)},
                          {"toy": np.array([6, 5, 4, 6], np.int16)},
                          {"toy": {"instr_ids": ["1_0", "2_0", "3_0", "4_0"]}})
-    bert = BertModel(BertConfig(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64,
-                                hidden_dropout_prob=0.0, attention_probs_dropout_prob=0.0))  # no randomness
-    agent = Agent(language.LastLayer.of(bert), single(NavigatorConfig(hidden=32, heads=2, visual_dim=8, text_dim=32,
-                                                                      dropout=0.0, positions=False)))
-    return g, eps, instr, agent
+    return g, eps, instr, tiny_agent(positions=False, language_dropout=0.0)  # no randomness
 
 
 def _fit(agent: Agent, g: NavGraph, eps: list[Episode], instr: Instructions, work: Path) -> tuple[list, dict]:

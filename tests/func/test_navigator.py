@@ -8,16 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from toy_nav import IDS, star_graph, tiny_agent
 
-from vln3d.data.connectivity import NavGraph
 from vln3d.data.r2r import Episode
 from vln3d.errors import SourceError
 from vln3d.nav import language
 from vln3d.nav.env import NavEnv
-from vln3d.nav.fusion import single
-from vln3d.nav.model import NavigatorConfig
 from vln3d.nav.rollout import Instructions, RLParams, _a2c, rollout
-from vln3d.nav.training import Agent, Schedule, evaluate_splits, pairs, train
+from vln3d.nav.training import Schedule, evaluate_splits, pairs, train
 
 
 def test_minilm_last_layer_on_cached_states_equals_the_full_model(tmp_path: Path) -> None:
@@ -49,16 +47,7 @@ def test_a_missing_model_folder_names_the_path(tmp_path: Path) -> None:
 def _toy(tmp_path: Path, positions: bool = False, same_text: bool = False):
     """A star graph: two instructions, 'east' and 'north', each of its own random states
     (``same_text``: one text for both, so that only what the agent sees tells them apart)."""
-    from transformers import BertConfig, BertModel
-
-    torch.manual_seed(0)
-    pos = np.array([[0, 0, 0], [0, 4, 0], [4, 0, 0], [-4, 0, 0]], float)
-    ids = tuple(f"{i:032x}" for i in range(4))
-    poses = np.tile(np.eye(4), (4, 1, 1))
-    poses[:, :3, 3] = pos
-    adj = np.zeros((4, 4), bool)
-    adj[0, 1:] = adj[1:, 0] = True
-    g = NavGraph("toy", ids, poses, np.ones(4, bool), np.full(4, 1.5), adj, adj)
+    g, ids = star_graph(), IDS
     eps = [Episode(1, "toy", (ids[0], ids[2]), 0.0, ("east",), 4.0),
            Episode(2, "toy", (ids[0], ids[1]), 0.0, ("north",), 4.0)]
     rng = np.random.default_rng(0)
@@ -66,10 +55,7 @@ def _toy(tmp_path: Path, positions: bool = False, same_text: bool = False):
     if same_text:
         states["toy"][1] = states["toy"][0]
     instr = Instructions(states, {"toy": np.array([6, 6], np.int16)}, {"toy": {"instr_ids": ["1_0", "2_0"]}})
-    bert = BertModel(BertConfig(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64))
-    lang = language.LastLayer.of(bert)
-    nav = single(NavigatorConfig(hidden=32, heads=2, visual_dim=8, text_dim=32, dropout=0.0, positions=positions))
-    return g, eps, instr, Agent(lang, nav)
+    return g, eps, instr, tiny_agent(positions)
 
 
 def test_the_navigator_learns_a_toy_task_with_il_and_a2c(tmp_path: Path) -> None:
@@ -158,7 +144,7 @@ def test_token_positions_tell_the_agent_which_way_the_target_is(tmp_path: Path) 
 
     def sr(positions: bool) -> float:
         g, eps, instr, agent = _toy(tmp_path / str(positions), positions, same_text=True)
-        g2 = NavGraph("toy2", g.ids, g.poses, g.included, g.heights, g.visible, g.unobstructed)
+        g2 = star_graph("toy2")
         eps = [eps[0], Episode(2, "toy2", eps[1].path, 0.0, ("north",), 4.0)]
         env = NavEnv({"toy": g, "toy2": g2}.__getitem__, max_steps=4)
         s = Schedule(iterations=120, batch_size=2, lr=3e-3, il_weight=1.0, rl=False, checkpoint_every=120,
