@@ -59,6 +59,17 @@ def global_sum(x: float) -> float:
     return float(t[0])
 
 
+def share_weighted(loss: torch.Tensor, count: int) -> tuple[torch.Tensor, float]:
+    """A rank's mean ``loss`` over its ``count`` items, weighted by its share of all ranks' items
+    so that DDP's averaged gradient is the gradient of the mean over every item; and that global
+    mean's value. In one process: the loss itself and its value."""
+    world = rank_world()[1]
+    if world == 1:
+        return loss, float(loss.detach())
+    total = global_sum(count)
+    return loss * (count * world / total), global_sum(float(loss.detach()) * count) / total
+
+
 class _Closure(nn.Module):
     """DDP needs the step's computation to pass through a module's ``forward``; the training loops
     call their models' methods (rollouts, losses), so forward just runs the given closure."""

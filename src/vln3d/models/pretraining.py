@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
-from vln3d.distributed import global_sum, is_main, rank_world, shard, wrap
+from vln3d.distributed import is_main, shard, share_weighted, wrap
 from vln3d.models.augment import AugmentParams, augment
 from vln3d.models.box_head import BoxPoolHead, dense_targets
 from vln3d.models.encoder import EncoderConfig, SemanticEncoder
@@ -214,13 +214,7 @@ def _step_loss(model: RegionQueryModel, b: Batch, loss_args: Mapping[str, float]
     gradient is (up to the balanced weighting within each share) the whole batch's; and the
     global loss value. In one process: the loss and its value."""
     Q, L, M = pad_queries(b.queries, b.labels)
-    loss = model.loss(b.grids, Q, L, M, **loss_args)
-    world = rank_world()[1]
-    if world == 1:
-        return loss, float(loss.detach())
-    n = sum(len(q) for q in b.queries)
-    total = global_sum(n)
-    return loss * (n * world / total), global_sum(float(loss.detach()) * n) / total
+    return share_weighted(model.loss(b.grids, Q, L, M, **loss_args), sum(len(q) for q in b.queries))
 
 
 def start_of(step: int, every: int) -> int:

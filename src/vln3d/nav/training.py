@@ -23,7 +23,7 @@ from torch import nn
 
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
 from vln3d.data.r2r import Episode
-from vln3d.distributed import global_sum, is_main, rank_world, shard, wrap
+from vln3d.distributed import global_sum, is_main, shard, share_weighted, wrap
 from vln3d.nav.env import NavEnv
 from vln3d.nav.fusion import Fused
 from vln3d.nav.language import LastLayer
@@ -116,13 +116,9 @@ def _global(loss: torch.Tensor, steps: int, point: dict[str, Any], name: str) ->
     """A rank's mean loss over its ``steps`` decisions, weighted so that the ranks' averaged
     gradient is the gradient of the mean over all ranks' decisions; its global value goes to
     ``point[name]``. In one process: the loss itself."""
-    world = rank_world()[1]
-    if world == 1:
-        point[name] = round(float(loss.detach()), 4)
-        return loss
-    total = global_sum(steps)
-    point[name] = round(global_sum(float(loss.detach()) * steps) / total, 4)
-    return loss * (steps * world / total)
+    loss, value = share_weighted(loss, steps)
+    point[name] = round(value, 4)
+    return loss
 
 
 def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]], instructions: Instructions,

@@ -17,6 +17,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from vln3d.config import StageResources
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.dag import Pipeline, load_pipeline
 from vln3d.pipeline.worker import Result, Task, execute
@@ -36,7 +37,7 @@ class RayExecutor:
     """Runs tasks as Ray tasks and yields their results in completion order."""
 
     def __init__(self, pipeline: Pipeline, store_root: Path, jobs: int, address: str = "",
-                 resources: Mapping[str, Any] | None = None, retries: int = 2) -> None:
+                 resources: Mapping[str, StageResources] | None = None, retries: int = 2) -> None:
         try:
             import ray
         except ImportError:
@@ -55,10 +56,8 @@ class RayExecutor:
         self.remote = ray.remote(_run_remote)
 
     def _options(self, stage: str) -> dict[str, Any]:
-        r = self.resources.get(stage)
-        cpus = float(getattr(r, "num_cpus", 1.0)) if r is not None else 1.0
-        gpus = float(getattr(r, "num_gpus", 0.0)) if r is not None else 0.0
-        return {"num_cpus": cpus, "num_gpus": gpus, "max_retries": self.retries, "retry_exceptions": False}
+        r = self.resources.get(stage, StageResources())
+        return {"num_cpus": r.num_cpus, "num_gpus": r.num_gpus, "max_retries": self.retries, "retry_exceptions": False}
 
     def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
         ray = self.ray

@@ -19,12 +19,12 @@ import numpy as np
 
 from vln3d.data.check import check_viewpoint
 from vln3d.data.conf import ConfFile, read_conf
-from vln3d.data.connectivity import graph_path, viewpoint_pose
-from vln3d.data.dataset import connectivity_dir
+from vln3d.data.connectivity import viewpoint_pose
 from vln3d.data.images import image_size
 from vln3d.data.layout import CAMERAS, VIEWS, YAWS, ScanLayout, color_name, view_index
 from vln3d.errors import DataError
 from vln3d.pipeline import Array, Partition, Source, SourceContext, Stage
+from vln3d.stages.sources import graph_file
 
 
 @dataclass(frozen=True)
@@ -36,11 +36,6 @@ class Params:
 def _conf_file(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
     path = ScanLayout(ctx.data_root, part.scan).conf_path
     return {f"undistorted_camera_parameters/{path.name}": path}
-
-
-def _graph_file(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
-    path = graph_path(connectivity_dir(ctx.dataset, ctx.data_root), part.scan)
-    return {path.name: path}
 
 
 def _image_files(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
@@ -85,7 +80,7 @@ def cameras(conf: Mapping[str, Path], graph: Mapping[str, Path], images: Mapping
 
 STAGE = Stage(
     "cameras", cameras, version="1", per="viewpoint", params=Params,
-    sources={"conf": Source(_conf_file, "the scan's .conf"), "graph": Source(_graph_file, "connectivity graph"),
+    sources={"conf": Source(_conf_file, "the scan's .conf"), "graph": Source(graph_file, "connectivity graph"),
              "images": Source(_image_files, "18 colour + 18 depth images")},
     outputs={"intrinsics": Array(np.float64, shape=(VIEWS, 3, 3)),
              "cam_to_vp": Array(np.float64, shape=(VIEWS, 4, 4)),

@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from vln3d.data.connectivity import graph_path, parse_graph
-from vln3d.data.dataset import connectivity_dir, r2r_dir
+from vln3d.data.connectivity import parse_graph
+from vln3d.data.dataset import r2r_dir
 from vln3d.data.jsonfile import read_json
 from vln3d.data.r2r import load_episodes
 from vln3d.pipeline import Array, Blob, Json, Partition, Source, SourceContext, Stage
+from vln3d.stages.sources import graph_file
 
 
 @dataclass(frozen=True)
@@ -35,11 +36,6 @@ class Params:
 def _r2r_files(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
     root = r2r_dir(ctx.dataset, ctx.data_root)
     return {f"R2R_{s}.json": root / f"R2R_{s}.json" for s in p.splits}
-
-
-def _graph(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
-    path = graph_path(connectivity_dir(ctx.dataset, ctx.data_root), part.scan)
-    return {path.name: path}
 
 
 def _model(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
@@ -89,7 +85,7 @@ def _config_json(config: object) -> dict:
 
 STAGE = Stage(
     "encode_instructions", encode_instructions, version="1", per="scan", params=Params,
-    sources={"r2r": Source(_r2r_files, "R2R annotation files"), "graph": Source(_graph, "connectivity graph"),
+    sources={"r2r": Source(_r2r_files, "R2R annotation files"), "graph": Source(graph_file, "connectivity graph"),
              "model": Source(_model, "language model files")},
     outputs={"states": Array(np.float16, ndim=3), "lengths": Array(np.int16, ndim=1), "index": Json(),
              "episodes": Json(), "graph": Json(), "last_layer": Blob("safetensors"), "language": Json()},

@@ -20,11 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from vln3d.data.connectivity import graph_path
-from vln3d.data.dataset import connectivity_dir
-from vln3d.data.layout import CAMERAS, YAWS, ScanLayout, color_name, view_index
+from vln3d.data.layout import CAMERAS, YAWS, color_name, view_index
 from vln3d.errors import DataError, SourceError
 from vln3d.pipeline import Array, Json, Partition, Source, SourceContext, Stage
+from vln3d.stages.sources import colour_images, graph_file
 
 
 @dataclass(frozen=True)
@@ -46,12 +45,6 @@ def _weights(part: Partition, p: ExtractParams, ctx: SourceContext) -> dict[str,
         raise SourceError(f"rgb_extract.weights {p.weights!r} is not a file: give a local {p.backbone} checkpoint "
                           "(torchvision .pth or .safetensors); nothing is downloaded")
     return {"backbone" + path.suffix: path}
-
-
-def _colour(part: Partition, p: ExtractParams, ctx: SourceContext) -> dict[str, Path]:
-    lay = ScanLayout(ctx.data_root, part.scan)
-    return {color_name(part.viewpoint, c, y): lay.color_path(part.viewpoint, c, y)
-            for c in range(CAMERAS) for y in range(YAWS)}
 
 
 def rgb_extract(intrinsics: np.ndarray, cam_to_vp: np.ndarray, images: Mapping[str, Path], weights: Mapping[str, Path],
@@ -110,16 +103,10 @@ def _tsv(part: Partition, p: TsvParams, ctx: SourceContext) -> dict[str, Path]:
     return {"features.tsv": path}
 
 
-def _graph(part: Partition, p: TsvParams, ctx: SourceContext) -> dict[str, Path]:
-    path = graph_path(connectivity_dir(ctx.dataset, ctx.data_root), part.scan)
-    return {path.name: path}
-
-
 def rgb_import(tsv: Mapping[str, Path], graph: Mapping[str, Path], p: TsvParams,
                partition: Partition) -> dict[str, object]:
     """The scan's rows of the TSV, validated, every included viewpoint of its graph present."""
-    from vln3d.data.connectivity import parse_graph
-    from vln3d.data.jsonfile import read_json
+    from vln3d.data.connectivity import load_graph
     from vln3d.data.rgb_tsv import read_tsv
 
     (path,) = tsv.values()
@@ -130,9 +117,7 @@ def rgb_import(tsv: Mapping[str, Path], graph: Mapping[str, Path], p: TsvParams,
             raise DataError(f"{path}: {r.scan}/{r.viewpoint} has image_w, image_h, vfov "
                             f"{(r.image_w, r.image_h, r.vfov)}, config says {(p.image_w, p.image_h, p.vfov)}")
     have = {r.viewpoint for r in rows}
-    g = parse_graph(read_json(gfile, f"no connectivity graph for scan {partition.scan}: {gfile} does not exist"),
-                    partition.scan, str(gfile))
-    missing = [v for v in g.included_ids if v not in have]
+    missing = [v for v in load_graph(gfile.parent, partition.scan).included_ids if v not in have]
     if missing:
         raise DataError(f"{path}: scan {partition.scan} lacks {len(missing)} of its graph's viewpoints "
                         f"(first: {missing[0]})")
@@ -144,7 +129,7 @@ def rgb_import(tsv: Mapping[str, Path], graph: Mapping[str, Path], p: TsvParams,
 EXTRACT_STAGE = Stage(
     "rgb_extract", rgb_extract, version="1", per="viewpoint", params=ExtractParams,
     inputs={"intrinsics": "cameras.intrinsics", "cam_to_vp": "cameras.cam_to_vp"},
-    sources={"images": Source(_colour, "18 colour images"), "weights": Source(_weights, "backbone checkpoint")},
+    sources={"images": Source(colour_images, "18 colour images"), "weights": Source(_weights, "backbone checkpoint")},
     outputs={"features": Array(np.float32, ndim=2), "view": Json()},
     code=("vln3d.models.views", "vln3d.models.resnet", "vln3d.data.images"),
 )
@@ -155,7 +140,7 @@ GATHER_STAGE = Stage(
 )
 TSV_STAGE = Stage(
     "rgb_features", rgb_import, version="1", per="scan", params=TsvParams,
-    sources={"tsv": Source(_tsv, "R2R view-feature TSV"), "graph": Source(_graph, "connectivity graph")},
+    sources={"tsv": Source(_tsv, "R2R view-feature TSV"), "graph": Source(graph_file, "connectivity graph")},
     outputs={"features": Array(np.float32, ndim=3), "index": Json()},
     code=("vln3d.data.rgb_tsv",),
 )

@@ -26,6 +26,7 @@ from vln3d.data.mapping import default_table
 from vln3d.errors import SourceError
 from vln3d.models.segmenters import hf_segmenter, mesh_labeler
 from vln3d.pipeline import Compressed, Mcap, McapLog, Partition, Source, SourceContext, Stage
+from vln3d.stages.sources import colour_images
 from vln3d.store import foxglove
 
 
@@ -60,12 +61,6 @@ def _model(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
         raise SourceError(f"segment.model_dir {p.model_dir!r} is not a folder: give the local folder of a "
                           "transformers segmentation model (150 ADE20K classes); nothing is downloaded")
     return {str(f.relative_to(root)): f for f in sorted(root.rglob("*")) if f.is_file()}
-
-
-def _rgb(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
-    lay = ScanLayout(ctx.data_root, part.scan)
-    return {color_name(part.viewpoint, c, y): lay.color_path(part.viewpoint, c, y)
-            for c in range(CAMERAS) for y in range(YAWS)}
 
 
 def _stamp(paths: list[Path]) -> tuple:
@@ -129,7 +124,7 @@ STAGE = Stage(
     inputs={"intrinsics": "cameras.intrinsics", "cam_to_vp": "cameras.cam_to_vp", "origin": "cameras.origin",
             "image_size": "cameras.image_size"},
     sources={"mesh": Source(_mesh, "house_segmentations mesh + mapping table (mesh)"),
-             "model": Source(_model, "model files (hf)"), "rgb": Source(_rgb, "18 colour images")},
+             "model": Source(_model, "model files (hf)"), "rgb": Source(colour_images, "18 colour images")},
     outputs={"labels": Compressed(np.uint8, ndim=3), "log": Mcap()},
     code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.store.foxglove"),
 )
