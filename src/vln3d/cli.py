@@ -366,7 +366,10 @@ def cmd_init_backbone(args: argparse.Namespace) -> int:
     from vln3d.models.resnet import ResNet
 
     torch.manual_seed(args.seed)
-    model = ResNet(args.name)
+    try:
+        model = ResNet(args.name)
+    except ValueError as e:
+        raise Vln3dError(f"--name: {e}") from None
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_name(args.out.name + ".tmp")
     save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp))

@@ -118,3 +118,31 @@ def test_pretrain_with_two_ranks_follows_the_one_process_curve(tmp_path: Path) -
     assert len(two) == 4
     # same batches, split in two: equal up to the balanced weighting within each half
     np.testing.assert_allclose(two, one, rtol=0.05)
+
+
+def _shares() -> list:
+    from vln3d.distributed import global_sum, rank_world, shard
+
+    mine = shard(list(range(5)))
+    return [rank_world(), mine, global_sum(sum(1 << i for i in mine))]
+
+
+def _gradient(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    from vln3d.distributed import shard, share_weighted, wrap
+
+    torch.manual_seed(0)
+    m = torch.nn.Linear(3, 1)
+    idx = shard(list(range(len(x))))
+    run = wrap(m)  # kept alive through backward: DDP's reducer belongs to it
+    loss, _ = run(lambda: share_weighted(((m(x[idx])[:, 0] - y[idx]) ** 2).mean(), len(idx)))
+    loss.backward()
+    return m.weight.grad.clone()
+
+
+def test_ranks_split_the_batch_and_average_to_the_whole_batch_gradient(tmp_path: Path) -> None:
+    # five items: rank 0 takes 0, 2, 4 and rank 1 takes 1, 3 — together each item once
+    assert launch(_shares, DistParams(world_size=2), tmp_path) == [(0, 2), [0, 2, 4], 0b11111]
+    x, y = torch.arange(15.0).view(5, 3) / 10, torch.tensor([1.0, -2.0, 0.5, 3.0, -1.0])
+    whole = _gradient(x, y)  # one process: the mean over all five
+    # unequal shares (3 and 2 items): plain DDP would average two means; the weighting makes it exact
+    torch.testing.assert_close(launch(_gradient, DistParams(world_size=2), tmp_path, x, y), whole)

@@ -232,3 +232,51 @@ def test_sources_are_keyed_by_content(make_engine, tmp_path, test_log):
     rep = run(make_engine(ref=ref), keep_going=True, progress=False)
     assert rep.failures[0][0] == "read_text@s0/v1"
     assert "missing input file" in rep.failures[0][1] and "v1.txt" in rep.failures[0][1]
+
+
+SELF_EDITING = '''
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from engine_stages import DataParams, partitions
+from vln3d.pipeline import Array, Dataset, Pipeline, Stage
+
+
+@dataclass(frozen=True)
+class P:
+    pass
+
+
+def edit(p: P, partition) -> dict:
+    """Changes its own source while it runs (as an engineer editing a file during a long run)."""
+    f = Path(__file__)
+    f.write_text(f.read_text() + "# edited while running\\n")
+    return {"x": np.zeros(1, np.float32)}
+
+
+PIPELINE = Pipeline((Stage("edit", edit, version="1", per="viewpoint", params=P,
+                           outputs={"x": Array(np.float32, ndim=1)}),), Dataset(partitions, DataParams))
+'''
+
+
+def test_the_recorded_code_is_the_code_that_ran(tmp_path, monkeypatch):
+    """The code digest is read before the stage runs, so an edit during a run shows up as drift
+    instead of being recorded as the code that produced the artifact."""
+    import hashlib
+
+    from vln3d.config import Config, RunOptions
+    from vln3d.pipeline import Engine, load_pipeline
+    from vln3d.pipeline.inspect import unit_record
+
+    mod = tmp_path / "selfedit_stages.py"
+    mod.write_text(SELF_EDITING)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    ref = "selfedit_stages:PIPELINE"
+    eng = Engine.from_config(Config(RunOptions(pipeline=ref), {}, "t"), pipeline=load_pipeline(ref),
+                             store=str(tmp_path / "s"), manifests=str(tmp_path / "m"), data_root=str(tmp_path / "d"))
+    assert run(eng, progress=False).ok
+    _, rec = unit_record(eng, "edit@s0/v0")
+    assert rec["code"] == "sha256:" + hashlib.sha256(SELF_EDITING.encode()).hexdigest()
+    assert mod.read_text() != SELF_EDITING

@@ -111,6 +111,13 @@ def test_tsv_export_and_import_round_trip(tmp_path: Path, scan: tuple[Path, Path
                               manifests=str(tmp_path / "m3"))
     rep = run(eng3, stages=["rgb_features"], keep_going=True, progress=False)
     assert not rep.ok and "short.tsv: scan synth000000 lacks 1 of its graph's viewpoints" in str(rep.failures)
+    # sizes other than the configured ones are refused, naming the viewpoint and both values
+    sections["rgb_features"] = {"tsv": str(tsv), "dim": 512}  # default 640 x 480, the file says 40 x 30
+    eng4 = Engine.from_config(Config(RunOptions(), {**sections, "train_navigator": {**TINY_NAV, "visual": "rgb"}},
+                                     "t"), pipeline=rgb_tsv_pipeline(), store=str(tmp_path / "store4"),
+                              manifests=str(tmp_path / "m4"))
+    rep = run(eng4, stages=["rgb_features"], keep_going=True, progress=False)
+    assert not rep.ok and "has image_w, image_h, vfov (40, 30, 60), config says (640, 480, 60)" in str(rep.failures)
 
 
 def test_ablate_writes_the_five_settings_table(tmp_path: Path, scan: tuple[Path, Path],
@@ -143,10 +150,12 @@ def test_ablate_writes_the_five_settings_table(tmp_path: Path, scan: tuple[Path,
     assert "ablate.settings ['4D']: choose from ['3D', 'RGB'" in capsys.readouterr().err
 
 
-def test_init_backbone_writes_a_loadable_checkpoint(tmp_path: Path) -> None:
+def test_init_backbone_writes_a_loadable_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from vln3d.models.resnet import load_backbone
 
     assert main(["init-backbone", "--name", "resnet18", "--seed", "3", "--out", str(tmp_path / "a.safetensors")]) == 0
     main(["init-backbone", "--name", "resnet18", "--seed", "3", "--out", str(tmp_path / "b.safetensors")])
     assert (tmp_path / "a.safetensors").read_bytes() == (tmp_path / "b.safetensors").read_bytes()
     assert load_backbone("resnet18", tmp_path / "a.safetensors").dim == 512
+    assert main(["init-backbone", "--name", "resnet7", "--out", str(tmp_path / "c.safetensors")]) == 2
+    assert "--name: backbone 'resnet7' is not one of" in capsys.readouterr().err

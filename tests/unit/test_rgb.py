@@ -123,3 +123,11 @@ def test_tsv_duplicate_viewpoints_are_an_error(tmp_path: Path) -> None:
     write_tsv([*rows, rows[0]], tmp_path / "a.tsv")
     with pytest.raises(DataError, match=f"line 3: duplicate viewpoint scanA/{0:032x} \\(first on line 1\\)"):
         list(read_tsv(tmp_path / "a.tsv", dim=8))
+
+
+def test_tsv_non_finite_features_are_an_error(tmp_path: Path) -> None:
+    rows = _rows(2)
+    rows[1].features[3, 5] = np.nan
+    write_tsv(rows, tmp_path / "a.tsv")
+    with pytest.raises(DataError, match=f"a.tsv line 2: features of scanA/{1:032x} contain NaN or inf"):
+        list(read_tsv(tmp_path / "a.tsv", dim=8))
