@@ -3,8 +3,10 @@
     python studies/navigation.py            # synthetic: 3D features vs the no-vision ablation
     python studies/navigation.py --real     # also read back the real-R2R no-vision run
 
-Synthetic: configs/nav-synthetic.yaml twice (visual f_sem and none), same seed and schedule,
-through the pipeline (cached; manifests under <store>/study-manifests/nav-*). Real: the
+Synthetic: configs/nav-synthetic.yaml twice per training seed (visual f_sem and none), same seed
+and schedule within a pair, through the pipeline (cached; manifests under
+<store>/study-manifests/nav-*). Each pair is compared on the same instructions (exact McNemar
+test), and the discordant counts are also pooled over the seeds. Real: the
 train_navigator unit of ``pipeline run --config configs/r2r-blind.yaml`` (manifests/r2r-blind),
 which this script does not start (about an hour on 2 CPU cores). Writes docs/results/navigation.json
 and docs/results/navigation_curves.png and prints a markdown table.
@@ -19,16 +21,25 @@ from pathlib import Path
 
 from common import ROOT, engine, metrics, parser, run_stage
 
-VARIANTS = {"synthetic 3D (F_sem)": [], "synthetic no-vision": ["train_navigator.visual=none"]}
+VARIANTS = {"3D": [], "no-vision": ["train_navigator.visual=none"]}
+SEEDS = (0, 1)
 
 
-def variant_engine(name: str, overrides: list[str], store: Path):
-    return engine("nav-synthetic.yaml", overrides, store, store / "study-manifests" / ("nav-" + name.split()[1]))
+def variant_engine(variant: str, seed: int, store: Path):
+    """The engine of one run: seed 0 is the config's own seed (manifests nav-<variant>)."""
+    overrides = VARIANTS[variant] + ([f"train_navigator.seed={seed}"] if seed else [])
+    folder = f"nav-{variant}" + (f"-seed{seed}" if seed else "")
+    return engine("nav-synthetic.yaml", overrides, store, store / "study-manifests" / folder)
 
 
-def run_variant(name: str, overrides: list[str], store: Path) -> dict:
-    return {"overrides": overrides, "metrics": run_stage(name, variant_engine(name, overrides, store),
-                                                         "train_navigator")}
+def run_name(variant: str, seed: int) -> str:
+    return f"synthetic {variant}, seed {seed}"
+
+
+def run_variant(variant: str, seed: int, store: Path) -> dict:
+    eng = variant_engine(variant, seed, store)
+    return {"overrides": VARIANTS[variant], "seed": seed,
+            "metrics": run_stage(run_name(variant, seed), eng, "train_navigator")}
 
 
 def successes(eng, split: str) -> dict[str, bool]:
@@ -46,11 +57,34 @@ def successes(eng, split: str) -> dict[str, bool]:
 
 def mcnemar(a: dict[str, bool], b: dict[str, bool]) -> dict[str, float]:
     """Paired comparison on the same instructions: a-only and b-only successes, exact two-sided p."""
-    only_a = sum(a[i] and not b[i] for i in a)
-    only_b = sum(b[i] and not a[i] for i in a)
+    return exact_test(sum(a[i] and not b[i] for i in a), sum(b[i] and not a[i] for i in a))
+
+
+def exact_test(only_a: int, only_b: int) -> dict[str, float]:
+    """Exact two-sided McNemar p from the two discordant counts."""
     n, k = only_a + only_b, min(only_a, only_b)
     p = min(1.0, 2 * sum(math.comb(n, j) for j in range(k + 1)) / 2**n) if n else 1.0
     return {"only_3d": only_a, "only_no_vision": only_b, "p_two_sided": round(p, 4)}
+
+
+def pooled(per_seed: list[dict[str, float]]) -> dict[str, float]:
+    """McNemar on the discordant counts summed over seeds (approximate: one instruction appears
+    once per seed, so the pairs are not all independent)."""
+    return exact_test(sum(m["only_3d"] for m in per_seed), sum(m["only_no_vision"] for m in per_seed))
+
+
+def means(results: dict[str, dict], seeds: tuple[int, ...]) -> str:
+    """Mean (min-max) over seeds of SR, SPL and NE per variant and split, as markdown rows."""
+    rows = ["| run | split | seeds | NE (m) | SR | SPL |", "|---|---|---|---|---|---|"]
+    for variant in VARIANTS:
+        finals = [results[run_name(variant, s)]["metrics"]["final"] for s in seeds]
+        for split in finals[0]:
+            cells = []
+            for key, fmt in (("ne", ".2f"), ("sr", ".3f"), ("spl", ".3f")):
+                v = [f[split][key] for f in finals]
+                cells.append(f"{sum(v) / len(v):{fmt}} ({min(v):{fmt}}-{max(v):{fmt}})")
+            rows.append(f"| {variant} | {split} | {len(seeds)} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
 
 
 def table(results: dict[str, dict]) -> str:
@@ -87,13 +121,18 @@ def curves_png(results: dict[str, dict], path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = parser(__doc__)
     ap.add_argument("--real", action="store_true", help="include the real-R2R no-vision run (must have run)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="training seeds (default: %(default)s)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    results = {name: run_variant(name, o, args.store) for name, o in VARIANTS.items()}
-    (a, oa), (b, ob) = VARIANTS.items()
-    paired = {split: mcnemar(successes(variant_engine(a, oa, args.store), split),
-                             successes(variant_engine(b, ob, args.store), split))
-              for split in results[a]["metrics"]["final"]}
+    seeds = tuple(args.seeds)
+    results = {run_name(v, s): run_variant(v, s, args.store) for s in seeds for v in VARIANTS}
+    splits = list(results[run_name("3D", seeds[0])]["metrics"]["final"])
+    paired: dict[str, dict] = {}
+    for split in splits:
+        per_seed = [mcnemar(successes(variant_engine("3D", s, args.store), split),
+                            successes(variant_engine("no-vision", s, args.store), split)) for s in seeds]
+        paired[split] = {**{f"seed {s}": m for s, m in zip(seeds, per_seed, strict=True)},
+                         "pooled over seeds": pooled(per_seed)}
     if args.real:
         real = engine("r2r-blind.yaml", [], args.store, ROOT / "manifests" / "r2r-blind")
         results["real R2R no-vision"] = {"config": "configs/r2r-blind.yaml",
@@ -102,9 +141,13 @@ def main(argv: list[str] | None = None) -> int:
     results["paired success, 3D vs no-vision (McNemar)"] = paired
     (args.out / "navigation.json").write_text(json.dumps(results, indent=1) + "\n")
     print(table({k: v for k, v in results.items() if "metrics" in v}))
-    for split, m in paired.items():
-        print(f"{split}: 3D alone succeeds on {m['only_3d']}, no-vision alone on {m['only_no_vision']} "
-              f"(exact McNemar p = {m['p_two_sided']})")
+    print()
+    print(means(results, seeds))
+    print()
+    for split, by in paired.items():
+        for what, m in by.items():
+            print(f"{split}, {what}: 3D alone succeeds on {m['only_3d']}, no-vision alone on "
+                  f"{m['only_no_vision']} (exact McNemar p = {m['p_two_sided']})")
     print(f"\nwrote {args.out / 'navigation.json'} and {args.out / 'navigation_curves.png'}", file=sys.stderr)
     return 0
 

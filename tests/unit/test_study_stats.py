@@ -1,0 +1,35 @@
+"""The paired test of studies/navigation.py (docs/results.md section 2.2): exact McNemar on the
+discordant instructions, per seed and pooled."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+from scipy import stats
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "studies"))
+import navigation  # studies/ is a folder of scripts, not a package
+
+
+@pytest.mark.parametrize(("a", "b"), [(115, 82), (105, 91), (3, 0), (0, 0), (10, 10)])
+def test_exact_test_is_a_two_sided_binomial_on_discordant_pairs(a: int, b: int) -> None:
+    got = navigation.exact_test(a, b)
+    want = stats.binomtest(a, a + b, 0.5).pvalue if a + b else 1.0
+    assert got["only_3d"] == a and got["only_no_vision"] == b
+    assert got["p_two_sided"] == pytest.approx(want, abs=1e-4)
+
+
+def test_mcnemar_counts_only_the_instructions_one_agent_alone_solves() -> None:
+    three_d = {"1_0": True, "1_1": True, "2_0": False, "2_1": True, "3_0": False}
+    blind = {"1_0": True, "1_1": False, "2_0": True, "2_1": False, "3_0": False}
+    m = navigation.mcnemar(three_d, blind)
+    assert (m["only_3d"], m["only_no_vision"]) == (2, 1)
+
+
+def test_pooled_sums_the_discordant_counts_over_seeds() -> None:
+    per_seed = [navigation.exact_test(115, 82), navigation.exact_test(105, 91)]
+    m = navigation.pooled(per_seed)
+    assert (m["only_3d"], m["only_no_vision"]) == (220, 173)
+    assert m["p_two_sided"] == pytest.approx(stats.binomtest(220, 393, 0.5).pvalue, abs=1e-4)
