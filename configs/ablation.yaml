@@ -9,6 +9,9 @@ base: nav-synthetic.yaml
 run:
   pipeline: vln3d.stages:rgb_pipeline
   manifests: store/ablation-manifests   # one folder per setting below this
+dataset:
+  synthetic:
+    episodes_per_scan: 96   # as recorded in docs/results.md section 3 (nav-synthetic now draws 192)
 rgb_extract:
   backbone: resnet18
   weights: out/backbones/resnet18-seed0.safetensors

@@ -64,7 +64,7 @@ def exact_test(only_a: int, only_b: int) -> dict[str, float]:
     """Exact two-sided McNemar p from the two discordant counts."""
     n, k = only_a + only_b, min(only_a, only_b)
     p = min(1.0, 2 * sum(math.comb(n, j) for j in range(k + 1)) / 2**n) if n else 1.0
-    return {"only_3d": only_a, "only_no_vision": only_b, "p_two_sided": round(p, 4)}
+    return {"only_3d": only_a, "only_no_vision": only_b, "p_two_sided": float(f"{p:.3g}")}
 
 
 def pooled(per_seed: list[dict[str, float]]) -> dict[str, float]:
@@ -87,6 +87,18 @@ def means(results: dict[str, dict], seeds: tuple[int, ...]) -> str:
     return "\n".join(rows)
 
 
+def late_means(results: dict[str, dict], last: int = 5) -> str:
+    """SR on each split averaged over each run's last ``last`` evaluations (whole splits): how
+    much of a gap is the luck of the final checkpoint, as markdown rows."""
+    rows = [f"| run | split | SR, mean of the last {last} evaluations (iterations) |", "|---|---|---|"]
+    for name, r in results.items():
+        for split in r["metrics"]["final"]:
+            ev = [c for c in r["metrics"]["curve"] if f"{split}_sr" in c][-last:]
+            mean = sum(c[f"{split}_sr"] for c in ev) / len(ev)
+            rows.append(f"| {name} | {split} | {mean:.3f} ({ev[0]['iteration']}-{ev[-1]['iteration']}) |")
+    return "\n".join(rows)
+
+
 def table(results: dict[str, dict]) -> str:
     rows = ["| run | split | instructions | NE (m) | SR | OSR | SPL | TL (m) | nDTW |",
             "|---|---|---|---|---|---|---|---|---|"]
@@ -98,20 +110,33 @@ def table(results: dict[str, dict]) -> str:
 
 
 def curves_png(results: dict[str, dict], path: Path) -> None:
+    """SR against iteration: one panel per synthetic split with every synthetic run on it (3D
+    solid, no-vision dashed, a colour per seed), and one panel per other run."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 4), dpi=100, squeeze=False)
-    for ax, (name, r) in zip(axes[0], results.items(), strict=True):
-        curve = r["metrics"]["curve"]
-        for split in r["metrics"]["final"]:
-            ev = [c for c in curve if f"{split}_sr" in c]
-            ax.plot([c["iteration"] for c in ev], [c[f"{split}_sr"] for c in ev], marker="o", label=f"{split} SR")
-        ax.set_title(name, fontsize=9)
+    synth = {k: v for k, v in results.items() if k.startswith("synthetic")}
+    others = {k: v for k, v in results.items() if k not in synth}
+    splits = list(next(iter(synth.values()))["metrics"]["final"]) if synth else []
+    panels = [(f"synthetic, {split}", {k: [split] for k in synth}) for split in splits]
+    panels += [(name, {name: list(r["metrics"]["final"])}) for name, r in others.items()]
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4), dpi=100, squeeze=False)
+    for ax, (title, lines) in zip(axes[0], panels, strict=True):
+        for name, line_splits in lines.items():
+            r = results[name]
+            style = dict(linestyle="--" if "no-vision" in name else "-", marker="o", markersize=3)
+            if "seed" in r:
+                style["color"] = f"C{r['seed']}"
+            for split in line_splits:
+                ev = [c for c in r["metrics"]["curve"] if f"{split}_sr" in c]
+                label = name.removeprefix("synthetic ") if name in synth else f"{split} SR"
+                ax.plot([c["iteration"] for c in ev], [c[f"{split}_sr"] for c in ev], label=label, **style)
+        ax.set_title(title, fontsize=9)
         ax.set_xlabel("iteration")
-        ax.set_ylim(0, 1)
+        ax.set_ylabel("SR")
+        ax.set_ylim(0, 0.6)
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path)
@@ -139,10 +164,12 @@ def main(argv: list[str] | None = None) -> int:
                                          "metrics": metrics(real, "train_navigator")}
     curves_png(results, args.out / "navigation_curves.png")
     results["paired success, 3D vs no-vision (McNemar)"] = paired
-    (args.out / "navigation.json").write_text(json.dumps(results, indent=1) + "\n")
+    (args.out / "navigation.json").write_text(json.dumps(results, separators=(",", ":")) + "\n")
     print(table({k: v for k, v in results.items() if "metrics" in v}))
     print()
     print(means(results, seeds))
+    print()
+    print(late_means({k: v for k, v in results.items() if k.startswith("synthetic")}))
     print()
     for split, by in paired.items():
         for what, m in by.items():

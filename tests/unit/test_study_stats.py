@@ -18,7 +18,7 @@ def test_exact_test_is_a_two_sided_binomial_on_discordant_pairs(a: int, b: int) 
     got = navigation.exact_test(a, b)
     want = stats.binomtest(a, a + b, 0.5).pvalue if a + b else 1.0
     assert got["only_3d"] == a and got["only_no_vision"] == b
-    assert got["p_two_sided"] == pytest.approx(want, abs=1e-4)
+    assert got["p_two_sided"] == pytest.approx(want, rel=5e-3)  # three significant digits
 
 
 def test_mcnemar_counts_only_the_instructions_one_agent_alone_solves() -> None:
@@ -32,4 +32,4 @@ def test_pooled_sums_the_discordant_counts_over_seeds() -> None:
     per_seed = [navigation.exact_test(115, 82), navigation.exact_test(105, 91)]
     m = navigation.pooled(per_seed)
     assert (m["only_3d"], m["only_no_vision"]) == (220, 173)
-    assert m["p_two_sided"] == pytest.approx(stats.binomtest(220, 393, 0.5).pvalue, abs=1e-4)
+    assert m["p_two_sided"] == pytest.approx(stats.binomtest(220, 393, 0.5).pvalue, rel=5e-3)
