@@ -26,10 +26,9 @@ SEEDS = (0, 1)
 
 
 def variant_engine(variant: str, seed: int, store: Path):
-    """The engine of one run: seed 0 is the config's own seed (manifests nav-<variant>)."""
-    overrides = VARIANTS[variant] + ([f"train_navigator.seed={seed}"] if seed else [])
-    folder = f"nav-{variant}" + (f"-seed{seed}" if seed else "")
-    return engine("nav-synthetic.yaml", overrides, store, store / "study-manifests" / folder)
+    """The engine of one run (manifests <store>/study-manifests/nav-<variant>-seed<seed>)."""
+    overrides = [*VARIANTS[variant], f"train_navigator.seed={seed}"]
+    return engine("nav-synthetic.yaml", overrides, store, store / "study-manifests" / f"nav-{variant}-seed{seed}")
 
 
 def run_name(variant: str, seed: int) -> str:
