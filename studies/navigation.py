@@ -56,6 +56,9 @@ def successes(eng, split: str) -> dict[str, bool]:
 
 def mcnemar(a: dict[str, bool], b: dict[str, bool]) -> dict[str, float]:
     """Paired comparison on the same instructions: a-only and b-only successes, exact two-sided p."""
+    if a.keys() != b.keys():
+        raise ValueError(f"the runs scored different instructions ({len(a.keys() ^ b.keys())} not in both, "
+                         f"e.g. {sorted(a.keys() ^ b.keys())[0]}): they cannot be paired")
     return exact_test(sum(a[i] and not b[i] for i in a), sum(b[i] and not a[i] for i in a))
 
 
@@ -93,6 +96,9 @@ def late_means(results: dict[str, dict], last: int = 5) -> str:
     for name, r in results.items():
         for split in r["metrics"]["final"]:
             ev = [c for c in r["metrics"]["curve"] if f"{split}_sr" in c][-last:]
+            if not ev:
+                rows.append(f"| {name} | {split} | no evaluations (schedule.eval_every 0) |")
+                continue
             mean = sum(c[f"{split}_sr"] for c in ev) / len(ev)
             rows.append(f"| {name} | {split} | {mean:.3f} ({ev[0]['iteration']}-{ev[-1]['iteration']}) |")
     return "\n".join(rows)
@@ -148,7 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="training seeds (default: %(default)s)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    seeds = tuple(args.seeds)
+    seeds = tuple(dict.fromkeys(args.seeds))
     results = {run_name(v, s): run_variant(v, s, args.store) for s in seeds for v in VARIANTS}
     splits = list(results[run_name("3D", seeds[0])]["metrics"]["final"])
     paired: dict[str, dict] = {}

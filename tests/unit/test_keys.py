@@ -77,3 +77,12 @@ def test_partition_seed_is_stable_and_distinct():
     assert a.seed(0) == Partition("s", "v1").seed(0)
     assert len({a.seed(0), b.seed(0), a.seed(1)}) == 3
     assert a.id == "s/v1" and Partition("s").id == "s" and Partition().id == "*"
+
+
+def test_non_default_without_a_default_is_an_error_naming_the_field():
+    @dataclass(frozen=True)
+    class NoDefault:
+        workers: int = field(metadata={"key": "non_default"})
+
+    with pytest.raises(UnhashableError, match=r"p\.workers: key='non_default' needs a default"):
+        keyed_params(NoDefault(workers=2), "p")

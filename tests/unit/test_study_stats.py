@@ -33,3 +33,8 @@ def test_pooled_sums_the_discordant_counts_over_seeds() -> None:
     m = navigation.pooled(per_seed)
     assert (m["only_3d"], m["only_no_vision"]) == (220, 173)
     assert m["p_two_sided"] == pytest.approx(stats.binomtest(220, 393, 0.5).pvalue, rel=5e-3)
+
+
+def test_runs_that_scored_different_instructions_are_not_paired() -> None:
+    with pytest.raises(ValueError, match=r"different instructions \(1 not in both, e\.g\. 2_0\)"):
+        navigation.mcnemar({"1_0": True, "2_0": False}, {"1_0": True})

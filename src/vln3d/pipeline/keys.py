@@ -69,15 +69,18 @@ def keyed_params(params: Any, where: str) -> dict[str, Any]:
     return {
         f.name: to_canonical(getattr(params, f.name), f"{where}.{f.name}")
         for f in dataclasses.fields(params)
-        if _keyed(f, getattr(params, f.name))
+        if _keyed(f, getattr(params, f.name), where)
     }
 
 
-def _keyed(f: dataclasses.Field, value: Any) -> bool:
+def _keyed(f: dataclasses.Field, value: Any, where: str) -> bool:
     mode = f.metadata.get("key", True)
     if mode == "non_default":
-        default = f.default_factory() if f.default is dataclasses.MISSING else f.default  # type: ignore[misc]
-        return value != default
+        if f.default is not dataclasses.MISSING:
+            return value != f.default
+        if f.default_factory is not dataclasses.MISSING:
+            return value != f.default_factory()
+        raise UnhashableError(f"{where}.{f.name}: key='non_default' needs a default (or default_factory)")
     return bool(mode)
 
 
