@@ -31,6 +31,8 @@ demo: setup  ## the main job on the embedded demo, then a picture of one voxel g
 	@echo "Metrics: pipeline inspect 'pretrain@*' and pipeline inspect 'train_navigator@*' (NE/SR/SPL per split)"
 
 test: setup  ## lint + the whole test suite
+	@# spconv's CPU build checks the spconv backend's forward; an installed spconv (a GPU build) is kept
+	@$(BIN)/python -c "import spconv" 2>/dev/null || $(BIN)/python -m pip install -q -e '.[spconv-cpu]'
 	$(BIN)/ruff check src tests benchmarks studies
 	$(BIN)/python -m pytest -q
 

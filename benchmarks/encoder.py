@@ -1,12 +1,17 @@
-"""Encoder forward + backward throughput (CPU): our pure-PyTorch sparse convolutions against the
-same network built from dense ``conv3d``, same inputs, same run; peak memory of each.
+"""Encoder throughput: our pure-PyTorch sparse convolutions against spconv (where it runs) and
+against the same network built from dense ``conv3d``; same inputs, same run; peak memory of each.
 
 Input: batch 4 of surface-like grids (walls, floors and box surfaces in the 128 x 128 x 32 grid,
-about 51 k occupied cells each, 1-3 classes per cell). spconv is not measured here: its CPU
-build gives wrong results with more than one thread and its backward asserts CUDA.
+about 51 k occupied cells each, 1-3 classes per cell). Two tables:
 
-    python benchmarks/encoder.py [--repeats 3] [--cells 51000] [--batch 4] [--no-dense]
-Each variant runs in its own process so that its peak RSS is its own.
+- forward + backward (training), torch's default threads: ours and dense; spconv too on CUDA
+  (its CPU build has no backward);
+- forward only (encode), one thread on CPU, the one CPU setting where spconv's CPU build is right:
+  ours, spconv and dense.
+
+    python benchmarks/encoder.py [--repeats 3] [--cells 51000] [--batch 4] [--device cpu|cuda] [--no-dense]
+Each variant runs in its own process so that its peak memory is its own (RSS on CPU, allocated
+CUDA memory on a GPU). Ratios are time / ours, measured in the same run.
 """
 
 from __future__ import annotations
@@ -58,34 +63,45 @@ def dense_encoder(widths, out_channels, torch, nn):
         layers += [nn.Conv3d(prev, w, 2, stride=2, bias=False), nn.BatchNorm3d(w), nn.ReLU(),
                    nn.Conv3d(w, w, 3, padding=1, bias=False), nn.BatchNorm3d(w), nn.ReLU()]
         prev = w
-    body = nn.Sequential(*layers)
-    head = nn.Conv2d(prev, out_channels, 1)
-    return lambda x: head(body(x)[..., 0]), list(body.parameters()) + list(head.parameters())
+    return nn.Sequential(*layers), nn.Conv2d(prev, out_channels, 1)
 
 
-def child(variant: str, repeats: int, cells: int, batch: int) -> None:
+def child(variant: str, mode: str, threads: int, device: str, repeats: int, cells: int, batch: int) -> None:
     import torch
     from torch import nn
 
     from vln3d.models.encoder import EncoderConfig, SemanticEncoder
     from vln3d.models.voxels import sparse_batch
 
+    if threads:
+        torch.set_num_threads(threads)
+    torch.backends.cudnn.allow_tf32 = torch.backends.cuda.matmul.allow_tf32 = False  # float32 everywhere
     rng = np.random.default_rng(0)
     coords, feats = sparse_batch([surface_grid(rng, cells) for _ in range(batch)])
     cfg = EncoderConfig()
-    c, f = torch.from_numpy(coords), torch.from_numpy(feats)
-    if variant == "sparse":
-        enc = SemanticEncoder(cfg)
-
-        def step() -> None:
-            enc(c, f, batch).square().mean().backward()
-    else:
-        net, _ = dense_encoder(cfg.widths, cfg.out_channels, torch, nn)
-        dense = torch.zeros((batch, 150, 128, 128, 32))
+    c, f = torch.from_numpy(coords).to(device), torch.from_numpy(feats).to(device)
+    if variant == "dense":
+        body, head = (m.to(device) for m in dense_encoder(cfg.widths, cfg.out_channels, torch, nn))
+        dense = torch.zeros((batch, 150, 128, 128, 32), device=device)
         dense[c[:, 0], :, c[:, 1], c[:, 2], c[:, 3]] = torch.log1p(f)
 
-        def step() -> None:
-            net(dense).square().mean().backward()
+        def forward() -> torch.Tensor:
+            return head(body(dense)[..., 0])
+    else:
+        enc = SemanticEncoder(cfg).to(device)
+        enc.use_backend("torch" if variant == "sparse" else "spconv", "--variant", training=mode == "train")
+
+        def forward() -> torch.Tensor:
+            return enc(c, f, batch)
+
+    def step() -> None:
+        if mode == "train":
+            forward().square().mean().backward()
+        else:
+            with torch.inference_mode():
+                forward()
+        if device == "cuda":
+            torch.cuda.synchronize()
 
     step()  # warm-up
     times = []
@@ -93,9 +109,32 @@ def child(variant: str, repeats: int, cells: int, batch: int) -> None:
         t0 = time.perf_counter()
         step()
         times.append(time.perf_counter() - t0)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MiB on Linux
+    if device == "cuda":
+        peak = torch.cuda.max_memory_allocated() / 2**20
+    else:
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # MiB on Linux
     print(json.dumps({"variant": variant, "seconds": statistics.median(times), "peak_mib": peak,
                       "cells": len(coords), "threads": torch.get_num_threads()}))
+
+
+def table(mode: str, threads: int, variants: list[str], args: argparse.Namespace) -> None:
+    rows = []
+    for variant in variants:
+        out = subprocess.run([sys.executable, __file__, "--child", variant, "--mode", mode, "--threads", str(threads),
+                              "--device", args.device, "--repeats", str(args.repeats), "--cells", str(args.cells),
+                              "--batch", str(args.batch)], capture_output=True, text=True, check=True)
+        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    what = "forward+backward" if mode == "train" else "forward only"
+    mem = "peak CUDA memory" if args.device == "cuda" else "peak RSS"
+    print(f"\nencoder {what} on {args.device}, batch {args.batch}, {rows[0]['cells'] // args.batch} cells/sample, "
+          f"{rows[0]['threads']} threads, medians of {args.repeats}")
+    print(f"| variant | seconds / batch | viewpoints / s | {mem} (MiB) | time / ours |")
+    print("|---|---|---|---|---|")
+    names = {"sparse": "pure-PyTorch sparse (ours)", "spconv": f"spconv ({args.device})", "dense": "dense conv3d"}
+    base = rows[0]["seconds"]
+    for r in rows:
+        print(f"| {names[r['variant']]} | {r['seconds']:.2f} | {args.batch / r['seconds']:.2f} | {r['peak_mib']:.0f} | "
+              f"{r['seconds'] / base:.2f}x |")
 
 
 def main() -> None:
@@ -103,27 +142,23 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--cells", type=int, default=51000)
     ap.add_argument("--batch", type=int, default=4)
+    ap.add_argument("--device", choices=["cpu", "cuda"], default="cpu")
     ap.add_argument("--no-dense", action="store_true")
     ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--mode", default="train", help=argparse.SUPPRESS)
+    ap.add_argument("--threads", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        child(args.child, args.repeats, args.cells, args.batch)
+        child(args.child, args.mode, args.threads, args.device, args.repeats, args.cells, args.batch)
         return
-    rows = []
-    for variant in ["sparse"] + ([] if args.no_dense else ["dense"]):
-        out = subprocess.run([sys.executable, __file__, "--child", variant, "--repeats", str(args.repeats),
-                              "--cells", str(args.cells), "--batch", str(args.batch)],
-                             capture_output=True, text=True, check=True)
-        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
-    base = rows[-1]["seconds"]
-    print(f"encoder forward+backward, batch {args.batch}, {rows[0]['cells'] // args.batch} cells/sample, "
-          f"{rows[0]['threads']} threads, medians of {args.repeats}")
-    print("| variant | seconds / batch | viewpoints / s | peak RSS (MiB) | vs dense conv3d |")
-    print("|---|---|---|---|---|")
-    names = {"sparse": "pure-PyTorch sparse (ours)", "dense": "dense conv3d"}
-    for r in rows:
-        print(f"| {names[r['variant']]} | {r['seconds']:.2f} | {args.batch / r['seconds']:.2f} | {r['peak_mib']:.0f} | "
-              f"{base / r['seconds']:.2f}x |")
+    from vln3d.models.spconv_backend import available
+
+    dense = [] if args.no_dense else ["dense"]
+    spconv = ["spconv"] if available() else []
+    if not spconv:
+        print("spconv is not installed: its rows are left out")
+    table("train", 0, ["sparse", *(spconv if args.device == "cuda" else []), *dense], args)
+    table("forward", 1 if args.device == "cpu" else 0, ["sparse", *spconv, *dense], args)
 
 
 if __name__ == "__main__":

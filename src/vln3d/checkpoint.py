@@ -29,7 +29,8 @@ def load_checkpoint(workdir: Path, model: Any, opt: Any, weights: str) -> dict[s
     if not state_path.exists():
         return None
     model.load_state_dict(load_file(Path(workdir) / weights))
-    opt.load_state_dict(torch.load(Path(workdir) / OPTIM, weights_only=True))
+    # map to CPU: the optimizer moves its state to its parameters' device (a GPU run resumes anywhere)
+    opt.load_state_dict(torch.load(Path(workdir) / OPTIM, weights_only=True, map_location="cpu"))
     return json.loads(state_path.read_text())
 
 

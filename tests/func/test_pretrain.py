@@ -8,6 +8,7 @@ import torch
 
 from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate
+from vln3d.models import spconv_backend
 from vln3d.models.encoder import EncoderConfig
 from vln3d.models.pretraining import Batch, RegionQueryModel, train
 from vln3d.models.region_query import HeadConfig
@@ -47,6 +48,8 @@ def test_pretrain_outputs_are_complete_and_deterministic(tmp_path, data, encoded
         assert 0.0 <= metrics["final"][name]["bacc"] <= 1.0 and metrics["final"][name]["n"] > 0
     assert [c["step"] for c in metrics["curve"]] == list(range(1, 7))
     assert metrics["train_viewpoints"] > metrics["val_viewpoints"] > 0
+    if not torch.cuda.is_available():
+        assert metrics["runtime"] == {"device": "cpu", "backend": "torch"}
     from safetensors.torch import load_file
 
     model = RegionQueryModel(EncoderConfig(widths=(8, 8, 8, 8, 8), out_channels=64), HeadConfig(dim=64, heads=4,
@@ -127,3 +130,59 @@ def test_encode_feature_store_and_hdf5_export(tmp_path, data, encoded):
         np.testing.assert_array_equal(h[f"{scan}_{vps[3]}"][()], np.asarray(feat))
     with pytest.raises(Exception, match="no features"):
         fs.get(scan, "nope")
+
+
+@pytest.mark.skipif(not spconv_backend.available(), reason="needs spconv installed")
+def test_encode_with_spconv_on_cpu_writes_the_same_features(tmp_path, data, encoded):
+    """backend: spconv runs encode on CPU with one thread (the one setting where its CPU build is
+    right) and stores what the pure-PyTorch backend stored; with two threads it is refused."""
+    import shutil
+
+    from vln3d.models.features import FeatureStore
+
+    store = tmp_path / "store"
+    shutil.copytree(encoded.store_root, store)
+
+    def eng(encode: dict) -> Engine:
+        return Engine.from_config(Config(RunOptions(), {"pretrain": TINY, "encode": encode}, "t"),
+                                  pipeline=default_pipeline(), store=str(store), manifests=str(tmp_path / "m"),
+                                  data_root=str(data))
+
+    spc = eng({"backend": "spconv", "threads": 1})
+    assert run(spc, stages=["encode"], force=True, progress=False).ok
+    scan = next(iter(encoded.universe))
+    _, rec = unit_record(spc, f"encode@{scan}")
+    assert rec["params"]["backend"] == "spconv" and "spconv" in rec["env"]  # the record says what computed it
+    ref = FeatureStore(encoded.store_root, encoded.manifests_root)
+    new = FeatureStore(store, tmp_path / "m")
+    for vp in sorted(encoded.universe[scan]):
+        np.testing.assert_allclose(np.asarray(new.get(scan, vp), np.float32), np.asarray(ref.get(scan, vp), np.float32),
+                                   atol=2e-3, rtol=2e-3)
+    rep = run(eng({"backend": "spconv", "threads": 2}), stages=["encode"], force=True, progress=False)
+    assert not rep.ok and "encode.backend: backend 'spconv' refused" in str(rep.failures)
+    rep = run(Engine.from_config(Config(RunOptions(), {"pretrain": {**TINY, "backend": "spconv", "device": "cpu"}},
+                                        "t"), pipeline=default_pipeline(), store=str(store),
+                                 manifests=str(tmp_path / "m"), data_root=str(data)),
+              stages=["pretrain"], force=True, progress=False)
+    assert not rep.ok and "pretrain.backend: backend 'spconv' refused" in str(rep.failures)
+    assert "no backward" in str(rep.failures)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_pretrain_and_encode_on_cuda(tmp_path, data):
+    """device: cuda (backend auto: spconv where installed) trains and encodes; the weights load on
+    CPU and the records say which GPU ran them."""
+    cfg = {"pretrain": {**TINY, "device": "cuda"}, "encode": {"device": "cuda"}}
+    eng = Engine.from_config(Config(RunOptions(), cfg, "t"), pipeline=default_pipeline(),
+                             store=str(tmp_path / "store"), manifests=str(tmp_path / "m"), data_root=str(data))
+    assert run(eng, stages=["encode"], progress=False).ok
+    _, rec = unit_record(eng, "pretrain@*")
+    assert "cuda" in rec["env"]
+    metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
+    assert metrics["runtime"] == {"device": "cuda", "backend": "spconv" if spconv_backend.available() else "torch"}
+    assert all(0.0 <= metrics["final"][k]["bacc"] <= 1.0 for k in ("train_paper", "val_matched"))
+    from safetensors.torch import load_file
+
+    model = RegionQueryModel(EncoderConfig(widths=(8, 8, 8, 8, 8), out_channels=64),
+                             HeadConfig(dim=64, heads=4, hidden=32))
+    model.load_state_dict(load_file(load_artifact(eng.objects, rec["outputs"]["weights"])))

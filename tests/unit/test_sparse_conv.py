@@ -1,5 +1,6 @@
-"""The pure-PyTorch sparse convolutions equal dense conv3d at the active sites, forward and
-backward, to 1e-4."""
+"""The sparse convolutions equal dense conv3d at the active sites, forward and backward, to 1e-4:
+the pure-PyTorch backend on CPU (and on CUDA), and spconv on CUDA, where it trains. (spconv's
+CPU build has no backward; its CPU forward is checked in test_spconv_backend.py.)"""
 
 from __future__ import annotations
 
@@ -7,15 +8,36 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from vln3d.models import spconv_backend
 from vln3d.models.sparse_conv import SparseConv3d, SparseTensor, SubMConv3d
 
+NO_CUDA = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+NO_SPCONV = pytest.mark.skipif(not spconv_backend.available(), reason="needs spconv installed")
+SETTINGS = [
+    pytest.param(("torch", "cpu", torch.float64), id="torch-cpu"),
+    pytest.param(("torch", "cuda", torch.float32), id="torch-cuda", marks=NO_CUDA),
+    pytest.param(("spconv", "cuda", torch.float32), id="spconv-cuda", marks=[NO_CUDA, NO_SPCONV]),
+]
 
-def random_sparse(seed: int, spatial=(9, 8, 7), batch=2, cin=5, density=0.25) -> SparseTensor:
+
+@pytest.fixture(params=SETTINGS)
+def setting(request):
+    """(backend, device, dtype); float32 on CUDA with TF32 off, so 1e-4 is a fair bound."""
+    tf32 = torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32
+    torch.backends.cudnn.allow_tf32 = torch.backends.cuda.matmul.allow_tf32 = False
+    yield request.param
+    torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32 = tf32
+
+
+def random_sparse(seed: int, spatial=(9, 8, 7), batch=2, cin=5, density=0.25, setting=("torch", "cpu", torch.float64)
+                  ) -> SparseTensor:
+    backend, device, dtype = setting
     g = torch.Generator().manual_seed(seed)
     mask = torch.rand((batch, *spatial), generator=g) < density
     coords = mask.nonzero()
     feats = torch.randn((len(coords), cin), generator=g, dtype=torch.float64)
-    return SparseTensor(coords, feats.requires_grad_(True), spatial, batch)
+    return SparseTensor(coords.to(device), feats.to(device, dtype).requires_grad_(True), spatial, batch,
+                        backend=backend)
 
 
 def dense_input(x: SparseTensor) -> torch.Tensor:
@@ -23,9 +45,9 @@ def dense_input(x: SparseTensor) -> torch.Tensor:
 
 
 @pytest.mark.parametrize("kernel", [1, 3, (3, 1, 3)])
-def test_submanifold_equals_dense(kernel):
-    x = random_sparse(0)
-    conv = SubMConv3d(5, 4, kernel).double()
+def test_submanifold_equals_dense(kernel, setting):
+    x = random_sparse(0, setting=setting)
+    conv = SubMConv3d(5, 4, kernel).to(x.feats.device, x.feats.dtype)
     y = conv(x)
     d = dense_input(x)
     pad = tuple(k // 2 for k in conv.kernel)
@@ -44,16 +66,16 @@ def test_submanifold_equals_dense(kernel):
 
 
 @pytest.mark.parametrize("kernel, stride, padding", [(2, 2, 0), (3, 2, 1), ((3, 3, 2), (2, 2, 1), (1, 1, 0))])
-def test_strided_equals_dense(kernel, stride, padding):
-    x = random_sparse(1)
-    conv = SparseConv3d(5, 3, kernel, stride, padding).double()
+def test_strided_equals_dense(kernel, stride, padding, setting):
+    x = random_sparse(1, setting=setting)
+    conv = SparseConv3d(5, 3, kernel, stride, padding).to(x.feats.device, x.feats.dtype)
     y = conv(x)
     d = dense_input(x)
     ref = F.conv3d(d, conv.weight, conv.bias, stride=stride, padding=padding)
     assert tuple(ref.shape[2:]) == y.spatial
     # active output sites = those whose receptive field holds an active input
-    occ = F.conv3d(_occupancy(x), torch.ones(1, 1, *conv.kernel, dtype=torch.float64), stride=stride,
-                   padding=padding)
+    occ = F.conv3d(_occupancy(x), torch.ones(1, 1, *conv.kernel, dtype=x.feats.dtype, device=x.feats.device),
+                   stride=stride, padding=padding)
     expect = (occ[:, 0] > 0).nonzero()
     assert torch.equal(torch.unique(y.coords, dim=0), torch.unique(expect, dim=0))
     c = y.coords
@@ -70,7 +92,7 @@ def test_strided_equals_dense(kernel, stride, padding):
 
 
 def _occupancy(x: SparseTensor) -> torch.Tensor:
-    occ = torch.zeros((x.batch_size, 1, *x.spatial), dtype=torch.float64)
+    occ = torch.zeros((x.batch_size, 1, *x.spatial), dtype=x.feats.dtype, device=x.feats.device)
     c = x.coords
     occ[c[:, 0], 0, c[:, 1], c[:, 2], c[:, 3]] = 1
     return occ
@@ -84,3 +106,11 @@ def test_float32_and_empty_inputs():
     empty = SparseTensor(x.coords[:0], x32.feats[:0], x.spatial, 2)
     assert conv(empty).feats.shape == (0, 6)
     assert SparseConv3d(5, 6)(empty).feats.shape == (0, 6)
+
+
+def test_empty_inputs_on_every_backend(setting):
+    x = random_sparse(3, setting=setting)
+    empty = SparseTensor(x.coords[:0], x.feats[:0], x.spatial, 2, backend=x.backend)
+    for conv in (SubMConv3d(5, 6), SparseConv3d(5, 6)):
+        out = conv.to(x.feats.device, x.feats.dtype)(empty)
+        assert out.feats.shape == (0, 6) and out.coords.shape == (0, 4) and out.backend == x.backend

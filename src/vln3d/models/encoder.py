@@ -4,8 +4,10 @@ Stem (pointwise 150 -> widths[0], then submanifold 3^3) then ``len(widths)`` sta
 sparse conv -> BN -> ReLU -> submanifold 3^3 -> BN -> ReLU], halving each axis until it reaches the
 output size (the paper's 128 x 128 x 32 grid -> 4 x 4 x 1 after five stages), then a dense 1x1 projection to
 ``out_channels``: F_sem of shape (B, out_channels, 4, 4), i.e. 16 tokens (2048 in the paper).
-Input features are log(1 + count). Backend: the pure-PyTorch gather-scatter convolutions of
-:mod:`vln3d.models.sparse_conv`, which run anywhere.
+Input features are log(1 + count). Backend (:meth:`SemanticEncoder.use_backend`): the
+pure-PyTorch gather-scatter convolutions of :mod:`vln3d.models.sparse_conv`, which run anywhere
+(the default), or spconv where it is installed and correct (:mod:`vln3d.models.spconv_backend`).
+The weights and checkpoints are the same for both.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import torch
 from torch import nn
 
 from vln3d.models.sparse_conv import SparseBatchNorm, SparseConv3d, SparseReLU, SparseTensor, SubMConv3d
+from vln3d.models.spconv_backend import resolve_backend
 
 
 @dataclass(frozen=True)
@@ -54,6 +57,14 @@ class SemanticEncoder(nn.Module):
                              f"{[cfg.out_xy, cfg.out_xy, 1]}: use more stages or another output size")
         self.blocks = nn.ModuleList(blocks)
         self.head = nn.Conv2d(prev, cfg.out_channels, 1)
+        self.backend = "torch"
+
+    def use_backend(self, name: str, where: str = "backend", training: bool = False,
+                    threads: int | None = None) -> str:
+        """Compute the sparse convolutions with ``name`` ('auto', 'torch' or 'spconv', resolved
+        for the device the encoder is on, see :func:`resolve_backend`); returns the one chosen."""
+        self.backend = resolve_backend(name, self.head.weight.device, where, training, threads)
+        return self.backend
 
     def forward(self, coords: torch.Tensor, feats: torch.Tensor, batch_size: int) -> torch.Tensor:
         """``coords`` (K, 4) (batch, x, y, z), ``feats`` (K, in_channels) counts -> F_sem."""
@@ -62,7 +73,7 @@ class SemanticEncoder(nn.Module):
     def features(self, coords: torch.Tensor, feats: torch.Tensor, batch_size: int, keep: int = -1
                  ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(F_sem, the dense (B, C, X, Y, Z) output of stage ``keep``, or None when ``keep`` < 0)."""
-        x = SparseTensor(coords.long(), torch.log1p(feats), tuple(self.cfg.grid), batch_size)
+        x = SparseTensor(coords.long(), torch.log1p(feats), tuple(self.cfg.grid), batch_size, backend=self.backend)
         for m in self.stem:
             x = m(x)
         kept = None

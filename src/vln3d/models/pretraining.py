@@ -21,6 +21,7 @@ from torch import nn
 
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
 from vln3d.distributed import is_main, shard, share_weighted, wrap
+from vln3d.errors import ConfigError
 from vln3d.models.augment import AugmentParams, augment
 from vln3d.models.box_head import BoxPoolHead, dense_targets
 from vln3d.models.encoder import EncoderConfig, SemanticEncoder
@@ -56,10 +57,17 @@ class RegionQueryModel(nn.Module):
             self.head.add_skip(ch)
         self.use_skip = self.skip_stage >= 0  # False: answer from F_sem alone (evaluation of F_sem)
 
+    @property
+    def device(self) -> torch.device:
+        """Where the model's parameters are; inputs are moved there."""
+        return self.encoder.head.weight.device
+
     def encode(self, grids: Sequence[Mapping[str, np.ndarray]]) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(F_sem, the skip stage's dense features or None)."""
         coords, feats = sparse_batch(grids, self.encoder.cfg.in_channels)
-        return self.encoder.features(torch.from_numpy(coords), torch.from_numpy(feats), len(grids), self.skip_stage)
+        dev = self.device
+        return self.encoder.features(torch.from_numpy(coords).to(dev), torch.from_numpy(feats).to(dev), len(grids),
+                                     self.skip_stage)
 
     def f_sem(self, grids: Sequence[Mapping[str, np.ndarray]]) -> torch.Tensor:
         return self.encode(grids)[0]
@@ -67,7 +75,7 @@ class RegionQueryModel(nn.Module):
     def forward(self, grids: Sequence[Mapping[str, np.ndarray]], queries: torch.Tensor) -> torch.Tensor:
         """Two-way answer logits (B, Q, 2) for query rows (B, Q, 7)."""
         f_sem, skip = self.encode(grids)
-        return self.answer(f_sem, queries, skip if self.use_skip else None)[0]
+        return self.answer(f_sem, queries.to(f_sem.device), skip if self.use_skip else None)[0]
 
     def answer(self, f_sem: torch.Tensor, queries: torch.Tensor, skip: torch.Tensor | None = None
                ) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -87,23 +95,25 @@ class RegionQueryModel(nn.Module):
         losses on each, the latter weighted ``fsem_weight``), so F_sem has to carry what it can
         on its own."""
         f_sem, skip = self.encode(grids)
+        dev = f_sem.device
+        queries, labels, mask = queries.to(dev), labels.to(dev), mask.to(dev)
         paths = [(None, 1.0)] if skip is None else [(skip, 1.0), (None, fsem_weight)]
-        loss = torch.zeros(())
+        loss = torch.zeros((), device=dev)
         target = None
         for s, weight in paths:
             if weight <= 0:
                 continue
-            part = torch.zeros(())
+            part = torch.zeros((), device=dev)
             logits, maps = self.answer(f_sem, queries, s)
             part = part + nn.functional.cross_entropy(logits[mask], labels[mask])
             if dense_weight > 0:
                 if maps is None:
                     raise ValueError("pretrain.dense_weight needs head.kind: box")
                 if target is None:
-                    target = dense_targets(grids, maps.shape[1], tuple(maps.shape[2:]))
+                    target = dense_targets(grids, maps.shape[1], tuple(maps.shape[2:])).to(dev)
                 if dense_pos_weight > 0:
                     dense = nn.functional.binary_cross_entropy_with_logits(
-                        maps, target, pos_weight=torch.tensor(dense_pos_weight))
+                        maps, target, pos_weight=torch.tensor(dense_pos_weight, device=dev))
                 else:
                     dense = balanced_bce(maps, target)
                 part = part + dense_weight * dense
@@ -159,7 +169,7 @@ def evaluate(model: RegionQueryModel, items: Sequence[tuple[Mapping, np.ndarray,
                 continue
             Q, L, M = pad_queries([c[1] for c in chunk], [c[2] for c in chunk])
             logits = model([c[0] for c in chunk], Q)
-            preds.append(logits.argmax(-1)[M].numpy())
+            preds.append(logits.argmax(-1)[M.to(logits.device)].cpu().numpy())
             labs.append(L[M].numpy())
     model.train()
     if not preds:
@@ -220,6 +230,22 @@ def _step_loss(model: RegionQueryModel, b: Batch, loss_args: Mapping[str, float]
 def start_of(step: int, every: int) -> int:
     """The step of the last checkpoint written before 0-based ``step``."""
     return step // every * every
+
+
+def resolve_device(name: str, where: str = "device") -> torch.device:
+    """``auto``: CUDA when it is available, else CPU; any other name as torch spells it. A
+    ConfigError naming ``where`` when the device is unknown or not on this machine."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(name)
+    except (RuntimeError, ValueError) as e:
+        raise ConfigError(f"{where}: {name!r} is not a device (use auto, cpu, cuda or cuda:N)") from e
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"{where}: {name!r} but CUDA is not available here (use auto or cpu)")
+    if dev.type not in ("cpu", "cuda"):
+        raise ConfigError(f"{where}: {name!r}: only cpu and cuda are supported")
+    return dev
 
 
 @contextlib.contextmanager

@@ -10,7 +10,8 @@ by that offset's weight and scatter-adds into the output — the same arithmetic
 - :class:`SparseConv3d`: stride/padding like ``nn.Conv3d``; output sites = every site whose
   receptive field holds an active input.
 
-Runs on any device; on a GPU the ``spconv`` backend is usually faster (see :mod:`encoder`).
+Runs on any device. A tensor made with ``backend="spconv"`` has the same layers computed by
+spconv instead (:mod:`vln3d.models.spconv_backend`: on CUDA, or CPU inference with one thread).
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
+from vln3d.models import spconv_backend
+
 
 @dataclass
 class SparseTensor:
@@ -30,6 +33,11 @@ class SparseTensor:
     batch_size: int
     # kernel maps computed for these coordinates, shared by every layer that uses them
     maps: dict = field(default_factory=dict, repr=False, compare=False)
+    backend: str = "torch"  # or "spconv": who computes the convolutions on this tensor
+
+    def __post_init__(self) -> None:
+        if self.backend not in ("torch", "spconv"):
+            raise ValueError(f"SparseTensor backend {self.backend!r}: use 'torch' or 'spconv'")
 
     def keys(self) -> torch.Tensor:
         return hash_coords(self.coords, self.spatial)
@@ -42,7 +50,7 @@ class SparseTensor:
         return out
 
     def replace(self, feats: torch.Tensor) -> SparseTensor:
-        return SparseTensor(self.coords, feats, self.spatial, self.batch_size, self.maps)
+        return SparseTensor(self.coords, feats, self.spatial, self.batch_size, self.maps, self.backend)
 
 
 def hash_coords(coords: torch.Tensor, spatial: tuple[int, int, int]) -> torch.Tensor:
@@ -137,6 +145,8 @@ class SubMConv3d(_SparseConvBase):
         self.pad = tuple(k // 2 for k in self.kernel)
 
     def forward(self, x: SparseTensor) -> SparseTensor:
+        if x.backend == "spconv":
+            return x.replace(spconv_backend.conv(self, x, subm=True)[1])
         key = ("subm", self.kernel)
         if key not in x.maps:
             pad = torch.tensor([0, *self.pad], device=x.coords.device)
@@ -163,11 +173,15 @@ class SparseConv3d(_SparseConvBase):
 
     def forward(self, x: SparseTensor) -> SparseTensor:
         spatial = self.out_spatial(x.spatial)
+        if x.backend == "spconv":
+            coords, feats = spconv_backend.conv(self, x, subm=False)
+            return SparseTensor(coords, feats, spatial, x.batch_size, backend="spconv")
         key = ("conv", self.kernel, self.stride, self.padding)
         if key not in x.maps:
             x.maps[key] = self._output_map(x, spatial)
         out_coords, pairs = x.maps[key]
-        return SparseTensor(out_coords, self._gather_scatter(x, len(out_coords), pairs), spatial, x.batch_size)
+        return SparseTensor(out_coords, self._gather_scatter(x, len(out_coords), pairs), spatial, x.batch_size,
+                            backend=x.backend)
 
     def _output_map(self, x: SparseTensor, spatial: tuple[int, int, int]) -> tuple[torch.Tensor, list]:
         """Output sites (every site whose receptive field holds an active input) and the map."""

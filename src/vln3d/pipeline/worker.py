@@ -88,10 +88,13 @@ class LazyInputs(Mapping[str, Any]):
 def _environment() -> dict[str, str]:
     env = {"python": platform.python_version(), "platform": platform.platform(),
            "host": socket.gethostname(), "vln3d": vln3d.__version__}
-    for mod in ("numpy", "torch", "open3d", "transformers", "mcap"):
+    for mod in ("numpy", "torch", "open3d", "transformers", "mcap", "spconv"):  # spconv: loaded only to be used
         m = sys.modules.get(mod)
         if m is not None:
             env[mod] = str(getattr(m, "__version__", "?"))
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.cuda.is_initialized():  # the unit used a GPU
+        env["cuda"] = f"{torch.version.cuda} {torch.cuda.get_device_name()}"
     return env
 
 

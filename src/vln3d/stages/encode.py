@@ -22,7 +22,10 @@ from vln3d.pipeline import Array, Json, Stage
 @dataclass(frozen=True)
 class Params:
     batch_size: int = 8
-    device: str = field(default="auto", metadata={"key": False})
+    device: str = field(default="auto", metadata={"key": False})  # auto: CUDA when available
+    # auto: spconv on CUDA when installed, else the pure-PyTorch convolutions; spconv on CPU only
+    # with threads: 1 (vln3d.models.spconv_backend)
+    backend: str = field(default="auto", metadata={"key": False})
     threads: int = field(default=1, metadata={"key": False})  # 1: bit-reproducible; 0: all cores
 
 
@@ -32,19 +35,20 @@ def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping,
     import torch
     from safetensors.torch import load_file
 
-    from vln3d.models.pretraining import RegionQueryModel, torch_threads
+    from vln3d.models.pretraining import RegionQueryModel, resolve_device, torch_threads
     from vln3d.models.voxels import sparse_batch
 
     enc_cfg = EncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["encoder"].items()})
     head_cfg = HeadConfig(**config["head"])
     model = RegionQueryModel(enc_cfg, head_cfg)
     model.load_state_dict(load_file(str(weights)))
-    device = ("cuda" if torch.cuda.is_available() else "cpu") if p.device == "auto" else p.device
+    device = resolve_device(p.device, "encode.device")
     encoder = model.encoder.to(device).eval()
     ids = sorted(coords)
     grids = gather_grids((coords, offsets, classes, counts, shape), ids)
     out = []
     with torch.inference_mode(), torch_threads(p.threads):
+        encoder.use_backend(p.backend, "encode.backend")
         for i in range(0, len(ids), p.batch_size):
             chunk = ids[i:i + p.batch_size]
             c, f = sparse_batch([grids[v] for v in chunk], enc_cfg.in_channels)

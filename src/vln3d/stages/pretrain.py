@@ -24,7 +24,7 @@ import numpy as np
 from vln3d.distributed import DistParams, is_main, launch
 from vln3d.models.augment import AugmentParams
 from vln3d.models.encoder import EncoderConfig
-from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, torch_threads, train
+from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, resolve_device, torch_threads, train
 from vln3d.models.region_query import HeadConfig
 from vln3d.models.voxels import GRID_KEYS, gather_grids
 from vln3d.pipeline import Blob, Json, Stage
@@ -55,6 +55,10 @@ class Params:
     # 1 keeps the weights bit-reproducible from run to run; more threads (0 = all cores) are
     # faster, but their parallel reductions can differ in the last bits between runs.
     threads: int = field(default=1, metadata={"key": False})
+    # auto: CUDA when available; backend auto: spconv on CUDA when installed, else the pure-PyTorch
+    # convolutions (the same weights either way, equal to float tolerance: not keyed, like threads)
+    device: str = field(default="auto", metadata={"key": False})
+    backend: str = field(default="auto", metadata={"key": False})
     # world_size > 1: data-parallel ranks on this machine (vln3d.distributed); keyed only when set
     distributed: DistParams = field(default_factory=DistParams, metadata={"key": "non_default"})
 
@@ -93,7 +97,9 @@ def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matc
     if not train_ids:
         raise ValueError("no training viewpoints: lower val_fraction or change val_scans")
     q_train = {i: _select(paper, paper_labels, matched, matched_labels, i, p.train_on) for i in train_ids}
-    model = RegionQueryModel(p.encoder, p.head)
+    device = resolve_device(p.device, "pretrain.device")
+    model = RegionQueryModel(p.encoder, p.head).to(device)
+    backend = model.encoder.use_backend(p.backend, "pretrain.backend", training=True)
     aug = p.augmentation if p.augment else None
 
     def draw(rng: np.random.Generator) -> Batch:
@@ -143,14 +149,16 @@ def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matc
         writer.close()
     from safetensors.torch import save
 
-    metrics = {"final": final, "curve": curve, "train_viewpoints": len(train_ids), "val_viewpoints": len(val_ids)}
+    metrics = {"final": final, "curve": curve, "train_viewpoints": len(train_ids), "val_viewpoints": len(val_ids),
+               "runtime": {"device": device.type, "backend": backend}}  # what computed it (not keyed)
     if p.baselines and val_ids:
         from vln3d.models.baselines import all_baselines
 
         metrics["baselines"] = {f"val_{kind}": all_baselines(items(train_ids, kind), items(val_ids, kind), p.seed)
                                 for kind in ("paper", "matched")}
     config = {"encoder": dataclasses.asdict(p.encoder), "head": dataclasses.asdict(p.head)}
-    return {"weights": save(model.state_dict()), "config": config, "metrics": metrics}
+    return {"weights": save({k: v.cpu() for k, v in model.state_dict().items()}), "config": config,
+            "metrics": metrics}
 
 
 def _select(paper, paper_labels, matched, matched_labels, i: str, which: str):
