@@ -114,3 +114,20 @@ def test_empty_inputs_on_every_backend(setting):
     for conv in (SubMConv3d(5, 6), SparseConv3d(5, 6)):
         out = conv.to(x.feats.device, x.feats.dtype)(empty)
         assert out.feats.shape == (0, 6) and out.coords.shape == (0, 4) and out.backend == x.backend
+
+
+def test_large_grids_use_a_sorted_search_with_the_same_maps(monkeypatch):
+    """Grids over DENSE_INDEX_CELLS look sites up by sorted-key search instead of a dense table:
+    the same kernel maps, so the same outputs bit for bit."""
+    from vln3d.models import sparse_conv
+
+    def outputs():
+        torch.manual_seed(0)
+        x = random_sparse(4)
+        convs = [SubMConv3d(5, 4, 3).double(), SparseConv3d(5, 4, 3, 2, 1).double(), SparseConv3d(5, 4, 2, 2).double()]
+        return [(y.coords, y.feats) for y in (c(x) for c in convs)]
+
+    table = outputs()
+    monkeypatch.setattr(sparse_conv, "DENSE_INDEX_CELLS", 0)
+    for (c1, f1), (c2, f2) in zip(table, outputs(), strict=True):
+        assert torch.equal(c1, c2) and torch.equal(f1, f2)

@@ -2,8 +2,9 @@
 
 A sparse tensor is ``coords`` (K, 4) int64 ``(batch, x, y, z)`` + ``feats`` (K, C) on a grid of
 ``spatial`` cells. For each kernel offset the engine looks the neighbour of every output site up
-in the sorted coordinate hashes (``torch.searchsorted``), gathers the input features, multiplies
-by that offset's weight and scatter-adds into the output — the same arithmetic as a dense
+by its cell key (a dense table of the grid's cells, or a sorted-key search on grids too large for
+one; keys are linear in the coordinates, so an offset is one addition), gathers the input
+features, multiplies by that offset's weight and scatter-adds into the output — the same arithmetic as a dense
 ``conv3d`` (cross-correlation) restricted to the active sites, forward and backward (tested).
 
 - :class:`SubMConv3d` (submanifold): output sites = input sites, stride 1, 'same' padding.
@@ -59,13 +60,32 @@ def hash_coords(coords: torch.Tensor, spatial: tuple[int, int, int]) -> torch.Te
     return ((c[:, 0] * X + c[:, 1]) * Y + c[:, 2]) * Z + c[:, 3]
 
 
-def _lookup(sorted_keys: torch.Tensor, order: torch.Tensor, query: torch.Tensor) -> torch.Tensor:
-    """Row index of each query key in the input, or -1."""
-    pos = torch.searchsorted(sorted_keys, query).clamp(max=max(len(sorted_keys) - 1, 0))
-    if len(sorted_keys) == 0:
-        return torch.full_like(query, -1)
-    found = sorted_keys[pos] == query
-    return torch.where(found, order[pos], torch.full_like(pos, -1))
+# an input's site index is a dense table of every cell (int32, 4 bytes a cell) up to this many
+# cells, so a lookup is one gather; larger grids use a sorted-key search instead
+DENSE_INDEX_CELLS = 1 << 26
+
+
+class _SiteIndex:
+    """Row of each active site of a tensor by cell key (see :func:`hash_coords`), or -1."""
+
+    def __init__(self, x: SparseTensor) -> None:
+        keys = x.keys()
+        cells = x.batch_size * x.spatial[0] * x.spatial[1] * x.spatial[2]
+        self.table: torch.Tensor | None = None
+        if cells <= DENSE_INDEX_CELLS:
+            self.table = torch.full((cells,), -1, dtype=torch.int32, device=keys.device)
+            self.table[keys] = torch.arange(len(keys), dtype=torch.int32, device=keys.device)
+        else:
+            self.sorted, self.order = torch.sort(keys)
+
+    def __call__(self, query: torch.Tensor) -> torch.Tensor:
+        """Rows (int64) of the sites with keys ``query`` (all inside the grid), -1 where inactive."""
+        if self.table is not None:
+            return self.table[query].long()
+        if len(self.sorted) == 0:
+            return torch.full_like(query, -1)
+        pos = torch.searchsorted(self.sorted, query).clamp(max=len(self.sorted) - 1)
+        return torch.where(self.sorted[pos] == query, self.order[pos], torch.full_like(pos, -1))
 
 
 def _triple(v: int | tuple[int, int, int]) -> tuple[int, int, int]:
@@ -82,16 +102,20 @@ class _SparseConvBase(nn.Module):
         self.bias = nn.Parameter(torch.zeros(cout)) if bias else None
         nn.init.kaiming_uniform_(self.weight, a=5**0.5)
 
-    def _kernel_map(self, x: SparseTensor, out_coords: torch.Tensor, in_pos) -> list:
-        """Per kernel offset, the (output rows, input rows) it connects."""
-        sorted_keys, order = torch.sort(x.keys())
-        bound = torch.tensor(x.spatial, device=x.coords.device)
+    def _kernel_map(self, x: SparseTensor, base: torch.Tensor) -> list:
+        """Per kernel offset o, the (output rows, input rows) it connects: output row r reads the
+        input site at ``base[r] + o`` (``base``: (K', 4) batch and corner coordinates) if active."""
+        index = x.maps.get("index")
+        if index is None:
+            index = x.maps["index"] = _SiteIndex(x)
+        _, Y, Z = x.spatial
+        base_key = hash_coords(base, x.spatial)  # keys are linear in the coordinates: key(b + o) = key(b) + key(o)
+        inside = [[(base[:, a + 1] >= -v) & (base[:, a + 1] < n - v) for v in range(k)]
+                  for a, (k, n) in enumerate(zip(self.kernel, x.spatial, strict=True))]
         pairs = []
         for o in self.offsets:
-            src = in_pos(out_coords, o)
-            inside = ((src[:, 1:] >= 0) & (src[:, 1:] < bound)).all(1)
-            rows = inside.nonzero().squeeze(1)
-            idx = _lookup(sorted_keys, order, hash_coords(src[rows], x.spatial)) if len(rows) else rows
+            rows = (inside[0][o[0]] & inside[1][o[1]] & inside[2][o[2]]).nonzero().squeeze(1)
+            idx = index(base_key[rows] + ((o[0] * Y + o[1]) * Z + o[2])) if len(rows) else rows
             hit = idx >= 0
             pairs.append((rows[hit], idx[hit]))
         return pairs
@@ -149,12 +173,7 @@ class SubMConv3d(_SparseConvBase):
             return x.replace(spconv_backend.conv(self, x, subm=True)[1])
         key = ("subm", self.kernel)
         if key not in x.maps:
-            pad = torch.tensor([0, *self.pad], device=x.coords.device)
-
-            def in_pos(q: torch.Tensor, o: tuple[int, int, int]) -> torch.Tensor:
-                return q - pad + torch.tensor([0, *o], device=q.device)
-
-            x.maps[key] = self._kernel_map(x, x.coords, in_pos)
+            x.maps[key] = self._kernel_map(x, x.coords - torch.tensor([0, *self.pad], device=x.coords.device))
         return x.replace(self._gather_scatter(x, len(x.coords), x.maps[key]))
 
 
@@ -184,23 +203,30 @@ class SparseConv3d(_SparseConvBase):
                             backend=x.backend)
 
     def _output_map(self, x: SparseTensor, spatial: tuple[int, int, int]) -> tuple[torch.Tensor, list]:
-        """Output sites (every site whose receptive field holds an active input) and the map."""
+        """Output sites (every site whose receptive field holds an active input, in (batch, x, y, z)
+        order) and the map."""
         dev = x.coords.device
-        stride = torch.tensor([1, *self.stride], device=dev)
-        pad = torch.tensor([0, *self.padding], device=dev)
-        bound = torch.tensor([x.batch_size, *spatial], device=dev)
-        cands = []
-        for o in self.offsets:  # q = (p + pad - o) / stride where that is a whole site
-            num = x.coords + pad - torch.tensor([0, *o], device=dev)
-            ok = ((num % stride) == 0).all(1)
-            q = torch.div(num[ok], stride, rounding_mode="floor")
-            cands.append(q[((q >= 0) & (q < bound)).all(1)])
-        out_coords = torch.unique(torch.cat(cands), dim=0)
-
-        def in_pos(q: torch.Tensor, o: tuple[int, int, int]) -> torch.Tensor:
-            return q * stride - pad + torch.tensor([0, *o], device=dev)
-
-        return out_coords, self._kernel_map(x, out_coords, in_pos)
+        stride = torch.tensor(self.stride, device=dev)
+        pad = torch.tensor(self.padding, device=dev)
+        bound = torch.tensor(spatial, device=dev)
+        p, b = x.coords[:, 1:], x.coords[:, 0]
+        keys = []
+        if self.kernel == self.stride and self.padding == (0, 0, 0):  # each input feeds exactly one output
+            q = torch.div(p, stride, rounding_mode="floor")
+            inb = (q < bound).all(1)
+            keys.append(hash_coords(torch.cat([b[inb, None], q[inb]], 1), spatial))
+        else:
+            for o in self.offsets:  # q = (p + pad - o) / stride where that is a whole site inside the output
+                num = p + pad - torch.tensor(o, device=dev)
+                ok = ((num % stride) == 0).all(1)
+                q = torch.div(num[ok], stride, rounding_mode="floor")
+                inb = ((q >= 0) & (q < bound)).all(1)
+                keys.append(hash_coords(torch.cat([b[ok][inb, None], q[inb]], 1), spatial))
+        out_keys = torch.unique(torch.cat(keys))  # sorted: the keys order sites as (batch, x, y, z)
+        X, Y, Z = spatial
+        out_coords = torch.stack([out_keys // (X * Y * Z), out_keys // (Y * Z) % X, out_keys // Z % Y, out_keys % Z], 1)
+        corner = torch.cat([out_coords[:, :1], out_coords[:, 1:] * stride - pad], 1)
+        return out_coords, self._kernel_map(x, corner)
 
 
 class SparseBatchNorm(nn.BatchNorm1d):
