@@ -153,11 +153,13 @@ def test_encode_with_spconv_on_cpu_writes_the_same_features(tmp_path, data, enco
     scan = next(iter(encoded.universe))
     _, rec = unit_record(spc, f"encode@{scan}")
     assert rec["params"]["backend"] == "spconv" and "spconv" in rec["env"]  # the record says what computed it
-    ref = FeatureStore(encoded.store_root, encoded.manifests_root)
-    new = FeatureStore(store, tmp_path / "m")
-    for vp in sorted(encoded.universe[scan]):
-        np.testing.assert_allclose(np.asarray(new.get(scan, vp), np.float32), np.asarray(ref.get(scan, vp), np.float32),
-                                   atol=2e-3, rtol=2e-3)
+    vps = sorted(encoded.universe[scan])
+    ref = np.stack([np.asarray(FeatureStore(encoded.store_root, encoded.manifests_root).get(scan, v), np.float32)
+                    for v in vps])
+    new = np.stack([np.asarray(FeatureStore(store, tmp_path / "m").get(scan, v), np.float32) for v in vps])
+    # the stage path; the layers' agreement is tested where their signal cannot fade
+    # (tests/unit/test_spconv_backend.py): this tiny, briefly trained encoder's F_sem varies little
+    np.testing.assert_allclose(new, ref, atol=2e-3, rtol=2e-3)
     rep = run(eng({"backend": "spconv", "threads": 2}), stages=["encode"], force=True, progress=False)
     assert not rep.ok and "encode.backend: backend 'spconv' refused" in str(rep.failures)
     rep = run(Engine.from_config(Config(RunOptions(), {"pretrain": {**TINY, "backend": "spconv", "device": "cpu"}},

@@ -69,6 +69,8 @@ def _by_site(x: SparseTensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 @needs_spconv
 @pytest.mark.parametrize("make", [lambda: SubMConv3d(6, 5, 3), lambda: SubMConv3d(6, 5, (3, 1, 3)),
+                                  lambda: SubMConv3d(6, 5, 1), lambda: SubMConv3d(6, 5, 1, bias=False),
+                                  lambda: SparseConv3d(6, 5, 1, 1), lambda: SparseConv3d(6, 5, 1, 2),
                                   lambda: SparseConv3d(6, 5, 2, 2), lambda: SparseConv3d(6, 5, 3, 2, 1),
                                   lambda: SparseConv3d(6, 5, (2, 2, 1), (2, 2, 1))])
 def test_cpu_forward_with_one_thread_equals_torch(make):
@@ -89,16 +91,25 @@ def test_cpu_forward_with_one_thread_equals_torch(make):
 
 @needs_spconv
 def test_cpu_encoder_forward_equals_torch_and_the_unsafe_cases_are_refused():
+    """Every stage's output and F_sem, relative to their scale. BatchNorm normalises with batch
+    statistics (training mode, no gradients), so no stage's signal fades under the head's bias: an
+    F_sem compared after it had faded would hide a wrong layer (it once hid spconv's 1x1 path)."""
     torch.manual_seed(0)
-    enc = SemanticEncoder(EncoderConfig(widths=(8, 8, 8), grid=(32, 32, 8), out_channels=16)).eval()
+    enc = SemanticEncoder(EncoderConfig(widths=(8, 8, 8), grid=(32, 32, 8), out_channels=16))
     g = torch.Generator().manual_seed(1)
     coords = (torch.rand((2, 32, 32, 8), generator=g) < 0.1).nonzero()
     feats = torch.randint(0, 3, (len(coords), 150), generator=g).float()
-    with torch.inference_mode(), torch_threads(1):
-        ref = enc(coords, feats, 2)
-        assert enc.use_backend("spconv") == "spconv"
-        out = enc(coords, feats, 2)
-    torch.testing.assert_close(out, ref, atol=1e-4, rtol=1e-4)
+
+    def outputs() -> list[torch.Tensor]:
+        with torch.no_grad(), torch_threads(1):
+            return [*(enc.features(coords, feats, 2, keep=i)[1] for i in range(3)), enc(coords, feats, 2)]
+
+    ref = outputs()
+    assert enc.use_backend("spconv", threads=1) == "spconv"
+    for r, o in zip(ref, outputs(), strict=True):
+        spread = float(r.std())
+        assert spread > 0.1
+        torch.testing.assert_close(o, r, atol=1e-4 * spread, rtol=1e-4)
     with torch.inference_mode(), torch_threads(2), pytest.raises(SpconvUnsafeError, match="more than one torch thread"):
         enc(coords, feats, 2)
     with torch_threads(1), pytest.raises(SpconvUnsafeError, match="no backward"):

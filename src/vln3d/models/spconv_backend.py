@@ -13,7 +13,10 @@ spconv runs only where it is correct. On CUDA: forward and backward. On CPU (spc
 (max error 0.52 and 1.04 on unit-scale inputs, against 2e-16 with one; ``tests/unit/test_spconv_backend.py``
 checks the one-thread case) and its backward asserts CUDA. Any other use is refused with an error
 that says why. Index tensors are handed over as contiguous int32: spconv silently miscomputes
-with non-contiguous ones.
+with non-contiguous ones. Pointwise (1 x 1 x 1, stride 1) layers are a plain matmul here and
+never reach spconv: its 1x1 shortcut (``torch.mm(features, weight.view(Cin, Cout))``) reads its
+own default (KRSC, Cout-first) weight layout wrongly, found by comparing the demo's encoded
+features (max error 4.8 on values up to 5) and now covered by the tests.
 """
 
 from __future__ import annotations
@@ -90,6 +93,10 @@ def conv(layer: _SparseConvBase, x: SparseTensor, subm: bool) -> tuple[torch.Ten
     problem = cpu_problem(x.feats.device, grad, torch.get_num_threads())
     if problem:
         raise SpconvUnsafeError(f"{type(layer).__name__}: {problem}; use backend 'torch'")
+    if _pointwise(layer):  # a matmul (spconv's own 1x1 path reads a KRSC weight as (Cin, Cout): wrong)
+        w = layer.weight.reshape(layer.weight.shape[0], -1)
+        out = x.feats @ w.t()
+        return x.coords, out if layer.bias is None else out + layer.bias
     spc = _spconv()
     impl = _impl(spc, layer, subm)
     impl.train(layer.training)
@@ -105,6 +112,12 @@ def conv(layer: _SparseConvBase, x: SparseTensor, subm: bool) -> tuple[torch.Ten
         params["bias"] = layer.bias
     out = torch.func.functional_call(impl, params, (st,))
     return out.indices.long(), out.features
+
+
+def _pointwise(layer: _SparseConvBase) -> bool:
+    """A 1 x 1 x 1 kernel with stride 1 and no padding: output sites = input sites."""
+    return (layer.kernel == (1, 1, 1) and getattr(layer, "stride", (1, 1, 1)) == (1, 1, 1)
+            and getattr(layer, "padding", (0, 0, 0)) == (0, 0, 0))
 
 
 def _impl(spc: Any, layer: _SparseConvBase, subm: bool) -> torch.nn.Module:

@@ -62,5 +62,6 @@ STAGE = Stage(
     "encode", encode, version="1", per="scan", params=Params,
     inputs={**{k: f"voxelize.{k}" for k in GRID_KEYS}, "weights": "pretrain.weights", "config": "pretrain.config"},
     outputs={"features": Array(np.float16, ndim=3), "index": Json()},
-    code=("vln3d.models.encoder", "vln3d.models.sparse_conv", "vln3d.models.voxels", "vln3d.models.pretraining"),
+    code=("vln3d.models.encoder", "vln3d.models.sparse_conv", "vln3d.models.spconv_backend", "vln3d.models.voxels",
+          "vln3d.models.pretraining"),
 )

@@ -183,5 +183,6 @@ STAGE = Stage(
     outputs={"weights": Blob("safetensors"), "config": Json(), "metrics": Json()},
     views={"png": _png}, resumable=True,
     code=("vln3d.models.pretraining", "vln3d.models.encoder", "vln3d.models.region_query",
-          "vln3d.models.sparse_conv", "vln3d.models.augment", "vln3d.models.voxels", "vln3d.distributed"),
+          "vln3d.models.sparse_conv", "vln3d.models.spconv_backend", "vln3d.models.augment", "vln3d.models.voxels",
+          "vln3d.distributed"),
 )
