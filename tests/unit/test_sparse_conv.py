@@ -7,6 +7,7 @@ from __future__ import annotations
 import pytest
 import torch
 import torch.nn.functional as F
+from sparse_inputs import no_tf32, random_sparse
 
 from vln3d.models import spconv_backend
 from vln3d.models.sparse_conv import SparseConv3d, SparseTensor, SubMConv3d
@@ -23,21 +24,8 @@ SETTINGS = [
 @pytest.fixture(params=SETTINGS)
 def setting(request):
     """(backend, device, dtype); float32 on CUDA with TF32 off, so 1e-4 is a fair bound."""
-    tf32 = torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32
-    torch.backends.cudnn.allow_tf32 = torch.backends.cuda.matmul.allow_tf32 = False
-    yield request.param
-    torch.backends.cudnn.allow_tf32, torch.backends.cuda.matmul.allow_tf32 = tf32
-
-
-def random_sparse(seed: int, spatial=(9, 8, 7), batch=2, cin=5, density=0.25, setting=("torch", "cpu", torch.float64)
-                  ) -> SparseTensor:
-    backend, device, dtype = setting
-    g = torch.Generator().manual_seed(seed)
-    mask = torch.rand((batch, *spatial), generator=g) < density
-    coords = mask.nonzero()
-    feats = torch.randn((len(coords), cin), generator=g, dtype=torch.float64)
-    return SparseTensor(coords.to(device), feats.to(device, dtype).requires_grad_(True), spatial, batch,
-                        backend=backend)
+    with no_tf32():
+        yield request.param
 
 
 def dense_input(x: SparseTensor) -> torch.Tensor:

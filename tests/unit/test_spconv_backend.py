@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import pytest
 import torch
+from sparse_inputs import no_tf32, random_counts, random_sparse
 
+from vln3d.devices import resolve_device
 from vln3d.errors import ConfigError
 from vln3d.models import spconv_backend
 from vln3d.models.encoder import EncoderConfig, SemanticEncoder
-from vln3d.models.pretraining import resolve_device, torch_threads
+from vln3d.models.pretraining import torch_threads
 from vln3d.models.sparse_conv import SparseConv3d, SparseTensor, SubMConv3d
 from vln3d.models.spconv_backend import SpconvUnsafeError, resolve_backend
 
@@ -55,11 +57,8 @@ def test_a_tensor_names_a_known_backend():
         SparseTensor(torch.zeros((0, 4), dtype=torch.long), torch.zeros((0, 3)), (4, 4, 4), 1, backend="fast")
 
 
-def _sparse(seed: int, backend: str, spatial=(12, 11, 9), batch=3, cin=6) -> SparseTensor:
-    g = torch.Generator().manual_seed(seed)
-    coords = (torch.rand((batch, *spatial), generator=g) < 0.2).nonzero()
-    feats = torch.randn((len(coords), cin), generator=g, dtype=torch.float64)
-    return SparseTensor(coords, feats, spatial, batch, backend=backend)
+def _sparse(seed: int, backend: str) -> SparseTensor:
+    return random_sparse(seed, (12, 11, 9), 3, 6, 0.2, (backend, "cpu", torch.float64))
 
 
 def _by_site(x: SparseTensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -96,9 +95,7 @@ def test_cpu_encoder_forward_equals_torch_and_the_unsafe_cases_are_refused():
     F_sem compared after it had faded would hide a wrong layer (it once hid spconv's 1x1 path)."""
     torch.manual_seed(0)
     enc = SemanticEncoder(EncoderConfig(widths=(8, 8, 8), grid=(32, 32, 8), out_channels=16))
-    g = torch.Generator().manual_seed(1)
-    coords = (torch.rand((2, 32, 32, 8), generator=g) < 0.1).nonzero()
-    feats = torch.randint(0, 3, (len(coords), 150), generator=g).float()
+    coords, feats = random_counts(1)
 
     def outputs() -> list[torch.Tensor]:
         with torch.no_grad(), torch_threads(1):
@@ -121,21 +118,20 @@ def test_cpu_encoder_forward_equals_torch_and_the_unsafe_cases_are_refused():
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_cuda_encoder_training_step_equals_torch():
     """The whole encoder trained one step on CUDA: spconv gives torch's output and gradients."""
-    torch.backends.cudnn.allow_tf32 = torch.backends.cuda.matmul.allow_tf32 = False
     torch.manual_seed(0)
     enc = SemanticEncoder(EncoderConfig(widths=(8, 16, 16), grid=(32, 32, 8), out_channels=16)).cuda()
-    g = torch.Generator().manual_seed(1)
-    coords = (torch.rand((2, 32, 32, 8), generator=g) < 0.1).nonzero().cuda()
-    feats = torch.randint(0, 3, (len(coords), 150), generator=g).float().cuda()
+    coords, feats = (t.cuda() for t in random_counts(1))
     results = []
-    for backend in ("torch", "spconv"):
-        assert enc.use_backend(backend, training=True) == backend
-        enc.zero_grad()
-        out = enc(coords, feats, 2)
-        out.square().mean().backward()
-        results.append((out.detach(), {k: p.grad.clone() for k, p in enc.named_parameters()}))
+    with no_tf32():
+        for backend in ("torch", "spconv"):
+            assert enc.use_backend(backend, training=True) == backend
+            enc.zero_grad()
+            out = enc(coords, feats, 2)
+            out.square().mean().backward()
+            results.append((out.detach(), {k: p.grad.clone() for k, p in enc.named_parameters()}))
     (o1, g1), (o2, g2) = results
     torch.testing.assert_close(o2, o1, atol=1e-4, rtol=1e-4)
     for k in g1:
         torch.testing.assert_close(g2[k], g1[k], atol=1e-4, rtol=1e-3, msg=k)
     assert enc.use_backend("auto", training=True) == "spconv"
+

@@ -21,7 +21,6 @@ from torch import nn
 
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
 from vln3d.distributed import is_main, shard, share_weighted, wrap
-from vln3d.errors import ConfigError
 from vln3d.models.augment import AugmentParams, augment
 from vln3d.models.box_head import BoxPoolHead, dense_targets
 from vln3d.models.encoder import EncoderConfig, SemanticEncoder
@@ -230,22 +229,6 @@ def _step_loss(model: RegionQueryModel, b: Batch, loss_args: Mapping[str, float]
 def start_of(step: int, every: int) -> int:
     """The step of the last checkpoint written before 0-based ``step``."""
     return step // every * every
-
-
-def resolve_device(name: str, where: str = "device") -> torch.device:
-    """``auto``: CUDA when it is available, else CPU; any other name as torch spells it. A
-    ConfigError naming ``where`` when the device is unknown or not on this machine."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        dev = torch.device(name)
-    except (RuntimeError, ValueError) as e:
-        raise ConfigError(f"{where}: {name!r} is not a device (use auto, cpu, cuda or cuda:N)") from e
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"{where}: {name!r} but CUDA is not available here (use auto or cpu)")
-    if dev.type not in ("cpu", "cuda"):
-        raise ConfigError(f"{where}: {name!r}: only cpu and cuda are supported")
-    return dev
 
 
 @contextlib.contextmanager

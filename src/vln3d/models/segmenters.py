@@ -72,7 +72,9 @@ class HfSegmenter:
         if labels != 150:
             raise DataError(f"{model_dir}: the model predicts {labels} classes; the ADE20K train-id "
                             "convention needs 150")
-        self.device = ("cuda" if torch.cuda.is_available() else "cpu") if device == "auto" else device
+        from vln3d.devices import resolve_device
+
+        self.device = resolve_device(device, "segment.device")
         self.model.to(self.device)
         self.batch_size = batch_size
         self._torch = torch

@@ -41,11 +41,9 @@ class SpconvUnsafeError(RuntimeError):
 
 
 def available() -> bool:
-    """Whether ``spconv.pytorch`` can be imported (checked without importing it)."""
-    try:
-        return importlib.util.find_spec("spconv") is not None and importlib.util.find_spec("spconv.pytorch") is not None
-    except (ImportError, ValueError):
-        return False
+    """Whether spconv is installed (checked without importing it; an install that cannot be
+    imported fails at first use with an error that says so)."""
+    return importlib.util.find_spec("spconv") is not None
 
 
 def resolve_backend(name: str, device: torch.device | str, where: str = "backend", training: bool = False,
