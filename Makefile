@@ -31,8 +31,10 @@ demo: setup  ## the main job on the embedded demo, then a picture of one voxel g
 	@echo "Metrics: pipeline inspect 'pretrain@*' and pipeline inspect 'train_navigator@*' (NE/SR/SPL per split)"
 
 test: setup  ## lint + the whole test suite
-	@# spconv's CPU build checks the spconv backend's forward; an installed spconv (a GPU build) is kept
-	@$(BIN)/python -c "import spconv" 2>/dev/null || $(BIN)/python -m pip install -q -e '.[spconv-cpu]'
+	@# spconv's CPU build checks the spconv backend's forward; an installed spconv (a GPU build, even
+	@# one that fails to import) is kept: the check looks for the package without importing it
+	@$(BIN)/python -c "import importlib.util as u, sys; sys.exit(u.find_spec('spconv') is None)" \
+	  || $(BIN)/python -m pip install -q -e '.[spconv-cpu]'
 	$(BIN)/ruff check src tests benchmarks studies
 	$(BIN)/python -m pytest -q
 

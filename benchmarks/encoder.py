@@ -122,7 +122,9 @@ def table(mode: str, threads: int, variants: list[str], args: argparse.Namespace
     for variant in variants:
         out = subprocess.run([sys.executable, __file__, "--child", variant, "--mode", mode, "--threads", str(threads),
                               "--device", args.device, "--repeats", str(args.repeats), "--cells", str(args.cells),
-                              "--batch", str(args.batch)], capture_output=True, text=True, check=True)
+                              "--batch", str(args.batch)], capture_output=True, text=True)
+        if out.returncode != 0:
+            raise SystemExit(f"encoder benchmark: {variant} ({mode}, {args.device}) failed:\n{out.stderr[-3000:]}")
         rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
     what = "forward+backward" if mode == "train" else "forward only"
     mem = "peak CUDA memory" if args.device == "cuda" else "peak RSS"
@@ -151,7 +153,12 @@ def main() -> None:
     if args.child:
         child(args.child, args.mode, args.threads, args.device, args.repeats, args.cells, args.batch)
         return
+    import torch
+
     from vln3d.models.spconv_backend import available
+
+    if args.device == "cuda" and not torch.cuda.is_available():
+        ap.error("--device cuda: no CUDA device on this machine")
 
     dense = [] if args.no_dense else ["dense"]
     spconv = ["spconv"] if available() else []

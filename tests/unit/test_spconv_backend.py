@@ -135,3 +135,16 @@ def test_cuda_encoder_training_step_equals_torch():
         torch.testing.assert_close(g2[k], g1[k], atol=1e-4, rtol=1e-3, msg=k)
     assert enc.use_backend("auto", training=True) == "spconv"
 
+
+
+@pytest.mark.parametrize("stage", ["pretrain", "encode"])
+def test_a_bad_backend_in_a_config_is_refused_when_it_is_read(stage):
+    """The config layer checks the value before anything runs, naming the file and the key."""
+    import importlib
+
+    from vln3d.config import build
+
+    params = importlib.import_module(f"vln3d.stages.{stage}").Params
+    assert build(params, {"backend": "spconv"}, f"x.yaml: {stage}").backend == "spconv"
+    with pytest.raises(ConfigError, match=rf"x\.yaml: {stage}\.backend: must be one of \['auto', 'torch', 'spconv'\]"):
+        build(params, {"backend": "cudnn"}, f"x.yaml: {stage}")

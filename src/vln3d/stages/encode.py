@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -25,7 +26,7 @@ class Params:
     device: str = field(default="auto", metadata={"key": False})  # auto: CUDA when available
     # auto: spconv on CUDA when installed, else the pure-PyTorch convolutions; spconv on CPU only
     # with threads: 1 (vln3d.models.spconv_backend)
-    backend: str = field(default="auto", metadata={"key": False})
+    backend: Literal["auto", "torch", "spconv"] = field(default="auto", metadata={"key": False})
     threads: int = field(default=1, metadata={"key": False})  # 1: bit-reproducible; 0: all cores
 
 

@@ -59,7 +59,7 @@ class Params:
     # auto: CUDA when available; backend auto: spconv on CUDA when installed, else the pure-PyTorch
     # convolutions (the same weights either way, equal to float tolerance: not keyed, like threads)
     device: str = field(default="auto", metadata={"key": False})
-    backend: str = field(default="auto", metadata={"key": False})
+    backend: Literal["auto", "torch", "spconv"] = field(default="auto", metadata={"key": False})
     # world_size > 1: data-parallel ranks on this machine (vln3d.distributed); keyed only when set
     distributed: DistParams = field(default_factory=DistParams, metadata={"key": "non_default"})
 
