@@ -4,7 +4,8 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup system-deps demo test lint smoke bench clean
+.PHONY: setup system-deps demo test lint smoke bench lock clean
+LOCK   := requirements.lock
 
 setup: system-deps $(STAMP)
 
@@ -14,11 +15,13 @@ system-deps:
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
 	  $$SUDO apt-get update -q && $$SUDO apt-get install -y -q libusb-1.0-0; }
 
-$(STAMP): pyproject.toml
+# Exact versions from requirements.lock (what CI tested); pyproject keeps the ranges. `make lock`
+# regenerates the lock.
+$(STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[test]'
 	touch $(STAMP)
 
 demo: setup  ## the main job on the embedded demo, then a picture of one voxel grid
@@ -34,7 +37,7 @@ test: setup  ## lint + the whole test suite
 	@# spconv's CPU build checks the spconv backend's forward; an installed spconv (a GPU build, even
 	@# one that fails to import) is kept: the check looks for the package without importing it
 	@$(BIN)/python -c "import importlib.util as u, sys; sys.exit(u.find_spec('spconv') is None)" \
-	  || $(BIN)/python -m pip install -q -e '.[spconv-cpu]'
+	  || $(BIN)/python -m pip install -q -c $(LOCK) -e '.[spconv-cpu]'
 	$(BIN)/ruff check src tests benchmarks studies
 	$(BIN)/python -m pytest -q
 
@@ -49,6 +52,16 @@ bench: setup  ## every benchmark (about 25 minutes: dvc's own populate is slow);
 	$(BIN)/python benchmarks/features.py
 	$(BIN)/python benchmarks/navigator.py
 	$(BIN)/python benchmarks/scaling.py
+
+lock:  ## regenerate requirements.lock: a fresh venv with torch 2.13.0 (CPU) + vln3d[test,spconv-cpu], frozen
+	rm -rf .lock-venv && $(PYTHON) -m venv .lock-venv
+	.lock-venv/bin/python -m pip install -q --upgrade pip
+	.lock-venv/bin/python -m pip install -q torch==2.13.0
+	.lock-venv/bin/python -m pip install -q -e '.[test,spconv-cpu]'
+	{ echo "# Exact versions CI tested: 'make lock' writes this file (pip freeze of a fresh venv with torch 2.13.0 and"; \
+	  echo "# vln3d[test,spconv-cpu]); make installs with pip's -c. torch is pinned without its local tag (+cpu)."; \
+	  .lock-venv/bin/python -m pip freeze --exclude-editable | sed -E 's/^(torch==[^+]+)[+].*/\1/'; } > $(LOCK)
+	rm -rf .lock-venv
 
 clean:
 	rm -rf store .pytest_cache .ruff_cache

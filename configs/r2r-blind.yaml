@@ -2,6 +2,8 @@
 # input zeroed, trained on R2R train and evaluated on val_seen / val_unseen with the real graphs.
 # Runs from the project root with the public data in ../shared/data:
 #   pipeline run --config configs/r2r-blind.yaml
+# or with the files from `pipeline download r2r --out DIR` (docs/data.md):
+#   pipeline run --config configs/r2r-blind.yaml --set dataset.r2r_dir=DIR/r2r --set dataset.connectivity_dir=DIR/connectivity
 run:
   pipeline: vln3d.stages:navigation_pipeline
   manifests: manifests/r2r-blind

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import orjson
 
+from vln3d import download_cli
 from vln3d.config import Config, apply_overrides, load_config
 from vln3d.errors import Vln3dError
 from vln3d.nav import cli as nav_cli
@@ -106,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--headers-only", action="store_true", help="do not decode images (faster)")
     c.add_argument("--json", action="store_true")
     nav_cli.add_parsers(sub)
+    download_cli.add_parsers(sub)
     return ap
 
 
@@ -380,7 +382,8 @@ def cmd_init_backbone(args: argparse.Namespace) -> int:
 
 COMMANDS = {"init-backbone": cmd_init_backbone,
             "export": cmd_export, "run": cmd_run, "status": cmd_status, "dag": cmd_dag, "inspect": cmd_inspect,
-            "verify": cmd_verify, "gc": cmd_gc, "synth": cmd_synth, "check-data": cmd_check_data, **nav_cli.COMMANDS}
+            "verify": cmd_verify, "gc": cmd_gc, "synth": cmd_synth, "check-data": cmd_check_data, **nav_cli.COMMANDS,
+            **download_cli.COMMANDS}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

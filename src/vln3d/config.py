@@ -16,7 +16,7 @@ import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 
@@ -43,6 +43,9 @@ class RunOptions:
     pipeline: str = DEFAULT_PIPELINE
     store: str = ""  # "" -> $VLN3D_STORE, else ./store
     manifests: str = "manifests"
+    # portable: machine-dependent digests read "machine-dependent", so the lock files are the same
+    # on every CPU; full: every digest, as the run records have them (vln3d.pipeline.portability)
+    manifest_detail: Literal["portable", "full"] = "portable"
     data_root: str = ""
     jobs: int = 1
     executor: str = "local"  # local | ray

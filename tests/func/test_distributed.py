@@ -65,7 +65,7 @@ def test_a_failing_rank_fails_the_launch(tmp_path: Path) -> None:
 def test_train_navigator_with_two_ranks_through_the_engine(tmp_path: Path) -> None:
     from test_navigation_pipeline import TINY_NAV
 
-    from conftest import SHARED_DATA
+    from realdata import real_data
     from vln3d.config import Config, RunOptions
     from vln3d.pipeline import Engine, run
     from vln3d.pipeline.inspect import unit_record
@@ -73,8 +73,9 @@ def test_train_navigator_with_two_ranks_through_the_engine(tmp_path: Path) -> No
     from vln3d.store.artifacts import load_artifact
 
     def engine(dist: dict, name: str) -> Engine:
-        sections = {"dataset": {"connectivity_dir": str(SHARED_DATA / "matterport" / "connectivity"),
-                                "r2r_dir": str(SHARED_DATA / "r2r"), "scans": ["2azQ1b91cZZ", "8WUmhLawc2A"]},
+        data = real_data()
+        sections = {"dataset": {"connectivity_dir": str(data.connectivity),
+                                "r2r_dir": str(data.r2r), "scans": ["8194nk5LbLH", "8WUmhLawc2A"]},
                     "train_navigator": {**TINY_NAV, "visual": "none", "eval_splits": ["val_unseen"],
                                         "model": {"hidden": 32, "heads": 2}, "distributed": dist}}
         return Engine.from_config(Config(RunOptions(), sections, "t"), pipeline=navigation_pipeline(),
@@ -87,7 +88,7 @@ def test_train_navigator_with_two_ranks_through_the_engine(tmp_path: Path) -> No
     k1, k2 = (unit_record(e, "train_navigator@*")[1]["key"] for e in (one, two))
     assert k1 != k2  # world_size is keyed once it is set
     m = load_artifact(two.objects, unit_record(two, "train_navigator@*")[1]["outputs"]["metrics"])
-    assert [c["iteration"] for c in m["curve"]] == [1, 2, 3] and m["final"]["val_unseen"]["episodes"] > 100
+    assert [c["iteration"] for c in m["curve"]] == [1, 2, 3] and m["final"]["val_unseen"]["episodes"] == 45
 
 
 def test_pretrain_with_two_ranks_follows_the_one_process_curve(tmp_path: Path) -> None:

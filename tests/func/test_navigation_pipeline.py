@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SHARED_DATA
+from realdata import real_data
 from vln3d.cli import main
 from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate
@@ -72,9 +72,10 @@ def test_synthetic_scan_with_f_sem(tmp_path: Path) -> None:
 
 
 def test_no_vision_pipeline_on_real_graphs(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    scan = "2azQ1b91cZZ"  # a val_unseen scan: 3 splits' files are read, its episodes are all val_unseen
-    sections = {"dataset": {"connectivity_dir": str(SHARED_DATA / "matterport" / "connectivity"),
-                            "r2r_dir": str(SHARED_DATA / "r2r"), "scans": [scan, "8WUmhLawc2A"]},
+    scan = "8194nk5LbLH"  # a val_unseen scan: 3 splits' files are read, its episodes are all val_unseen
+    data = real_data()  # the full release, or the committed sample: the same two scans either way
+    sections = {"dataset": {"connectivity_dir": str(data.connectivity),
+                            "r2r_dir": str(data.r2r), "scans": [scan, "8WUmhLawc2A"]},
                 "train_navigator": {**TINY_NAV, "visual": "none", "eval_splits": ["val_unseen"],
                                     "model": {"hidden": 32, "heads": 2}}}
     eng = Engine.from_config(Config(RunOptions(), sections, "t"), pipeline=navigation_pipeline(),
@@ -83,7 +84,7 @@ def test_no_vision_pipeline_on_real_graphs(tmp_path: Path, capsys: pytest.Captur
     assert rep.ok, rep.failures
     _, rec = unit_record(eng, "train_navigator@*")
     metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
-    assert metrics["visual"] == "none" and metrics["final"]["val_unseen"]["episodes"] > 100
+    assert metrics["visual"] == "none" and metrics["final"]["val_unseen"]["episodes"] == 45  # its 15 paths x 3
     assert not [k for k in _weight_names(eng, rec) if "vis_pos" in k]  # the ablation has no token positions
     bad = dict(sections, train_navigator={**sections["train_navigator"], "visual": "f_sem"})
     eng2 = Engine.from_config(Config(RunOptions(), bad, "t"), pipeline=navigation_pipeline(),

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from conftest import REPO, SHARED_DATA
+from conftest import REPO, SHARED_DATA, SKIP_NO_SHARED
 from tiny_models import tiny_segmenter as tiny_model
 from vln3d.data.categories import ade20k_index
 from vln3d.data.mapping import VOID, color_render_labels, read_table
@@ -21,7 +21,7 @@ VIEWS = SHARED_DATA / "matterport" / "sample" / "envdrop_semantic_views" / "17DR
 VP = "10c252c90fa24ef3b698c6f54d984c5c"
 TABLE = REPO / "configs" / "mappings" / "matterport_to_ade20k.tsv"  # the link to the shipped table
 
-pytestmark = pytest.mark.skipif(not VIEWS.is_dir(), reason="../shared/data is not present")
+pytestmark = pytest.mark.skipif(not VIEWS.is_dir(), reason=SKIP_NO_SHARED)
 
 
 def real_rgb() -> list[np.ndarray]:

@@ -6,6 +6,7 @@ Test-only side channel: when $VLN3D_TEST_LOG is set, every computation appends
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from collections.abc import Mapping
@@ -161,3 +162,9 @@ TRAIN_PIPELINE = Pipeline(
                    outputs={"model": Json()}, resumable=True)),
     Dataset(partitions, DataParams),
 )
+
+
+# The chain with `square` declared machine-dependent (as float training is): its outputs, and the
+# keys and outputs of everything downstream, read "machine-dependent" in portable manifests.
+MACHINE_PIPELINE = Pipeline((CHAIN[0], dataclasses.replace(CHAIN[1], portable=False), *CHAIN[2:]),
+                            Dataset(partitions, DataParams))

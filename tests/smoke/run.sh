@@ -1,14 +1,25 @@
 #!/usr/bin/env bash
-# One scan end to end on a fresh store; then everything must be FRESH and the committed
-# manifests (manifests/smoke/) byte-identical: a rerun on any machine produces no diff.
+# One scan end to end, three times, each on a fresh store (docs/engine.md, "Portability"):
+#  1. as this machine runs it: everything FRESH after, the store verifies, the committed
+#     manifests (manifests/smoke/) unchanged and the training metrics within tolerance of
+#     tests/smoke/metrics.json. The manifests hold every bit-portable digest and write
+#     "machine-dependent" for float training's, so they are the same on any x86-64 CPU;
+#  2. with other CPU code paths forced (numpy, numba and OpenBLAS baseline kernels, libjpeg-turbo
+#     without SIMD, torch's default ISA, one thread): the same manifests, byte for byte, and
+#     metrics within tolerance: what another CPU would see;
+#  3. as run 1 again: the store's full lock files (every digest, <store>/manifests/) identical to
+#     run 1's: on one machine even float training is bit-for-bit deterministic.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BIN=${BIN:-.venv/bin}
-STORE=$(mktemp -d)/store
-trap 'rm -rf "$(dirname "$STORE")"' EXIT
-"$BIN/pipeline" run --config configs/smoke.yaml --store "$STORE"
-"$BIN/pipeline" status --config configs/smoke.yaml --store "$STORE" --strict
-"$BIN/pipeline" verify --config configs/smoke.yaml --store "$STORE"
+TMP=$(mktemp -d)
+trap 'rm -rf "$TMP"' EXIT
+run() { "$BIN/pipeline" run --config configs/smoke.yaml "$@"; }
+
+echo "smoke 1/3: this machine's code paths"
+run --store "$TMP/a"
+"$BIN/pipeline" status --config configs/smoke.yaml --store "$TMP/a" --strict
+"$BIN/pipeline" verify --config configs/smoke.yaml --store "$TMP/a"
 if ! git diff --exit-code -- manifests/smoke; then
   echo "smoke: the manifests changed; rerun 'make smoke' and commit manifests/smoke if intended" >&2
   exit 1
@@ -17,6 +28,25 @@ untracked=$(git status --porcelain --untracked-files=all -- manifests/smoke)
 if [ -n "$untracked" ]; then
   echo "smoke: new manifests are not committed:" >&2
   echo "$untracked" >&2
+  exit 1
+fi
+"$BIN/python" tests/smoke/metrics.py --store "$TMP/a"
+
+echo "smoke 2/3: other CPU code paths forced"
+dispatch=$("$BIN/python" -c "from numpy._core._multiarray_umath import __cpu_dispatch__ as d; print(' '.join(d))")
+env NPY_DISABLE_CPU_FEATURES="$dispatch" ATEN_CPU_CAPABILITY=default NUMBA_CPU_NAME=generic NUMBA_NUM_THREADS=1 \
+    OMP_NUM_THREADS=1 JSIMD_FORCENONE=1 OPENBLAS_CORETYPE=Prescott \
+    "$BIN/pipeline" run --config configs/smoke.yaml --store "$TMP/b" --manifests "$TMP/manifests-b"
+if ! diff -r manifests/smoke "$TMP/manifests-b"; then
+  echo "smoke: with other CPU code paths the manifests differ (above): a stored byte depends on the CPU" >&2
+  exit 1
+fi
+"$BIN/python" tests/smoke/metrics.py --store "$TMP/b"
+
+echo "smoke 3/3: a rerun on this machine is byte-identical"
+run --store "$TMP/c"
+if ! diff -r "$TMP/a/manifests" "$TMP/c/manifests"; then
+  echo "smoke: two fresh stores on this machine differ (above): a stage is not deterministic" >&2
   exit 1
 fi
 echo "smoke: OK"

@@ -1,4 +1,4 @@
-"""Readers against the real public data in ../shared/data."""
+"""Readers against the real public data in ../shared/data (or $VLN3D_TEST_DATA)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from conftest import SHARED_DATA
+from conftest import SHARED_DATA, SKIP_NO_SHARED
 from vln3d.data.conf import connectivity_pose, parse_conf, read_conf, write_conf
 from vln3d.data.connectivity import list_scans, load_graph, parse_graph
 from vln3d.data.r2r import load_split, parse_episodes
@@ -19,7 +19,7 @@ CONN = MP / "connectivity"
 CONF = MP / "sample" / "1LXtFkjw3qL_undistorted_camera_parameters_excerpt.conf"
 PANO = "03a8325e3b054e3fad7e1e7091f9d283"
 
-pytestmark = pytest.mark.skipif(not SHARED_DATA.is_dir(), reason="../shared/data is not present")
+pytestmark = pytest.mark.skipif(not CONF.is_file(), reason=SKIP_NO_SHARED)
 
 
 def test_real_conf_reproduces_the_connectivity_pose():

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import SHARED_DATA
+from realdata import real_data
 from vln3d.data.connectivity import NavGraph
 from vln3d.data.r2r import Episode, load_split
 from vln3d.nav.env import NavEnv, angle_feature, candidates
@@ -68,8 +68,9 @@ def test_step_limit_ends_without_stop() -> None:
 
 
 def test_teacher_rollouts_solve_real_val_seen() -> None:
-    eps = load_split(SHARED_DATA / "r2r", "val_seen")[:60]
-    graphs = GraphCache(SHARED_DATA / "matterport" / "connectivity")
+    data = real_data()
+    eps = load_split(data.r2r, "val_seen")[:60]
+    graphs = GraphCache(data.connectivity)
     env = NavEnv(graphs, max_steps=15)
     env.reset([(e, 0) for e in eps])
     while not all(a.done for a in env.agents):

@@ -9,16 +9,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import SHARED_DATA
+from realdata import real_data
 from vln3d.cli import main
 from vln3d.data.connectivity import NavGraph
 from vln3d.data.r2r import Episode, load_split
 from vln3d.errors import DataError
 from vln3d.nav.metrics import GraphCache, evaluate, load_submission, parse_submission, score_path
 
-R2R = SHARED_DATA / "r2r"
-CONN = SHARED_DATA / "matterport" / "connectivity"
+REAL = real_data()  # the full release when present, else tests/data/real_sample
+R2R, CONN = REAL.r2r, REAL.connectivity
 REFERENCE = R2R / "reference" / "val_unseen_shortest_agent.json"
+
+
+def shortest_tl(split: str) -> float:
+    """Mean R2R 'distance' over a split's instructions: the shortest-path agent's TL."""
+    eps = load_split(R2R, split)
+    return sum(e.distance * len(e.instructions) for e in eps) / sum(len(e.instructions) for e in eps)
 
 
 def line_graph(xs: list[float]) -> NavGraph:
@@ -36,10 +42,12 @@ def line_graph(xs: list[float]) -> NavGraph:
 def test_reference_submission_scores_perfectly_on_val_unseen() -> None:
     eps = load_split(R2R, "val_unseen")
     means, _ = evaluate(load_submission(REFERENCE), eps, GraphCache(CONN))
-    assert means["episodes"] == 2349
+    assert means["episodes"] == (2349 if REAL.full else 45)
     assert means["ne"] == pytest.approx(0.0, abs=1e-9)
     assert means["sr"] == 1.0 and means["osr"] == 1.0 and means["spl"] == pytest.approx(1.0)
-    assert means["tl"] == pytest.approx(9.48, abs=0.005)
+    assert means["tl"] == pytest.approx(shortest_tl("val_unseen"), abs=0.005)
+    if REAL.full:
+        assert means["tl"] == pytest.approx(9.48, abs=0.005)  # the published figure
     assert means["ndtw"] > 0.99
 
 
@@ -94,7 +102,8 @@ def test_cli_evaluate(tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch
     assert main(["evaluate", "--split", "val_unseen", "--trajectories", str(REFERENCE), "--r2r-dir", str(R2R),
                  "--connectivity-dir", str(CONN), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["sr"] == 1.0 and out["spl"] == pytest.approx(1.0) and round(out["tl"], 2) == 9.48
+    assert out["sr"] == 1.0 and out["spl"] == pytest.approx(1.0)
+    assert out["tl"] == pytest.approx(shortest_tl("val_unseen"), abs=0.005)
     monkeypatch.delenv("VLN3D_R2R_DIR", raising=False)
     assert main(["evaluate", "--split", "val_unseen", "--trajectories", str(REFERENCE)]) == 2
     assert "--r2r-dir or set $VLN3D_R2R_DIR" in capsys.readouterr().err

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from vln3d.data.geometry import norm3
 from vln3d.data.jsonfile import read_json
 from vln3d.errors import DataError
 from vln3d.ids import check_id
@@ -71,7 +72,7 @@ class NavGraph:
         return self._neighbors[self.ids[self._idx(vp)]]
 
     def edge_length(self, a: str, b: str) -> float:
-        return float(np.linalg.norm(self.position(a) - self.position(b)))
+        return float(norm3(self.position(a) - self.position(b)))
 
     def _idx(self, vp: str) -> int:
         try:
@@ -105,7 +106,7 @@ class NavGraph:
     def distances(self) -> np.ndarray:
         """All-pairs shortest-path lengths (n, n), metres (Floyd-Warshall, computed once)."""
         diff = self.positions[:, None, :] - self.positions[None, :, :]
-        d = np.where(self.adjacency, np.linalg.norm(diff, axis=-1), np.inf)
+        d = np.where(self.adjacency, norm3(diff), np.inf)
         np.fill_diagonal(d, 0.0)
         for k in range(len(d)):
             np.minimum(d, d[:, k, None] + d[None, k, :], out=d)

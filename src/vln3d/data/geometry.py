@@ -28,3 +28,15 @@ def backproject(depth_m: np.ndarray, intrinsics: np.ndarray, cam_to_world: np.nd
     rays = pixel_rays_cam(intrinsics, w, h)[keep]
     p = rays * depth_m[keep][:, None]
     return p @ cam_to_world[:3, :3].T + cam_to_world[:3, 3]
+
+
+def norm3(x: np.ndarray) -> np.ndarray:
+    """Euclidean length over the last axis (size 3), summed in a fixed order: sqrt(x^2 + y^2 + z^2).
+    (``np.linalg.norm`` may go through BLAS or a SIMD reduction, whose rounding is the CPU's.)"""
+    return np.sqrt(x[..., 0] * x[..., 0] + x[..., 1] * x[..., 1] + x[..., 2] * x[..., 2])
+
+
+def rotate(directions: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """``directions @ rotation.T`` for (n, 3) x (3, 3), summed in a fixed order (no BLAS)."""
+    d, R = np.asarray(directions, dtype=np.float64), np.asarray(rotation, dtype=np.float64)
+    return np.stack([d[:, 0] * R[a, 0] + d[:, 1] * R[a, 1] + d[:, 2] * R[a, 2] for a in range(3)], axis=1)

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from vln3d.data.png import encode_png
 from vln3d.errors import DataError
 
 
@@ -66,9 +67,10 @@ def image_size(path: Path) -> tuple[int, int]:
 
 
 def write_color(path: Path, rgb: np.ndarray, quality: int = 95) -> None:
+    """A JPEG by libjpeg-turbo's integer DCT: the same bytes with or without its SIMD paths."""
     Image.fromarray(np.asarray(rgb, dtype=np.uint8), "RGB").save(path, quality=quality)
 
 
 def write_depth(path: Path, depth: np.ndarray) -> None:
-    arr = np.asarray(depth, dtype=np.uint16)
-    Image.fromarray(arr).save(path)
+    """A 16-bit greyscale PNG, bytes independent of the CPU (:mod:`vln3d.data.png`)."""
+    Path(path).write_bytes(encode_png(np.asarray(depth, dtype=np.uint16)))

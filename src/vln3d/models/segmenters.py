@@ -13,34 +13,35 @@ from pathlib import Path
 
 import numpy as np
 
-from vln3d.data.geometry import pixel_rays_cam
+from vln3d.data.geometry import pixel_rays_cam, rotate
 from vln3d.data.mapping import VOID, category_lookup, map_categories, read_table
 from vln3d.data.ply import read_ply
+from vln3d.data.raycast import TriangleCaster
 from vln3d.errors import DataError
 
 
 class MeshLabeler:
-    """Labels every pixel with the ADE20K class of the mesh face its ray hits first."""
+    """Labels every pixel with the ADE20K class of the mesh face its ray hits first.
+
+    Rays are cast by :class:`vln3d.data.raycast.TriangleCaster` (float64, no FMA or SIMD
+    approximations; ties to the lowest face index), so the labels are the same bytes on every
+    CPU — which Embree's hit order at coincident faces and edges was not."""
 
     def __init__(self, mesh_path: Path, table_path: Path) -> None:
-        import open3d as o3d
-
         mesh = read_ply(mesh_path)
         if "category_id" not in mesh.face_data:
             raise DataError(f"{mesh_path}: the mesh has no per-face 'category_id'")
         self.face_labels = map_categories(mesh.face_data["category_id"], category_lookup(read_table(table_path)))
-        self._o3d = o3d
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(o3d.core.Tensor(mesh.xyz.astype(np.float32)),
-                                 o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+        try:
+            self.caster = TriangleCaster(mesh.xyz, mesh.faces)
+        except ValueError as e:
+            raise DataError(f"{mesh_path}: {e}") from None
 
     def label(self, intrinsics: np.ndarray, cam_to_world: np.ndarray, width: int, height: int) -> np.ndarray:
         """uint8 (H, W) labels for one camera (OpenGL camera-to-world, bottom-left origin)."""
-        d = pixel_rays_cam(intrinsics, width, height).reshape(-1, 3) @ cam_to_world[:3, :3].T
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        rays = np.hstack([np.broadcast_to(cam_to_world[:3, 3], d.shape), d]).astype(np.float32)
-        prim = self.scene.cast_rays(self._o3d.core.Tensor(rays))["primitive_ids"].numpy().astype(np.int64)
-        hit = prim != np.iinfo(np.uint32).max
+        d = rotate(pixel_rays_cam(intrinsics, width, height).reshape(-1, 3), cam_to_world[:3, :3])
+        _, prim = self.caster.cast(np.asarray(cam_to_world[:3, 3], dtype=np.float64), d)
+        hit = prim >= 0
         out = np.full(len(prim), VOID, dtype=np.uint8)
         out[hit] = self.face_labels[prim[hit]]
         return out.reshape(height, width)

@@ -13,6 +13,7 @@ from vln3d.config import COMMAND_SECTIONS, Config, RunOptions, build
 from vln3d.errors import ConfigError, Vln3dError
 from vln3d.pipeline.dag import Partitions, Pipeline, load_pipeline
 from vln3d.pipeline.keys import UnhashableError, keyed_params, params_digest
+from vln3d.pipeline.portability import Portability, portability
 from vln3d.pipeline.stage import Partition, Stage, check_id
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
@@ -136,6 +137,11 @@ class Engine:
         if producer.per == "viewpoint":
             return [Partition(s, v) for s in scans for v in self.universe[s]]
         return [Partition(s) for s in scans]
+
+    @cached_property
+    def portability(self) -> dict[str, Portability]:
+        """Per stage: are its outputs, its key, each input the same bits on every CPU?"""
+        return portability(list(self.pipeline.order), dict(self.params))
 
     @cached_property
     def params_digests(self) -> dict[str, str]:

@@ -18,7 +18,7 @@ from vln3d.pipeline.dag import relation
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
-from vln3d.store.manifests import ALL_SCANS, manifest_path, read_manifest
+from vln3d.store.manifests import ALL_SCANS, MACHINE, manifest_path, names_objects, read_manifest
 from vln3d.store.sources import SourceHashCache
 
 Outputs = dict[str, dict[str, Any]]
@@ -135,10 +135,11 @@ class Planner:
         entry = self.manifests.entry(stage.name, part)
         if not force:
             outputs = None
-            if entry is not None and entry.get("key") == unit.key:
+            if (entry is not None and entry.get("key") == unit.key
+                    and all(names_objects(m) for m in entry["outputs"].values())):
                 if self.engine.records.exists(unit.key):
                     outputs = entry["outputs"]
-            else:
+            else:  # the record has every digest (a portable manifest may say machine-dependent)
                 rec = self.engine.records.read(unit.key)
                 if rec is not None:
                     outputs = rec["outputs"]
@@ -176,8 +177,9 @@ class Planner:
             causes.append(f"version {entry.get('version')} -> {stage.version}")
         if entry.get("params") != self.engine.params_digests[stage.name]:
             causes.append("params: " + ", ".join(self._changed_params(stage, unit, entry)))
-        changed = sorted(k for k in set(unit.input_digests) | set(entry.get("inputs", {}))
-                         if unit.input_digests.get(k) != entry.get("inputs", {}).get(k))
+        old_inputs = entry.get("inputs", {})
+        changed = sorted(k for k in set(unit.input_digests) | set(old_inputs)
+                         if old_inputs.get(k) != MACHINE and unit.input_digests.get(k) != old_inputs.get(k))
         if changed:
             causes.append("inputs: " + ", ".join(changed))
         changed = sorted(k for k in set(unit.source_digests) | set(entry.get("sources", {}))
@@ -195,6 +197,23 @@ class Planner:
             return ["(previous values unknown)"]
         new = keyed_params(self.engine.params[stage.name], stage.name)
         return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k)) or ["(same values)"]
+
+
+def planned_record(engine: Engine, stage_name: str, part: Partition) -> dict[str, Any] | None:
+    """The run record of ``stage@part`` for the current config and store, found by planning the
+    stage and what it needs (a manifest whose key reads machine-dependent cannot name it)."""
+    need = engine.pipeline.ancestors([stage_name])
+    planner = Planner(engine)
+    try:
+        for stage in engine.pipeline.order:
+            if stage.name in need:
+                units = planner.plan_stage(stage)
+    finally:
+        planner.close()
+    unit = next((u for u in units if u.partition.id == part.id), None)
+    if unit is None or unit.state != "FRESH" or unit.key is None:
+        return None
+    return engine.records.read(unit.key)
 
 
 def _coarsen(part: Partition, per: str) -> Partition:

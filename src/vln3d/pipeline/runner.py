@@ -18,10 +18,11 @@ from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.executors import Executor, make_executor
 from vln3d.pipeline.keys import keyed_params
 from vln3d.pipeline.plan import ManifestCache, Planner, Unit, entry_from_record, group_by_scan
+from vln3d.pipeline.portability import portable_entry
 from vln3d.pipeline.stage import Partition, Stage
 from vln3d.pipeline.worker import Task
 from vln3d.progress import Progress
-from vln3d.store.manifests import ALL_SCANS, manifest_path, write_manifest
+from vln3d.store.manifests import ALL_SCANS, full_locks_root, manifest_path, read_manifest, write_manifest
 
 
 @dataclass
@@ -183,22 +184,31 @@ def _write_manifests(engine: Engine, stage: Stage, units: list[Unit],
                      entries: dict[str, dict[str, Any]], cache: ManifestCache) -> list[str]:
     changed = []
     pd = engine.params_digests[stage.name]
+    full, port = engine.run_options.manifest_detail == "full", engine.portability[stage.name]
+    locks = full_locks_root(engine.store_root, engine.manifests_root)
     for scan, group in sorted(group_by_scan(units).items()):
         path = manifest_path(engine.manifests_root, stage.name, scan)
+        lock_path = manifest_path(locks, stage.name, scan)
         old = cache.get(stage.name, scan) or {}
         valid = _valid_ids(engine, stage, scan)
         parts = {k: v for k, v in old.get("partitions", {}).items() if k in valid}
+        full_parts = {k: v for k, v in (read_manifest(lock_path) or {}).get("partitions", {}).items() if k in valid}
         for u in group:
             e = entries.get(u.partition.id) or (u.entry if u.state == "FRESH" else None)
-            if e is not None:
-                parts[u.partition.id] = e
+            if e is not None:  # complete: from the run record, or a manifest entry with every digest
+                full_parts[u.partition.id] = e
+                parts[u.partition.id] = e if full else portable_entry(e, port)
         if not parts:
             continue
         table = {**old.get("params", {}), pd: keyed_params(engine.params[stage.name], stage.name)}
-        used = {e["params"] for e in parts.values()}
-        doc = {"schema": 1, "stage": stage.name, "scan": scan, "partitions": parts,
-               "params": {k: v for k, v in table.items() if k in used}}
-        if write_manifest(path, doc):
+        if write_manifest(path, _doc(stage.name, scan, parts, table)):
             changed.append(str(Path(path)))
+        write_manifest(lock_path, _doc(stage.name, scan, full_parts, table))  # this store's digests
         cache.forget(stage.name, scan)
     return changed
+
+
+def _doc(stage: str, scan: str, parts: dict[str, Any], table: dict[str, Any]) -> dict[str, Any]:
+    used = {e["params"] for e in parts.values()}
+    return {"schema": 1, "stage": stage, "scan": scan, "partitions": parts,
+            "params": {k: v for k, v in table.items() if k in used}}

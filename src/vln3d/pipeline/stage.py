@@ -110,6 +110,11 @@ class Stage:
     # Long stages (training): fn gets ``workdir``, a folder kept across kills for its key, to
     # checkpoint into and resume from; removed once the unit's record is committed.
     resumable: bool = False
+    # Bit-portable: the same inputs give the same output bytes on any x86-64 CPU (with the pinned
+    # libraries). False for float training/inference (torch: kernels differ per instruction set),
+    # which is deterministic on one machine only; a function of the params where it depends on
+    # them. See vln3d.pipeline.portability.
+    portable: bool | Callable[[Any], bool] = True
 
     def __post_init__(self) -> None:
         where = f"stage {self.name!r}"

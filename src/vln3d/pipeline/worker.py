@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import vln3d
+from vln3d.cpuinfo import cpu_environment
 from vln3d.errors import StageError
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
@@ -95,6 +96,7 @@ def _environment() -> dict[str, str]:
     torch = sys.modules.get("torch")
     if torch is not None and torch.cuda.is_initialized():  # the unit used a GPU
         env["cuda"] = f"{torch.version.cuda} {torch.cuda.get_device_name()}"
+    env.update(cpu_environment())  # the CPU and the code paths (ISA) each library used
     return env
 
 

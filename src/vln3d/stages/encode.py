@@ -66,4 +66,5 @@ STAGE = Stage(
     outputs={"features": Array(np.float16, ndim=3), "index": Json()},
     code=("vln3d.models.encoder", "vln3d.models.sparse_conv", "vln3d.models.spconv_backend", "vln3d.models.voxels",
           "vln3d.models.pretraining"),
+    portable=False,  # the encoder runs in torch float32: same-machine deterministic
 )

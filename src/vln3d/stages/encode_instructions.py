@@ -90,4 +90,5 @@ STAGE = Stage(
     outputs={"states": Array(np.float16, ndim=3), "lengths": Array(np.int16, ndim=1), "index": Json(),
              "episodes": Json(), "graph": Json(), "last_layer": Blob("safetensors"), "language": Json()},
     code=("vln3d.nav.language", "vln3d.data.r2r"),
+    portable=False,  # the language model runs in torch float32: same-machine deterministic
 )

@@ -186,4 +186,5 @@ STAGE = Stage(
     code=("vln3d.models.pretraining", "vln3d.models.encoder", "vln3d.models.region_query",
           "vln3d.models.sparse_conv", "vln3d.models.spconv_backend", "vln3d.models.augment", "vln3d.models.voxels",
           "vln3d.distributed"),
+    portable=False,  # float training in torch: same-machine deterministic
 )

@@ -132,6 +132,7 @@ EXTRACT_STAGE = Stage(
     sources={"images": Source(colour_images, "18 colour images"), "weights": Source(_weights, "backbone checkpoint")},
     outputs={"features": Array(np.float32, ndim=2), "view": Json()},
     code=("vln3d.models.views", "vln3d.models.resnet", "vln3d.data.images"),
+    portable=False,  # a ResNet in torch float32: same-machine deterministic
 )
 GATHER_STAGE = Stage(
     "rgb_features", rgb_gather, version="1", per="scan", params=GatherParams,

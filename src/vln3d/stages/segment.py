@@ -23,6 +23,7 @@ from vln3d.data.conf import OPENGL_TO_OPENCV
 from vln3d.data.images import read_color
 from vln3d.data.layout import CAMERAS, VIEWS, YAWS, ScanLayout, color_name, view_index
 from vln3d.data.mapping import default_table
+from vln3d.data.png import encode_png
 from vln3d.errors import SourceError
 from vln3d.models.segmenters import hf_segmenter, mesh_labeler
 from vln3d.pipeline import Compressed, Mcap, McapLog, Partition, Source, SourceContext, Stage
@@ -88,9 +89,7 @@ def segment(mesh: Mapping[str, Path], model: Mapping[str, Path], rgb: Mapping[st
 
 
 def _png(img: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    Image.fromarray(img).save(buf, format="PNG")
-    return buf.getvalue()
+    return encode_png(img)  # not Pillow's: its zlib-ng output may differ between CPUs
 
 
 def _log(labels: np.ndarray, rgb: Mapping[str, Path], names: list[str], intrinsics: np.ndarray,
@@ -120,11 +119,13 @@ def _log(labels: np.ndarray, rgb: Mapping[str, Path], names: list[str], intrinsi
 
 
 STAGE = Stage(
-    "segment", segment, version="1", per="viewpoint", params=Params,
+    "segment", segment, version="2", per="viewpoint", params=Params,
     inputs={"intrinsics": "cameras.intrinsics", "cam_to_vp": "cameras.cam_to_vp", "origin": "cameras.origin",
             "image_size": "cameras.image_size"},
     sources={"mesh": Source(_mesh, "house_segmentations mesh + mapping table (mesh)"),
              "model": Source(_model, "model files (hf)"), "rgb": Source(colour_images, "18 colour images")},
     outputs={"labels": Compressed(np.uint8, ndim=3), "log": Mcap()},
-    code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.store.foxglove"),
+    code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.data.raycast", "vln3d.data.png",
+          "vln3d.store.foxglove"),
+    portable=lambda p: p.segmenter == "mesh",  # the exact oracle is; a learned segmenter (torch) is not
 )

@@ -203,6 +203,7 @@ def _png(outputs: dict, params: Params, path: Path) -> None:
 
 _COMMON = dict(version="2",  # 2: F_sem tokens with egocentric positions
                per="all", params=Params, resumable=True, views={"png": _png},
+               portable=False,  # float training in torch: same-machine deterministic
                sources={"init": Source(_init_file, "initial weights (init_weights)")},
                outputs={"weights": Blob("safetensors"), "metrics": Json(), "trajectories": Json()},
                code=("vln3d.nav.env", "vln3d.nav.model", "vln3d.nav.fusion", "vln3d.nav.rollout", "vln3d.nav.training",

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from vln3d.store.artifacts import object_refs
-from vln3d.store.manifests import iter_manifests, read_manifest
+from vln3d.store.manifests import MACHINE, iter_manifests, names_objects, read_manifest
 from vln3d.store.objects import ObjectStore, digest_file
 from vln3d.store.records import RecordStore
 
@@ -54,7 +54,7 @@ def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport
         for stage, scan, path in iter_manifests(manifests_root):
             doc = read_manifest(path) or {}
             for pid, entry in sorted(doc.get("partitions", {}).items()):
-                if not records.exists(entry["key"]):
+                if entry["key"] != MACHINE and not records.exists(entry["key"]):
                     rep.absent_records.append(f"{stage}@{pid} ({scan})")
     return rep
 
@@ -83,7 +83,8 @@ def gc(store_root: Path, manifests_root: Path | None = None, *, dry: bool = Fals
         for _, _, path in iter_manifests(manifests_root):
             for entry in (read_manifest(path) or {}).get("partitions", {}).values():
                 for meta in entry["outputs"].values():
-                    referenced.update(d for d, _ in object_refs(meta))
+                    if names_objects(meta):
+                        referenced.update(d for d, _ in object_refs(meta))
     rep = GcReport(dry=dry)
     for digest, path in objects.iter_objects():
         if digest not in referenced:

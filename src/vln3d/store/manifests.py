@@ -3,11 +3,13 @@
 A manifest lists, for every partition of one stage in one scan, the last successful run: its
 key, version, code digest, params (by digest), input digests and outputs (kind, digest, dtype,
 shape, bytes). Sorted keys, no timestamps, hostnames or absolute paths: a rerun that changes
-nothing writes nothing.
+nothing writes nothing. Values that differ between CPUs read ``machine-dependent`` (unless the
+run asked for ``manifest_detail: full``), so the same run writes the same manifest anywhere.
 """
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +18,23 @@ import orjson
 from vln3d.store.records import atomic_write_bytes
 
 ALL_SCANS = "_all"
+# Written in place of a value that differs between CPUs (see vln3d.pipeline.portability).
+MACHINE = "machine-dependent"
+# Output description fields that name objects by content.
+CONTENT_FIELDS = ("digest", "values", "offsets")
+
+
+def names_objects(meta: dict[str, Any]) -> bool:
+    """Whether a manifest's output description names its objects (not :data:`MACHINE`)."""
+    return any(meta.get(k, MACHINE) != MACHINE for k in CONTENT_FIELDS)
+
+
+def full_locks_root(store_root: Path, manifests_root: Path) -> Path:
+    """Where a store keeps the full lock files (every digest) of one manifests folder:
+    ``<store>/manifests/<sha256 of the folder's absolute path, 16 hex>/``. A portable manifest says
+    ``machine-dependent`` where this machine's digests are; these name them."""
+    tag = hashlib.sha256(str(Path(manifests_root).resolve()).encode()).hexdigest()[:16]
+    return Path(store_root) / "manifests" / tag
 
 
 def manifest_path(root: Path, stage: str, scan: str) -> Path:

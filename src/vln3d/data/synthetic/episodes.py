@@ -24,7 +24,8 @@ def _near(objects: list[SceneObject], p: np.ndarray, radius: float, exclude: set
         if o.kind not in NOUNS:
             continue
         cx, cy = (o.bounds[0] + o.bounds[3]) / 2, (o.bounds[1] + o.bounds[4]) / 2
-        d = float(np.hypot(cx - p[0], cy - p[1]))
+        dx, dy = float(cx - p[0]), float(cy - p[1])
+        d = float(np.sqrt(dx * dx + dy * dy))  # not hypot: libm's, whose last bit may vary
         if d <= radius and NOUNS[o.kind] not in exclude:
             found.append((d, NOUNS[o.kind]))
     return [n for _, n in sorted(found)]

@@ -32,7 +32,7 @@ from vln3d.data.synthetic.rig import intrinsics, rig
 from vln3d.data.synthetic.viewpoints import Placed, candidate_points, connect
 from vln3d.progress import Progress
 
-GENERATOR_VERSION = "2"  # bump whenever the generated files change
+GENERATOR_VERSION = "3"  # bump whenever the generated files change
 
 
 @dataclass(frozen=True)

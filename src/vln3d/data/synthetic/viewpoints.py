@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vln3d.data.geometry import norm3
 from vln3d.data.synthetic.layout import FloorPlan
 from vln3d.data.synthetic.render import Renderer
 
@@ -45,7 +46,7 @@ def candidate_points(plan: FloorPlan, footprints: list[tuple], rng: np.random.Ge
                     grid.append((x, y, room.index))
     for i in rng.permutation(len(grid)):
         x, y, r = grid[i]
-        if all((x - px) ** 2 + (y - py) ** 2 >= spacing**2 for px, py in pts):
+        if all((x - px) * (x - px) + (y - py) * (y - py) >= spacing * spacing for px, py in pts):
             pts.append((x, y))
             rooms.append(r)
     return np.array(pts, dtype=np.float64), np.array(rooms, dtype=np.int64)
@@ -54,9 +55,8 @@ def candidate_points(plan: FloorPlan, footprints: list[tuple], rng: np.random.Ge
 def _clear(renderer: Renderer, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """For pairs of points, True where the segment a->b hits nothing."""
     d = b - a
-    dist = np.linalg.norm(d, axis=1)
-    rays = np.hstack([a, d / dist[:, None]]).astype(np.float32)
-    t, _, _ = renderer.cast(rays)
+    dist = norm3(d)
+    t, _ = renderer.cast(a, d / dist[:, None])
     return t >= dist - 1e-3
 
 
@@ -65,7 +65,8 @@ def connect(plan: FloorPlan, xy: np.ndarray, rooms: np.ndarray, camera_z: np.nda
     n = len(xy)
     pos = np.column_stack([xy, camera_z])
     i, j = np.triu_indices(n, 1)
-    dxy = np.linalg.norm(xy[i] - xy[j], axis=1)
+    dx, dy = xy[i, 0] - xy[j, 0], xy[i, 1] - xy[j, 1]
+    dxy = np.sqrt(dx * dx + dy * dy)
     near = dxy <= MAX_VISIBLE_M
     i, j, dxy = i[near], j[near], dxy[near]
     vis = _clear(renderer, pos[i], pos[j])
