@@ -44,6 +44,6 @@ def test_sincos_matches_libm_to_an_ulp_or_two() -> None:
         s, c = trig.sincos(float(x))
         assert abs(s - math.sin(x)) <= 2.3e-16 and abs(c - math.cos(x)) <= 2.3e-16
     assert trig.sincos(0.0) == (0.0, 1.0) and trig.sin(math.pi / 2) == 1.0
-    assert trig.DEG == math.pi / 180
+    assert math.pi / 180 == trig.DEG
     with pytest.raises(ValueError):
         trig.sincos(float("nan"))
