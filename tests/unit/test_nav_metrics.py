@@ -22,9 +22,11 @@ REFERENCE = R2R / "reference" / "val_unseen_shortest_agent.json"
 
 
 def shortest_tl(split: str) -> float:
-    """Mean R2R 'distance' over a split's instructions: the shortest-path agent's TL."""
-    eps = load_split(R2R, split)
-    return sum(e.distance * len(e.instructions) for e in eps) / sum(len(e.instructions) for e in eps)
+    """Mean graph shortest-path length start -> goal over a split's instructions: the
+    shortest-path agent's TL (R2R's own 'distance' field is rounded differently)."""
+    eps, graphs = load_split(R2R, split), GraphCache(CONN)
+    total = sum(graphs(e.scan).distance(e.path[0], e.path[-1]) * len(e.instructions) for e in eps)
+    return total / sum(len(e.instructions) for e in eps)
 
 
 def line_graph(xs: list[float]) -> NavGraph:

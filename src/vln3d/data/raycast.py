@@ -153,46 +153,62 @@ def _slab(o0, o1, o2, inv0, inv1, inv2, lo, hi, node, tmax):  # pragma: no cover
     return tn
 
 
+CHUNK = 256  # rays per parallel task: one traversal stack each
+
+
 @njit(cache=True, parallel=True)
 def _cast(o, d, v0, e1, e2, node_lo, node_hi, node_a, node_b, order, t_out, tri_out):  # pragma: no cover
-    for r in prange(len(d)):
-        d0, d1, d2 = d[r, 0], d[r, 1], d[r, 2]
-        o0, o1, o2 = o[r, 0], o[r, 1], o[r, 2]
-        inv0 = 1.0 / d0 if d0 != 0.0 else 0.0
-        inv1 = 1.0 / d1 if d1 != 0.0 else 0.0
-        inv2 = 1.0 / d2 if d2 != 0.0 else 0.0
-        best_t = np.inf
-        best = -1
-        stack = np.empty(128, np.int64)
-        stack[0] = 0
-        top = 1
-        while top > 0:
-            top -= 1
-            node = stack[top]
-            if _slab(o0, o1, o2, inv0, inv1, inv2, node_lo, node_hi, node, best_t) == np.inf:
-                continue
-            a = node_a[node]
-            if a >= 0:
-                b = node_b[node]
-                # visit the nearer child first (pushed last); the result does not depend on it
-                ta = _slab(o0, o1, o2, inv0, inv1, inv2, node_lo, node_hi, a, best_t)
-                tb = _slab(o0, o1, o2, inv0, inv1, inv2, node_lo, node_hi, b, best_t)
-                if ta <= tb:
-                    stack[top] = b
-                    stack[top + 1] = a
-                else:
-                    stack[top] = a
-                    stack[top + 1] = b
-                top += 2
-                continue
-            first = -1 - a
-            for i in range(first, first + node_b[node]):
-                k = order[i]
-                t = _hit(o0, o1, o2, d0, d1, d2, v0, e1, e2, k)
-                if t < best_t or (t == best_t and t < np.inf and k < best):
-                    best_t, best = t, k
-        t_out[r] = best_t
-        tri_out[r] = best
+    n = len(d)
+    for c in prange((n + CHUNK - 1) // CHUNK):
+        stack = np.empty(128, np.int64)  # nodes to visit
+        enter = np.empty(128)  # the ray's entry distance into each (pruned again when popped)
+        for r in range(c * CHUNK, min(n, (c + 1) * CHUNK)):
+            t_out[r], tri_out[r] = _nearest(o[r, 0], o[r, 1], o[r, 2], d[r, 0], d[r, 1], d[r, 2], v0, e1, e2,
+                                            node_lo, node_hi, node_a, node_b, order, stack, enter)
+
+
+@njit(cache=True)
+def _nearest(o0, o1, o2, d0, d1, d2, v0, e1, e2, node_lo, node_hi, node_a, node_b, order, stack,
+             enter):  # pragma: no cover - numba
+    inv0 = 1.0 / d0 if d0 != 0.0 else 0.0
+    inv1 = 1.0 / d1 if d1 != 0.0 else 0.0
+    inv2 = 1.0 / d2 if d2 != 0.0 else 0.0
+    best_t = np.inf
+    best = -1
+    if _slab(o0, o1, o2, inv0, inv1, inv2, node_lo, node_hi, 0, best_t) == np.inf:
+        return best_t, best
+    stack[0] = 0
+    enter[0] = 0.0
+    top = 1
+    while top > 0:
+        top -= 1
+        node = stack[top]
+        if enter[top] > best_t:  # a nearer hit was found since it was pushed
+            continue
+        a = node_a[node]
+        if a >= 0:
+            b = node_b[node]
+            ta = _slab(o0, o1, o2, inv0, inv1, inv2, node_lo, node_hi, a, best_t)
+            tb = _slab(o0, o1, o2, inv0, inv1, inv2, node_lo, node_hi, b, best_t)
+            # the nearer child is visited first (pushed last); the result does not depend on it
+            if ta <= tb:
+                first, t_first, second, t_second = b, tb, a, ta
+            else:
+                first, t_first, second, t_second = a, ta, b, tb
+            if t_first < np.inf:
+                stack[top], enter[top] = first, t_first
+                top += 1
+            if t_second < np.inf:
+                stack[top], enter[top] = second, t_second
+                top += 1
+            continue
+        start = -1 - a
+        for i in range(start, start + node_b[node]):
+            k = order[i]
+            t = _hit(o0, o1, o2, d0, d1, d2, v0, e1, e2, k)
+            if t < best_t or (t == best_t and t < np.inf and k < best):
+                best_t, best = t, k
+    return best_t, best
 
 
 @njit(cache=True)
