@@ -12,13 +12,14 @@ import pytest
 HELPERS = Path(__file__).parent / "helpers"
 sys.path.insert(0, str(HELPERS))
 
-from realdata import FULL_ROOT, HOW  # noqa: E402
+from realdata import FULL_ROOT  # noqa: E402
 from vln3d.config import Config, RunOptions  # noqa: E402
 from vln3d.pipeline import Engine, load_pipeline  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = FULL_ROOT  # $VLN3D_TEST_DATA, else ../shared/data (may not exist: tests skip, saying HOW)
-SKIP_NO_SHARED = f"needs the shared test data (real Matterport samples): {HOW}"
+SKIP_NO_SHARED = ("needs the project's real Matterport3D samples (a .conf excerpt, 36 real views; licence-gated, "
+                  "not in the public download): set VLN3D_TEST_DATA to a folder laid out like ../shared/data")
 
 
 def read_log(path: Path) -> list[str]:

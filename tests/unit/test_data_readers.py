@@ -1,4 +1,5 @@
-"""Readers against the real public data in ../shared/data (or $VLN3D_TEST_DATA)."""
+"""Readers against the real public data: the full release ($VLN3D_TEST_DATA or ../shared/data)
+where a test needs it, else the committed sample (tests/data/real_sample)."""
 
 from __future__ import annotations
 
@@ -9,29 +10,31 @@ import numpy as np
 import pytest
 
 from conftest import SHARED_DATA, SKIP_NO_SHARED
+from realdata import full_data, real_data
 from vln3d.data.conf import connectivity_pose, parse_conf, read_conf, write_conf
 from vln3d.data.connectivity import list_scans, load_graph, parse_graph
 from vln3d.data.r2r import load_split, parse_episodes
 from vln3d.errors import DataError
 
-MP = SHARED_DATA / "matterport"
-CONN = MP / "connectivity"
-CONF = MP / "sample" / "1LXtFkjw3qL_undistorted_camera_parameters_excerpt.conf"
+CONF = SHARED_DATA / "matterport" / "sample" / "1LXtFkjw3qL_undistorted_camera_parameters_excerpt.conf"
 PANO = "03a8325e3b054e3fad7e1e7091f9d283"
+needs_conf = pytest.mark.skipif(not CONF.is_file(), reason=SKIP_NO_SHARED)
+REAL = real_data()  # the full release, or the committed sample
+SAMPLE_SCAN = "8WUmhLawc2A"  # in both
 
-pytestmark = pytest.mark.skipif(not CONF.is_file(), reason=SKIP_NO_SHARED)
 
-
+@needs_conf
 def test_real_conf_reproduces_the_connectivity_pose():
     conf = read_conf(CONF)
     views = conf.views(PANO)
     assert len(views) == 12 and conf.n_images == 2358
     assert views[1, 2].intrinsics[0, 0] == pytest.approx(1076.01)
-    graph = load_graph(CONN, "1LXtFkjw3qL")
+    graph = load_graph(REAL.connectivity, "1LXtFkjw3qL")
     pose = connectivity_pose(views[1, 2].cam_to_world)
     np.testing.assert_allclose(pose, graph.poses[graph.index[PANO]], atol=1e-6)
 
 
+@needs_conf
 def test_conf_roundtrip(tmp_path):
     conf = read_conf(CONF)
     images = [conf.views(PANO)[k] for k in sorted(conf.views(PANO))]
@@ -63,11 +66,12 @@ def test_malformed_conf_lines_name_file_and_line(tmp_path, lines, message):
 
 
 def test_all_90_real_graphs_load():
-    scans = list_scans(CONN)
+    conn = full_data().connectivity
+    scans = list_scans(conn)
     assert len(scans) == 90
     total = included = 0
     for scan in scans:
-        g = load_graph(CONN, scan)
+        g = load_graph(conn, scan)
         total += len(g.ids)
         included += int(g.included.sum())
         assert g.adjacency.sum() > 0
@@ -75,7 +79,7 @@ def test_all_90_real_graphs_load():
 
 
 def test_graph_distances_and_paths():
-    g = load_graph(CONN, "17DRP5sb8fy")
+    g = load_graph(REAL.connectivity, SAMPLE_SCAN)
     a, b = g.included_ids[0], g.included_ids[-1]
     path = g.shortest_path(a, b)
     assert path[0] == a and path[-1] == b
@@ -89,14 +93,15 @@ def test_graph_distances_and_paths():
 def test_r2r_counts_match_the_published_statistics():
     expected = {"train": (4675, 14039), "val_seen": (340, 1021), "val_unseen": (783, 2349), "test": (1391, 4173)}
     for split, (paths, instr) in expected.items():
-        eps = load_split(SHARED_DATA / "r2r", split)
+        eps = load_split(full_data().r2r, split)
         assert (len(eps), sum(len(e.instructions) for e in eps)) == (paths, instr), split
 
 
 def test_r2r_paths_follow_real_graph_edges():
-    eps = load_split(SHARED_DATA / "r2r", "val_seen")[:40]
+    eps = load_split(REAL.r2r, "val_seen")[:40]
+    assert eps
     for e in eps:
-        g = load_graph(CONN, e.scan)
+        g = load_graph(REAL.connectivity, e.scan)
         for u, v in zip(e.path, e.path[1:], strict=False):
             assert v in g.neighbors(u), (e.path_id, u, v)
 
@@ -109,10 +114,10 @@ def test_r2r_paths_follow_real_graph_edges():
     (lambda d: d[0].__setitem__("included", "yes"), "'included' must be a boolean"),
 ])
 def test_malformed_graphs_are_clear_errors(mutate, message):
-    data = json.loads((CONN / "17DRP5sb8fy_connectivity.json").read_text())
+    data = json.loads((REAL.connectivity / f"{SAMPLE_SCAN}_connectivity.json").read_text())
     mutate(data)
     with pytest.raises(DataError) as e:
-        parse_graph(data, "17DRP5sb8fy", "g.json")
+        parse_graph(data, SAMPLE_SCAN, "g.json")
     assert "g.json" in str(e.value) and message in str(e.value)
 
 
@@ -124,7 +129,7 @@ def test_malformed_graphs_are_clear_errors(mutate, message):
     (lambda d: d[0].__setitem__("instructions", []), "non-empty list"),
 ])
 def test_malformed_r2r_is_a_clear_error(mutate, message):
-    data = json.loads((SHARED_DATA / "r2r" / "R2R_val_seen.json").read_text())[:3]
+    data = json.loads((REAL.r2r / "R2R_val_seen.json").read_text())[:3]
     mutate(data)
     with pytest.raises(DataError) as e:
         parse_episodes(data, "R2R_x.json")

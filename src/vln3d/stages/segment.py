@@ -118,6 +118,11 @@ def _log(labels: np.ndarray, rgb: Mapping[str, Path], names: list[str], intrinsi
     return log
 
 
+def _portable(p: Params) -> bool:
+    """The exact mesh oracle is bit-portable across CPUs; a learned segmenter (torch) is not."""
+    return p.segmenter == "mesh"
+
+
 STAGE = Stage(
     "segment", segment, version="2", per="viewpoint", params=Params,
     inputs={"intrinsics": "cameras.intrinsics", "cam_to_vp": "cameras.cam_to_vp", "origin": "cameras.origin",
@@ -127,5 +132,5 @@ STAGE = Stage(
     outputs={"labels": Compressed(np.uint8, ndim=3), "log": Mcap()},
     code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.data.raycast", "vln3d.data.png",
           "vln3d.store.foxglove"),
-    portable=lambda p: p.segmenter == "mesh",  # the exact oracle is; a learned segmenter (torch) is not
+    portable=_portable,
 )
