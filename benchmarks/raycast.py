@@ -11,11 +11,10 @@ Medians of --repeats, both on all cores (numba prange / Embree's TBB), in one pr
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 
 import numpy as np
 
+from timing import median_time
 from vln3d.data.geometry import pixel_rays_cam, rotate
 from vln3d.data.layout import CAMERAS, YAWS
 from vln3d.data.raycast import TriangleCaster
@@ -39,14 +38,6 @@ def viewpoint_rays(width: int, height: int) -> tuple[np.ndarray, np.ndarray, np.
             o.append(np.broadcast_to(T[:3, 3], dirs.shape))
     return verts, faces, np.concatenate(o), np.concatenate(d)
 
-
-def median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:

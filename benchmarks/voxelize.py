@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import io
 import os
-import statistics
 import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -23,6 +22,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np
 
+from timing import median_time
 from vln3d.data.categories import ade20k_index
 from vln3d.data.layout import CAMERAS, DEPTH_UNITS_PER_M, YAWS, view_index
 from vln3d.data.synthetic.generate import SynthParams, build_scan
@@ -60,14 +60,6 @@ def render_viewpoint(width: int, height: int):
     assert order == list(range(18))
     return depths, np.stack(labels), np.stack(Ks), np.stack(Ts)
 
-
-def median_time(fn, repeats: int) -> float:
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return statistics.median(out)
 
 
 def unique_voxelizer(xyz_m: np.ndarray, labels: np.ndarray, p: Params):
