@@ -65,6 +65,12 @@ def test_manifests_say_machine_dependent_and_the_store_keeps_the_digests(make_en
     _, got = unit_record(eng, "summary@*")
     assert got["key"] == json.loads((full_locks_root(eng.store_root, eng.manifests_root) / "summary"
                                      / "_all.lock.json").read_text())["partitions"]["*"]["key"]
+    # verify finds every unit's record, through the store's full locks where keys are machine-dependent
+    from vln3d.store.maintenance import verify
+
+    assert verify(eng.store_root, eng.manifests_root).absent_records == []
+    other = verify(tmp_path / "empty-store", eng.manifests_root)
+    assert len(other.absent_records) == 8 + 8 + 2 + 1  # gen, square (2 scans x 4), total (2), summary
     # a second run computes nothing and rewrites nothing
     again = run(make_engine(ref=REF), progress=False)
     assert again.ok and not again.manifests_changed
