@@ -245,6 +245,8 @@ def cmd_inspect(args: argparse.Namespace) -> int:
 
 def cmd_verify(args: argparse.Namespace) -> int:
     engine = _engine(args)
+    if not engine.store_root.is_dir():
+        raise Vln3dError(f"store {engine.store_root} does not exist (--store, $VLN3D_STORE): nothing to verify")
     rep = verify(engine.store_root, engine.manifests_root)
     if args.json:
         _print_json(rep.as_dict())

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import os
 import pickle
-import uuid
+import shutil
+import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,19 +100,20 @@ def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any) -> T:
     if p.world_size == 1:
         return fn(*args)
     backend = p.backend if p.backend != "auto" else ("nccl" if torch.cuda.is_available() else "gloo")
-    workdir.mkdir(parents=True, exist_ok=True)
-    tag = uuid.uuid4().hex[:12]
-    rendezvous, result = workdir / f"ddp-{tag}.rendezvous", workdir / f"ddp-{tag}.result"
+    # Rank 0's result is pickled into a private folder of this launch (mode 0700, outside the
+    # store), never into ``workdir``: a file planted in the store could otherwise run code when
+    # it is unpickled here (issue 16). ``workdir`` stays the ranks' checkpoint folder.
+    private = Path(tempfile.mkdtemp(prefix="vln3d-ddp-"))
+    rendezvous, result = private / "rendezvous", private / "result"
     threads = max(1, torch.get_num_threads() // p.world_size)
-    torch.multiprocessing.start_processes(_rank_main, args=(fn, args, p.world_size, backend, threads, rendezvous,
-                                                            result),
-                                          nprocs=p.world_size, start_method="fork")
     try:
+        torch.multiprocessing.start_processes(_rank_main, args=(fn, args, p.world_size, backend, threads, rendezvous,
+                                                                result),
+                                              nprocs=p.world_size, start_method="fork")
         with open(result, "rb") as f:
-            return pickle.load(f)
+            return pickle.load(f)  # written by our own rank 0 into the private folder
     finally:
-        for path in (rendezvous, result):
-            path.unlink(missing_ok=True)
+        shutil.rmtree(private, ignore_errors=True)
 
 
 def _rank_main(rank: int, fn, args, world: int, backend: str, threads: int, rendezvous: Path, result: Path) -> None:

@@ -49,6 +49,50 @@ def test_two_ranks_match_one_process_with_the_whole_batch(tmp_path: Path) -> Non
     assert (tmp_path / "two" / "agent.safetensors").is_file()  # rank 0 checkpoints
 
 
+class _Planted:
+    """A pickle that, if ever loaded, creates the file ``path`` (stands for arbitrary code)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __reduce__(self):
+        return (Path.touch, (self.path,))
+
+
+def test_the_launch_reads_nothing_back_from_its_workdir(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Rank 0's result travels through a private folder (mode 0700) of the launch, not
+    <store>/work/<key>/ (issue 16, item 5): what the parent unpickles cannot be planted in the
+    store, and pickles planted there never run."""
+    import pickle
+
+    from vln3d import distributed
+
+    work, marker = tmp_path / "work", tmp_path / "code-ran"
+    work.mkdir()
+    planted = [work / name for name in ("ddp-000000000000.result", "result", "ddp.result")]
+    for p in planted:
+        p.write_bytes(pickle.dumps(_Planted(marker)))
+    read_from: list[Path] = []
+    real_load = pickle.load
+
+    def spy(f):
+        read_from.append(Path(f.name))
+        return real_load(f)
+
+    monkeypatch.setattr(distributed.pickle, "load", spy)
+
+    def square(x: int) -> int:
+        import torch.distributed as dist
+
+        return x * x + dist.get_rank()
+
+    assert launch(square, DistParams(world_size=2), work, 3) == 9  # rank 0's value
+    (src,) = read_from
+    assert work not in src.parents and tmp_path not in src.parents
+    assert not src.parent.exists()  # the private folder is gone after the launch
+    assert not marker.exists() and sorted(work.iterdir()) == sorted(planted)
+
+
 def test_a_failing_rank_fails_the_launch(tmp_path: Path) -> None:
     def boom() -> None:
         import torch.distributed as dist

@@ -108,7 +108,7 @@ def test_r2r_paths_follow_real_graph_edges():
 
 @pytest.mark.parametrize("mutate, message", [
     (lambda d: d[0].pop("pose"), "missing keys ['pose']"),
-    (lambda d: d[0].__setitem__("pose", [1, 2]), "'pose' must be 16 numbers"),
+    (lambda d: d[0].__setitem__("pose", [1, 2]), "'pose' must be 16 finite numbers"),
     (lambda d: d[1].__setitem__("unobstructed", [True]), "'unobstructed' must be"),
     (lambda d: d[0].__setitem__("image_id", "../etc"), "invalid viewpoint id"),
     (lambda d: d[0].__setitem__("included", "yes"), "'included' must be a boolean"),

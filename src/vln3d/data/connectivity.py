@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from vln3d.data.geometry import norm3
-from vln3d.data.jsonfile import read_json
+from vln3d.data.jsonfile import finite_number, read_json
 from vln3d.errors import DataError
 from vln3d.ids import check_id
 
@@ -141,8 +141,8 @@ def parse_graph(data: Any, scan: str, where: str) -> NavGraph:
         except ValueError as e:
             raise DataError(f"{at}: {e}") from None
         pose = item["pose"]
-        if not (isinstance(pose, list) and len(pose) == 16 and all(isinstance(v, int | float) for v in pose)):
-            raise DataError(f"{at} ({item['image_id']}): 'pose' must be 16 numbers")
+        if not (isinstance(pose, list) and len(pose) == 16 and all(finite_number(v) for v in pose)):
+            raise DataError(f"{at} ({item['image_id']}): 'pose' must be 16 finite numbers")
         poses.append(np.array(pose, dtype=np.float64).reshape(4, 4))
         for k in ("visible", "unobstructed"):
             v = item[k]
@@ -150,8 +150,8 @@ def parse_graph(data: Any, scan: str, where: str) -> NavGraph:
                 raise DataError(f"{at} ({item['image_id']}): {k!r} must be {n} booleans")
         if not isinstance(item["included"], bool):
             raise DataError(f"{at} ({item['image_id']}): 'included' must be a boolean")
-        if not isinstance(item["height"], int | float):
-            raise DataError(f"{at} ({item['image_id']}): 'height' must be a number")
+        if not finite_number(item["height"]):
+            raise DataError(f"{at} ({item['image_id']}): 'height' must be a finite number")
         inc.append(item["included"])
         heights.append(float(item["height"]))
         vis.append(item["visible"])
@@ -182,16 +182,16 @@ def graph_to_json(ids: list[str], poses: np.ndarray, included: list[bool], heigh
 def viewpoint_pose(path: Path, vp: str) -> np.ndarray:
     """The 4x4 pose of one viewpoint, read without validating the other entries (so one bad
     entry in a graph fails only that viewpoint)."""
-    try:
+    try:  # lenient on purpose: a NaN in another viewpoint's entry must not fail this one
         data = json.loads(Path(path).read_text())
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError) as e:
         raise DataError(f"{path}: not readable JSON ({e})") from None
     if not isinstance(data, list):
         raise DataError(f"{path}: expected a non-empty JSON list of viewpoints")
     for item in data:
         if isinstance(item, dict) and item.get("image_id") == vp:
             pose = item.get("pose")
-            if not (isinstance(pose, list) and len(pose) == 16 and all(isinstance(v, int | float) for v in pose)):
-                raise DataError(f"{path} ({vp}): 'pose' must be 16 numbers")
+            if not (isinstance(pose, list) and len(pose) == 16 and all(finite_number(v) for v in pose)):
+                raise DataError(f"{path} ({vp}): 'pose' must be 16 finite numbers")
             return np.array(pose, dtype=np.float64).reshape(4, 4)
     raise DataError(f"{path}: viewpoint {vp} is not in the graph")

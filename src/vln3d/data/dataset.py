@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Literal
 
 from vln3d.data.connectivity import graph_path, list_scans, load_graph, parse_graph
+from vln3d.data.jsonfile import finite_number
 from vln3d.data.layout import ScanLayout
 from vln3d.data.synthetic.generate import GENERATOR_VERSION, SynthParams, generate
 from vln3d.errors import ConfigError, DataError
@@ -108,31 +109,40 @@ def partitions(p: MatterportParams, root: Path) -> Partitions:
             bad = _bad_ids(graph_path(conn, scan))
             if not bad:
                 raise
-            problems += [(scan, vp, f"{graph_path(conn, scan)}: {e}") for vp in bad]
-            graph = load_graph_skipping(conn, scan, bad)
+            problems += [(scan, vp, f"{graph_path(conn, scan)}: {why or e}") for vp, why in bad.items()]
+            graph = load_graph_skipping(conn, scan, list(bad))
         out[scan] = graph.included_ids
     return Partitions(out, problems)
 
 
-def _bad_ids(path: Path) -> list[str]:
+def _bad_ids(path: Path) -> dict[str, str]:
+    """Entries that fail on their own (an invalid id, a non-finite pose or height) -> why ("" for
+    an id: the loader's message says it), so that the rest of the scan runs; parsed leniently,
+    since NaN is what is being looked for."""
     try:
-        data = json.loads(path.read_text())
-        ids = [item.get("image_id") for item in data if isinstance(item, dict)]
-    except (OSError, ValueError, AttributeError, TypeError):
-        return []
-    bad = []
-    for vp in ids:
+        items = [item for item in json.loads(path.read_text()) if isinstance(item, dict)]
+    except (OSError, ValueError, AttributeError, TypeError, RecursionError):
+        return {}
+    bad = {}
+    for k, item in enumerate(items):
+        vp = item.get("image_id")
         try:
             check_id("viewpoint", vp)
         except (ValueError, TypeError):
-            bad.append(str(vp))
+            bad[str(vp)] = ""
+            continue
+        pose, height = item.get("pose"), item.get("height")
+        if isinstance(pose, list) and not all(finite_number(v) for v in pose):
+            bad[vp] = f"entry {k} ({vp}): 'pose' must be 16 finite numbers"
+        elif height is not None and not finite_number(height):
+            bad[vp] = f"entry {k} ({vp}): 'height' must be a finite number"
     return bad
 
 
 def load_graph_skipping(conn: Path, scan: str, bad: list[str]):
     """The graph without entries whose ids are invalid (their edges dropped with them)."""
     path = graph_path(conn, scan)
-    data = json.loads(path.read_text())
+    data = json.loads(path.read_text())  # _bad_ids read it a moment ago
     keep = [i for i, item in enumerate(data) if str(item.get("image_id")) not in bad]
     trimmed = []
     for i in keep:

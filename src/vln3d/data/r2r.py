@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from vln3d.data.jsonfile import read_json
+from vln3d.data.jsonfile import finite_number, read_json
 from vln3d.errors import DataError
 from vln3d.ids import check_id
 
@@ -68,11 +68,11 @@ def parse_episodes(data: Any, where: str) -> list[Episode]:
         instr = item["instructions"]
         if not (isinstance(instr, list) and instr and all(isinstance(s, str) and s.strip() for s in instr)):
             raise DataError(f"{at}: 'instructions' must be a non-empty list of non-empty strings")
-        if not isinstance(item["heading"], int | float):
-            raise DataError(f"{at}: 'heading' must be a number (radians)")
+        if not finite_number(item["heading"]):
+            raise DataError(f"{at}: 'heading' must be a finite number (radians)")
         dist = item.get("distance")
-        if dist is not None and not isinstance(dist, int | float):
-            raise DataError(f"{at}: 'distance' must be a number (metres)")
+        if dist is not None and not finite_number(dist):
+            raise DataError(f"{at}: 'distance' must be a finite number (metres)")
         out.append(Episode(item["path_id"], item["scan"], path, float(item["heading"]), tuple(instr),
                            None if dist is None else float(dist)))
     return out

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from vln3d.data.connectivity import NavGraph, load_graph
-from vln3d.data.jsonfile import read_json
+from vln3d.data.jsonfile import finite_number, read_json
 from vln3d.data.r2r import Episode
 from vln3d.errors import DataError
 
@@ -65,6 +65,9 @@ def parse_submission(data: Any, where: str) -> dict[str, list[str]]:
         for j, step in enumerate(traj):
             if not (isinstance(step, list | tuple) and len(step) == 3 and isinstance(step[0], str)):
                 raise DataError(f"{where}: instr_id {iid}: step {j} must be [viewpoint, heading, elevation]")
+            if not (finite_number(step[1]) and finite_number(step[2])):
+                raise DataError(f"{where}: instr_id {iid}: step {j}: heading and elevation must be finite numbers "
+                                f"(radians), got {step[1]!r}, {step[2]!r}")
             vps.append(step[0])
         out[iid] = vps
     return out

@@ -30,6 +30,7 @@ from vln3d.data.synthetic.mesh import MeshBuilder
 from vln3d.data.synthetic.render import Renderer, add_realism
 from vln3d.data.synthetic.rig import intrinsics, rig
 from vln3d.data.synthetic.viewpoints import Placed, candidate_points, connect
+from vln3d.errors import ConfigError
 from vln3d.progress import Progress
 
 GENERATOR_VERSION = "3"  # bump whenever the generated files change
@@ -163,8 +164,24 @@ def _splits(scans: list[SynthScan]) -> dict[str, list[Episode]]:
     return out
 
 
+def check_params(p: SynthParams) -> None:
+    """A ConfigError naming the first parameter that cannot make a dataset."""
+    flags = {"scans": "--scans", "width": "--resolution", "height": "--resolution", "episodes_per_scan": "--episodes"}
+    for name, low in (("scans", 1), ("width", 16), ("height", 16), ("episodes_per_scan", 0), ("rooms_min", 2)):
+        if getattr(p, name) < low:
+            raise ConfigError(f"synthetic scans: {name} must be at least {low}, got {getattr(p, name)} "
+                              f"(dataset.synthetic.{name}{', ' + flags[name] if name in flags else ''})")
+    if p.rooms_max < p.rooms_min:
+        raise ConfigError(f"synthetic scans: rooms_max ({p.rooms_max}) is below rooms_min ({p.rooms_min})")
+    for name in ("viewpoint_spacing_m", "depth_noise", "depth_holes", "rgb_noise", "lighting"):
+        if getattr(p, name) < 0 or (name == "viewpoint_spacing_m" and getattr(p, name) <= 0):
+            raise ConfigError(f"synthetic scans: {name} must be positive, got {getattr(p, name)} "
+                              f"(dataset.synthetic.{name})")
+
+
 def generate(out: Path, p: SynthParams, progress: bool = True) -> list[SynthScan]:
     """Write a whole synthetic dataset to ``out`` (which must not exist yet)."""
+    check_params(p)
     out = Path(out)
     if out.exists():
         raise FileExistsError(f"{out} already exists; choose a new --out folder")
