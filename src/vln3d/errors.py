@@ -21,6 +21,10 @@ class CorruptObjectError(Vln3dError):
     """A stored object does not hash to its name, or is missing."""
 
 
+class StoreError(Vln3dError):
+    """A manifest or another file of the store cannot be read (corrupt, merge markers); names it."""
+
+
 class SourceError(Vln3dError):
     """A declared external input (a file under --data-root, a model path) is missing or unreadable."""
 

@@ -34,7 +34,9 @@ class VerifyReport:
 
 
 def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport:
-    """Re-hash every object and check that every run record's objects exist."""
+    """Re-hash every object and check that every run record's objects exist. An unreadable run
+    record (damaged from outside: records are written atomically) is moved aside to
+    ``<hex>.corrupt``, so that the next run recomputes its unit instead of trusting it."""
     objects, records = ObjectStore(store_root), RecordStore(store_root)
     rep = VerifyReport()
     present = set()
@@ -43,13 +45,18 @@ def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport
         present.add(digest)
         if digest_file(path) != digest:
             rep.corrupt.append(f"{digest} ({path})")
-    for rec in records.iter_records():
+    unreadable: list[str] = []
+    for rec in records.iter_records(unreadable):
         rep.records += 1
         for name, meta in rec["outputs"].items():
             for digest, ext in object_refs(meta):
                 if digest not in present:
                     rep.missing.append(f"{digest}.{ext}: output {name!r} of "
                                        f"{rec['stage']}@{rec['partition']}")
+    for p in unreadable:  # it holds nothing usable: moved aside, so the next run recomputes its unit
+        aside = Path(p).with_suffix(".corrupt")
+        os.replace(p, aside)
+        rep.corrupt.append(f"run record {p} is unreadable: moved to {aside.name}; the next run recomputes its unit")
     if manifests_root is not None:
         locks = full_locks_root(store_root, manifests_root)  # this store's digests where manifests say MACHINE
         for stage, scan, path in iter_manifests(manifests_root):

@@ -15,6 +15,7 @@ from typing import Any
 
 import orjson
 
+from vln3d.errors import StoreError
 from vln3d.store.records import atomic_write_bytes
 
 ALL_SCANS = "_all"
@@ -50,7 +51,8 @@ def read_manifest(path: Path) -> dict[str, Any] | None:
     try:
         return orjson.loads(data)
     except orjson.JSONDecodeError as e:
-        raise ValueError(f"manifest {path} is not valid JSON ({e}); restore it from git") from None
+        raise StoreError(f"manifest {path} is not valid JSON ({e}); restore it from git "
+                         f"(or delete it: the next run rewrites it from the store's records)") from None
 
 
 def encode_manifest(doc: dict[str, Any]) -> bytes:

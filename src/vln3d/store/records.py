@@ -64,12 +64,16 @@ class RecordStore:
         return os.path.exists(f"{self._runs_str}/{hexd[:2]}/{hexd}.json")
 
     def read(self, key: str) -> dict[str, Any] | None:
-        """The record of ``key``, or None when that key was never committed."""
+        """The record of ``key``, or None when that key was never committed — or when its file is
+        unreadable (a record is written atomically, so only damage from outside makes one): the
+        unit is then missing, the next run recomputes it and rewrites the record, and
+        ``pipeline verify`` names the file."""
         try:
-            data = self.path(key).read_bytes()
+            return _parse_record(self.path(key).read_bytes())
         except FileNotFoundError:
             return None
-        return orjson.loads(data)
+        except ValueError:
+            return None
 
     def write(self, record: dict[str, Any]) -> None:
         """Commit a record (the last step of publishing a partition)."""
@@ -105,9 +109,21 @@ class RecordStore:
             fcntl.flock(fd, fcntl.LOCK_UN)
             os.close(fd)
 
-    def iter_records(self) -> Iterator[dict[str, Any]]:
+    def iter_records(self, corrupt: list[str] | None = None) -> Iterator[dict[str, Any]]:
+        """Every readable record; the paths of unreadable ones are appended to ``corrupt``."""
         if not self.runs.is_dir():
             return
         for folder in sorted(self.runs.iterdir()):
             for p in sorted(folder.glob("*.json")):
-                yield orjson.loads(p.read_bytes())
+                try:
+                    yield _parse_record(p.read_bytes())
+                except ValueError:
+                    if corrupt is not None:
+                        corrupt.append(str(p))
+
+
+def _parse_record(data: bytes) -> dict[str, Any]:
+    rec = orjson.loads(data)  # orjson.JSONDecodeError is a ValueError
+    if not isinstance(rec, dict) or not {"key", "outputs"} <= rec.keys():
+        raise ValueError("not a run record")
+    return rec
