@@ -8,6 +8,9 @@ through the same worker and store protocol on a shared filesystem.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import signal
+import sys
 from collections.abc import Iterator, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -44,9 +47,23 @@ class InlineExecutor:
 _WORKER_PIPELINE: Pipeline | None = None
 
 
-def _init_worker(ref: str) -> None:
+def _init_worker(ref: str, parent: int) -> None:
     global _WORKER_PIPELINE  # one per worker process, set once by the pool initializer
+    _die_with(parent)
     _WORKER_PIPELINE = load_pipeline(ref)
+
+
+def _die_with(parent: int) -> None:
+    """Ask Linux to send this worker SIGTERM when its parent dies (even by ``kill -9``), so a
+    killed ``pipeline run --jobs N`` leaves no worker computing on; elsewhere a no-op."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    PR_SET_PDEATHSIG = 1
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != parent:  # the parent died before the request was in place
+        os._exit(1)
 
 
 def _run_in_worker(store_root: str, task: Task) -> Result:
@@ -62,7 +79,7 @@ class ProcessExecutor:
             raise Vln3dError("--jobs > 1 needs a pipeline importable as 'module:attr' (run.pipeline)")
         self.store_root = str(store_root)
         self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
-                                        initializer=_init_worker, initargs=(pipeline.ref,))
+                                        initializer=_init_worker, initargs=(pipeline.ref, os.getpid()))
         self.jobs = jobs
 
     def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
