@@ -102,7 +102,7 @@ def test_full_detail_writes_every_digest(make_engine, tmp_path: Path) -> None:
 
 
 def test_masks_matches_a_run_through_its_portable_view() -> None:
-    from vln3d.pipeline.portability import masks
+    from vln3d.store.manifests import masks
 
     full = {"key": "sha256:k", "inputs": {"a": "sha256:a"}, "outputs": {"x": {"digest": "sha256:x", "shape": [2]}}}
     port = Portability(False, False, {"a": False})

@@ -17,7 +17,7 @@ import numpy as np
 
 from vln3d.errors import Vln3dError
 from vln3d.store.artifacts import load_artifact
-from vln3d.store.manifests import full_locks_root, iter_manifests, names_objects, read_manifest
+from vln3d.store.manifests import full_entry, iter_manifests, read_manifest
 from vln3d.store.objects import ObjectStore
 
 
@@ -27,14 +27,14 @@ class FeatureStore:
     def __init__(self, store_root: Path, manifests_root: Path, stage: str = "encode") -> None:
         self.objects = ObjectStore(Path(store_root))
         self._entries: dict[str, Mapping[str, Any]] = {}
-        # The store's full locks name this machine's objects; a portable manifest may say
-        # "machine-dependent" in their place (F_sem is float inference: vln3d.pipeline.portability).
-        for root in (Path(manifests_root), full_locks_root(Path(store_root), Path(manifests_root))):
-            for st, scan, path in iter_manifests(root):
-                if st == stage:
-                    entry = (read_manifest(path) or {}).get("partitions", {}).get(scan)
-                    if entry is not None and all(names_objects(m) for m in entry["outputs"].values()):
-                        self._entries[scan] = entry["outputs"]
+        # A portable manifest may say "machine-dependent" where this store's full lock names the
+        # objects (F_sem is float inference: vln3d.pipeline.portability).
+        for st, scan, path in iter_manifests(manifests_root):
+            if st == stage:
+                entry = (read_manifest(path) or {}).get("partitions", {}).get(scan)
+                full = entry and full_entry(Path(store_root), Path(manifests_root), stage, scan, scan, entry)
+                if full:
+                    self._entries[scan] = full["outputs"]
         self._open: dict[str, tuple[np.ndarray, dict[str, int]]] = {}
 
     @property

@@ -11,10 +11,9 @@ from vln3d.config import build
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import planned_record
-from vln3d.pipeline.portability import masks
 from vln3d.pipeline.stage import Partition
 from vln3d.store.artifacts import describe_object, load_artifact
-from vln3d.store.manifests import ALL_SCANS, MACHINE, full_locks_root, iter_manifests, manifest_path, read_manifest
+from vln3d.store.manifests import ALL_SCANS, MACHINE, full_entry, iter_manifests, manifest_path, read_manifest
 from vln3d.store.mcap_io import summarize_mcap
 from vln3d.store.objects import is_digest
 
@@ -72,7 +71,8 @@ def unit_record(engine: Engine, address: str) -> tuple[Any, dict[str, Any]]:
         raise Vln3dError(f"{address}: not in the manifests under {engine.manifests_root} "
                          "(run it first, or check the address)")
     if entry["key"] == MACHINE:  # a portable manifest: the key depends on this machine's bytes
-        rec = _recorded_here(engine, stage, scan, part, entry) or planned_record(engine, stage.name, part)
+        full = full_entry(engine.store_root, engine.manifests_root, stage.name, scan, part.id, entry)
+        rec = (engine.records.read(full["key"]) if full else None) or planned_record(engine, stage.name, part)
         if rec is None:
             raise Vln3dError(f"{address}: no fresh run in store {engine.store_root} for the current config "
                              "(its manifest key is machine-dependent: run it here first)")
@@ -81,17 +81,6 @@ def unit_record(engine: Engine, address: str) -> tuple[Any, dict[str, Any]]:
     if rec is None:
         raise Vln3dError(f"{address}: run record {entry['key']} is not in store {engine.store_root}")
     return stage, rec
-
-
-def _recorded_here(engine: Engine, stage: Any, scan: str, part: Partition,
-                   entry: dict[str, Any]) -> dict[str, Any] | None:
-    """The record behind a portable manifest entry, from the store's full lock of that manifests
-    folder, when that lock's entry is the same run (its portable view is the entry)."""
-    lock = read_manifest(manifest_path(full_locks_root(engine.store_root, engine.manifests_root), stage.name, scan))
-    full = (lock or {}).get("partitions", {}).get(part.id)
-    if full is None or not masks(entry, full):
-        return None
-    return engine.records.read(full["key"])
 
 
 def first_unit(engine: Engine, stage_name: str) -> str:

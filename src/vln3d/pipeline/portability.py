@@ -60,16 +60,6 @@ def portable_entry(entry: dict[str, Any], port: Portability) -> dict[str, Any]:
     return e
 
 
-def masks(portable: Any, full: Any) -> bool:
-    """Whether ``portable`` is ``full`` with some values replaced by :data:`MACHINE` (the same
-    run seen through a portable manifest), whatever the params that decided which."""
-    if portable == MACHINE:
-        return True
-    if isinstance(portable, dict) and isinstance(full, dict):
-        return portable.keys() == full.keys() and all(masks(v, full[k]) for k, v in portable.items())
-    return portable == full
-
-
 def _portable_meta(meta: dict[str, Any]) -> dict[str, Any]:
     m = {k: (MACHINE if k in CONTENT_FIELDS else v) for k, v in meta.items()}
     if m.get("kind") != "array" and "bytes" in m:  # an .npy's size follows from dtype and shape

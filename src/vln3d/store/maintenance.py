@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from vln3d.store.artifacts import object_refs
-from vln3d.store.manifests import MACHINE, full_locks_root, iter_manifests, manifest_path, names_objects, read_manifest
+from vln3d.store.manifests import MACHINE, full_entry, iter_manifests, names_objects, read_manifest
 from vln3d.store.objects import ObjectStore, digest_file
 from vln3d.store.records import RecordStore
 
@@ -58,13 +58,13 @@ def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport
         os.replace(p, aside)
         rep.corrupt.append(f"run record {p} is unreadable: moved to {aside.name}; the next run recomputes its unit")
     if manifests_root is not None:
-        locks = full_locks_root(store_root, manifests_root)  # this store's digests where manifests say MACHINE
         for stage, scan, path in iter_manifests(manifests_root):
             doc = read_manifest(path) or {}
-            full = (read_manifest(manifest_path(locks, stage, scan)) or {}).get("partitions", {})
             for pid, entry in sorted(doc.get("partitions", {}).items()):
-                key = entry["key"] if entry["key"] != MACHINE else full.get(pid, {}).get("key")
-                if key is None or not records.exists(key):
+                # a machine-dependent key is found in this store's full lock of the same run
+                full = entry if entry["key"] != MACHINE else full_entry(store_root, manifests_root, stage, scan,
+                                                                        pid, entry)
+                if full is None or not records.exists(full["key"]):
                     rep.absent_records.append(f"{stage}@{pid} ({scan})")
     return rep
 

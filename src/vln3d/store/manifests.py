@@ -38,6 +38,27 @@ def full_locks_root(store_root: Path, manifests_root: Path) -> Path:
     return Path(store_root) / "manifests" / tag
 
 
+def masks(portable: Any, full: Any) -> bool:
+    """Whether ``portable`` is ``full`` with some values replaced by :data:`MACHINE` (the same
+    run seen through a portable manifest), whatever the params that decided which."""
+    if portable == MACHINE:
+        return True
+    if isinstance(portable, dict) and isinstance(full, dict):
+        return portable.keys() == full.keys() and all(masks(v, full[k]) for k, v in portable.items())
+    return portable == full
+
+
+def full_entry(store_root: Path, manifests_root: Path, stage: str, scan: str, pid: str,
+               entry: dict[str, Any]) -> dict[str, Any] | None:
+    """The manifest ``entry`` with every digest: itself when it names them all, else this store's
+    full-lock entry of the same run (:func:`masks`), or None when the store has none."""
+    if entry.get("key") != MACHINE and all(names_objects(m) for m in entry.get("outputs", {}).values()):
+        return entry
+    lock = read_manifest(manifest_path(full_locks_root(store_root, manifests_root), stage, scan)) or {}
+    full = lock.get("partitions", {}).get(pid)
+    return full if full is not None and masks(entry, full) else None
+
+
 def manifest_path(root: Path, stage: str, scan: str) -> Path:
     return Path(root) / stage / f"{scan}.lock.json"
 
