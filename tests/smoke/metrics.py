@@ -51,7 +51,10 @@ def compare(got: dict[str, float], ref: dict) -> list[str]:
         if name not in got or name not in ref["values"]:
             bad.append(f"{name}: {'missing from this run' if name not in got else 'not in the reference'}")
             continue
-        tol = ref["tolerance"][name.rsplit(".", 1)[-1]]
+        tol = ref["tolerance"].get(name.rsplit(".", 1)[-1])
+        if tol is None:
+            bad.append(f"{name}: no tolerance for '{name.rsplit('.', 1)[-1]}' in {REFERENCE.name}")
+            continue
         diff = abs(got[name] - ref["values"][name])
         if diff > tol:
             bad.append(f"{name}: {got[name]} vs reference {ref['values'][name]} (|diff| {diff:.4g} > {tol})")

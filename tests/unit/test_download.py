@@ -101,3 +101,13 @@ def test_cli_check_names_what_is_missing(tmp_path: Path, capsys: pytest.CaptureF
     assert main(["download", "r2r", "--out", str(tmp_path), "--check"]) == 2
     err = capsys.readouterr().err
     assert f"{tmp_path}/r2r/R2R_train.json: missing" in err and "95 of 95 files" in err
+
+
+def test_an_out_that_cannot_be_written_is_a_failure_naming_it(tmp_path: Path) -> None:
+    files, blobs = _table(tmp_path)
+    out = tmp_path / "a-file"
+    out.write_text("not a folder")
+    rep = download(out, files, lambda url: blobs[url], progress=False)
+    assert not rep.ok and len(rep.failed) == 3
+    assert all(why.startswith(f"cannot write {out}/") for _, why in rep.failed)
+    assert out.read_text() == "not a folder"

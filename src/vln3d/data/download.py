@@ -11,6 +11,7 @@ This is the only command of vln3d that uses the network, and only when asked to.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import urllib.error
@@ -120,10 +121,17 @@ def download(out: Path, files: list[PublicFile], fetch: Fetch = _urlopen, progre
                                        f"sha256:{f.sha256[:12]}... ({f.bytes} bytes): not kept"))
             bar.update("failed")
             continue
-        dest.parent.mkdir(parents=True, exist_ok=True)
         part = dest.with_name(dest.name + ".part")
-        part.write_bytes(data)
-        os.replace(part, dest)
+        try:
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            part.write_bytes(data)
+            os.replace(part, dest)
+        except OSError as e:  # --out is a file, read-only, full: say so, keep nothing partial
+            with contextlib.suppress(OSError):
+                part.unlink()
+            rep.failed.append((f.path, f"cannot write {dest}: {e.strerror or e}"))
+            bar.update("failed")
+            continue
         rep.fetched.append(f.path)
         bar.update("ok")
     bar.close()
