@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,7 +17,7 @@ import orjson
 
 from vln3d import download_cli
 from vln3d.config import Config, apply_overrides, load_config
-from vln3d.errors import Vln3dError
+from vln3d.errors import Vln3dError, describe_os_error
 from vln3d.nav import cli as nav_cli
 from vln3d.pipeline import inspect as insp
 from vln3d.pipeline.engine import Engine
@@ -76,7 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--json", action="store_true")
     g = sub.add_parser("gc", help="remove objects no run record or manifest references")
     _common(g, partitions=False)
-    g.add_argument("--dry", action="store_true")
+    g.add_argument("--dry", action="store_true", help="list what would be removed, remove nothing")
+    g.add_argument("--wait", action="store_true", help="wait for running `pipeline run`s to end (default: refuse)")
     g.add_argument("--json", action="store_true")
     e = sub.add_parser("export", help="write artifacts in formats other codebases read")
     _common(e, partitions=False)
@@ -264,7 +266,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 def cmd_gc(args: argparse.Namespace) -> int:
     engine = _engine(args)
-    rep = gc(engine.store_root, engine.manifests_root, dry=args.dry)
+    rep = gc(engine.store_root, engine.manifests_root, dry=args.dry, wait=args.wait)
     if args.json:
         _print_json(rep.as_dict())
     else:
@@ -399,6 +401,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted: finished partitions are kept; rerun to resume", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `pipeline status | head`: the reader has gone, nothing to report
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except OSError as e:
+        line = describe_os_error(e, "a file")
+        if line is None:
+            raise
+        print(f"error: {line}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -2,7 +2,8 @@
 
 A config file has a ``run`` section (:class:`RunOptions`), a ``dataset`` section (the
 pipeline's dataset Params) and one section per stage (that stage's Params). ``base: FILE``
-(relative to the file) inherits another config; sections merge key by key. Unknown sections or
+(relative to the file's folder; never absolute, so a config means the same on every machine)
+inherits another config; sections merge key by key. Unknown sections or
 keys and wrong types are errors naming the file and the key.
 """
 
@@ -68,7 +69,10 @@ class Config:
         return Path(self.run.store or os.environ.get("VLN3D_STORE", "") or "store")
 
 
-def _read(path: Path) -> dict[str, Any]:
+def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
+    if path.resolve() in chain:
+        raise ConfigError(f"{chain[-1]}: 'base' makes a cycle: "
+                          + " -> ".join(str(p) for p in (*chain, path.resolve())))
     try:
         text = path.read_text()
     except OSError as e:
@@ -84,9 +88,12 @@ def _read(path: Path) -> dict[str, Any]:
     base = data.pop("base", None)
     merged: dict[str, Any] = {}
     if base is not None:
-        if not isinstance(base, str):
+        if not isinstance(base, str) or not base:
             raise ConfigError(f"{path}: 'base' must be a file name")
-        merged = _read(path.parent / base)
+        if Path(base).is_absolute():  # a config names files it travels with; a machine's paths go on the CLI
+            raise ConfigError(f"{path}: 'base' {base!r} is an absolute path; name the file relative to "
+                              f"{path.parent} (or give an absolute one on the command line: --config FILE)")
+        merged = _read(path.parent / base, (*chain, path.resolve()))
     for name, section in data.items():
         if not isinstance(section, dict):
             raise ConfigError(f"{path}: section {name!r} must be a mapping, got {type(section).__name__}")

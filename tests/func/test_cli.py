@@ -96,14 +96,16 @@ def test_verify_and_gc(cli, tmp_path):
     data = bytearray(path.read_bytes())
     data[-1] ^= 1
     path.write_bytes(bytes(data))
-    code, out, _ = cli("verify")
-    assert code == 1 and f"CORRUPT {meta['digest']}" in out
     code, _, err = cli("inspect", "gen@s0/v0")
-    assert code == 2 and "is corrupt" in err
+    assert code == 2 and "is corrupt" in err  # a read fails loudly, before and without verify
     code, out, _ = cli("run", "--stage", "square", "--force", "--keep-going")
     assert code == 1 and "FAILED  square@s0/v0: CorruptObjectError" in out
     assert out.count("FAILED") == 1  # the other 7 readers were fine
-    code, out, _ = cli("run", "--stage", "gen", "--force")
-    assert code == 0
+    code, out, _ = cli("verify")
+    assert code == 1 and f"CORRUPT {meta['digest']}" in out and "moved to" in out
+    code, out, _ = cli("status", "--detail")
+    assert "MISSING  gen@s0/v0: objects of its run record are gone" in out
+    code, out, _ = cli("run")  # a plain run: no --force
+    assert code == 0, out
     code, out, _ = cli("verify")
     assert code == 0, out  # recomputing republished the bytes and repaired the object

@@ -113,6 +113,7 @@ PIPELINE = Pipeline(CHAIN, Dataset(partitions, DataParams))
 @dataclass(frozen=True)
 class ReadParams:
     suffix: str = ".txt"
+    sleep_s: float = 0.0  # before reading (a test edits the file meanwhile)
 
 
 def resolve_text(part: Partition, p: ReadParams, ctx: SourceContext) -> dict[str, Path]:
@@ -122,6 +123,8 @@ def resolve_text(part: Partition, p: ReadParams, ctx: SourceContext) -> dict[str
 def read_text(text: Mapping[str, Path], p: ReadParams, partition: Partition) -> dict[str, np.ndarray]:
     """The bytes of one viewpoint's text file."""
     log("read_text", partition.id)
+    if p.sleep_s:
+        time.sleep(p.sleep_s)
     (path,) = text.values()
     return {"data": np.frombuffer(path.read_bytes(), dtype=np.uint8).copy()}
 

@@ -80,3 +80,18 @@ def test_base_merges_nested_sections_key_by_key(tmp_path):
     (tmp_path / "child.yaml").write_text("base: base.yaml\ndataset:\n  synthetic:\n    episodes_per_scan: 96\n")
     synth = load_config(tmp_path / "child.yaml").sections["dataset"]["synthetic"]
     assert synth == {"scans": 10, "width": 160, "episodes_per_scan": 96}
+
+
+def test_base_is_relative_to_the_config_folder_never_absolute_and_never_a_cycle(tmp_path, monkeypatch):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "base.yaml").write_text("gen:\n  seed: 3\n")
+    (tmp_path / "sub" / "child.yaml").write_text("base: ../base.yaml\n")
+    monkeypatch.chdir(tmp_path / "sub")  # resolved against the file's folder, not the working directory
+    assert load_config(str(tmp_path / "sub" / "child.yaml")).sections["gen"]["seed"] == 3
+    (tmp_path / "abs.yaml").write_text(f"base: {tmp_path / 'base.yaml'}\n")
+    with pytest.raises(ConfigError, match="is an absolute path; name the file relative to"):
+        load_config(str(tmp_path / "abs.yaml"))
+    (tmp_path / "a.yaml").write_text("base: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    with pytest.raises(ConfigError, match="'base' makes a cycle"):
+        load_config(str(tmp_path / "a.yaml"))

@@ -103,10 +103,16 @@ def test_flipped_byte_is_found_by_verify_and_fails_reads(tmp_path):
     meta = Array(np.float32, ndim=1).save(store, np.arange(100, dtype=np.float32))
     assert verify(tmp_path).ok
     flip_byte(store.path(meta["digest"], "npy"), offset=-5)
-    rep = verify(tmp_path)
-    assert not rep.ok and len(rep.corrupt) == 1 and meta["digest"] in rep.corrupt[0]
     with pytest.raises(CorruptObjectError, match="corrupt"):
         load_artifact(ObjectStore(tmp_path), meta)
+    rep = verify(tmp_path)
+    assert not rep.ok and len(rep.corrupt) == 1 and meta["digest"] in rep.corrupt[0]
+    # set aside, out of the store's sight: the unit that made it is MISSING and is recomputed
+    assert not store.path(meta["digest"], "npy").exists()
+    assert (tmp_path / "corrupt" / (meta["digest"][7:] + ".npy")).exists()
+    with pytest.raises(CorruptObjectError, match="missing"):
+        load_artifact(ObjectStore(tmp_path), meta)
+    assert verify(tmp_path).ok
 
 
 def test_gc_removes_only_unreferenced_objects(tmp_path):

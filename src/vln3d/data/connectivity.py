@@ -34,8 +34,19 @@ def list_scans(connectivity_dir: Path) -> list[str]:
     """Scans with a connectivity file, sorted."""
     d = Path(connectivity_dir)
     if not d.is_dir():
-        raise DataError(f"connectivity folder {d} does not exist (set dataset.connectivity_dir)")
+        raise DataError(f"connectivity folder {d} does not exist (pass its path: dataset.connectivity_dir in a "
+                        "config, --connectivity-dir for check-data)")
     return sorted(p.name.removesuffix("_connectivity.json") for p in d.glob("*_connectivity.json"))
+
+
+def misnamed_graphs(connectivity_dir: Path) -> str:
+    """A hint naming the JSON files of a connectivity folder that are not read because their name
+    is not ``<scan>_connectivity.json`` (empty when there are none)."""
+    odd = sorted(p.name for p in Path(connectivity_dir).glob("*.json") if not p.name.endswith("_connectivity.json"))
+    if not odd:
+        return ""
+    shown = ", ".join(odd[:3]) + (f" and {len(odd) - 3} more" if len(odd) > 3 else "")
+    return f"; {shown} not read: a graph file must be named <scan>_connectivity.json"
 
 
 @dataclass

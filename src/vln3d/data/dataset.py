@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from vln3d.data.connectivity import graph_path, list_scans, load_graph, parse_graph
+from vln3d.data.connectivity import graph_path, list_scans, load_graph, misnamed_graphs, parse_graph
 from vln3d.data.jsonfile import finite_number
 from vln3d.data.layout import ScanLayout
 from vln3d.data.synthetic.generate import GENERATOR_VERSION, SynthParams, generate
@@ -92,7 +92,7 @@ def partitions(p: MatterportParams, root: Path) -> Partitions:
     if p.scans:
         missing = [s for s in p.scans if s not in known]
         if missing:
-            raise DataError(f"no connectivity graph for scan(s) {missing} in {conn}")
+            raise DataError(f"no connectivity graph for scan(s) {missing} in {conn}{misnamed_graphs(conn)}")
         scans = list(p.scans)
         for s in scans:
             if not ScanLayout(root, s).scan_dir.is_dir():
@@ -100,7 +100,7 @@ def partitions(p: MatterportParams, root: Path) -> Partitions:
     else:
         scans = [s for s in known if ScanLayout(root, s).scan_dir.is_dir()]
         if not scans:
-            raise DataError(f"no scan under {Path(root) / 'v1' / 'scans'} has a graph in {conn}")
+            raise DataError(f"no scan under {Path(root) / 'v1' / 'scans'} has a graph in {conn}{misnamed_graphs(conn)}")
     out, problems = {}, []
     for scan in scans:
         try:

@@ -18,8 +18,9 @@ from vln3d.pipeline.dag import relation
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
-from vln3d.store.manifests import ALL_SCANS, MACHINE, manifest_path, names_objects, read_manifest
-from vln3d.store.sources import SourceHashCache
+from vln3d.store.artifacts import missing_objects
+from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
+from vln3d.store.sources import SourceHashCache, Stat
 
 Outputs = dict[str, dict[str, Any]]
 
@@ -37,6 +38,7 @@ class Unit:
     input_digests: dict[str, str] = field(default_factory=dict)
     sources: dict[str, dict[str, str]] = field(default_factory=dict)  # name -> {file: path}
     source_digests: dict[str, str] = field(default_factory=dict)
+    source_stats: dict[str, Stat] = field(default_factory=dict)  # path -> the file status that was hashed
     outputs: Outputs | None = None
     entry: dict[str, Any] | None = None  # manifest entry when FRESH
 
@@ -133,20 +135,17 @@ class Planner:
         unit.key = cache_key(stage.name, stage.version, part.id, pd, unit.input_digests,
                              unit.source_digests)
         entry = self.manifests.entry(stage.name, part)
-        if not force:
-            outputs = None
-            if (entry is not None and entry.get("key") == unit.key
-                    and all(names_objects(m) for m in entry["outputs"].values())):
-                if self.engine.records.exists(unit.key):
-                    outputs = entry["outputs"]
-            else:  # the record has every digest (a portable manifest may say machine-dependent)
-                rec = self.engine.records.read(unit.key)
-                if rec is not None:
-                    outputs = rec["outputs"]
-                    entry = entry_from_record(rec)
-            if outputs is not None:
-                unit.state, unit.outputs, unit.entry = "FRESH", outputs, entry
-                self.available[(stage.name, part.id)] = outputs
+        if not force:  # the run record is the truth; the manifest only explains a change
+            rec = self.engine.records.read(unit.key)
+            if rec is not None:
+                gone = missing_objects(self.engine.objects, rec)
+                if gone:
+                    unit.state = "MISSING"
+                    unit.cause = (f"objects of its run record are gone from the store ({', '.join(gone)}): "
+                                  "deleted, or set aside by `pipeline verify`; a run recomputes it")
+                    return unit
+                unit.state, unit.outputs, unit.entry = "FRESH", rec["outputs"], entry_from_record(rec)
+                self.available[(stage.name, part.id)] = rec["outputs"]
                 return unit
         unit.state, unit.cause = self._cause(stage, unit, entry, force)
         return unit
@@ -164,7 +163,9 @@ class Planner:
             files = src.resolve(part, params, ctx)
             unit.sources[name] = {f: str(path) for f, path in files.items()}
             if files:  # a source with no files (an option not in use) is not part of the key
-                digests = {f: self._sources.digest(Path(path)) for f, path in sorted(files.items())}
+                digests = {}
+                for f, path in sorted(files.items()):
+                    digests[f], unit.source_stats[str(path)] = self._sources.digest_and_stat(Path(path))
                 unit.source_digests[name] = tree_digest(digests)
 
     def _cause(self, stage: Stage, unit: Unit, entry: dict[str, Any] | None, force: bool) -> tuple[str, str]:
@@ -218,15 +219,6 @@ def planned_record(engine: Engine, stage_name: str, part: Partition) -> dict[str
 
 def _coarsen(part: Partition, per: str) -> Partition:
     return Partition(part.scan) if per == "scan" else Partition()
-
-
-def entry_from_record(rec: dict[str, Any]) -> dict[str, Any]:
-    """The manifest entry of one run record (no timestamps, hosts or absolute paths)."""
-    return {
-        "key": rec["key"], "version": rec["version"], "code": rec["code"],
-        "params": rec["params_digest"], "inputs": rec["inputs"], "sources": rec["sources"],
-        "outputs": rec["outputs"],
-    }
 
 
 def group_by_scan(units: list[Unit]) -> dict[str, list[Unit]]:

@@ -7,6 +7,7 @@ reproduces identical bytes stops there (early cutoff).
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import sys
 from collections.abc import Sequence
@@ -17,12 +18,20 @@ from typing import Any, TextIO
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.executors import Executor, make_executor
 from vln3d.pipeline.keys import keyed_params
-from vln3d.pipeline.plan import ManifestCache, Planner, Unit, entry_from_record, group_by_scan
+from vln3d.pipeline.plan import ManifestCache, Planner, Unit, group_by_scan
 from vln3d.pipeline.portability import portable_entry
 from vln3d.pipeline.stage import Partition, Stage
 from vln3d.pipeline.worker import Task
 from vln3d.progress import Progress
-from vln3d.store.manifests import ALL_SCANS, full_locks_root, manifest_path, read_manifest, write_manifest
+from vln3d.store.lease import folder_lock, run_lease
+from vln3d.store.manifests import (
+    ALL_SCANS,
+    entry_from_record,
+    full_locks_root,
+    manifest_path,
+    read_manifest,
+    write_manifest,
+)
 
 
 @dataclass
@@ -86,7 +95,10 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
     planner = Planner(engine)
     ex: Executor | None = None
     out = stream or sys.stderr
+    lease = contextlib.ExitStack()
     try:
+        if not dry:  # gc waits while any run may hold objects it has published but not yet recorded
+            lease.enter_context(run_lease(engine.store_root))
         for stage in pipe.order:
             if stage.name not in selected:
                 continue
@@ -113,6 +125,7 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
         gc.unfreeze()
         if ex is not None:
             ex.close()
+        lease.close()
     return report
 
 
@@ -169,7 +182,7 @@ def _task(engine: Engine, stage: Stage, u: Unit) -> Task:
     assert u.key is not None
     return Task(stage.name, u.partition, u.key, engine.params[stage.name],
                 engine.params_digests[stage.name], u.inputs, u.input_digests, u.sources,
-                u.source_digests, force=u.cause == "forced")
+                u.source_digests, force=u.cause == "forced", source_stats=u.source_stats)
 
 
 def _valid_ids(engine: Engine, stage: Stage, scan: str) -> set[str]:
@@ -182,29 +195,39 @@ def _valid_ids(engine: Engine, stage: Stage, scan: str) -> set[str]:
 
 def _write_manifests(engine: Engine, stage: Stage, units: list[Unit],
                      entries: dict[str, dict[str, Any]], cache: ManifestCache) -> list[str]:
+    """Merge this run's entries into the stage's manifests (and this store's full locks), one scan
+    at a time under a lock on the stage's manifest folder, re-reading what is on disk: a concurrent
+    run on other viewpoints may have written it since this one planned."""
     changed = []
-    pd = engine.params_digests[stage.name]
-    full, port = engine.run_options.manifest_detail == "full", engine.portability[stage.name]
-    locks = full_locks_root(engine.store_root, engine.manifests_root)
     for scan, group in sorted(group_by_scan(units).items()):
         path = manifest_path(engine.manifests_root, stage.name, scan)
-        lock_path = manifest_path(locks, stage.name, scan)
-        old = cache.get(stage.name, scan) or {}
-        valid = _valid_ids(engine, stage, scan)
-        parts = {k: v for k, v in old.get("partitions", {}).items() if k in valid}
-        full_parts = {k: v for k, v in (read_manifest(lock_path) or {}).get("partitions", {}).items() if k in valid}
-        for u in group:
-            e = entries.get(u.partition.id) or (u.entry if u.state == "FRESH" else None)
-            if e is not None:  # complete: from the run record, or a manifest entry with every digest
-                full_parts[u.partition.id] = e
-                parts[u.partition.id] = e if full else portable_entry(e, port)
-        if not parts:
-            continue
-        table = {**old.get("params", {}), pd: keyed_params(engine.params[stage.name], stage.name)}
-        if write_manifest(path, _doc(stage.name, scan, parts, table)):
-            changed.append(str(Path(path)))
-        write_manifest(lock_path, _doc(stage.name, scan, full_parts, table))  # this store's digests
-        cache.forget(stage.name, scan)
+        with folder_lock(path.parent):
+            cache.forget(stage.name, scan)
+            if _merge_manifest(engine, stage, scan, group, entries, cache.get(stage.name, scan) or {}):
+                changed.append(str(Path(path)))
+            cache.forget(stage.name, scan)
+    return changed
+
+
+def _merge_manifest(engine: Engine, stage: Stage, scan: str, group: list[Unit],
+                    entries: dict[str, dict[str, Any]], old: dict[str, Any]) -> bool:
+    path = manifest_path(engine.manifests_root, stage.name, scan)
+    lock_path = manifest_path(full_locks_root(engine.store_root, engine.manifests_root), stage.name, scan)
+    full, port = engine.run_options.manifest_detail == "full", engine.portability[stage.name]
+    valid = _valid_ids(engine, stage, scan)
+    parts = {k: v for k, v in old.get("partitions", {}).items() if k in valid}
+    full_parts = {k: v for k, v in (read_manifest(lock_path) or {}).get("partitions", {}).items() if k in valid}
+    for u in group:
+        e = entries.get(u.partition.id) or (u.entry if u.state == "FRESH" else None)
+        if e is not None:  # complete: from the run record
+            full_parts[u.partition.id] = e
+            parts[u.partition.id] = e if full else portable_entry(e, port)
+    if not parts:
+        return False
+    pd = engine.params_digests[stage.name]
+    table = {**old.get("params", {}), pd: keyed_params(engine.params[stage.name], stage.name)}
+    changed = write_manifest(path, _doc(stage.name, scan, parts, table))
+    write_manifest(lock_path, _doc(stage.name, scan, full_parts, table))  # this store's digests
     return changed
 
 

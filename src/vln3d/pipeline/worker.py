@@ -6,6 +6,7 @@ loop, a process pool, or a remote worker on a shared filesystem.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import platform
@@ -21,13 +22,14 @@ from typing import Any
 
 import vln3d
 from vln3d.cpuinfo import cpu_environment
-from vln3d.errors import StageError
+from vln3d.errors import StageError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
 from vln3d.pipeline.stage import Partition, Stage
-from vln3d.store.artifacts import Mcap, load_artifact
+from vln3d.store.artifacts import Mcap, load_artifact, missing_objects
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
+from vln3d.store.sources import Stat, check_unchanged
 
 
 @dataclass(frozen=True)
@@ -44,6 +46,7 @@ class Task:
     sources: dict[str, dict[str, str]]
     source_digests: dict[str, str]
     force: bool = False
+    source_stats: dict[str, Stat] = field(default_factory=dict)  # checked again after the stage read them
 
     @property
     def address(self) -> str:
@@ -108,7 +111,7 @@ def execute(pipeline: Pipeline, store_root: Path, task: Task) -> Result:
     with records.lock(task.key):
         if not task.force:
             rec = records.read(task.key)
-            if rec is not None:
+            if rec is not None and not missing_objects(objects, rec):  # another run made it meanwhile
                 return Result(task.stage, task.partition, task.key, "cached", rec["outputs"], rec)
         try:
             record = _compute(stage, objects, task, Path(store_root))
@@ -117,11 +120,13 @@ def execute(pipeline: Pipeline, store_root: Path, task: Task) -> Result:
             if stage.resumable:
                 _finish_workdir(Path(store_root), task.key)
         except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
-            msg = f"{type(e).__name__}: {e}"
-            records.write_failure(task.key, {
-                "stage": task.stage, "partition": task.partition.id, "key": task.key,
-                "error": msg, "traceback": traceback.format_exc(),
-            })
+            env = describe_os_error(e, f"the store {store_root}") if isinstance(e, OSError) else None
+            msg = env or f"{type(e).__name__}: {e}"
+            with contextlib.suppress(OSError):  # the note is informational (and a full disk refuses it)
+                records.write_failure(task.key, {
+                    "stage": task.stage, "partition": task.partition.id, "key": task.key,
+                    "error": msg, "traceback": traceback.format_exc(),
+                })
             return Result(task.stage, task.partition, task.key, "failed", error=msg,
                           seconds=time.perf_counter() - t0)
     return Result(task.stage, task.partition, task.key, "ok", record["outputs"], record,
@@ -164,6 +169,7 @@ def _compute(stage: Stage, objects: ObjectStore, task: Task, store_root: Path) -
     t0 = time.perf_counter()
     out = stage.fn(**kwargs)
     seconds = time.perf_counter() - t0
+    check_unchanged(task.source_stats)  # what the stage read is what the key names
     _validate(stage, task, out)
     provenance = {
         "stage": stage.name, "version": stage.version, "partition": task.partition.id,

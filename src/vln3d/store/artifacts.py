@@ -253,6 +253,12 @@ def object_refs(meta: Meta) -> list[tuple[str, str]]:
     return [(meta["digest"], meta.get("ext", "bin"))]
 
 
+def missing_objects(objects: ObjectStore, rec: dict[str, Any]) -> list[str]:
+    """The outputs of a run record whose objects are not in the store (by name; empty when whole)."""
+    return [name for name, meta in rec["outputs"].items()
+            if not all(objects.has(d, ext) for d, ext in object_refs(meta))]
+
+
 def describe_object(store: ObjectStore, path: Path) -> dict[str, Any]:
     """A short description of one stored object file for ``pipeline inspect sha256:...``."""
     info: dict[str, Any] = {"path": str(path), "bytes": path.stat().st_size}

@@ -10,41 +10,65 @@ from pathlib import Path
 from typing import Any
 
 from vln3d.store.artifacts import object_refs
-from vln3d.store.manifests import MACHINE, full_entry, iter_manifests, names_objects, read_manifest
-from vln3d.store.objects import ObjectStore, digest_file
+from vln3d.store.lease import exclusive_store, try_remove_lock
+from vln3d.store.manifests import (
+    MACHINE,
+    entry_from_record,
+    full_entry,
+    iter_manifests,
+    masks,
+    names_objects,
+    read_manifest,
+)
+from vln3d.store.objects import ObjectStore, digest_file, is_digest
 from vln3d.store.records import RecordStore
 
 
 @dataclass
 class VerifyReport:
-    """Corrupt objects (bytes do not match the name), missing ones (a record points at nothing)."""
+    """Corrupt objects (bytes do not match the name; set aside), missing ones (a record points at
+    nothing), manifest entries that disagree with their run record, and entries with no record."""
 
     objects: int = 0
     records: int = 0
     corrupt: list[str] = field(default_factory=list)
     missing: list[str] = field(default_factory=list)
+    disagree: list[str] = field(default_factory=list)
     absent_records: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        return not self.corrupt and not self.missing
+        return not self.corrupt and not self.missing and not self.disagree
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__, ok=self.ok)
 
 
+def quarantine_dir(store_root: Path) -> Path:
+    """Where ``verify`` moves corrupt objects and unreadable records: out of the store's sight, so
+    the units that made them are MISSING and the next plain run recomputes them."""
+    return Path(store_root) / "corrupt"
+
+
 def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport:
-    """Re-hash every object and check that every run record's objects exist. An unreadable run
-    record (damaged from outside: records are written atomically) is moved aside to
-    ``<hex>.corrupt``, so that the next run recomputes its unit instead of trusting it."""
+    """Re-hash every object, check that every run record's objects exist and that every manifest
+    entry is a view of its run record. What is damaged is set aside (corrupt objects to
+    ``<store>/corrupt/``, unreadable records to ``<hex>.corrupt``), so the next run recomputes
+    exactly those units instead of trusting them."""
     objects, records = ObjectStore(store_root), RecordStore(store_root)
     rep = VerifyReport()
     present = set()
+    aside = quarantine_dir(store_root)
     for digest, path in objects.iter_objects():
         rep.objects += 1
-        present.add(digest)
-        if digest_file(path) != digest:
-            rep.corrupt.append(f"{digest} ({path})")
+        if digest_file(path) == digest:
+            present.add(digest)
+            continue
+        aside.mkdir(parents=True, exist_ok=True)
+        dest = aside / (digest.removeprefix("sha256:") + "." + path.name.split(".", 1)[1])
+        os.replace(path, dest)
+        rep.corrupt.append(f"{digest} ({path}): its bytes hash to something else; moved to {dest}, "
+                           "the next run recomputes the units that made it")
     unreadable: list[str] = []
     for rec in records.iter_records(unreadable):
         rep.records += 1
@@ -52,21 +76,34 @@ def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport
             for digest, ext in object_refs(meta):
                 if digest not in present:
                     rep.missing.append(f"{digest}.{ext}: output {name!r} of "
-                                       f"{rec['stage']}@{rec['partition']}")
+                                       f"{rec['stage']}@{rec['partition']} (the next run recomputes it)")
     for p in unreadable:  # it holds nothing usable: moved aside, so the next run recomputes its unit
-        aside = Path(p).with_suffix(".corrupt")
-        os.replace(p, aside)
-        rep.corrupt.append(f"run record {p} is unreadable: moved to {aside.name}; the next run recomputes its unit")
+        moved = Path(p).with_suffix(".corrupt")
+        os.replace(p, moved)
+        rep.corrupt.append(f"run record {p} is unreadable: moved to {moved.name}; the next run recomputes its unit")
     if manifests_root is not None:
-        for stage, scan, path in iter_manifests(manifests_root):
-            doc = read_manifest(path) or {}
-            for pid, entry in sorted(doc.get("partitions", {}).items()):
-                # a machine-dependent key is found in this store's full lock of the same run
-                full = entry if entry["key"] != MACHINE else full_entry(store_root, manifests_root, stage, scan,
-                                                                        pid, entry)
-                if full is None or not records.exists(full["key"]):
-                    rep.absent_records.append(f"{stage}@{pid} ({scan})")
+        _check_manifests(Path(store_root), Path(manifests_root), records, rep)
     return rep
+
+
+def _check_manifests(store_root: Path, manifests_root: Path, records: RecordStore, rep: VerifyReport) -> None:
+    """Each manifest entry must be what its run record says (the record is the truth)."""
+    for stage, scan, path in iter_manifests(manifests_root):
+        doc = read_manifest(path) or {}
+        for pid, entry in sorted(doc.get("partitions", {}).items()):
+            # a machine-dependent key is found in this store's full lock of the same run
+            full = entry if entry.get("key") != MACHINE else full_entry(store_root, manifests_root, stage, scan,
+                                                                        pid, entry)
+            rec = records.read(full["key"]) if full is not None and is_digest(str(full.get("key"))) else None
+            if rec is None:
+                rep.absent_records.append(f"{stage}@{pid} ({scan})")
+                continue
+            wrong = [f for f, v in entry_from_record(rec).items() if not masks(entry.get(f), v)]
+            if rec.get("stage") != stage or rec.get("partition") != pid:
+                wrong.insert(0, f"record of {rec.get('stage')}@{rec.get('partition')}")
+            if wrong:
+                rep.disagree.append(f"{path}: entry {pid!r} disagrees with its run record ({', '.join(wrong)}); "
+                                    "a plain `pipeline run` rewrites it from the records")
 
 
 @dataclass
@@ -81,9 +118,15 @@ class GcReport:
 
 
 def gc(store_root: Path, manifests_root: Path | None = None, *, dry: bool = False,
-       tmp_age_s: float = 3600.0) -> GcReport:
-    """Remove objects that no run record references, and staging files older than an hour
-    (younger ones may belong to a run in progress)."""
+       tmp_age_s: float = 3600.0, wait: bool = False) -> GcReport:
+    """Remove objects that no run record references, staging files older than an hour and
+    per-key lock files nobody holds. It holds the store exclusively (:mod:`vln3d.store.lease`):
+    with a run in progress it refuses (:class:`StoreBusyError`), or with ``wait`` waits for it."""
+    with exclusive_store(store_root, wait=wait):
+        return _gc(store_root, manifests_root, dry, tmp_age_s)
+
+
+def _gc(store_root: Path, manifests_root: Path | None, dry: bool, tmp_age_s: float) -> GcReport:
     objects, records = ObjectStore(store_root), RecordStore(store_root)
     referenced: set[str] = set()
     for rec in records.iter_records():
@@ -103,14 +146,16 @@ def gc(store_root: Path, manifests_root: Path | None = None, *, dry: bool = Fals
             if not dry:
                 path.unlink()
     now = time.time()
-    for folder in (objects.tmp, records.locks):
-        if not folder.is_dir():
-            continue
-        for p in folder.rglob("*"):
+    if objects.tmp.is_dir():
+        for p in objects.tmp.rglob("*"):
             if p.is_file() and now - p.stat().st_mtime > tmp_age_s:
                 rep.tmp_removed += 1
                 if not dry:
                     p.unlink()
+    if records.locks.is_dir():  # a lock someone holds stays, whatever its age
+        for p in records.locks.glob("*/*.lock"):
+            if now - p.stat().st_mtime > tmp_age_s and (dry or try_remove_lock(p)):
+                rep.tmp_removed += 1
     work = Path(store_root) / "work"
     if work.is_dir():  # scratch of finished keys (a crash between commit and cleanup)
         for d in work.iterdir():

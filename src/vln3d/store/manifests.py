@@ -59,6 +59,15 @@ def full_entry(store_root: Path, manifests_root: Path, stage: str, scan: str, pi
     return full if full is not None and masks(entry, full) else None
 
 
+def entry_from_record(rec: dict[str, Any]) -> dict[str, Any]:
+    """The manifest entry of one run record (no timestamps, hosts or absolute paths)."""
+    return {
+        "key": rec["key"], "version": rec["version"], "code": rec["code"],
+        "params": rec["params_digest"], "inputs": rec["inputs"], "sources": rec["sources"],
+        "outputs": rec["outputs"],
+    }
+
+
 def manifest_path(root: Path, stage: str, scan: str) -> Path:
     return Path(root) / stage / f"{scan}.lock.json"
 

@@ -92,6 +92,11 @@ class ObjectStore:
         hexd = digest.removeprefix("sha256:")
         return self.objects / hexd[:2] / f"{hexd[2:]}.{ext}"
 
+    def has(self, digest: str, ext: str) -> bool:
+        """Whether the object is in the store (not whether it is intact: :meth:`check`)."""
+        hexd = digest[7:]
+        return os.path.exists(f"{self.objects}/{hexd[:2]}/{hexd[2:]}.{ext}")
+
     def find(self, digest: str) -> Path | None:
         """The path of an object given only its digest (any extension), or None."""
         if not is_digest(digest):
