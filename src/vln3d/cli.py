@@ -1,4 +1,4 @@
-"""The `pipeline` command: each handler parses, makes one API call, renders.
+"""The `pipeline` command's handlers: each makes one API call and renders it (the flags: cli_args).
 
 Exit codes: 0 success; 1 the command worked but found a problem (failed units, not fresh
 under --strict, corrupt objects); 2 bad usage, config or input.
@@ -16,6 +16,8 @@ from pathlib import Path
 import orjson
 
 from vln3d import download_cli
+from vln3d.cli_args import build_parser, command_flags, merge_top_level
+from vln3d.cli_render import unit_text, units_text
 from vln3d.config import Config, apply_overrides, load_config
 from vln3d.errors import Vln3dError, describe_os_error
 from vln3d.nav import cli as nav_cli
@@ -23,94 +25,8 @@ from vln3d.pipeline import inspect as insp
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.runner import RunReport, run
 from vln3d.pipeline.status import status
+from vln3d.progress import QUIET_ENV
 from vln3d.store.maintenance import gc, verify
-
-
-def _common(p: argparse.ArgumentParser, partitions: bool = True) -> None:
-    p.add_argument("--config", help="YAML/TOML config (default: built-in defaults)")
-    p.add_argument("--store", help="artifact store (default: $VLN3D_STORE, else ./store)")
-    p.add_argument("--manifests", help="lock-file folder (default: ./manifests)")
-    p.add_argument("--data-root", help="dataset root (Matterport3D layout)")
-    p.add_argument("--pipeline", help="pipeline as module:attr (default: the vln3d stages)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one config value, e.g. dataset.synthetic.scans=2 (repeatable)")
-    if partitions:
-        p.add_argument("--scan", action="append", default=[], help="restrict to a scan (repeatable)")
-        p.add_argument("--viewpoint", action="append", default=[],
-                       help="restrict per-viewpoint stages to a viewpoint (repeatable)")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="pipeline", description=__doc__.split("\n", 1)[0])
-    sub = ap.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("run", help="bring stages up to date")
-    _common(r)
-    r.add_argument("--stage", action="append", default=[], help="run S and what it needs (repeatable)")
-    r.add_argument("--jobs", "-j", type=int, help="worker processes (default 1)")
-    r.add_argument("--executor", choices=["local", "ray"], help="scheduler (default local; ray: partitions as "
-                                                                "Ray tasks, the store on a shared filesystem)")
-    r.add_argument("--address", help="--executor ray: a running cluster's address (default: start a local one "
-                                     "with --jobs CPUs)")
-    r.add_argument("--keep-going", action="store_true", help="continue past failed partitions")
-    r.add_argument("--force", action="store_true", help="recompute the --stage stages (or all)")
-    r.add_argument("--dry", action="store_true", help="show what would run, run nothing")
-    r.add_argument("--quiet", action="store_true", help="no progress lines")
-    r.add_argument("--json", action="store_true", help="print the report as JSON")
-    s = sub.add_parser("status", help="FRESH / STALE(cause) / MISSING per stage and scan")
-    _common(s)
-    s.add_argument("--stage", action="append", default=[])
-    s.add_argument("--json", action="store_true")
-    s.add_argument("--strict", action="store_true", help="exit 1 unless everything is FRESH")
-    s.add_argument("--detail", action="store_true", help="one line per unit that is not FRESH")
-    d = sub.add_parser("dag", help="the stages and their inputs, in order")
-    _common(d, partitions=False)
-    d.add_argument("--json", action="store_true")
-    i = sub.add_parser("inspect", help="stored artifacts; one unit or object in detail")
-    _common(i, partitions=False)
-    i.add_argument("target", nargs="?", help="stage@scan/viewpoint, stage@scan, stage@* or sha256:... "
-                   "(with --png/--ply a bare stage name means its first unit)")
-    i.add_argument("--json", action="store_true")
-    i.add_argument("--png", type=Path, help="write the unit's picture (e.g. voxelize: bird's-eye + 3D view)")
-    i.add_argument("--ply", type=Path, help="export the unit's points (project) or voxel centres (voxelize)")
-    v = sub.add_parser("verify", help="re-hash every object; exit 1 on corrupt or missing ones")
-    _common(v, partitions=False)
-    v.add_argument("--json", action="store_true")
-    g = sub.add_parser("gc", help="remove objects no run record or manifest references")
-    _common(g, partitions=False)
-    g.add_argument("--dry", action="store_true", help="list what would be removed, remove nothing")
-    g.add_argument("--wait", action="store_true", help="wait for running `pipeline run`s to end (default: refuse)")
-    g.add_argument("--json", action="store_true")
-    e = sub.add_parser("export", help="write artifacts in formats other codebases read")
-    _common(e, partitions=False)
-    e.add_argument("what", choices=["features", "trajectories", "navigator", "rgb"],
-                   help="features: F_sem of every encoded viewpoint (HDF5); trajectories: the trained "
-                        "navigator's greedy trajectories of one split (leaderboard JSON); navigator: its "
-                        "weights (safetensors, for train_navigator.init_weights); rgb: the rgb_features "
-                        "store as an R2R feature TSV (ResNet-152-imagenet.tsv format)")
-    e.add_argument("--format", choices=["hdf5", "json"], help="hdf5 for features, json for trajectories")
-    e.add_argument("--split", help="trajectories: the evaluation split (e.g. val_unseen)")
-    e.add_argument("--out", required=True, type=Path)
-    b = sub.add_parser("init-backbone", help="write a randomly initialised ResNet checkpoint (tests, smoke runs; "
-                                             "real runs use torchvision's ImageNet checkpoint)")
-    b.add_argument("--name", default="resnet18", help="resnet18 / 34 / 50 / 101 / 152")
-    b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--out", required=True, type=Path, help="the .safetensors file to write")
-    y = sub.add_parser("synth", help="write synthetic scans in the Matterport3D layout")
-    y.add_argument("--out", required=True, help="new folder to create")
-    y.add_argument("--scans", type=int, default=1)
-    y.add_argument("--seed", type=int, default=0)
-    y.add_argument("--resolution", default="320x256", help="WIDTHxHEIGHT (real data: 1280x1024)")
-    y.add_argument("--realism", action="store_true", help="depth noise and holes, RGB noise, exposure changes")
-    y.add_argument("--episodes", type=int, default=24, help="R2R episodes per scan")
-    c = sub.add_parser("check-data", help="report missing or broken files of Matterport3D scans")
-    c.add_argument("--data-root", required=True, help="the folder holding v1/scans")
-    c.add_argument("--scan", action="append", default=[], help="only this scan (repeatable)")
-    c.add_argument("--connectivity-dir", help="graphs (default: <data-root>/connectivity)")
-    c.add_argument("--headers-only", action="store_true", help="do not decode images (faster)")
-    c.add_argument("--json", action="store_true")
-    nav_cli.add_parsers(sub)
-    download_cli.add_parsers(sub)
-    return ap
 
 
 def _config(args: argparse.Namespace) -> Config:
@@ -142,11 +58,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.json:
         _print_json(report.as_dict())
     else:
-        _render_run(report, engine)
+        _render_run(report, engine, command_flags(args))
     return 0 if report.ok else 1
 
 
-def _render_run(report: RunReport, engine: Engine) -> None:
+def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
     verb = "would run" if report.dry else "ran"
     print(f"{'stage':<18} {'parts':>6} {verb:>9} {'cached':>7} {'failed':>7} {'skipped':>8}")
     for s in report.stages:
@@ -163,15 +79,18 @@ def _render_run(report: RunReport, engine: Engine) -> None:
     state = "OK" if report.ok else f"{len(report.failures)} failed, {len(report.skipped)} skipped"
     print(f"\n{state}. Store: {engine.store_root}   manifests: {engine.manifests_root}"
           f" ({len(report.manifests_changed)} changed)")
-    print("Look at: `pipeline status`, `pipeline inspect` (every artifact)")
-    if report.stages:
-        last = engine.pipeline.stage(report.stages[-1].stage)
-        parts = engine.partitions(last)
+    print(f"Look at: `pipeline status{flags}`, `pipeline inspect{flags}` (every artifact)")
+    done = [s for s in report.stages if s.ran + s.cached]
+    if done:  # a unit that exists, of the last stage that has any
+        last = engine.pipeline.stage(done[-1].stage)
+        failed = {u for u, _ in report.failures + report.skipped}
+        parts = [p for p in engine.partitions(last) if f"{last.name}@{p.id}" not in failed]
         if parts:
-            print(f"         `pipeline inspect '{last.name}@{parts[0].id}'` (one unit: stats, provenance)")
-        if last.views:
+            print(f"         `pipeline inspect '{last.name}@{parts[0].id}'{flags}` (one unit: stats, provenance, "
+                  "metrics)")
+        if last.views and parts:
             kinds = " ".join(f"--{k} {last.name}.{k}" for k in last.views)
-            print(f"         `pipeline inspect {last.name} {kinds}` (pictures / exports of its first unit)")
+            print(f"         `pipeline inspect {last.name}@{parts[0].id} {kinds}{flags}` (its pictures / exports)")
     preview = engine.root / "preview"
     if preview.is_dir():
         print(f"Pictures: {preview}/*.png (floor plans, viewpoints, navigation graph, an episode)")
@@ -236,12 +155,21 @@ def cmd_inspect(args: argparse.Namespace) -> int:
             if path:
                 print(f"wrote {insp.render_view(engine, args.target, kind, path)} ({args.target})")
         return 0
-    detail = (insp.object_detail(engine, args.target) if args.target.startswith("sha256:")
-              else insp.unit_detail(engine, args.target))
+    if args.target.startswith("sha256:"):
+        _print_json(insp.object_detail(engine, args.target))
+        return 0
+    units = insp.listing(engine, args.target)
+    if units is not None:
+        if args.json:
+            _print_json(units)
+        else:
+            print(units_text(units))
+        return 0
+    detail = insp.unit_detail(engine, args.target)
     if args.json:
         _print_json(detail)
     else:
-        sys.stdout.write(orjson.dumps(detail, option=orjson.OPT_INDENT_2).decode() + "\n")
+        print(unit_text(detail))
     return 0
 
 
@@ -320,49 +248,9 @@ def cmd_check_data(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from vln3d.models.features import FeatureStore, export_hdf5, export_rgb_tsv
+    from vln3d.export_cli import cmd_export as export
 
-    engine = _engine(args)
-    if args.what in ("trajectories", "navigator"):
-        return _export_navigator(engine, args)
-    if args.what == "rgb":
-        rgb = FeatureStore(engine.store_root, engine.manifests_root, stage="rgb_features")
-        if not rgb.scans:
-            raise Vln3dError(f"no rgb_features in the manifests under {engine.manifests_root}: "
-                             "run --stage rgb_features")
-        n = export_rgb_tsv(rgb, args.out)
-        print(f"wrote {n} viewpoints ({len(rgb.scans)} scans) to {args.out} (R2R feature TSV)")
-        return 0
-    try:
-        import h5py  # noqa: F401
-    except ImportError:
-        raise Vln3dError("exporting HDF5 needs h5py: pip install 'vln3d[hdf5]'") from None
-    store = FeatureStore(engine.store_root, engine.manifests_root)
-    if not store.scans:
-        raise Vln3dError(f"no encoded scans in the manifests under {engine.manifests_root}: run --stage encode")
-    n = export_hdf5(store, args.out)
-    print(f"wrote {n} viewpoints ({len(store.scans)} scans) to {args.out}: one dataset per '<scan>_<viewpoint>', "
-          "float16 (16, 2048)")
-    return 0
-
-
-def _export_navigator(engine: Engine, args: argparse.Namespace) -> int:
-    from vln3d.store.artifacts import load_artifact
-
-    _, rec = insp.unit_record(engine, "train_navigator@*")
-    if args.what == "navigator":
-        args.out.write_bytes(Path(load_artifact(engine.objects, rec["outputs"]["weights"])).read_bytes())
-        print(f"wrote the navigator's weights to {args.out} (use: --set train_navigator.init_weights={args.out})")
-        return 0
-    trajs = load_artifact(engine.objects, rec["outputs"]["trajectories"])
-    if args.split not in trajs:
-        if args.split is None:
-            raise Vln3dError(f"export trajectories needs --split (one of {sorted(trajs)})")
-        raise Vln3dError(f"--split {args.split!r}: the navigator was evaluated on {sorted(trajs)}")
-    args.out.write_bytes(orjson.dumps(trajs[args.split]))
-    print(f"wrote {len(trajs[args.split])} trajectories ({args.split}) to {args.out}; score them with "
-          f"pipeline evaluate --split {args.split} --trajectories {args.out}")
-    return 0
+    return export(args, _engine(args))
 
 
 def cmd_init_backbone(args: argparse.Namespace) -> int:
@@ -392,7 +280,20 @@ COMMANDS = {"init-backbone": cmd_init_backbone,
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `pipeline` console script."""
-    args = build_parser().parse_args(argv)
+    args = merge_top_level(build_parser().parse_args(argv))
+    quiet_before = os.environ.get(QUIET_ENV)
+    if args.quiet:  # every progress line, in this process and in the workers and training it starts
+        os.environ[QUIET_ENV] = "1"
+    try:
+        return _dispatch(args)
+    finally:
+        if quiet_before is None:
+            os.environ.pop(QUIET_ENV, None)
+        else:
+            os.environ[QUIET_ENV] = quiet_before
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     try:
         return COMMANDS[args.command](args)
     except Vln3dError as e:

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import TextIO
+
+# Set (to "1") by `pipeline --quiet`; inherited by the workers and training loops a run starts.
+QUIET_ENV = "VLN3D_QUIET"
 
 
 def _fmt_seconds(s: float) -> str:
@@ -22,7 +26,7 @@ class Progress:
         self.stream = stream or sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.interval = 0.1 if self.tty else interval
-        self.enabled = enabled
+        self.enabled = enabled and os.environ.get(QUIET_ENV) != "1"
         self.done = self.cached = self.failed = 0
         self.t0 = self._last = time.monotonic()
 
@@ -57,7 +61,7 @@ class Progress:
     def _draw(self, final: bool) -> None:
         text = self.line()
         if self.tty:
-            self.stream.write("\r" + text + ("\n" if final else ""))
+            self.stream.write("\r" + text + "\x1b[K" + ("\n" if final else ""))  # clear the longer line's rest
         else:
             self.stream.write(text + "\n")
         self.stream.flush()

@@ -171,3 +171,22 @@ TRAIN_PIPELINE = Pipeline(
 # keys and outputs of everything downstream, read "machine-dependent" in portable manifests.
 MACHINE_PIPELINE = Pipeline((CHAIN[0], dataclasses.replace(CHAIN[1], portable=False), *CHAIN[2:]),
                             Dataset(partitions, DataParams))
+
+
+@dataclass(frozen=True)
+class FeatParams:
+    channels: int = 8
+
+
+def fake_encode(y: Mapping[str, np.ndarray], p: FeatParams, partition: Partition) -> dict[str, object]:
+    """An ``encode`` look-alike (per scan: features (N, 16, C) float16 + index) for export tests."""
+    ids = sorted(y)
+    feats = np.stack([np.resize(np.asarray(y[k], np.float16), (16, p.channels)) for k in ids])
+    return {"features": feats, "index": {"viewpoints": [k.split("/")[1] for k in ids]}}
+
+
+EXPORT_PIPELINE = Pipeline(
+    (*CHAIN[:2], Stage("encode", fake_encode, version="1", per="scan", params=FeatParams, inputs={"y": "square.y"},
+                       outputs={"features": Array(np.float16, ndim=3), "index": Json()})),
+    Dataset(partitions, DataParams),
+)

@@ -135,3 +135,145 @@ def test_output_into_a_closed_pipe_is_not_a_traceback(make_engine, tmp_path: Pat
     cmd = f"{sys.executable} -m vln3d status {' '.join(flags)} | head -c 10"
     r = subprocess.run(["bash", "-c", f"set -o pipefail; {cmd}"], env=env, capture_output=True, text=True)
     assert "Traceback" not in r.stderr and "BrokenPipe" not in r.stderr, r.stderr
+
+
+def _actions(parser):
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                for a in sub._actions:
+                    yield name, a
+        else:
+            yield "(top)", action
+
+
+def test_every_subcommand_and_flag_has_help() -> None:
+    import argparse
+
+    from vln3d.cli_args import build_parser
+
+    ap = build_parser()
+    sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
+    assert all(c.help for c in sub._choices_actions), "a subcommand has no help"
+    missing = [f"{cmd} {'/'.join(a.option_strings) or a.dest}" for cmd, a in _actions(ap)
+               if not isinstance(a, argparse._HelpAction) and not a.help]
+    assert missing == []
+
+
+def test_store_options_work_before_the_subcommand_and_version(make_engine, tmp_path: Path,
+                                                              capsys: pytest.CaptureFixture) -> None:
+    _, flags = _store(make_engine, tmp_path)
+    capsys.readouterr()
+    assert main([*flags, "status", "--strict"]) == 0
+    before = capsys.readouterr().out
+    assert main(["status", "--strict", *flags]) == 0
+    assert capsys.readouterr().out == before and "FRESH" in before
+    # --set adds up from both places; the subcommand's value of an option wins
+    assert main([*flags, "--set", "square.offset=1", "status", "--strict"]) == 1
+    assert main([*flags[:-2], "--data-root", "/nonexistent", "status", "--data-root", flags[-1]]) == 0
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and "vln3d 0.1" in capsys.readouterr().out
+
+
+def test_quiet_anywhere_silences_every_progress_line(make_engine, tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture) -> None:
+    import os
+
+    from vln3d.progress import QUIET_ENV
+
+    _, flags = _store(make_engine, tmp_path)
+    capsys.readouterr()
+    assert main(["--quiet", *flags, "run", "--force"]) == 0
+    assert "[####" not in capsys.readouterr().err
+    assert QUIET_ENV not in os.environ  # restored after the command
+    assert main([*flags, "run", "--force"]) == 0
+    assert "[####" in capsys.readouterr().err
+
+
+def test_inspect_lists_a_stage_or_a_scan_and_prints_units_for_people(make_engine, tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture) -> None:
+    _, flags = _store(make_engine, tmp_path)
+    capsys.readouterr()
+    assert main(["inspect", "gen", *flags]) == 0
+    out = capsys.readouterr().out
+    assert "gen@s0/v0" in out and "gen@s1/v3" in out and "8 units: 8 FRESH" in out
+    assert main(["inspect", "gen@s1", *flags]) == 0  # a scan of a per-viewpoint stage: its units
+    out = capsys.readouterr().out
+    assert "gen@s1/v0" in out and "gen@s0" not in out and "4 units: 4 FRESH" in out
+    assert main(["inspect", "gen@s0/v2", *flags]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("gen@s0/v2  v1  key sha256:") and "outputs:" in out and "float32 (8,)" in out
+    assert main(["inspect", "gen@s0/v2", "--json", *flags]) == 0
+    assert json.loads(capsys.readouterr().out)["outputs"]["x"]["shape"] == [8]
+    assert main(["inspect", "gen@nope", *flags]) == 2
+    assert "no scan 'nope'" in capsys.readouterr().err
+
+
+def test_metrics_print_as_a_table() -> None:
+    from vln3d.cli_render import metrics_table
+
+    lines = metrics_table({"val_seen": {"episodes": 18.0, "ne": 12.7035, "sr": 0.0, "spl": 0.1, "tl": 10.5},
+                           "val_unseen": {"episodes": 4, "ne": 3.0, "sr": 0.5, "spl": 0.25, "tl": 9.0}})
+    assert lines[0].split() == ["split", "episodes", "NE", "(m)", "SR", "SPL", "TL", "(m)"]
+    assert lines[1].split() == ["val_seen", "18", "12.704", "0.000", "0.100", "10.500"]
+    assert lines[2].split()[:3] == ["val_unseen", "4", "3.000"]
+
+
+def test_export_honours_or_refuses_its_flags_and_says_which_run(make_engine, tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture) -> None:
+    import shutil
+
+    import h5py
+
+    from vln3d.pipeline import run
+
+    eng = make_engine(ref="engine_stages:EXPORT_PIPELINE")
+    assert run(eng, progress=False).ok
+    flags = ["--pipeline", "engine_stages:EXPORT_PIPELINE", "--store", str(eng.store_root), "--manifests",
+             str(eng.manifests_root), "--data-root", str(tmp_path / "data")]
+    out = tmp_path / "f.h5"
+    capsys.readouterr()
+    for bad, message in ((["--format", "json"], "--format json: export features writes hdf5"),
+                         (["--split", "val_seen"], "--split is for export trajectories")):
+        assert main(["export", "features", "--out", str(out), *bad, *flags]) == 2
+        assert message in capsys.readouterr().err and not out.exists()
+    assert main(["export", "features", "--out", str(out), *flags]) == 0
+    said = capsys.readouterr().out
+    assert "wrote 8 viewpoints (2 scans)" in said and f"from the 2 encode units in {eng.manifests_root}" in said
+    with h5py.File(out) as f:
+        assert f.attrs["rows"] == "tokens" and f.attrs["tokens"] == 16 and "not the 36 views" in f.attrs["not_views"]
+        d = f["s0_v1"]
+        assert d.shape == (16, 8) and d.attrs["scanId"] == "s0" and d.attrs["viewpointId"] == "v1"
+        assert str(d.attrs["unit_key"]).startswith("sha256:")
+    # another config of the stage: exported (the manifests' run), and said so
+    assert main(["export", "features", "--out", str(out), "--set", "encode.channels=4", *flags]) == 0
+    assert "not this command's config" in capsys.readouterr().out
+    # the store and the manifests disagree: refused, naming both and the command that mends it
+    other = tmp_path / "other-store"
+    shutil.copytree(eng.store_root, other)
+    shutil.rmtree(other / "runs")
+    i = flags.index("--store") + 1
+    assert main(["export", "features", "--out", str(out), *flags[:i], str(other), *flags[i + 1:]]) == 2
+    err = capsys.readouterr().err
+    assert "disagree" in err and "its run record is not in store" in err
+    assert "pipeline run --stage encode --pipeline engine_stages:EXPORT_PIPELINE" in err
+    # empty manifests with a fresh store: the hint says the run computes nothing
+    j = flags.index("--manifests") + 1
+    empty = [*flags[:j], str(tmp_path / "none"), *flags[j + 1:]]
+    assert main(["export", "features", "--out", str(out), *empty]) == 2
+    assert "so it computes nothing" in capsys.readouterr().err
+
+
+def test_the_hints_after_a_run_repeat_its_flags_and_name_units_that_exist(make_engine, tmp_path: Path,
+                                                                         capsys: pytest.CaptureFixture) -> None:
+    _, flags = _store(make_engine, tmp_path)
+    capsys.readouterr()
+    assert main(["run", *flags, "--set", "gen.fail=[\"s0/v0\"]", "--keep-going"]) == 1
+    out = capsys.readouterr().out
+    assert f"`pipeline status --pipeline engine_stages:PIPELINE --store {flags[3]}" in out
+    assert "--set 'gen.fail=[\"s0/v0\"]'`" in out
+    assert "inspect 'summary@*'" not in out  # it failed: the hint names a unit that exists
+    assert "inspect 'total@s1'" in out  # total@s0 was skipped

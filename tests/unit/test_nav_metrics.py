@@ -96,8 +96,30 @@ def test_missing_unknown_and_duplicate_ids_are_rejected() -> None:
     entry = {"instr_id": "3_0", "trajectory": [[g.ids[0], 0.0, 0.0]]}
     with pytest.raises(DataError, match="instr_id 3_0 appears twice"):
         parse_submission([entry, entry], "sub.json")
-    with pytest.raises(DataError, match=r"sub.json: instr_id 3_0: step 0"):
-        parse_submission([{"instr_id": "3_0", "trajectory": [[g.ids[0]]]}], "sub.json")
+    with pytest.raises(DataError, match=r"sub.json: instr_id 3_0: step 0: heading and elevation must be finite"):
+        parse_submission([{"instr_id": "3_0", "trajectory": [[g.ids[0], "north", 0.0]]}], "sub.json")
+    with pytest.raises(DataError, match=r"sub.json: instr_id 3_0: step 1"):
+        parse_submission([{"instr_id": "3_0", "trajectory": [[g.ids[0]], 7]}], "sub.json")
+
+
+def test_vln_duet_submissions_score_as_their_r2r_form(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """DUET's submit_*.json: each step is the list of viewpoints one decision moved through."""
+    g = line_graph([0.0, 2.0, 4.0, 6.0])
+    ep = Episode(3, "scanA", g.ids[:3], 0.0, ("a",), 4.0)
+    duet = parse_submission([{"instr_id": "3_0", "trajectory": [[g.ids[0]], [g.ids[1], g.ids[2]], [g.ids[3]]]}], "d")
+    r2r = parse_submission([{"instr_id": "3_0", "trajectory": [[v, 0.0, 0.0] for v in g.ids]}], "r")
+    assert duet == r2r
+    assert evaluate(duet, [ep], lambda s: g)[0] == evaluate(r2r, [ep], lambda s: g)[0]
+
+
+def test_cli_evaluate_json_has_eval_py_names(capsys: pytest.CaptureFixture) -> None:
+    data = json.loads(REFERENCE.read_text())
+    assert main(["evaluate", "--split", "val_unseen", "--trajectories", str(REFERENCE), "--r2r-dir", str(R2R),
+                 "--connectivity-dir", str(CONN), "--json", "--allow-missing"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["episodes"] == len(data) and isinstance(out["episodes"], int)
+    assert out["success_rate"] == out["sr"] == 1.0 and out["oracle success_rate"] == out["osr"]
+    assert out["nav_error"] == out["ne"] and out["length"] == out["tl"] and "spl" in out
 
 
 def test_cli_evaluate(tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -37,6 +37,14 @@ class FeatureStore:
                     self._entries[scan] = full["outputs"]
         self._open: dict[str, tuple[np.ndarray, dict[str, int]]] = {}
 
+    @classmethod
+    def from_records(cls, objects: ObjectStore, records: Mapping[str, Mapping[str, Any]]) -> FeatureStore:
+        """The features of the given run records (scan -> record of a per-scan stage)."""
+        self = cls.__new__(cls)
+        self.objects, self._open = objects, {}
+        self._entries = {scan: rec["outputs"] for scan, rec in records.items()}
+        return self
+
     @property
     def scans(self) -> list[str]:
         return sorted(self._entries)
@@ -87,15 +95,38 @@ def export_rgb_tsv(store: FeatureStore, out: Path) -> int:
     return write_tsv(rows(), Path(out))
 
 
-def export_hdf5(store: FeatureStore, out: Path) -> int:
-    """One dataset per "<scan>_<viewpoint>" (the VLN-HAMT / VLN-DUET layout); returns the count."""
+# What a reader of an exported HDF5 file needs to know, written on the file (HAMT's precompute
+# script writes scanId / viewpointId / image_w / image_h / vfov; DUET's reader takes rows as views).
+LAYOUTS = {
+    "encode": {"rows": "tokens", "tokens": 16, "channels": 2048, "dtype": "float16",
+               "token_layout": "row i is cell (i // 4, i % 4) of F_sem's 4 x 4 grid over the viewpoint's "
+                               "voxel grid (x, then y; world-aligned, centred on the viewpoint)",
+               "not_views": "rows are 16 world-fixed cells of ONE viewpoint, not the 36 views a VLN-DUET / "
+                            "VLN-HAMT reader indexes: such a reader needs a token type and a cell position "
+                            "instead of the view angle, and must read all 2048 channels"},
+    "rgb_features": {"rows": "views", "tokens": 36, "dtype": "float32",
+                     "token_layout": "row ix is the view at heading (ix % 12) * 30 deg, elevation "
+                                     "(ix // 12 - 1) * 30 deg (the simulator's order)"},
+}
+
+
+def export_hdf5(store: FeatureStore, out: Path, stage: str = "encode",
+                records: Mapping[str, Mapping[str, Any]] | None = None) -> int:
+    """One dataset per "<scan>_<viewpoint>" (the keys VLN-HAMT / VLN-DUET read), with attributes
+    saying what the rows are (:data:`LAYOUTS`) and which run made them; returns the count."""
     import h5py
+
+    import vln3d
 
     n = 0
     tmp = Path(out).with_name(Path(out).name + ".tmp")
     with h5py.File(tmp, "w") as f:
+        f.attrs.update({"producer": f"vln3d {vln3d.__version__}", "stage": stage, **LAYOUTS.get(stage, {})})
         for scan, vp in store.viewpoints():
-            f.create_dataset(f"{scan}_{vp}", data=np.asarray(store.get(scan, vp)))
+            d = f.create_dataset(f"{scan}_{vp}", data=np.asarray(store.get(scan, vp)))
+            d.attrs.update({"scanId": scan, "viewpointId": vp})
+            if records is not None:
+                d.attrs.update({"unit_key": records[scan]["key"], "stage_version": records[scan]["version"]})
             n += 1
     tmp.replace(out)
     return n

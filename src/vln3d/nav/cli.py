@@ -10,6 +10,8 @@ from pathlib import Path
 from vln3d.errors import Vln3dError
 
 R2R_ENV, CONNECTIVITY_ENV = "VLN3D_R2R_DIR", "VLN3D_CONNECTIVITY_DIR"
+# The same means under the names Matterport3DSimulator's tasks/R2R/eval.py reports (fractions, metres).
+EVAL_PY = {"tl": "length", "ne": "nav_error", "osr": "oracle success_rate", "sr": "success_rate", "spl": "spl"}
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -18,8 +20,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--trajectories", required=True, type=Path, help="submission JSON")
     e.add_argument("--r2r-dir", type=Path, help=f"folder with R2R_<split>.json (default: ${R2R_ENV})")
     e.add_argument("--connectivity-dir", type=Path, help=f"graphs (default: ${CONNECTIVITY_ENV})")
-    e.add_argument("--allow-missing", action="store_true", help="score a subset of the split's instructions")
-    e.add_argument("--json", action="store_true")
+    e.add_argument("--allow-missing", action="store_true", help="score a subset of the split's instructions "
+                   "(default: every instruction of the split needs a trajectory)")
+    e.add_argument("--json", action="store_true", help="print the metrics as JSON (vln3d's and eval.py's names)")
     a = sub.add_parser("ablate", help="train and evaluate the five navigator settings (3D, RGB, RGB*, "
                                       "3D + RGB, 3D + RGB*) and write their table")
     a.add_argument("--config", required=True, help="an RGB-pipeline config with an ablate section")
@@ -51,7 +54,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:
         import orjson
 
-        sys.stdout.write(orjson.dumps({"split": args.split, **means}, option=orjson.OPT_INDENT_2).decode() + "\n")
+        doc = {"split": args.split, **means, "episodes": int(means["episodes"]),
+               **{name: means[k] for k, name in EVAL_PY.items()}}
+        sys.stdout.write(orjson.dumps(doc, option=orjson.OPT_INDENT_2).decode() + "\n")
     else:
         print(format_metrics(args.split, means))
     return 0

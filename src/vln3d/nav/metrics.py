@@ -61,16 +61,27 @@ def parse_submission(data: Any, where: str) -> dict[str, list[str]]:
         traj = item["trajectory"]
         if not isinstance(traj, list) or not traj:
             raise DataError(f"{where}: instr_id {iid}: 'trajectory' must be a non-empty list")
-        vps = []
-        for j, step in enumerate(traj):
-            if not (isinstance(step, list | tuple) and len(step) == 3 and isinstance(step[0], str)):
-                raise DataError(f"{where}: instr_id {iid}: step {j} must be [viewpoint, heading, elevation]")
-            if not (finite_number(step[1]) and finite_number(step[2])):
-                raise DataError(f"{where}: instr_id {iid}: step {j}: heading and elevation must be finite numbers "
-                                f"(radians), got {step[1]!r}, {step[2]!r}")
-            vps.append(step[0])
-        out[iid] = vps
+        out[iid] = _visited(traj, f"{where}: instr_id {iid}")
     return out
+
+
+def _visited(traj: list[Any], where: str) -> list[str]:
+    """The viewpoints of one trajectory. A step is ``[viewpoint, heading, elevation]`` (the R2R
+    leaderboard format) or, as VLN-DUET's ``submit_*.json`` writes it, the list of viewpoints one
+    decision moved through (``[[vp], [vp, vp], ...]``), which DUET's evaluator concatenates."""
+    vps: list[str] = []
+    for j, step in enumerate(traj):
+        if isinstance(step, list | tuple) and step and all(isinstance(v, str) for v in step):
+            vps.extend(step)  # DUET: the graph path of one decision
+            continue
+        if not (isinstance(step, list | tuple) and len(step) == 3 and isinstance(step[0], str)):
+            raise DataError(f"{where}: step {j} must be [viewpoint, heading, elevation] (R2R) or a list of "
+                            "viewpoints (VLN-DUET)")
+        if not (finite_number(step[1]) and finite_number(step[2])):
+            raise DataError(f"{where}: step {j}: heading and elevation must be finite numbers "
+                            f"(radians), got {step[1]!r}, {step[2]!r}")
+        vps.append(step[0])
+    return vps
 
 
 def dtw(graph: NavGraph, path: Sequence[str], ref: Sequence[str]) -> float:
@@ -120,7 +131,8 @@ def evaluate(submission: Mapping[str, Sequence[str]], episodes: Sequence[Episode
         raise DataError(f"instr_id {unknown[0]} is not in the split ({len(unknown)} unknown ids)")
     missing = sorted(set(by_id) - set(submission))
     if missing and not allow_missing:
-        raise DataError(f"instr_id {missing[0]} has no trajectory ({len(missing)} of {len(by_id)} missing)")
+        raise DataError(f"instr_id {missing[0]} has no trajectory ({len(missing)} of {len(by_id)} missing; "
+                        "--allow-missing scores the rest)")
     per = {iid: score_path(graph_of(by_id[iid].scan), by_id[iid], list(path), iid)
            for iid, path in submission.items()}
     return summarize(per.values()), per

@@ -200,18 +200,25 @@ class Planner:
         return sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k)) or ["(same values)"]
 
 
-def planned_record(engine: Engine, stage_name: str, part: Partition) -> dict[str, Any] | None:
-    """The run record of ``stage@part`` for the current config and store, found by planning the
-    stage and what it needs (a manifest whose key reads machine-dependent cannot name it)."""
+def plan_units(engine: Engine, stage_name: str) -> list[Unit]:
+    """The planned units of one stage for the current config and store (planning what it needs)."""
     need = engine.pipeline.ancestors([stage_name])
     planner = Planner(engine)
+    units: list[Unit] = []
     try:
         for stage in engine.pipeline.order:
             if stage.name in need:
                 units = planner.plan_stage(stage)
     finally:
         planner.close()
-    unit = next((u for u in units if u.partition.id == part.id), None)
+        gc.unfreeze()
+    return units
+
+
+def planned_record(engine: Engine, stage_name: str, part: Partition) -> dict[str, Any] | None:
+    """The run record of ``stage@part`` for the current config and store, found by planning the
+    stage and what it needs (a manifest whose key reads machine-dependent cannot name it)."""
+    unit = next((u for u in plan_units(engine, stage_name) if u.partition.id == part.id), None)
     if unit is None or unit.state != "FRESH" or unit.key is None:
         return None
     return engine.records.read(unit.key)

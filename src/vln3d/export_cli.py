@@ -1,0 +1,102 @@
+"""`pipeline export`: artifacts in the formats other codebases read.
+
+An export writes the units that are FRESH for the command's config in its store, and only when
+the manifests name that same run (:func:`vln3d.pipeline.inspect.exported_records`); it says which
+run it wrote. ``--format`` is honoured or refused, never ignored.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from pathlib import Path
+
+import orjson
+
+from vln3d.cli_args import command_flags
+from vln3d.data.dataset import r2r_dir
+from vln3d.errors import Vln3dError
+from vln3d.pipeline import inspect as insp
+from vln3d.pipeline.engine import Engine
+
+# what -> (formats it can be written in, the default)
+FORMATS = {"features": (("hdf5",), "hdf5"), "rgb": (("tsv", "hdf5"), "tsv"),
+           "trajectories": (("json",), "json"), "navigator": (("safetensors",), "safetensors")}
+RGB_HINT = ("rgb_features is a stage of the RGB pipeline and needs a backbone checkpoint (docs/rgb.md; "
+            "`pipeline init-backbone --out B.safetensors` writes a random one for trying it)")
+
+
+def _format(args: argparse.Namespace) -> str:
+    allowed, default = FORMATS[args.what]
+    fmt = args.format or default
+    if fmt not in allowed:
+        raise Vln3dError(f"--format {fmt}: export {args.what} writes {' or '.join(allowed)}")
+    if args.split is not None and args.what != "trajectories":
+        raise Vln3dError(f"--split is for export trajectories, not export {args.what}")
+    return fmt
+
+
+def cmd_export(args: argparse.Namespace, engine: Engine) -> int:
+    """Check the flags, then write the export and say which run it came from."""
+    fmt = _format(args)
+    flags = command_flags(args)
+    if args.what in ("trajectories", "navigator"):
+        return _export_navigator(engine, args, flags)
+    if fmt == "hdf5":
+        try:
+            import h5py  # noqa: F401
+        except ImportError:
+            raise Vln3dError("exporting HDF5 needs h5py: pip install 'vln3d[hdf5]'") from None
+    from vln3d.models.features import FeatureStore, export_hdf5, export_rgb_tsv
+
+    stage = "rgb_features" if args.what == "rgb" else "encode"
+    if stage not in engine.pipeline.by_name:  # the manifests may still hold its units: a hint for the run
+        flags = f" --pipeline vln3d.stages:rgb_pipeline --set rgb_extract.weights=<backbone>{flags}"
+    try:
+        records, which = insp.exported_records(engine, stage, flags)
+    except Vln3dError as e:
+        raise Vln3dError(f"{e}{'; ' + RGB_HINT if stage not in engine.pipeline.by_name else ''}") from None
+    store = FeatureStore.from_records(engine.objects, records)
+    if args.what == "rgb" and fmt == "tsv":
+        n = export_rgb_tsv(store, args.out)
+        layout = "R2R feature TSV: scanId, viewpointId, image_w, image_h, vfov, base64 float32 (36, D)"
+    else:
+        n = export_hdf5(store, args.out, stage, records)
+        layout = ("HDF5, one dataset per '<scan>_<viewpoint>': " +
+                  ("(36, D) float32, the 36 views in the simulator's order" if args.what == "rgb" else
+                   "(16, 2048) float16, 16 world-fixed cells of F_sem (not 36 views: see the file's attributes)"))
+    print(f"wrote {n} viewpoints ({len(store.scans)} scans) to {args.out}: {layout}\nfrom {which}")
+    return 0
+
+
+def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> int:
+    from vln3d.store.artifacts import load_artifact
+
+    records, which = insp.exported_records(engine, "train_navigator", flags)
+    (rec,) = records.values()
+    where = f"{which}, key {rec['key'][:19]}..."
+    if args.what == "navigator":
+        data = Path(load_artifact(engine.objects, rec["outputs"]["weights"])).read_bytes()
+        _write(args.out, data)
+        print(f"wrote the navigator's weights to {args.out} from {where} "
+              f"(use: --set train_navigator.init_weights={args.out})")
+        return 0
+    trajs = load_artifact(engine.objects, rec["outputs"]["trajectories"])
+    if args.split not in trajs:
+        if args.split is None:
+            raise Vln3dError(f"export trajectories needs --split (one of {sorted(trajs)})")
+        raise Vln3dError(f"--split {args.split!r}: the navigator was evaluated on {sorted(trajs)}")
+    _write(args.out, orjson.dumps(trajs[args.split]))
+    conn = getattr(engine.dataset_params, "connectivity_dir", "") or engine.root / "connectivity"
+    data = [f"--r2r-dir {shlex.quote(str(r2r_dir(engine.dataset_params, engine.root)))}",
+            f"--connectivity-dir {shlex.quote(str(conn))}"]
+    print(f"wrote {len(trajs[args.split])} trajectories ({args.split}) to {args.out} from {where}; score them with\n"
+          f"  pipeline evaluate --split {args.split} --trajectories {shlex.quote(str(args.out))} {' '.join(data)}")
+    return 0
+
+
+def _write(out: Path, data: bytes) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_bytes(data)
+    tmp.replace(out)
