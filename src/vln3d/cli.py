@@ -78,7 +78,7 @@ def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
         return
     state = "OK" if report.ok else f"{len(report.failures)} failed, {len(report.skipped)} skipped"
     print(f"\n{state}. Store: {engine.store_root}   manifests: {engine.manifests_root}"
-          f" ({len(report.manifests_changed)} changed)")
+          f" ({len(report.manifests_changed)} changed)   log: {report.log}")
     print(f"Look at: `pipeline status{flags}`, `pipeline inspect{flags}` (every artifact)")
     done = [s for s in report.stages if s.ran + s.cached]
     if done:  # a unit that exists, of the last stage that has any

@@ -55,7 +55,7 @@ def test_pretrain_outputs_are_complete_and_deterministic(tmp_path, data, encoded
     model = RegionQueryModel(EncoderConfig(widths=(8, 8, 8, 8, 8), out_channels=64), HeadConfig(dim=64, heads=4,
                                                                                                 hidden=32))
     model.load_state_dict(load_file(load_artifact(eng.objects, rec["outputs"]["weights"])))
-    assert list((eng.store_root / "logs").glob("*/tensorboard/events.out.tfevents.*"))
+    assert list((eng.store_root / "logs").glob("pretrain@all-*/tensorboard/events.out.tfevents.*"))
     assert not (eng.store_root / "work").exists() or not list((eng.store_root / "work").iterdir())
     other = engine(tmp_path / "b", data)
     run(other, stages=["pretrain"], progress=False)

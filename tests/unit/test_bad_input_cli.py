@@ -277,3 +277,18 @@ def test_the_hints_after_a_run_repeat_its_flags_and_name_units_that_exist(make_e
     assert "--set 'gen.fail=[\"s0/v0\"]'`" in out
     assert "inspect 'summary@*'" not in out  # it failed: the hint names a unit that exists
     assert "inspect 'total@s1'" in out  # total@s0 was skipped
+
+
+def test_each_run_writes_a_log_in_the_store_with_the_tracebacks(make_engine, tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture) -> None:
+    _, flags = _store(make_engine, tmp_path)
+    capsys.readouterr()
+    assert main(["run", *flags, "--set", "gen.fail=[\"s1/v1\"]", "--keep-going", "--quiet"]) == 1
+    out = capsys.readouterr().out
+    log = Path(out.split("log: ")[1].split()[0])
+    assert log.parent == tmp_path / "store" / "logs" / "runs" and log.is_file()
+    text = log.read_text()
+    assert "command: " in text and "gen v1: 8 units (" in text
+    assert "FAILED gen@s1/v1: ValueError: synthetic failure of s1/v1" in text and "Traceback" in text
+    assert "Traceback" not in out  # the terminal gets one line, the log the rest
+    assert text.rstrip().endswith("end")

@@ -10,6 +10,8 @@ from __future__ import annotations
 import contextlib
 import gc
 import sys
+import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +22,7 @@ from vln3d.pipeline.executors import Executor, make_executor
 from vln3d.pipeline.keys import keyed_params
 from vln3d.pipeline.plan import ManifestCache, Planner, Unit, group_by_scan
 from vln3d.pipeline.portability import portable_entry
+from vln3d.pipeline.runlog import RunLog
 from vln3d.pipeline.stage import Partition, Stage
 from vln3d.pipeline.worker import Task
 from vln3d.progress import Progress
@@ -59,6 +62,7 @@ class RunReport:
     skipped: list[tuple[str, str]] = field(default_factory=list)
     manifests_changed: list[str] = field(default_factory=list)
     dry: bool = False
+    log: str = ""  # the run's log file (tracebacks of failures are there)
 
     @property
     def ok(self) -> bool:
@@ -68,7 +72,7 @@ class RunReport:
         return {"ok": self.ok, "dry": self.dry, "stages": [s.as_dict() for s in self.stages],
                 "failures": [{"unit": a, "cause": c} for a, c in self.failures],
                 "skipped": [{"unit": a, "cause": c} for a, c in self.skipped],
-                "manifests_changed": self.manifests_changed}
+                "manifests_changed": self.manifests_changed, "log": self.log}
 
 
 def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry: bool = False,
@@ -96,9 +100,17 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
     ex: Executor | None = None
     out = stream or sys.stderr
     lease = contextlib.ExitStack()
+    log: RunLog | None = None
     try:
         if not dry:  # gc waits while any run may hold objects it has published but not yet recorded
             lease.enter_context(run_lease(engine.store_root))
+            log = RunLog(engine.store_root)
+            report.log = str(log.path)
+            log.write(f"store {engine.store_root}  manifests {engine.manifests_root}  pipeline "
+                      f"{engine.run_options.pipeline}  stages {', '.join(targets)}  force {force}  jobs {jobs}  "
+                      f"executor {executor}")
+            for address, cause in report.failures:
+                log.failure(address, cause)
         for stage in pipe.order:
             if stage.name not in selected:
                 continue
@@ -115,9 +127,18 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
                 engine.objects.ensure()
                 ex = make_executor(executor, pipe, engine.store_root, jobs, address, engine.run_options.resources,
                                    engine.run_options.ray_retries)
+            t0 = time.monotonic()
+            if log is not None:
+                states = Counter(u.state for u in units)
+                log.write(f"{stage.name} v{stage.version}: {len(units)} units ("
+                          + ", ".join(f"{n} {k}" for k, n in sorted(states.items()))
+                          + f"), params {engine.params_digests[stage.name][:19]}...")
             entries = _run_stage(engine, stage, units, ex, planner, summary, report,
-                                 keep_going, Progress(stage.name, len(units), out, enabled=progress))
+                                 keep_going, Progress(stage.name, len(units), out, enabled=progress), log)
             report.manifests_changed += _write_manifests(engine, stage, units, entries, planner.manifests)
+            if log is not None:
+                log.write(f"{stage.name}: ran {summary.ran}, cached {summary.cached}, failed {summary.failed}, "
+                          f"skipped {summary.skipped} in {time.monotonic() - t0:.1f} s")
             if report.failures and not keep_going:
                 break
     finally:
@@ -125,6 +146,10 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
         gc.unfreeze()
         if ex is not None:
             ex.close()
+        if log is not None:
+            log.write(f"{'OK' if report.ok else f'{len(report.failures)} failed, {len(report.skipped)} skipped'}; "
+                      f"manifests changed: {len(report.manifests_changed)}")
+            log.close()
         lease.close()
     return report
 
@@ -141,7 +166,7 @@ def _dry_counts(summary: StageSummary, units: list[Unit]) -> None:
 
 def _run_stage(engine: Engine, stage: Stage, units: list[Unit], ex: Executor | None,
                planner: Planner, summary: StageSummary, report: RunReport, keep_going: bool,
-               prog: Progress) -> dict[str, dict[str, Any]]:
+               prog: Progress, log: RunLog | None) -> dict[str, dict[str, Any]]:
     entries: dict[str, dict[str, Any]] = {}
     tasks = []
     for u in units:
@@ -153,6 +178,8 @@ def _run_stage(engine: Engine, stage: Stage, units: list[Unit], ex: Executor | N
         elif u.state == "ERROR":
             summary.failed += 1
             report.failures.append((u.address, u.cause))
+            if log is not None:
+                log.failure(u.address, u.cause)
         else:
             tasks.append(_task(engine, stage, u))
     prog.update("cached", summary.cached)
@@ -166,6 +193,8 @@ def _run_stage(engine: Engine, stage: Stage, units: list[Unit], ex: Executor | N
             if r.status == "failed":
                 summary.failed += 1
                 report.failures.append((r.address, r.error))
+                if log is not None:
+                    log.failure(r.address, r.error, r.traceback)
                 if not keep_going:
                     break
                 continue

@@ -65,6 +65,7 @@ class Result:
     record: dict[str, Any] | None = None
     error: str = ""
     seconds: float = 0.0
+    traceback: str = ""
 
     @property
     def address(self) -> str:
@@ -118,17 +119,18 @@ def execute(pipeline: Pipeline, store_root: Path, task: Task) -> Result:
             records.write(record)
             records.clear_failure(task.key)
             if stage.resumable:
-                _finish_workdir(Path(store_root), task.key)
+                _finish_workdir(Path(store_root), task.key, unit_log_name(task.address, task.key))
         except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
             env = describe_os_error(e, f"the store {store_root}") if isinstance(e, OSError) else None
             msg = env or f"{type(e).__name__}: {e}"
+            tb = traceback.format_exc()
             with contextlib.suppress(OSError):  # the note is informational (and a full disk refuses it)
                 records.write_failure(task.key, {
                     "stage": task.stage, "partition": task.partition.id, "key": task.key,
-                    "error": msg, "traceback": traceback.format_exc(),
+                    "error": msg, "traceback": tb,
                 })
             return Result(task.stage, task.partition, task.key, "failed", error=msg,
-                          seconds=time.perf_counter() - t0)
+                          seconds=time.perf_counter() - t0, traceback=tb)
     return Result(task.stage, task.partition, task.key, "ok", record["outputs"], record,
                   seconds=time.perf_counter() - t0)
 
@@ -138,12 +140,18 @@ def work_dir(store_root: Path, key: str) -> Path:
     return store_root / "work" / key.removeprefix("sha256:")
 
 
-def _finish_workdir(store_root: Path, key: str) -> None:
-    """Keep ``workdir/logs`` as ``<store>/logs/<key>/`` (e.g. TensorBoard), drop the rest."""
+def unit_log_name(address: str, key: str) -> str:
+    """The folder of one unit's logs under ``<store>/logs/``: ``stage@partition-<12 hex of the key>``
+    (``/`` -> ``_``, ``*`` -> ``all``), so TensorBoard lists runs by what they are."""
+    return f"{address.replace('/', '_').replace('*', 'all')}-{key.removeprefix('sha256:')[:12]}"
+
+
+def _finish_workdir(store_root: Path, key: str, name: str) -> None:
+    """Keep ``workdir/logs`` as ``<store>/logs/<name>/`` (e.g. TensorBoard), drop the rest."""
     wd = work_dir(store_root, key)
     logs = wd / "logs"
     if logs.is_dir():
-        dest = store_root / "logs" / key.removeprefix("sha256:")
+        dest = store_root / "logs" / name
         shutil.rmtree(dest, ignore_errors=True)
         dest.parent.mkdir(parents=True, exist_ok=True)
         os.replace(logs, dest)

@@ -7,7 +7,8 @@ id. Outputs: ``weights`` (safetensors of encoder + head), ``config`` (their conf
 accuracy on train and held-out viewpoints, on paper-style and matched queries, plus the loss
 curve). Resumable: checkpoints go to the unit's work folder, so a killed run continues from its
 last checkpoint. TensorBoard event files go to ``workdir/logs``, which the engine keeps under
-``<store>/logs/<key>/`` (they hold wall times, so they are logs, not content-addressed outputs).
+``<store>/logs/pretrain@all-<12 hex of the key>/`` (they hold wall times, so they are logs, not
+content-addressed outputs).
 """
 
 from __future__ import annotations
