@@ -38,6 +38,12 @@ def _store_options(p: argparse.ArgumentParser, top: bool) -> None:
                    default=False if top else argparse.SUPPRESS, help="no progress lines (in workers and training too)")
 
 
+def quiet_flag(p: argparse.ArgumentParser) -> None:
+    """``--quiet`` after a subcommand that takes no store options (synth, check-data, download)."""
+    p.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
+                   help="no progress lines")
+
+
 def _common(p: argparse.ArgumentParser, partitions: bool = True) -> None:
     _store_options(p, top=False)
     if partitions:
@@ -118,11 +124,13 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("--resolution", default="320x256", help="WIDTHxHEIGHT (real data: 1280x1024)")
     y.add_argument("--realism", action="store_true", help="depth noise and holes, RGB noise, exposure changes")
     y.add_argument("--episodes", type=int, default=24, help="R2R episodes per scan")
+    quiet_flag(y)
     c = add("check-data", "report missing or broken files of Matterport3D scans")
     c.add_argument("--data-root", required=True, help="the folder holding v1/scans")
     c.add_argument("--scan", action="append", default=[], help="only this scan (repeatable)")
     c.add_argument("--connectivity-dir", help="graphs (default: <data-root>/connectivity)")
     c.add_argument("--headers-only", action="store_true", help="do not decode images (faster)")
+    quiet_flag(c)
     _json(c, "the report")
     nav_cli.add_parsers(sub)
     download_cli.add_parsers(sub)

@@ -15,6 +15,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     d.add_argument("what", choices=["r2r"], help="r2r: R2R_{train,val_seen,val_unseen,test}.json + the 90 graphs")
     d.add_argument("--out", type=Path, required=True, help="folder to fill: <out>/r2r/, <out>/connectivity/")
     d.add_argument("--check", action="store_true", help="only check the files already there (no network)")
+    d.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS, help="no progress lines")
 
 
 def cmd_download(args: argparse.Namespace) -> int:

@@ -1,30 +1,48 @@
-"""Training curves: loss and balanced accuracies over steps."""
+"""Training curves: pretraining's loss and balanced accuracies, the navigator's losses and SR / SPL.
+
+Runs much shorter than the paper's (the demo and smoke configs) are captioned as what they are:
+pipeline checks, whose curves say nothing about the method.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+SHORT_RUN = 1000  # fewer steps / iterations than this: a pipeline check, and the caption says so
+
+
+def _caption(fig: Any, text: str) -> None:
+    fig.text(0.01, 0.01, text, fontsize=8, wrap=True)
+
 
 def training_png(metrics: dict[str, Any], path: Path) -> None:
+    """Pretraining: the loss per step and the balanced accuracy of the four query sets."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     curve = metrics["curve"]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4), dpi=100)
-    a.plot([c["step"] for c in curve], [c["loss"] for c in curve], lw=0.8)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.4), dpi=100)
+    a.plot([c["step"] for c in curve], [c["loss"] for c in curve], lw=0.8, label="region-query loss")
     a.set_xlabel("step")
-    a.set_ylabel("training loss")
+    a.set_ylabel("training loss (region-query cross-entropy)")
+    a.set_title("pretraining loss", fontsize=10)
+    a.legend(fontsize=8)
     evals = [c for c in curve if "val_matched" in c]
     for name in ("train_paper", "val_paper", "train_matched", "val_matched"):
         b.plot([c["step"] for c in evals], [c[name]["bacc"] for c in evals], marker="o", label=name)
-    b.axhline(0.5, color="0.6", ls=":", lw=1)
+    b.axhline(0.5, color="0.6", ls=":", lw=1, label="chance (0.5)")
     b.set_xlabel("step")
     b.set_ylabel("balanced accuracy")
+    b.set_title("region queries answered (train / held-out viewpoints)", fontsize=10)
     b.legend(fontsize=8)
-    fig.tight_layout()
+    steps = curve[-1]["step"] if curve else 0
+    note = (f"A {steps}-step run: a pipeline check (demo / smoke config), far too short to learn; accuracies near "
+            "chance are expected." if steps < SHORT_RUN else f"{steps} steps.")
+    _caption(fig, note + " paper: queries sampled as in 3DSR; matched: balanced positives / negatives.")
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path)
     plt.close(fig)
 
@@ -37,23 +55,38 @@ def navigator_png(metrics: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     curve = metrics["curve"]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4), dpi=100)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.4), dpi=100)
     its = [c["iteration"] for c in curve]
-    a.plot(its, [c["il"] for c in curve], lw=0.8, label="IL (teacher cross-entropy)")
-    if curve and "rl" in curve[0]:
-        a.plot(its, [c["rl"] for c in curve], lw=0.8, label="A2C loss")
+    lines = a.plot(its, [c["il"] for c in curve], lw=0.8, color="tab:blue", label="IL (teacher cross-entropy)")
     a.set_xlabel("iteration")
-    a.legend(fontsize=8)
+    a.set_ylabel("IL loss (nats per decision)")
+    if curve and "rl" in curve[0]:
+        r = a.twinx()
+        lines += r.plot(its, [c["rl"] for c in curve], lw=0.8, color="tab:orange", label="A2C loss (right axis)")
+        r.set_ylabel("A2C loss (policy + value)")
+    a.legend(lines, [ln.get_label() for ln in lines], fontsize=8)
+    a.set_title("training losses", fontsize=10)
     names = sorted(metrics["final"])
     evals = [c for c in curve if any(f"{n}_sr" in c for n in names)]
+    colours = dict(zip(names, ("tab:green", "tab:purple", "tab:brown", "tab:pink"), strict=False))
     for n in names:
-        b.plot([c["iteration"] for c in evals], [c[f"{n}_sr"] for c in evals], marker="o", label=f"{n} SR")
+        b.plot([c["iteration"] for c in evals], [c[f"{n}_sr"] for c in evals], marker="o", color=colours.get(n),
+               label=f"{n} SR")
         b.plot([c["iteration"] for c in evals], [c[f"{n}_spl"] for c in evals], marker=".", ls="--",
-               label=f"{n} SPL")
+               color=colours.get(n), label=f"{n} SPL")
     b.set_xlabel("iteration")
+    b.set_ylabel("success rate / SPL (fraction)")
     b.set_ylim(0, 1)
+    b.set_title("greedy evaluation", fontsize=10)
     b.legend(fontsize=8)
     fig.suptitle(f"navigator ({metrics.get('visual', '?')} visual input)")
-    fig.tight_layout()
+    n_it = its[-1] if its else 0
+    note = (f"A {n_it}-iteration run: a pipeline check (demo / smoke config), far too short to learn; SR may "
+            "fall to 0, and the A2C loss grows with the returns it sees."
+            if n_it < SHORT_RUN else f"{n_it} iterations.")
+    if metrics.get("empty_splits"):
+        note += f" Not evaluated (no episodes in this dataset): {', '.join(metrics['empty_splits'])}."
+    _caption(fig, note)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path)
     plt.close(fig)

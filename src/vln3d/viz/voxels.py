@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from vln3d.data.categories import ade20k_classes, ade20k_palette
+from vln3d.viz.palette import distinct_colours
 
 CEILING = 5  # ADE20K train id of "ceiling": hidden in the pictures so the rooms can be seen
 
@@ -36,11 +37,16 @@ def voxel_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
     from matplotlib.patches import Patch
 
     coords, dom, n = dominant_classes(outputs)
-    keep = dom != CEILING
+    total, keep = len(coords), dom != CEILING
     coords, dom, n = coords[keep], dom[keep], n[keep]
     nx, ny, nz = params.shape
-    pal = ade20k_palette()
-    bev = np.full((ny, nx, 3), 255, dtype=np.uint8)
+    names = ade20k_classes()
+    totals = np.bincount(dom, weights=n, minlength=150)
+    present = [int(c) for c in np.argsort(-totals) if totals[c] > 0][:24]
+    pal = ade20k_palette() / 255.0
+    for c, rgb in zip(present, distinct_colours([pal[c] for c in present]), strict=True):
+        pal[c] = rgb  # the legend's classes in colours it can tell apart
+    bev = np.ones((ny, nx, 3))
     # bird's-eye: per column the class of its highest non-ceiling cell
     order = np.lexsort((coords[:, 2], coords[:, 1], coords[:, 0]))
     for (ix, iy, _), c in zip(coords[order], dom[order], strict=True):
@@ -49,8 +55,9 @@ def voxel_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
     ax = fig.add_subplot(1, 2, 1)
     ext = [-params.half_extent_xy, params.half_extent_xy, -params.half_extent_xy, params.half_extent_xy]
     ax.imshow(bev, extent=ext, interpolation="nearest")
-    ax.plot(0, 0, "k+", ms=12)
-    ax.set_title("bird's-eye view (top cell per column; ceiling hidden)", fontsize=9)
+    ax.plot(0, 0, "k+", ms=12, label="the viewpoint")
+    ax.set_title(f"bird's-eye view: the top non-ceiling cell of each of {len(np.unique(coords[:, :2], axis=0))} "
+                 "columns\n(white: no occupied cell, free or unseen; +: the viewpoint)", fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
@@ -59,15 +66,19 @@ def voxel_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
         sel = np.random.default_rng(0).choice(len(sel), 25000, replace=False)
     centre = (coords[sel] + 0.5) * [params.voxel_xy, params.voxel_xy, params.voxel_z] - [
         params.half_extent_xy, params.half_extent_xy, params.half_extent_z]
-    ax3.scatter(centre[:, 0], centre[:, 1], centre[:, 2], c=pal[dom[sel]] / 255.0, s=2, depthshade=False)
-    ax3.set_title(f"{len(coords)} occupied cells of {nx}x{ny}x{nz}", fontsize=9)
+    ax3.scatter(centre[:, 0], centre[:, 1], centre[:, 2], c=pal[dom[sel]], s=2, depthshade=False)
+    shown = f"{len(sel)} of " if len(sel) < len(coords) else ""
+    ax3.set_title(f"{shown}{len(coords)} occupied cells shown, of {total} in the {nx}x{ny}x{nz} grid "
+                  f"({total - len(coords)} ceiling cells hidden)", fontsize=9)
+    ax3.set_xlabel("x (m)")
+    ax3.set_ylabel("y (m)")
+    ax3.set_zlabel("z (m)")
     ax3.set_box_aspect((1, 1, params.half_extent_z / params.half_extent_xy))
-    names = ade20k_classes()
-    totals = np.bincount(dom, weights=n, minlength=150)
-    present = [c for c in np.argsort(-totals) if totals[c] > 0][:24]
-    fig.legend([Patch(color=pal[c] / 255.0) for c in present], [names[c].name for c in present],
-               loc="center right", fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0, 0.86, 1))
+    fig.legend([Patch(color=pal[c]) for c in present], [names[c].name for c in present],
+               loc="center right", fontsize=8, frameon=False, title="class (by points)", title_fontsize=8)
+    fig.text(0.01, 0.01, "Cells coloured by their dominant ADE20K class (ADE20K palette; near-identical colours "
+             "replaced so the legend is unambiguous). Axes in metres, centred on the viewpoint.", fontsize=8)
+    fig.tight_layout(rect=(0, 0.03, 0.86, 1))
     fig.savefig(path)
     plt.close(fig)
 
