@@ -53,6 +53,7 @@ bench: setup  ## every benchmark (about 25 minutes: dvc's own populate is slow);
 	$(BIN)/python benchmarks/navigator.py
 	$(BIN)/python benchmarks/scaling.py
 	$(BIN)/python benchmarks/raycast.py
+	$(BIN)/python benchmarks/image_io.py
 
 lock:  ## regenerate requirements.lock: a fresh venv with torch 2.13.0 (CPU) + vln3d[test,spconv-cpu], frozen
 	rm -rf .lock-venv && $(PYTHON) -m venv .lock-venv

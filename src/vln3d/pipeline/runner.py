@@ -109,8 +109,8 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
             log.write(f"store {engine.store_root}  manifests {engine.manifests_root}  pipeline "
                       f"{engine.run_options.pipeline}  stages {', '.join(targets)}  force {force}  jobs {jobs}  "
                       f"executor {executor}")
-            for address, cause in report.failures:
-                log.failure(address, cause)
+            for unit, cause in report.failures:  # the dataset's rejected entries
+                log.failure(unit, cause)
         for stage in pipe.order:
             if stage.name not in selected:
                 continue
