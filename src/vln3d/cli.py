@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -68,8 +69,8 @@ def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
     for s in report.stages:
         print(f"{s.stage:<18} {s.partitions:>6} {s.ran:>9} {s.cached:>7} {s.failed:>7} {s.skipped:>8}"
               + (f"  ({s.note})" if s.note else ""))
-    for unit, cause in report.failures:
-        print(f"FAILED  {unit}: {cause}")
+    for unit, cause, more in _grouped(report.failures):
+        print(f"FAILED  {unit}: {cause}" + (f"  (and {more} more units with the same cause)" if more else ""))
     for unit, cause in report.skipped[:20]:
         print(f"SKIPPED {unit}: {cause}")
     if len(report.skipped) > 20:
@@ -86,14 +87,25 @@ def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
         failed = {u for u, _ in report.failures + report.skipped}
         parts = [p for p in engine.partitions(last) if f"{last.name}@{p.id}" not in failed]
         if parts:
-            print(f"         `pipeline inspect '{last.name}@{parts[0].id}'{flags}` (one unit: stats, provenance, "
-                  "metrics)")
-        if last.views and parts:
-            kinds = " ".join(f"--{k} {last.name}.{k}" for k in last.views)
-            print(f"         `pipeline inspect {last.name}@{parts[0].id} {kinds}{flags}` (its pictures / exports)")
+            unit = shlex.quote(f"{last.name}@{parts[0].id}")
+            print(f"         `pipeline inspect {unit}{flags}` (one unit: stats, provenance, metrics)")
+            if last.views:
+                kinds = " ".join(f"--{k} {last.name}.{k}" for k in last.views)
+                print(f"         `pipeline inspect {unit} {kinds}{flags}` (its pictures / exports)")
     preview = engine.root / "preview"
     if preview.is_dir():
         print(f"Pictures: {preview}/*.png (floor plans, viewpoints, navigation graph, an episode)")
+
+
+def _grouped(failures: list[tuple[str, str]]) -> list[tuple[str, str, int]]:
+    """Failures with the same cause (once the unit's own address is taken out of it) as one line:
+    (first unit, its cause, how many more), in the order they came."""
+    groups: dict[str, list[tuple[str, str]]] = {}
+    for unit, cause in failures:
+        stage = unit.split("@", 1)[0]
+        key = stage + "\0" + cause.replace(unit, "<unit>").replace(unit.split("@", 1)[-1], "<partition>")
+        groups.setdefault(key, []).append((unit, cause))
+    return [(units[0][0], units[0][1], len(units) - 1) for units in groups.values()]
 
 
 def cmd_status(args: argparse.Namespace) -> int:

@@ -275,8 +275,8 @@ def test_the_hints_after_a_run_repeat_its_flags_and_name_units_that_exist(make_e
     out = capsys.readouterr().out
     assert f"`pipeline status --pipeline engine_stages:PIPELINE --store {flags[3]}" in out
     assert "--set 'gen.fail=[\"s0/v0\"]'`" in out
-    assert "inspect 'summary@*'" not in out  # it failed: the hint names a unit that exists
-    assert "inspect 'total@s1'" in out  # total@s0 was skipped
+    assert "summary@" not in out.split("Look at")[1]  # it failed: the hint names a unit that exists
+    assert "inspect total@s1 " in out  # total@s0 was skipped
 
 
 def test_each_run_writes_a_log_in_the_store_with_the_tracebacks(make_engine, tmp_path: Path,
@@ -292,3 +292,17 @@ def test_each_run_writes_a_log_in_the_store_with_the_tracebacks(make_engine, tmp
     assert "FAILED gen@s1/v1: ValueError: synthetic failure of s1/v1" in text and "Traceback" in text
     assert "Traceback" not in out  # the terminal gets one line, the log the rest
     assert text.rstrip().endswith("end")
+
+
+def test_failures_with_one_cause_print_as_one_line(make_engine, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from vln3d.pipeline import run
+
+    eng = make_engine(ref="engine_stages:SOURCE_PIPELINE")  # no text files: every unit's source is missing
+    (tmp_path / "data").mkdir()
+    assert not run(eng, keep_going=True, progress=False).ok
+    flags = ["--pipeline", "engine_stages:SOURCE_PIPELINE", "--store", str(eng.store_root), "--manifests",
+             str(eng.manifests_root), "--data-root", str(tmp_path / "data")]
+    capsys.readouterr()
+    assert main(["run", *flags, "--keep-going", "--quiet"]) == 1
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("FAILED")]
+    assert len(lines) == 1 and "missing input file" in lines[0] and "(and 7 more units with the same cause)" in lines[0]
