@@ -65,9 +65,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
     verb = "would run" if report.dry else "ran"
-    print(f"{'stage':<18} {'parts':>6} {verb:>9} {'cached':>7} {'failed':>7} {'skipped':>8}")
+    w = max([18, *(len(s.stage) + 1 for s in report.stages)])
+    print(f"{'stage':<{w}} {'parts':>6} {verb:>9} {'cached':>7} {'failed':>7} {'skipped':>8}")
     for s in report.stages:
-        print(f"{s.stage:<18} {s.partitions:>6} {s.ran:>9} {s.cached:>7} {s.failed:>7} {s.skipped:>8}"
+        print(f"{s.stage:<{w}} {s.partitions:>6} {s.ran:>9} {s.cached:>7} {s.failed:>7} {s.skipped:>8}"
               + (f"  ({s.note})" if s.note else ""))
     for unit, cause, more in _grouped(report.failures):
         print(f"FAILED  {unit}: {cause}" + (f"  (and {more} more units with the same cause)" if more else ""))
@@ -115,10 +116,11 @@ def cmd_status(args: argparse.Namespace) -> int:
         _print_json({"stages": [r.as_dict(detail=args.detail) for r in rows],
                      "problems": [{"scan": s, "viewpoint": v, "cause": c} for s, v, c in engine.problems]})
     else:
-        print(f"{'stage':<18} {'scan':<16} {'state':<8} {'fresh':>6} {'stale':>6} {'missing':>8}  cause")
+        w = max([18, *(len(r.stage) + 1 for r in rows)])
+        print(f"{'stage':<{w}} {'scan':<16} {'state':<8} {'fresh':>6} {'stale':>6} {'missing':>8}  cause")
         for r in rows:
             causes = "; ".join(f"{c} (x{n})" for c, n in r.causes.most_common(3))
-            print(f"{r.stage:<18} {r.scan:<16} {r.state:<8} {r.fresh:>6} {r.stale:>6} {r.missing:>8}  {causes}")
+            print(f"{r.stage:<{w}} {r.scan:<16} {r.state:<8} {r.fresh:>6} {r.stale:>6} {r.missing:>8}  {causes}")
             if args.detail:
                 for u in r.units:
                     if u["state"] != "FRESH":

@@ -200,6 +200,8 @@ def test_inspect_lists_a_stage_or_a_scan_and_prints_units_for_people(make_engine
     assert main(["inspect", "gen", *flags]) == 0
     out = capsys.readouterr().out
     assert "gen@s0/v0" in out and "gen@s1/v3" in out and "8 units: 8 FRESH" in out
+    assert main(["inspect", "gen@*", *flags]) == 0  # every unit of a per-viewpoint stage
+    assert "8 units: 8 FRESH" in capsys.readouterr().out
     assert main(["inspect", "gen@s1", *flags]) == 0  # a scan of a per-viewpoint stage: its units
     out = capsys.readouterr().out
     assert "gen@s1/v0" in out and "gen@s0" not in out and "4 units: 4 FRESH" in out

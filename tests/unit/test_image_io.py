@@ -49,9 +49,9 @@ def test_broken_images_are_refused_naming_the_file(tmp_path: Path) -> None:
     with pytest.raises(DataError, match=r"unreadable image .*cut.jpg: not a complete JPEG or PNG"):
         read_color(tmp_path / "cut.jpg")
     (tmp_path / "empty.png").write_bytes(b"")
-    with pytest.raises(DataError, match="empty.png"):
+    with pytest.raises(DataError, match=r"empty\.png"):
         read_depth(tmp_path / "empty.png")
-    with pytest.raises(DataError, match="missing image .*nope.jpg"):
+    with pytest.raises(DataError, match=r"missing image .*nope\.jpg"):
         read_color(tmp_path / "nope.jpg")
     with pytest.raises(DataError, match=r"d.png: colour image is 1-channel 16-bit, expected 8-bit RGB"):
         read_color(tmp_path / "d.png")

@@ -40,12 +40,14 @@ def parse_address(text: str) -> tuple[str, Partition]:
 
 
 def listing(engine: Engine, target: str) -> list[dict[str, str]] | None:
-    """The units a target names when it names several: a bare stage (all its units) or
-    ``stage@scan`` of a per-viewpoint stage (that scan's); each with its state and cause, as
+    """The units a target names when it names several: a bare stage or ``stage@*`` of a finer
+    stage (all its units), or ``stage@scan`` of a per-viewpoint stage (that scan's); each with its state and cause, as
     ``status`` sees them for the current config. None when the target is one unit."""
     name, _, pid = target.partition("@")
     stage = engine.pipeline.stage(name)
-    if pid and not (stage.per == "viewpoint" and "/" not in pid and pid != "*"):
+    if pid == "*" and stage.per != "all":
+        pid = ""  # every unit of a finer stage
+    if pid and not (stage.per == "viewpoint" and "/" not in pid):
         return None
     scan = pid or None
     if scan is not None and scan not in engine.universe:
