@@ -312,7 +312,7 @@ def test_a_full_disk_fails_units_in_one_line_keeps_nothing_partial_and_resumes(t
     args = f"--config {cfg} --store {mnt}/store --manifests {mnt}/manifests"
     py = f"{os.sys.executable} -m vln3d"
     script = (f"mount -t tmpfs -o size=600k tmpfs {mnt} && cd {tmp_path} && "
-              f"{{ {py} run --quiet --keep-going {args} > full.out 2> full.err; echo $? > full.rc; }} ; "
+              f"{{ {py} run --json --keep-going {args} > full.out 2> full.err; echo $? > full.rc; }} ; "
               f"{py} verify {args} > verify.out 2>&1; echo $? > verify.rc; "
               f"mount -o remount,size=20m {mnt} && "
               f"{py} run --quiet {args} > again.out 2>&1; echo $? > again.rc")
@@ -323,7 +323,9 @@ def test_a_full_disk_fails_units_in_one_line_keeps_nothing_partial_and_resumes(t
     assert "Traceback" not in out and "No space left on device" in out and f"{mnt}/store" in out
     assert (tmp_path / "verify.rc").read_text().strip() == "0", (tmp_path / "verify.out").read_text()
     assert (tmp_path / "again.rc").read_text().strip() == "0", (tmp_path / "again.out").read_text()
-    failed_gen = out.count("FAILED  gen@")
+    failures = json.loads((tmp_path / "full.out").read_text())["failures"]
+    assert all("No space left on device" in f["cause"] for f in failures)
+    failed_gen = sum(f["unit"].startswith("gen@") for f in failures)
     gen_runs = [line for line in read_log(log) if line.startswith("gen ")]
     assert 0 < failed_gen < 8 and len(set(gen_runs)) == 8
     assert len(gen_runs) == 8 + failed_gen, "a unit that finished before the disk filled was computed again"
