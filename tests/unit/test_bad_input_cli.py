@@ -128,12 +128,12 @@ def test_output_into_a_closed_pipe_is_not_a_traceback(make_engine, tmp_path: Pat
     import subprocess
     import sys
 
-    from conftest import HELPERS
-
     _, flags = _store(make_engine, tmp_path)
-    env = {**__import__("os").environ, "PYTHONPATH": str(HELPERS)}
-    cmd = f"{sys.executable} -m vln3d status {' '.join(flags)} | head -c 10"
-    r = subprocess.run(["bash", "-c", f"set -o pipefail; {cmd}"], env=env, capture_output=True, text=True)
+    from cli_runs import cli_env
+
+    env = cli_env(tmp_path / "log")
+    cmd = f"{sys.executable} -m vln3d status {' '.join(flags)} | true"  # the reader is gone before a byte is written
+    r = subprocess.run(["bash", "-c", cmd], env=env, capture_output=True, text=True)
     assert "Traceback" not in r.stderr and "BrokenPipe" not in r.stderr, r.stderr
 
 
