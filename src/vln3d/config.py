@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import tomllib
 import types
 import typing
@@ -64,9 +63,6 @@ class Config:
     run: RunOptions
     sections: Mapping[str, Mapping[str, Any]]
     source: str = "<defaults>"
-
-    def store_root(self) -> Path:
-        return Path(self.run.store or os.environ.get("VLN3D_STORE", "") or "store")
 
 
 def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
@@ -198,8 +194,8 @@ def apply_overrides(config: Config, items: list[str]) -> Config:
     """``SECTION.KEY[.SUBKEY]=VALUE`` overrides (values parsed as YAML), e.g. from ``--set``."""
     if not items:
         return config
-    sections = {k: dict(v) for k, v in config.sections.items()}
-    run = dict(config.run.__dict__)
+    sections: dict[str, Any] = {k: dict(v) for k, v in config.sections.items()}
+    sections["run"] = dataclasses.asdict(config.run)  # plain data again: typed once more below
     for item in items:
         if "=" not in item or "." not in item.split("=", 1)[0]:
             raise ConfigError(f"--set {item!r}: write SECTION.KEY=VALUE, e.g. dataset.synthetic.scans=2")
@@ -209,12 +205,10 @@ def apply_overrides(config: Config, items: list[str]) -> Config:
             value = yaml.safe_load(raw)
         except yaml.YAMLError as e:
             raise ConfigError(f"--set {item!r}: the value is not valid YAML ({e})") from None
-        if keys[0] == "run":
-            run[keys[1]] = value
-            continue
         node = sections.setdefault(keys[0], {})
         for k in keys[1:-1]:
             node[k] = dict(node.get(k) or {})
             node = node[k]
         node[keys[-1]] = value
+    run = sections.pop("run")
     return Config(build(RunOptions, run, "--set run"), sections, config.source + " + --set")

@@ -95,3 +95,17 @@ def test_base_is_relative_to_the_config_folder_never_absolute_and_never_a_cycle(
     (tmp_path / "b.yaml").write_text("base: a.yaml\n")
     with pytest.raises(ConfigError, match="'base' makes a cycle"):
         load_config(str(tmp_path / "a.yaml"))
+
+
+def test_set_run_options_on_a_config_with_resources(tmp_path):
+    from vln3d.config import apply_overrides
+
+    (tmp_path / "ray.yaml").write_text("run:\n  executor: ray\n  resources:\n    encode: {num_gpus: 0.5}\n")
+    base = load_config(str(tmp_path / "ray.yaml"))
+    got = apply_overrides(base, ["run.jobs=2"])  # failed: "expected a mapping, got StageResources"
+    assert got.run.jobs == 2 and got.run.resources["encode"].num_gpus == 0.5
+    got = apply_overrides(base, ["run.resources.encode.num_gpus=1", "run.resources.pretrain.num_cpus=4"])
+    assert got.run.resources["encode"].num_gpus == 1.0  # was: run.resources silently set to 1
+    assert got.run.resources["pretrain"].num_cpus == 4.0 and got.run.executor == "ray"
+    with pytest.raises(ConfigError, match="resources"):
+        apply_overrides(base, ["run.resources=1"])
