@@ -41,6 +41,8 @@ class Unit:
     source_stats: dict[str, Stat] = field(default_factory=dict)  # path -> the file status that was hashed
     outputs: Outputs | None = None
     entry: dict[str, Any] | None = None  # manifest entry when FRESH
+    force: bool = False  # recompute although a record may exist (--force)
+    blocked_by: str = ""  # BLOCKED: the upstream unit that is not available
 
     @property
     def address(self) -> str:
@@ -82,9 +84,17 @@ class Planner:
         self._sources: SourceHashCache | None = None
 
     def close(self) -> None:
+        """Save the source-digest cache and let the collector see what planning froze."""
         if self._sources is not None:
             self._sources.close()
             self._sources = None
+        gc.unfreeze()
+
+    def __enter__(self) -> Planner:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     def plan_stage(self, stage: Stage, force: bool = False) -> list[Unit]:
         pd = self.engine.params_digests[stage.name]
@@ -147,11 +157,12 @@ class Planner:
                 unit.state, unit.outputs, unit.entry = "FRESH", rec["outputs"], entry_from_record(rec)
                 self.available[(stage.name, part.id)] = rec["outputs"]
                 return unit
+        unit.force = force
         unit.state, unit.cause = self._cause(stage, unit, entry, force)
         return unit
 
     def _blocked(self, unit: Unit, upstream: str) -> Unit:
-        unit.state, unit.cause = "BLOCKED", f"inputs: {upstream} is not available"
+        unit.state, unit.blocked_by, unit.cause = "BLOCKED", upstream, f"inputs: {upstream} is not available"
         return unit
 
     def _resolve_sources(self, stage: Stage, part: Partition, unit: Unit) -> None:
@@ -211,7 +222,6 @@ def plan_units(engine: Engine, stage_name: str) -> list[Unit]:
                 units = planner.plan_stage(stage)
     finally:
         planner.close()
-        gc.unfreeze()
     return units
 
 

@@ -8,7 +8,6 @@ reproduces identical bytes stops there (early cutoff).
 from __future__ import annotations
 
 import contextlib
-import gc
 import sys
 import time
 from collections import Counter
@@ -143,7 +142,6 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
                 break
     finally:
         planner.close()
-        gc.unfreeze()
         if ex is not None:
             ex.close()
         if log is not None:
@@ -211,7 +209,7 @@ def _task(engine: Engine, stage: Stage, u: Unit) -> Task:
     assert u.key is not None
     return Task(stage.name, u.partition, u.key, engine.params[stage.name],
                 engine.params_digests[stage.name], u.inputs, u.input_digests, u.sources,
-                u.source_digests, force=u.cause == "forced", source_stats=u.source_stats)
+                u.source_digests, force=u.force, source_stats=u.source_stats)
 
 
 def _valid_ids(engine: Engine, stage: Stage, scan: str) -> set[str]:

@@ -7,7 +7,6 @@ version, inputs, sources or code; MISSING when it never ran (or this store lacks
 
 from __future__ import annotations
 
-import gc
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -54,7 +53,7 @@ def unit_state(engine: Engine, planner: Planner, u: Unit) -> tuple[str, str]:
         return "FRESH", ""
     if u.state == "BLOCKED":
         has_entry = planner.manifests.entry(u.stage, u.partition) is not None
-        return ("STALE" if has_entry else "MISSING"), u.cause.replace("is not available", "is not fresh")
+        return ("STALE" if has_entry else "MISSING"), f"inputs: {u.blocked_by} is not fresh"
     if u.state == "ERROR":
         return "MISSING", u.cause
     return u.state, u.cause
@@ -87,5 +86,4 @@ def status(engine: Engine, stages: Sequence[str] = ()) -> list[StatusRow]:
                 rows.append(row)
     finally:
         planner.close()
-        gc.unfreeze()
     return rows
