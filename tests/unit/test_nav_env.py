@@ -9,8 +9,9 @@ import pytest
 
 from realdata import real_data
 from vln3d.data.connectivity import NavGraph
+from vln3d.data.geometry import angle_feature
 from vln3d.data.r2r import Episode, load_split
-from vln3d.nav.env import NavEnv, angle_feature, candidates
+from vln3d.nav.env import NavEnv, candidates
 from vln3d.nav.metrics import GraphCache, evaluate, parse_submission
 
 

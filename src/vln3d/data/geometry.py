@@ -7,6 +7,8 @@ bottom-left. For numpy row r (0 = top), column c and z-depth z (metres):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -40,3 +42,19 @@ def rotate(directions: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     """``directions @ rotation.T`` for (n, 3) x (3, 3), summed in a fixed order (no BLAS)."""
     d, R = np.asarray(directions, dtype=np.float64), np.asarray(rotation, dtype=np.float64)
     return np.stack([d[:, 0] * R[a, 0] + d[:, 1] * R[a, 1] + d[:, 2] * R[a, 2] for a in range(3)], axis=1)
+
+
+# Heading / elevation encodings of the VLN navigators (R2R-EnvDrop's angle feature).
+ANGLE_DIM = 128
+
+
+def angle_feature(heading: float | np.ndarray, elevation: float | np.ndarray) -> np.ndarray:
+    """(..., 128) float32: [sin h, cos h, sin e, cos e] x 32."""
+    h, e = np.asarray(heading, dtype=np.float64), np.asarray(elevation, dtype=np.float64)
+    base = np.stack([np.sin(h), np.cos(h), np.sin(e), np.cos(e)], axis=-1)
+    return np.tile(base, ANGLE_DIM // 4).astype(np.float32)
+
+
+def normalize_angle(a: float) -> float:
+    """To [-pi, pi)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi

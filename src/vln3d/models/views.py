@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from vln3d.nav.env import angle_feature
+from vln3d.data.geometry import angle_feature
 
 VIEW_COUNT = 36
 WIDTH, HEIGHT, VFOV_DEG = 640, 480, 60.0

@@ -18,21 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vln3d.data.connectivity import NavGraph
+from vln3d.data.geometry import normalize_angle
 from vln3d.data.r2r import Episode
-
-ANGLE_DIM = 128
-
-
-def angle_feature(heading: float | np.ndarray, elevation: float | np.ndarray) -> np.ndarray:
-    """(..., 128) float32: [sin h, cos h, sin e, cos e] x 32."""
-    h, e = np.asarray(heading, dtype=np.float64), np.asarray(elevation, dtype=np.float64)
-    base = np.stack([np.sin(h), np.cos(h), np.sin(e), np.cos(e)], axis=-1)
-    return np.tile(base, ANGLE_DIM // 4).astype(np.float32)
-
-
-def normalize_angle(a: float) -> float:
-    """To [-pi, pi)."""
-    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True)

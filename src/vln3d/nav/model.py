@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from vln3d.nav.env import ANGLE_DIM
+from vln3d.data.geometry import ANGLE_DIM
 
 
 @dataclass(frozen=True)

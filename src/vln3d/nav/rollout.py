@@ -19,8 +19,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from vln3d.data.geometry import ANGLE_DIM, angle_feature
 from vln3d.data.r2r import Episode
-from vln3d.nav.env import ANGLE_DIM, NavEnv, angle_feature
+from vln3d.nav.env import NavEnv
 from vln3d.nav.fusion import Fused, distill_terms
 from vln3d.nav.language import LastLayer, token_mask
 from vln3d.nav.metrics import SUCCESS_M, dtw
