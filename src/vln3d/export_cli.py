@@ -14,10 +14,10 @@ from pathlib import Path
 import orjson
 
 from vln3d.cli_args import command_flags
-from vln3d.data.dataset import r2r_dir
 from vln3d.errors import Vln3dError
 from vln3d.pipeline import inspect as insp
 from vln3d.pipeline.engine import Engine
+from vln3d.stages.datasets import r2r_dir
 
 # what -> (formats it can be written in, the default)
 FORMATS = {"features": (("hdf5",), "hdf5"), "rgb": (("tsv", "hdf5"), "tsv"),

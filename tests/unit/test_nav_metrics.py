@@ -143,7 +143,8 @@ def test_cli_evaluate(tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch
 
 
 def test_unreadable_inputs_name_the_file(tmp_path: Path) -> None:
-    from vln3d.nav.dataset import NavDatasetParams, partitions
+    from vln3d.stages.datasets import NavDatasetParams
+    from vln3d.stages.datasets import nav_partitions as partitions
 
     bad = tmp_path / "sub.json"
     bad.write_text("[{")

@@ -12,54 +12,15 @@ default reproduces the old behaviour leaves existing keys (and caches) valid.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import math
 from typing import Any
 
 import orjson
 
+from vln3d.hashing import UnhashableError, canonical_bytes, sha256_hex, to_canonical
+
 KEY_SCHEMA = 1
-
-
-class UnhashableError(TypeError):
-    """A value that has no canonical JSON form."""
-
-
-def to_canonical(value: Any, where: str = "value") -> Any:
-    """Plain JSON data equal to ``value``, validated; raises UnhashableError naming ``where``."""
-    if value is None or isinstance(value, bool | str):
-        return value
-    if isinstance(value, int):
-        return int(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise UnhashableError(f"{where}: {value!r} is not finite and cannot be hashed")
-        return value
-    if isinstance(value, list | tuple):
-        return [to_canonical(v, f"{where}[{i}]") for i, v in enumerate(value)]
-    if isinstance(value, dict):
-        out = {}
-        for k, v in value.items():
-            if not isinstance(k, str):
-                raise UnhashableError(f"{where}: key {k!r} is not a string")
-            out[k] = to_canonical(v, f"{where}.{k}")
-        return out
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: to_canonical(getattr(value, f.name), f"{where}.{f.name}")
-                for f in dataclasses.fields(value)}
-    raise UnhashableError(
-        f"{where}: {type(value).__name__} {value!r} has no canonical form "
-        "(use str/int/float/bool/list/dict; declare files as sources)"
-    )
-
-
-def canonical_bytes(value: Any, where: str = "value") -> bytes:
-    """Canonical JSON bytes of ``value``."""
-    return orjson.dumps(to_canonical(value, where), option=orjson.OPT_SORT_KEYS)
-
-
-def sha256_hex(data: bytes) -> str:
-    return "sha256:" + hashlib.sha256(data).hexdigest()
+__all__ = ["KEY_SCHEMA", "UnhashableError", "cache_key", "canonical_bytes", "keyed_params", "params_digest",
+           "sha256_hex", "to_canonical", "tree_digest"]
 
 
 def keyed_params(params: Any, where: str) -> dict[str, Any]:

@@ -8,7 +8,6 @@ from vln3d.pipeline.dag import Pipeline
 def default_pipeline() -> Pipeline:
     """The pipeline `pipeline run` uses when the config names none: the Matterport3D stages
     over the dataset (a synthetic demo scan unless --data-root is given)."""
-    from vln3d.data.dataset import MATTERPORT
     from vln3d.stages import (
         cameras,
         encode,
@@ -20,6 +19,7 @@ def default_pipeline() -> Pipeline:
         train_navigator,
         voxelize,
     )
+    from vln3d.stages.datasets import MATTERPORT
 
     stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
               encode.STAGE, encode_instructions.STAGE, train_navigator.STAGE)
@@ -29,8 +29,8 @@ def default_pipeline() -> Pipeline:
 def navigation_pipeline() -> Pipeline:
     """Instructions and the navigator only, over the scans of the R2R files (no images needed):
     the no-vision ablation on real R2R. ``--data-root`` holds r2r/ and connectivity/."""
-    from vln3d.nav.dataset import R2R_GRAPHS
     from vln3d.stages import encode_instructions, train_navigator
+    from vln3d.stages.datasets import R2R_GRAPHS
 
     return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS)
 
@@ -49,7 +49,7 @@ def rgb_pipeline() -> Pipeline:
 def rgb_tsv_pipeline() -> Pipeline:
     """Instructions, RGB features imported from an R2R feature TSV (``rgb_features.tsv``) and the
     navigator (``visual: rgb``), over the scans of the R2R files: the standard RGB agent on real R2R."""
-    from vln3d.nav.dataset import R2R_GRAPHS
     from vln3d.stages import encode_instructions, rgb, train_navigator
+    from vln3d.stages.datasets import R2R_GRAPHS
 
     return Pipeline((encode_instructions.STAGE, rgb.TSV_STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS)

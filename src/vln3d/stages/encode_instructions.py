@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from vln3d.data.connectivity import parse_graph
-from vln3d.data.dataset import r2r_dir
 from vln3d.data.jsonfile import read_json
 from vln3d.data.r2r import load_episodes
 from vln3d.pipeline import Array, Blob, Json, Partition, Source, SourceContext, Stage
+from vln3d.stages.datasets import r2r_dir
 from vln3d.stages.sources import graph_file
 
 

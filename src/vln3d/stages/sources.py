@@ -7,9 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from vln3d.data.connectivity import graph_path
-from vln3d.data.dataset import connectivity_dir
 from vln3d.data.layout import CAMERAS, YAWS, ScanLayout, color_name
 from vln3d.pipeline import Partition, SourceContext
+from vln3d.stages.datasets import connectivity_dir
 
 
 def graph_file(part: Partition, p: Any, ctx: SourceContext) -> dict[str, Path]:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import BinaryIO
 
 from vln3d.errors import CorruptObjectError
+from vln3d.hashing import sha256_hex
 
 _DIGEST_RE = re.compile(r"^sha256:[0-9a-f]{64}$")
 _CHUNK = 1 << 20
@@ -29,9 +30,7 @@ def is_digest(text: str) -> bool:
     return bool(_DIGEST_RE.match(text))
 
 
-def digest_bytes(data: bytes) -> str:
-    """``sha256:<hex>`` of a byte string."""
-    return "sha256:" + hashlib.sha256(data).hexdigest()
+digest_bytes = sha256_hex  # ``sha256:<hex>`` of a byte string (vln3d.hashing)
 
 
 def digest_file(path: Path) -> str:

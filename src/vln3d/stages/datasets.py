@@ -1,4 +1,6 @@
-"""The Matterport3D dataset of the pipeline: scans and their included viewpoints.
+"""The datasets the pipelines bind: what the engine's partitions are, read from the data layer.
+
+``MATTERPORT`` (the default pipelines): scans and their included viewpoints.
 
 ``source``: ``matterport`` reads ``--data-root`` (the folder holding ``v1/scans``);
 ``synthetic`` builds a synthetic dataset in that same layout once, cached in the store under
@@ -20,11 +22,12 @@ from typing import Literal
 from vln3d.data.connectivity import graph_path, list_scans, load_graph, misnamed_graphs, parse_graph
 from vln3d.data.jsonfile import finite_number
 from vln3d.data.layout import ScanLayout
+from vln3d.data.r2r import load_episodes
 from vln3d.data.synthetic.generate import GENERATOR_VERSION, SynthParams, generate
 from vln3d.errors import ConfigError, DataError
+from vln3d.hashing import canonical_bytes, sha256_hex
 from vln3d.ids import check_id
 from vln3d.pipeline.dag import Dataset, Partitions
-from vln3d.pipeline.keys import canonical_bytes, sha256_hex
 
 
 @dataclass(frozen=True)
@@ -154,3 +157,43 @@ def load_graph_skipping(conn: Path, scan: str, bad: list[str]):
 
 
 MATTERPORT = Dataset(partitions, MatterportParams, prepare)
+
+# -- navigation only: the scans of the R2R annotations that have a connectivity graph ---------------
+# For runs that need no images (the no-vision ablation on real R2R): ``--data-root`` holds
+# ``r2r/R2R_<split>.json`` (or set ``dataset.r2r_dir``) and ``connectivity/`` (or set
+# ``dataset.connectivity_dir``); each scan's partitions are its graph's included viewpoints.
+
+
+@dataclass(frozen=True)
+class NavDatasetParams:
+    """Config section ``dataset`` of the navigation-only pipeline."""
+
+    scans: tuple[str, ...] = ()  # default: every scan of the R2R files that has a graph
+    connectivity_dir: str = ""  # default: <data-root>/connectivity
+    r2r_dir: str = ""  # default: <data-root>/r2r
+    splits: tuple[str, ...] = ("train", "val_seen", "val_unseen")
+
+
+def nav_prepare(p: NavDatasetParams, data_root: Path | None, store_root: Path) -> Path:
+    if data_root is None:
+        if p.connectivity_dir and p.r2r_dir:
+            return Path(".")
+        raise ConfigError("the navigation pipeline needs --data-root (or both dataset.connectivity_dir and "
+                          "dataset.r2r_dir)")
+    return Path(data_root)
+
+
+def nav_partitions(p: NavDatasetParams, root: Path) -> Partitions:
+    conn = connectivity_dir(p, root)
+    graphs = set(list_scans(conn))
+    wanted: set[str] = set()
+    for split in p.splits:
+        wanted |= {e.scan for e in load_episodes(r2r_dir(p, root) / f"R2R_{split}.json")}  # dataset.splits
+    scans = sorted(p.scans or wanted)
+    missing = [s for s in scans if s not in graphs]
+    if missing:
+        raise DataError(f"no connectivity graph in {conn} for scan(s) {missing[:5]} ({len(missing)} in all)")
+    return Partitions({s: load_graph(conn, s).included_ids for s in scans})
+
+
+R2R_GRAPHS = Dataset(nav_partitions, NavDatasetParams, nav_prepare)
