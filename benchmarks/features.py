@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vln3d.models.features import FeatureStore, export_hdf5
+from vln3d.export_cli import export_hdf5
 from vln3d.pipeline import Array, Json
+from vln3d.pipeline.read import FeatureStore
 from vln3d.store.manifests import manifest_path, write_manifest
 from vln3d.store.objects import ObjectStore
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.pipeline import Engine, run
-from vln3d.pipeline.inspect import unit_record
+from vln3d.pipeline.read import unit_record
 
 STAGES = ("project", "voxelize", "encode")
 MATTERPORT_VIEWPOINTS = 10_800

@@ -8,8 +8,7 @@ from pathlib import Path
 
 from vln3d.config import apply_overrides, load_config
 from vln3d.pipeline import Engine, run
-from vln3d.pipeline.inspect import unit_record
-from vln3d.store.artifacts import load_artifact
+from vln3d.pipeline.read import outputs, unit_record
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,8 +29,7 @@ def run_stage(name: str, eng: Engine, stage: str) -> dict:
 
 def metrics(eng: Engine, stage: str) -> dict:
     """The ``metrics`` output of a per-all stage's unit, from the engine's manifests."""
-    _, rec = unit_record(eng, f"{stage}@*")
-    return load_artifact(eng.objects, rec["outputs"]["metrics"])
+    return outputs(eng, f"{stage}@*")["metrics"]
 
 
 def unit_seconds(eng: Engine, stage: str) -> float:

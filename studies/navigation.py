@@ -45,7 +45,7 @@ def successes(eng, split: str) -> dict[str, bool]:
     """instr_id -> success (< 3 m) of the unit's greedy trajectories on ``split``."""
     from vln3d.data.r2r import load_split
     from vln3d.nav.metrics import GraphCache, evaluate, parse_submission
-    from vln3d.pipeline.inspect import unit_record
+    from vln3d.pipeline.read import unit_record
     from vln3d.store.artifacts import load_artifact
 
     _, rec = unit_record(eng, "train_navigator@*")

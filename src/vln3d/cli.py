@@ -16,12 +16,11 @@ from pathlib import Path
 
 import orjson
 
-from vln3d import download_cli
+from vln3d import download_cli, nav_cli
 from vln3d.cli_args import build_parser, command_flags, merge_top_level
 from vln3d.cli_render import unit_text, units_text
 from vln3d.config import Config, apply_overrides, load_config
 from vln3d.errors import Vln3dError, describe_os_error
-from vln3d.nav import cli as nav_cli
 from vln3d.pipeline import inspect as insp
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.runner import RunReport, run

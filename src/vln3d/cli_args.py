@@ -12,8 +12,7 @@ import shlex
 from pathlib import Path
 
 import vln3d
-from vln3d import download_cli
-from vln3d.nav import cli as nav_cli
+from vln3d import download_cli, nav_cli
 
 DESCRIPTION = ("vln3d: Matterport3D viewpoints -> segmentation -> semantic voxels -> 3D features -> a trained, "
                "evaluated VLN navigator, each step cached per viewpoint in a content-addressed store.")

@@ -1,7 +1,7 @@
 """`pipeline export`: artifacts in the formats other codebases read.
 
 An export writes the units that are FRESH for the command's config in its store, and only when
-the manifests name that same run (:func:`vln3d.pipeline.inspect.exported_records`); it says which
+the manifests name that same run (:func:`vln3d.pipeline.read.stage_records`); it says which
 run it wrote. ``--format`` is honoured or refused, never ignored.
 """
 
@@ -9,14 +9,17 @@ from __future__ import annotations
 
 import argparse
 import shlex
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import orjson
 
 from vln3d.cli_args import command_flags
 from vln3d.errors import Vln3dError
-from vln3d.pipeline import inspect as insp
 from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.read import FeatureStore, stage_records
 from vln3d.stages.datasets import r2r_dir
 
 # what -> (formats it can be written in, the default)
@@ -47,13 +50,11 @@ def cmd_export(args: argparse.Namespace, engine: Engine) -> int:
             import h5py  # noqa: F401
         except ImportError:
             raise Vln3dError("exporting HDF5 needs h5py: pip install 'vln3d[hdf5]'") from None
-    from vln3d.models.features import FeatureStore, export_hdf5, export_rgb_tsv
-
     stage = "rgb_features" if args.what == "rgb" else "encode"
     if stage not in engine.pipeline.by_name:  # the manifests may still hold its units: a hint for the run
         flags = f" --pipeline vln3d.stages:rgb_pipeline --set rgb_extract.weights=<backbone>{flags}"
     try:
-        records, which = insp.exported_records(engine, stage, flags)
+        records, which = stage_records(engine, stage, flags)
     except Vln3dError as e:
         raise Vln3dError(f"{e}{'; ' + RGB_HINT if stage not in engine.pipeline.by_name else ''}") from None
     store = FeatureStore.from_records(engine.objects, records)
@@ -72,7 +73,7 @@ def cmd_export(args: argparse.Namespace, engine: Engine) -> int:
 def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> int:
     from vln3d.store.artifacts import load_artifact
 
-    records, which = insp.exported_records(engine, "train_navigator", flags)
+    records, which = stage_records(engine, "train_navigator", flags)
     (rec,) = records.values()
     where = f"{which}, key {rec['key'][:19]}..."
     if args.what == "navigator":
@@ -100,3 +101,54 @@ def _write(out: Path, data: bytes) -> None:
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_bytes(data)
     tmp.replace(out)
+
+
+def export_rgb_tsv(store: FeatureStore, out: Path) -> int:
+    """The ``rgb_features`` store as an R2R feature TSV (sorted by scan, then viewpoint); returns the count."""
+    from vln3d.data.rgb_tsv import Row, write_tsv
+
+    def rows() -> Iterator[Row]:
+        for scan in store.scans:
+            idx = store.index(scan)
+            for vp in sorted(idx["viewpoints"]):
+                yield Row(scan, vp, int(idx["image_w"]), int(idx["image_h"]), int(idx["vfov"]),
+                          np.asarray(store.get(scan, vp)))
+
+    return write_tsv(rows(), Path(out))
+
+
+# What a reader of an exported HDF5 file needs to know, written on the file (HAMT's precompute
+# script writes scanId / viewpointId / image_w / image_h / vfov; DUET's reader takes rows as views).
+LAYOUTS = {
+    "encode": {"rows": "tokens", "tokens": 16, "channels": 2048, "dtype": "float16",
+               "token_layout": "row i is cell (i // 4, i % 4) of F_sem's 4 x 4 grid over the viewpoint's "
+                               "voxel grid (x, then y; world-aligned, centred on the viewpoint)",
+               "not_views": "rows are 16 world-fixed cells of ONE viewpoint, not the 36 views a VLN-DUET / "
+                            "VLN-HAMT reader indexes: such a reader needs a token type and a cell position "
+                            "instead of the view angle, and must read all 2048 channels"},
+    "rgb_features": {"rows": "views", "tokens": 36, "dtype": "float32",
+                     "token_layout": "row ix is the view at heading (ix % 12) * 30 deg, elevation "
+                                     "(ix // 12 - 1) * 30 deg (the simulator's order)"},
+}
+
+
+def export_hdf5(store: FeatureStore, out: Path, stage: str = "encode",
+                records: Mapping[str, Mapping[str, Any]] | None = None) -> int:
+    """One dataset per "<scan>_<viewpoint>" (the keys VLN-HAMT / VLN-DUET read), with attributes
+    saying what the rows are (:data:`LAYOUTS`) and which run made them; returns the count."""
+    import h5py
+
+    import vln3d
+
+    n = 0
+    tmp = Path(out).with_name(Path(out).name + ".tmp")
+    with h5py.File(tmp, "w") as f:
+        f.attrs.update({"producer": f"vln3d {vln3d.__version__}", "stage": stage, **LAYOUTS.get(stage, {})})
+        for scan, vp in store.viewpoints():
+            d = f.create_dataset(f"{scan}_{vp}", data=np.asarray(store.get(scan, vp)))
+            d.attrs.update({"scanId": scan, "viewpointId": vp})
+            if records is not None:
+                d.attrs.update({"unit_key": records[scan]["key"], "stage_version": records[scan]["version"]})
+            n += 1
+    tmp.replace(out)
+    return n

@@ -112,9 +112,8 @@ def test_train_navigator_with_two_ranks_through_the_engine(tmp_path: Path) -> No
     from realdata import real_data
     from vln3d.config import Config, RunOptions
     from vln3d.pipeline import Engine, run
-    from vln3d.pipeline.inspect import unit_record
+    from vln3d.pipeline.read import outputs, unit_record
     from vln3d.stages import navigation_pipeline
-    from vln3d.store.artifacts import load_artifact
 
     def engine(dist: dict, name: str) -> Engine:
         data = real_data()
@@ -131,7 +130,7 @@ def test_train_navigator_with_two_ranks_through_the_engine(tmp_path: Path) -> No
     assert rep.ok, rep.failures
     k1, k2 = (unit_record(e, "train_navigator@*")[1]["key"] for e in (one, two))
     assert k1 != k2  # world_size is keyed once it is set
-    m = load_artifact(two.objects, unit_record(two, "train_navigator@*")[1]["outputs"]["metrics"])
+    m = outputs(two, "train_navigator@*")["metrics"]
     assert [c["iteration"] for c in m["curve"]] == [1, 2, 3] and m["final"]["val_unseen"]["episodes"] == 45
 
 
@@ -141,9 +140,8 @@ def test_pretrain_with_two_ranks_follows_the_one_process_curve(tmp_path: Path) -
     from vln3d.config import Config, RunOptions
     from vln3d.data.synthetic.generate import SynthParams, generate
     from vln3d.pipeline import Engine, run
-    from vln3d.pipeline.inspect import unit_record
+    from vln3d.pipeline.read import outputs
     from vln3d.stages import default_pipeline
-    from vln3d.store.artifacts import load_artifact
 
     data = tmp_path / "mp"
     generate(data, SynthParams(scans=1, width=48, height=40, episodes_per_scan=2), progress=False)
@@ -155,7 +153,7 @@ def test_pretrain_with_two_ranks_follows_the_one_process_curve(tmp_path: Path) -
                                  manifests=str(tmp_path / name), data_root=str(data))
         rep = run(eng, stages=["pretrain"], progress=False)
         assert rep.ok, rep.failures
-        m = load_artifact(eng.objects, unit_record(eng, "pretrain@*")[1]["outputs"]["metrics"])
+        m = outputs(eng, "pretrain@*")["metrics"]
         assert "val_paper" in m["final"] or "train_paper" in m["final"]
         return [c["loss"] for c in m["curve"]]
 

@@ -268,7 +268,7 @@ def test_the_recorded_code_is_the_code_that_ran(tmp_path, monkeypatch):
 
     from vln3d.config import Config, RunOptions
     from vln3d.pipeline import Engine, load_pipeline
-    from vln3d.pipeline.inspect import unit_record
+    from vln3d.pipeline.read import unit_record
 
     mod = tmp_path / "selfedit_stages.py"
     mod.write_text(SELF_EDITING)

@@ -14,7 +14,7 @@ from vln3d.cli import main
 from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.pipeline import Engine, run
-from vln3d.pipeline.inspect import unit_record
+from vln3d.pipeline.read import outputs, unit_record
 from vln3d.stages import default_pipeline, navigation_pipeline
 from vln3d.store.artifacts import load_artifact
 
@@ -52,8 +52,7 @@ def test_synthetic_scan_with_f_sem(tmp_path: Path) -> None:
                  str(tmp_path / "store"), "--manifests", str(tmp_path / "m"), "--data-root", str(data)]) == 0
     assert main(["evaluate", "--split", "val_seen", "--trajectories", str(out), "--r2r-dir", str(data / "r2r"),
                  "--connectivity-dir", str(data / "connectivity"), "--json"]) == 0
-    _, rec_i = unit_record(eng, "encode_instructions@synth000000")
-    states = load_artifact(eng.objects, rec_i["outputs"]["states"])
+    states = outputs(eng, "encode_instructions@synth000000")["states"]
     assert states.dtype == np.float16 and states.shape[1:] == (80, 384)
     assert len(json.loads(out.read_text())) == final["episodes"]
     # stage 2 of a schedule starts from exported weights: a hashed source, so another file retrains

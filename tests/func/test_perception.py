@@ -18,9 +18,8 @@ from vln3d.data.synthetic.furniture import STRUCTURE, K
 from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.models.voxels import sparse_batch
 from vln3d.pipeline import Engine, run
-from vln3d.pipeline.inspect import unit_record
+from vln3d.pipeline.read import outputs
 from vln3d.stages import default_pipeline
-from vln3d.store.artifacts import load_artifact
 from vln3d.store.mcap_io import summarize_mcap
 
 TABLE = REPO / "configs" / "mappings" / "matterport_to_ade20k.tsv"  # the link to the shipped table
@@ -41,11 +40,6 @@ def ran(tmp_path_factory):
         os.chdir(cwd)
     assert rep.ok, rep.failures
     return eng, tmp
-
-
-def outputs(eng, address):
-    _, rec = unit_record(eng, address)
-    return {k: load_artifact(eng.objects, m) for k, m in rec["outputs"].items()}
 
 
 def test_mapping_table_is_valid_and_maps_every_synthetic_kind():

@@ -13,7 +13,7 @@ from vln3d.models.encoder import EncoderConfig
 from vln3d.models.pretraining import Batch, RegionQueryModel, train
 from vln3d.models.region_query import HeadConfig
 from vln3d.pipeline import Engine, run
-from vln3d.pipeline.inspect import unit_record
+from vln3d.pipeline.read import outputs, unit_record
 from vln3d.stages import default_pipeline
 from vln3d.store.artifacts import load_artifact
 
@@ -43,7 +43,7 @@ def encoded(tmp_path_factory, data):
 def test_pretrain_outputs_are_complete_and_deterministic(tmp_path, data, encoded):
     eng = encoded
     _, rec = unit_record(eng, "pretrain@*")
-    metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
+    metrics = outputs(eng, "pretrain@*")["metrics"]
     for name in ("train_paper", "val_paper", "train_matched", "val_matched"):
         assert 0.0 <= metrics["final"][name]["bacc"] <= 1.0 and metrics["final"][name]["n"] > 0
     assert [c["step"] for c in metrics["curve"]] == list(range(1, 7))
@@ -98,8 +98,8 @@ def test_encode_feature_store_and_hdf5_export(tmp_path, data, encoded):
     import h5py
 
     from vln3d.cli import main
-    from vln3d.models.features import FeatureStore
     from vln3d.models.voxels import sparse_batch
+    from vln3d.pipeline.read import FeatureStore
 
     eng = encoded
     scan = next(iter(eng.universe))
@@ -138,7 +138,7 @@ def test_encode_with_spconv_on_cpu_writes_the_same_features(tmp_path, data, enco
     right) and stores what the pure-PyTorch backend stored; with two threads it is refused."""
     import shutil
 
-    from vln3d.models.features import FeatureStore
+    from vln3d.pipeline.read import FeatureStore
 
     store = tmp_path / "store"
     shutil.copytree(encoded.store_root, store)

@@ -16,9 +16,8 @@ from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.models.resnet import ResNet
 from vln3d.pipeline import Engine, run
-from vln3d.pipeline.inspect import unit_record
+from vln3d.pipeline.read import outputs, unit_record
 from vln3d.stages import rgb_pipeline, rgb_tsv_pipeline
-from vln3d.store.artifacts import load_artifact
 
 
 @pytest.fixture(scope="module")
@@ -40,8 +39,7 @@ def _engine(tmp: Path, data: Path, weights: Path, nav: dict, pipeline=None, sect
 
 
 def _metrics(eng: Engine) -> dict:
-    _, rec = unit_record(eng, "train_navigator@*")
-    return load_artifact(eng.objects, rec["outputs"]["metrics"])
+    return outputs(eng, "train_navigator@*")["metrics"]
 
 
 def test_fused_and_distilled_rgb_branches(tmp_path: Path, scan: tuple[Path, Path]) -> None:
@@ -49,8 +47,7 @@ def test_fused_and_distilled_rgb_branches(tmp_path: Path, scan: tuple[Path, Path
     eng = _engine(tmp_path, data, weights, {"visual": "f_sem+rgb"})
     rep = run(eng, progress=False)
     assert rep.ok, rep.failures
-    _, rec = unit_record(eng, "rgb_features@synth000000")
-    feats = load_artifact(eng.objects, rec["outputs"]["features"])
+    feats = outputs(eng, "rgb_features@synth000000")["features"]
     assert feats.dtype == np.float32 and feats.shape[1:] == (36, 512) and np.isfinite(feats).all()
     assert feats.std(axis=1).mean() > 0  # the 36 views differ
     m = _metrics(eng)
@@ -86,8 +83,7 @@ def test_tsv_export_and_import_round_trip(tmp_path: Path, scan: tuple[Path, Path
     tsv = tmp_path / "feats.tsv"
     assert main(["export", "rgb", "--out", str(tsv), "--store", str(tmp_path / "store"), "--manifests",
                  str(tmp_path / "m"), "--data-root", str(data)]) == 0
-    _, rec = unit_record(eng, "rgb_features@synth000000")
-    extracted = load_artifact(eng.objects, rec["outputs"]["features"])
+    extracted = outputs(eng, "rgb_features@synth000000")["features"]
     sections = {"dataset": {"connectivity_dir": str(data / "connectivity"), "r2r_dir": str(data / "r2r")},
                 "rgb_features": {"tsv": str(tsv), "dim": 512, "image_w": 40, "image_h": 30}}
     eng2 = Engine.from_config(Config(RunOptions(), {**sections, "train_navigator": {**TINY_NAV, "visual": "rgb"}},
@@ -95,8 +91,7 @@ def test_tsv_export_and_import_round_trip(tmp_path: Path, scan: tuple[Path, Path
                               manifests=str(tmp_path / "m2"))
     rep = run(eng2, progress=False)
     assert rep.ok, rep.failures
-    _, rec2 = unit_record(eng2, "rgb_features@synth000000")
-    imported = load_artifact(eng2.objects, rec2["outputs"]["features"])
+    imported = outputs(eng2, "rgb_features@synth000000")["features"]
     assert imported.tobytes() == np.asarray(extracted).tobytes()
     assert _metrics(eng2)["acting"] == ["rgb"]
     main(["export", "rgb", "--out", str(tmp_path / "again.tsv"), "--store", str(tmp_path / "store2"),

@@ -20,8 +20,7 @@ from pathlib import Path
 from vln3d.config import load_config
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
-from vln3d.pipeline.inspect import unit_record
-from vln3d.store.artifacts import load_artifact
+from vln3d.pipeline.read import outputs
 
 REFERENCE = Path(__file__).with_name("metrics.json")
 NAV_METRICS = ("sr", "spl", "osr", "ne", "tl", "ndtw")
@@ -30,14 +29,12 @@ NAV_METRICS = ("sr", "spl", "osr", "ne", "tl", "ndtw")
 def collect(engine: Engine) -> dict[str, float]:
     """Flat ``stage.split.metric`` -> value of the smoke run's two training stages."""
     out: dict[str, float] = {}
-    _, rec = unit_record(engine, "pretrain@*")
-    m = load_artifact(engine.objects, rec["outputs"]["metrics"])
+    m = outputs(engine, "pretrain@*")["metrics"]
     out["pretrain.loss_final"] = m["curve"][-1]["loss"]
     for split, vals in sorted(m["final"].items()):
         for k in ("acc", "bacc"):
             out[f"pretrain.{split}.{k}"] = vals[k]
-    _, rec = unit_record(engine, "train_navigator@*")
-    m = load_artifact(engine.objects, rec["outputs"]["metrics"])
+    m = outputs(engine, "train_navigator@*")["metrics"]
     for split, vals in sorted(m["final"].items()):
         for k in NAV_METRICS:
             out[f"train_navigator.{split}.{k}"] = vals[k]

@@ -32,7 +32,7 @@ def test_engine_demo_runs(tmp_path):
 def test_the_five_setting_configs_are_the_settings_ablate_runs():
     """configs/settings/<slug>.yaml run one setting alone: the same train_navigator params and
     manifests as `pipeline ablate --config configs/ablation.yaml` (so either finds the other's units)."""
-    from vln3d.nav.ablate import SETTINGS, SLUGS, setting_config, split_config
+    from vln3d.experiments.ablate import SETTINGS, SLUGS, setting_config, split_config
 
     base, params = split_config(load_config(CONFIGS / "ablation.yaml"))
     for name in SETTINGS:

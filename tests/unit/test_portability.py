@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 
 from vln3d.pipeline import run
-from vln3d.pipeline.inspect import unit_record
 from vln3d.pipeline.portability import Portability, portability, portable_entry
+from vln3d.pipeline.read import unit_record
 from vln3d.pipeline.status import status
 from vln3d.store.manifests import MACHINE, full_locks_root
 

@@ -3,13 +3,15 @@
 Public API::
 
     from vln3d.pipeline import Stage, Pipeline, Dataset, Array, Ragged, Json, Mcap, Blob
-    engine = Engine.from_config(load_config("configs/demo.yaml"))
+    engine = Engine.from_config(load_config("configs/default.yaml"))
     report = run(engine, stages=["voxelize"])
     rows = status(engine)
+    grid = outputs(engine, "voxelize@<scan>/<viewpoint>")   # {output name: value}
 """
 
 from vln3d.pipeline.dag import Dataset, Pipeline, load_pipeline
 from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.read import FeatureStore, outputs
 from vln3d.pipeline.runner import RunReport, run
 from vln3d.pipeline.stage import Input, Partition, Source, SourceContext, Stage
 from vln3d.pipeline.status import status
@@ -17,7 +19,7 @@ from vln3d.store.artifacts import Array, Blob, Compressed, Json, Mcap, Ragged, R
 from vln3d.store.mcap_io import McapLog, Schema
 
 __all__ = [
-    "Array", "Blob", "Compressed", "Dataset", "Engine", "Input", "Json", "Mcap", "McapLog", "Partition",
+    "Array", "Blob", "Compressed", "Dataset", "Engine", "FeatureStore", "Input", "Json", "Mcap", "McapLog", "Partition",
     "Pipeline", "Ragged", "RaggedValue", "RunReport", "Schema", "Source", "SourceContext",
-    "Stage", "load_pipeline", "run", "status",
+    "Stage", "load_pipeline", "outputs", "run", "status",
 ]

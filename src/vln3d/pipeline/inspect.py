@@ -10,33 +10,12 @@ import numpy as np
 from vln3d.config import build
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
-from vln3d.pipeline.plan import plan_units, planned_record
-from vln3d.pipeline.stage import Partition
+from vln3d.pipeline.read import first_unit, unit_record
 from vln3d.pipeline.status import status
 from vln3d.store.artifacts import describe_object, load_artifact
-from vln3d.store.manifests import (
-    ALL_SCANS,
-    MACHINE,
-    entry_from_record,
-    full_entry,
-    iter_manifests,
-    manifest_path,
-    masks,
-    read_manifest,
-)
+from vln3d.store.manifests import iter_manifests, read_manifest
 from vln3d.store.mcap_io import summarize_mcap
 from vln3d.store.objects import is_digest
-
-
-def parse_address(text: str) -> tuple[str, Partition]:
-    """``stage@scan/viewpoint``, ``stage@scan`` or ``stage@*`` -> (stage, partition)."""
-    if "@" not in text:
-        raise Vln3dError(f"{text!r}: address one unit as stage@scan/viewpoint (or stage@scan, stage@*)")
-    stage, pid = text.split("@", 1)
-    if pid == "*":
-        return stage, Partition()
-    scan, _, vp = pid.partition("/")
-    return stage, Partition(scan, vp or None)
 
 
 def listing(engine: Engine, target: str) -> list[dict[str, str]] | None:
@@ -53,45 +32,6 @@ def listing(engine: Engine, target: str) -> list[dict[str, str]] | None:
     if scan is not None and scan not in engine.universe:
         raise Vln3dError(f"{target!r}: no scan {scan!r} in the dataset ({len(engine.universe)} scans)")
     return [u for row in status(engine, [stage.name]) if scan is None or row.scan == scan for u in row.units]
-
-
-def exported_records(engine: Engine, stage_name: str, hint: str) -> tuple[dict[str, dict[str, Any]], str]:
-    """What an export writes: partition id -> run record of every unit of ``stage_name`` the
-    manifests name (the last run recorded there), each checked against its record in the store,
-    and a line saying which run that is. A missing record, an entry that disagrees with its record,
-    or no entries at all is a Vln3dError saying what to run (``hint``: this command's flags)."""
-    records: dict[str, dict[str, Any]] = {}
-    problems: list[str] = []
-    params: set[str] = set()
-    for stage, scan, path in iter_manifests(engine.manifests_root):
-        if stage != stage_name:
-            continue
-        for pid, entry in sorted((read_manifest(path) or {}).get("partitions", {}).items()):
-            full = full_entry(engine.store_root, engine.manifests_root, stage, scan, pid, entry)
-            rec = engine.records.read(full["key"]) if full is not None else None
-            if rec is None:
-                problems.append(f"{stage}@{pid}: its run record is not in store {engine.store_root}")
-            elif rec.get("partition") != pid or not masks(entry, entry_from_record(rec)):
-                problems.append(f"{stage}@{pid}: the manifest entry disagrees with its run record")
-            else:
-                records[pid] = rec
-                params.add(rec["params_digest"])
-    run_it = f"`pipeline run --stage {stage_name}{hint}`"
-    if problems:
-        raise Vln3dError(f"the manifests under {engine.manifests_root} and store {engine.store_root} disagree on "
-                         f"{len(problems)} units ({problems[0]}): {run_it} rewrites the manifests from the store's "
-                         "records (computing what is missing), or pass the --store of that run")
-    if not records:
-        fresh = stage_name in engine.pipeline.by_name and all(
-            u.state == "FRESH" for u in plan_units(engine, stage_name))
-        why = ("this store has them for this config, so it computes nothing" if fresh else "it computes them")
-        raise Vln3dError(f"no {stage_name} units in the manifests under {engine.manifests_root}: {run_it} ({why})")
-    current = engine.params_digests.get(stage_name)
-    which = f"the {len(records)} {stage_name} units in {engine.manifests_root} (params " + \
-        ", ".join(sorted(p[:19] + "..." for p in params)) + ")"
-    if stage_name in engine.pipeline.by_name and params != {current}:
-        which += "; note: not this command's config of the stage (give its --config / --set to compare)"
-    return records, which
 
 
 def overview(engine: Engine) -> list[dict[str, Any]]:
@@ -123,39 +63,6 @@ def _array_stats(arr: np.ndarray) -> dict[str, Any]:
         info.update(min=float(a.min()), max=float(a.max()), mean=float(a.mean(dtype=np.float64)),
                     nonzero=int(np.count_nonzero(a)))
     return info
-
-
-def unit_record(engine: Engine, address: str) -> tuple[Any, dict[str, Any]]:
-    """(stage, run record) of the unit's last successful run, from the manifests."""
-    stage_name, part = parse_address(address)
-    stage = engine.pipeline.stage(stage_name)
-    scan = part.scan if part.scan is not None else ALL_SCANS
-    doc = read_manifest(manifest_path(engine.manifests_root, stage.name, scan)) or {}
-    entry = doc.get("partitions", {}).get(part.id)
-    if entry is None:
-        raise Vln3dError(f"{address}: not in the manifests under {engine.manifests_root} "
-                         "(run it first, or check the address)")
-    if entry["key"] == MACHINE:  # a portable manifest: the key depends on this machine's bytes
-        full = full_entry(engine.store_root, engine.manifests_root, stage.name, scan, part.id, entry)
-        rec = (engine.records.read(full["key"]) if full else None) or planned_record(engine, stage.name, part)
-        if rec is None:
-            raise Vln3dError(f"{address}: no fresh run in store {engine.store_root} for the current config "
-                             "(its manifest key is machine-dependent: run it here first)")
-        return stage, rec
-    rec = engine.records.read(entry["key"])
-    if rec is None:
-        raise Vln3dError(f"{address}: run record {entry['key']} is not in store {engine.store_root}")
-    return stage, rec
-
-
-def first_unit(engine: Engine, stage_name: str) -> str:
-    """``stage@<first partition>`` of a stage's manifests (for ``inspect STAGE --png``)."""
-    engine.pipeline.stage(stage_name)
-    for stage, _scan, path in iter_manifests(engine.manifests_root):
-        parts = (read_manifest(path) or {}).get("partitions", {}) if stage == stage_name else {}
-        if parts:
-            return f"{stage_name}@{sorted(parts)[0]}"
-    raise Vln3dError(f"stage {stage_name!r} has no runs in the manifests under {engine.manifests_root}")
 
 
 def render_view(engine: Engine, address: str, kind: str, path: Path) -> Path:

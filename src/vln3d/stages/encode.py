@@ -1,7 +1,7 @@
 """encode: the pretrained encoder over every viewpoint of a scan -> F_sem in the feature store.
 
 Per scan: ``features`` (N, 16, 2048) float16 (row i = ``index["viewpoints"][i]``, 16 tokens of
-the 4 x 4 F_sem, row-major) and ``index``. Read with :class:`vln3d.models.features.FeatureStore`;
+the 4 x 4 F_sem, row-major) and ``index``. Read with :class:`vln3d.pipeline.read.FeatureStore`;
 ``pipeline export features --format hdf5`` writes the layout existing VLN codebases read.
 """
 

@@ -64,7 +64,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_ablate(args: argparse.Namespace) -> int:
     from vln3d.config import apply_overrides, load_config
-    from vln3d.nav.ablate import ablate, markdown
+    from vln3d.experiments.ablate import ablate, markdown
     from vln3d.pipeline import Engine
 
     config = apply_overrides(load_config(args.config), args.set)

@@ -69,8 +69,7 @@ def setting_config(config: Config, name: str, params: AblationParams, teacher: P
 def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool = True) -> dict[str, Any]:
     """Run the settings (3D first when a starred one needs it); returns the results table."""
     from vln3d.pipeline import run
-    from vln3d.pipeline.inspect import unit_record
-    from vln3d.store.artifacts import load_artifact
+    from vln3d.pipeline.read import outputs, unit_record
 
     base, params = split_config(config)
     out = Path(params.out)
@@ -87,13 +86,14 @@ def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool =
         if report.failures:
             raise Vln3dError(f"ablation setting {name}: {report.failures}")
         _, rec = unit_record(eng, "train_navigator@*")
+        got = outputs(eng, "train_navigator@*")
         if name == "3D":
-            weights = Path(load_artifact(eng.objects, rec["outputs"]["weights"])).read_bytes()
+            weights = Path(got["weights"]).read_bytes()
             if not teacher.is_file() or teacher.read_bytes() != weights:
                 tmp = teacher.with_name(teacher.name + ".tmp")
                 tmp.write_bytes(weights)
                 tmp.replace(teacher)
-        metrics = load_artifact(eng.objects, rec["outputs"]["metrics"])
+        metrics = got["metrics"]
         evals = [c for c in metrics["curve"] if any(k.endswith("_sr") and k != "sampled_sr" for k in c)]
         results[name] = {"manifests": str(eng.manifests_root), "acting": metrics.get("acting"),
                          "final": metrics["final"], "seconds": round(float(rec["timing"]["seconds"]), 1),
