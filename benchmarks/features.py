@@ -23,6 +23,7 @@ import numpy as np
 from vln3d.export_cli import export_hdf5
 from vln3d.pipeline import Array, Json
 from vln3d.pipeline.read import FeatureStore
+from vln3d.store.codecs import save_output
 from vln3d.store.manifests import manifest_path, write_manifest
 from vln3d.store.objects import ObjectStore
 
@@ -35,8 +36,8 @@ def build(root: Path, scans: int, vps: int) -> tuple[FeatureStore, list[tuple[st
         scan = f"scan{s:02d}"
         ids = [f"{rng.bytes(16).hex()}" for _ in range(vps)]
         feats = rng.standard_normal((vps, 16, 2048)).astype(np.float16)
-        meta = Array(np.float16, ndim=3).save(objects, feats)
-        index = Json().save(objects, {"viewpoints": ids})
+        meta = save_output(objects, Array(np.float16, ndim=3), feats, {})
+        index = save_output(objects, Json(), {"viewpoints": ids}, {})
         write_manifest(manifest_path(root / "manifests", "encode", scan), {
             "partitions": {scan: {"outputs": {"features": meta, "index": index}}}})
         raw[scan] = np.load(objects.path(meta["digest"], "npy"), mmap_mode="r")

@@ -46,7 +46,7 @@ def successes(eng, split: str) -> dict[str, bool]:
     from vln3d.data.r2r import load_split
     from vln3d.nav.metrics import GraphCache, evaluate, parse_submission
     from vln3d.pipeline.read import unit_record
-    from vln3d.store.artifacts import load_artifact
+    from vln3d.store.codecs import load_artifact
 
     _, rec = unit_record(eng, "train_navigator@*")
     sub = parse_submission(load_artifact(eng.objects, rec["outputs"]["trajectories"])[split], split)

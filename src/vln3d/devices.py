@@ -1,6 +1,10 @@
-"""Where a stage's torch work runs: one resolver for every stage's ``device`` key."""
+"""Where and how wide a stage's torch work runs: the ``device`` resolver and ``torch_threads``."""
 
 from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Iterator
 
 import torch
 
@@ -21,3 +25,14 @@ def resolve_device(name: str, where: str = "device") -> torch.device:
     if dev.type not in ("cpu", "cuda"):
         raise ConfigError(f"{where}: {name!r}: only cpu and cuda are supported")
     return dev
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run with ``n`` torch threads (0 = all cores), restoring the previous setting."""
+    prev = torch.get_num_threads()
+    torch.set_num_threads(n if n > 0 else (os.cpu_count() or 1))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(prev)

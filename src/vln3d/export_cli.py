@@ -71,7 +71,7 @@ def cmd_export(args: argparse.Namespace, engine: Engine) -> int:
 
 
 def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> int:
-    from vln3d.store.artifacts import load_artifact
+    from vln3d.store.codecs import load_artifact
 
     records, which = stage_records(engine, "train_navigator", flags)
     (rec,) = records.values()

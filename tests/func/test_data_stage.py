@@ -55,7 +55,7 @@ def test_cameras_in_the_viewpoint_frame(data, tmp_path):
     assert rep.stages[0].ran == n
     vp = first_vp(data)
     detail = unit_detail(eng, f"cameras@synth000000/{vp}")
-    from vln3d.store.artifacts import load_artifact
+    from vln3d.store.codecs import load_artifact
 
     rec = eng.records.read(detail["key"])
     T = load_artifact(eng.objects, rec["outputs"]["cam_to_vp"])

@@ -116,11 +116,20 @@ def test_code_drift_is_reported(make_engine, tmp_path, monkeypatch):
     eng = make_engine(ref="drift_stages:PIPELINE")
     run(eng, progress=False)
     assert set(states(eng).values()) == {"FRESH"}
-    src.write_text(src.read_text() + "\n# an edit\n")
-    del sys.modules["drift_stages"]
-    importlib.invalidate_caches()
-    eng = make_engine(ref="drift_stages:PIPELINE")
-    rows = status(eng)
+    def edited(text: str) -> list:
+        src.write_text(src.read_text() + text)
+        del sys.modules["drift_stages"]
+        importlib.invalidate_caches()
+        return status(make_engine(ref="drift_stages:PIPELINE"))
+
+    # a comment or a docstring edit is not a code change: still FRESH, the manifests unchanged
+    rows = edited('\n# an edit\n')
+    assert all(r.state == "FRESH" for r in rows)
+    text = src.read_text().replace('"""Seeded random numbers per viewpoint."""', '"""Seeded numbers, reworded."""')
+    src.write_text(text)
+    rows = edited("")
+    assert all(r.state == "FRESH" for r in rows)
+    rows = edited("\nTUNED = 2\n")  # code that runs: drift in every stage of the module
     assert all(r.state == "STALE" and "code:" in next(iter(r.causes)) for r in rows)
     assert mod  # the old module object stays valid
 
@@ -278,5 +287,7 @@ def test_the_recorded_code_is_the_code_that_ran(tmp_path, monkeypatch):
                              store=str(tmp_path / "s"), manifests=str(tmp_path / "m"), data_root=str(tmp_path / "d"))
     assert run(eng, progress=False).ok
     _, rec = unit_record(eng, "edit@s0/v0")
-    assert rec["code"] == "sha256:" + hashlib.sha256(SELF_EDITING.encode()).hexdigest()
+    from vln3d.pipeline.code import stripped
+
+    assert rec["code"] == "sha256:" + hashlib.sha256(b"selfedit_stages\x01" + stripped(SELF_EDITING)).hexdigest()
     assert mod.read_text() != SELF_EDITING

@@ -16,7 +16,7 @@ from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import outputs, unit_record
 from vln3d.stages import default_pipeline, navigation_pipeline
-from vln3d.store.artifacts import load_artifact
+from vln3d.store.codecs import load_artifact
 
 TINY_PRETRAIN = {"steps": 2, "eval_every": 2, "checkpoint_every": 2, "batch_size": 2, "queries_per_viewpoint": 8,
                  "encoder": {"widths": [8, 8, 8, 8, 8], "out_channels": 64}, "head": {"dim": 64, "heads": 4,

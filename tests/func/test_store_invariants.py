@@ -19,7 +19,7 @@ from conftest import read_log
 from vln3d.errors import StoreError
 from vln3d.pipeline import run, status
 from vln3d.store import RecordStore
-from vln3d.store.artifacts import load_artifact, object_refs
+from vln3d.store.codecs import load_artifact, object_refs
 from vln3d.store.lease import run_lease
 from vln3d.store.maintenance import gc, verify
 from vln3d.store.manifests import manifest_path

@@ -9,9 +9,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from vln3d.colours import distinct_colours
 from vln3d.data.categories import ade20k_index, ade20k_palette
 from vln3d.viz.curves import navigator_png, training_png
-from vln3d.viz.palette import distinct_colours
 from vln3d.viz.voxels import voxel_png
 
 

@@ -8,11 +8,10 @@ import pytest
 import torch
 from sparse_inputs import no_tf32, random_counts, random_sparse
 
-from vln3d.devices import resolve_device
+from vln3d.devices import resolve_device, torch_threads
 from vln3d.errors import ConfigError
 from vln3d.models import spconv_backend
 from vln3d.models.encoder import EncoderConfig, SemanticEncoder
-from vln3d.models.pretraining import torch_threads
 from vln3d.models.sparse_conv import SparseConv3d, SparseTensor, SubMConv3d
 from vln3d.models.spconv_backend import SpconvUnsafeError, resolve_backend
 

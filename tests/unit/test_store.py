@@ -7,7 +7,7 @@ import pytest
 from vln3d.errors import CorruptObjectError
 from vln3d.pipeline import Array, Blob, Json, Mcap, McapLog, Ragged, RaggedValue, Schema
 from vln3d.store import ObjectStore, digest_bytes
-from vln3d.store.artifacts import load_artifact
+from vln3d.store.codecs import load_artifact, save_output
 from vln3d.store.maintenance import gc, verify
 from vln3d.store.mcap_io import read_messages, summarize_mcap
 
@@ -43,7 +43,7 @@ def test_failed_write_publishes_nothing(tmp_path):
 def test_array_roundtrip_is_a_read_only_memmap(tmp_path):
     store = ObjectStore(tmp_path)
     arr = np.arange(12, dtype=np.int16).reshape(4, 3)
-    meta = Array(np.int16, ndim=2).save(store, arr)
+    meta = save_output(store, Array(np.int16, ndim=2), arr, {})
     assert meta["dtype"] == "<i2" and meta["shape"] == [4, 3] and meta["bytes"] > arr.nbytes
     fresh = ObjectStore(tmp_path)  # a new process would not have verified it yet
     back = load_artifact(fresh, meta)
@@ -51,7 +51,7 @@ def test_array_roundtrip_is_a_read_only_memmap(tmp_path):
     np.testing.assert_array_equal(back, arr)
     with pytest.raises(ValueError):
         back[0, 0] = 1
-    empty = Array(np.float32, ndim=2).save(store, np.zeros((0, 3), np.float32))
+    empty = save_output(store, Array(np.float32, ndim=2), np.zeros((0, 3), np.float32), {})
     assert load_artifact(fresh, empty).shape == (0, 3)
 
 
@@ -61,7 +61,7 @@ def test_ragged_roundtrip(tmp_path):
     value = RaggedValue.from_rows(rows, np.float32)
     spec = Ragged(np.float32)
     assert spec.problem(value) is None
-    back = load_artifact(store, spec.save(store, value))
+    back = load_artifact(store, save_output(store, spec, value, {}))
     assert len(back) == 3
     for a, b in zip(rows, [back[0], back[1], back[2]], strict=True):
         np.testing.assert_array_equal(a, b)
@@ -87,20 +87,20 @@ def test_mcap_has_schemas_topics_and_provenance(tmp_path):
     for i in range(3):
         log.add("/a", schema, {"i": i}, i)
     log.add("/b", schema, {"i": 9}, 10)
-    meta = Mcap().save(store, log, {"stage": "demo", "partition": "s/v"})
+    meta = save_output(store, Mcap(), log, {"stage": "demo", "partition": "s/v"})
     assert meta["topics"] == {"/a": 3, "/b": 1}
     path = load_artifact(store, meta)
     info = summarize_mcap(path)
     assert info["topics"]["/a"] == {"messages": 3, "schema": "test.Msg"}
     assert info["metadata"]["provenance"] == {"partition": "s/v", "stage": "demo"}
     assert [m[2]["i"] for m in read_messages(path, "/a")] == [0, 1, 2]
-    again = Mcap().save(store, log, {"stage": "demo", "partition": "s/v"})
+    again = save_output(store, Mcap(), log, {"stage": "demo", "partition": "s/v"})
     assert again["digest"] == meta["digest"]  # deterministic bytes
 
 
 def test_flipped_byte_is_found_by_verify_and_fails_reads(tmp_path):
     store = ObjectStore(tmp_path)
-    meta = Array(np.float32, ndim=1).save(store, np.arange(100, dtype=np.float32))
+    meta = save_output(store, Array(np.float32, ndim=1), np.arange(100, dtype=np.float32), {})
     assert verify(tmp_path).ok
     flip_byte(store.path(meta["digest"], "npy"), offset=-5)
     with pytest.raises(CorruptObjectError, match="corrupt"):

@@ -7,10 +7,8 @@ exactly where it stopped.
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import os
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -229,17 +227,6 @@ def _step_loss(model: RegionQueryModel, b: Batch, loss_args: Mapping[str, float]
 def start_of(step: int, every: int) -> int:
     """The step of the last checkpoint written before 0-based ``step``."""
     return step // every * every
-
-
-@contextlib.contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """Run with ``n`` torch threads (0 = all cores), restoring the previous setting."""
-    prev = torch.get_num_threads()
-    torch.set_num_threads(n if n > 0 else (os.cpu_count() or 1))
-    try:
-        yield
-    finally:
-        torch.set_num_threads(prev)
 
 
 def augmented(grid: Mapping, queries: np.ndarray, rng: np.random.Generator, p: AugmentParams | None):

@@ -9,14 +9,13 @@ Public API::
     grid = outputs(engine, "voxelize@<scan>/<viewpoint>")   # {output name: value}
 """
 
+from vln3d.formats import Array, Blob, Compressed, Json, Mcap, McapLog, Ragged, RaggedValue, Schema
 from vln3d.pipeline.dag import Dataset, Pipeline, load_pipeline
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.read import FeatureStore, outputs
 from vln3d.pipeline.runner import RunReport, run
 from vln3d.pipeline.stage import Input, Partition, Source, SourceContext, Stage
 from vln3d.pipeline.status import status
-from vln3d.store.artifacts import Array, Blob, Compressed, Json, Mcap, Ragged, RaggedValue
-from vln3d.store.mcap_io import McapLog, Schema
 
 __all__ = [
     "Array", "Blob", "Compressed", "Dataset", "Engine", "FeatureStore", "Input", "Json", "Mcap", "McapLog", "Partition",

@@ -5,16 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from vln3d.config import build
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.read import first_unit, unit_record
 from vln3d.pipeline.status import status
-from vln3d.store.artifacts import describe_object, load_artifact
+from vln3d.store.codecs import describe_object, load_artifact, output_stats
 from vln3d.store.manifests import iter_manifests, read_manifest
-from vln3d.store.mcap_io import summarize_mcap
 from vln3d.store.objects import is_digest
 
 
@@ -56,15 +53,6 @@ def overview(engine: Engine) -> list[dict[str, Any]]:
     return rows
 
 
-def _array_stats(arr: np.ndarray) -> dict[str, Any]:
-    info: dict[str, Any] = {"dtype": arr.dtype.name, "shape": list(arr.shape)}
-    if arr.size and arr.dtype.kind in "biuf":
-        a = np.asarray(arr)
-        info.update(min=float(a.min()), max=float(a.max()), mean=float(a.mean(dtype=np.float64)),
-                    nonzero=int(np.count_nonzero(a)))
-    return info
-
-
 def render_view(engine: Engine, address: str, kind: str, path: Path) -> Path:
     """Write the stage's ``kind`` picture/export (png, ply) of one unit to ``path``; a bare stage
     name means its first partition."""
@@ -88,18 +76,10 @@ def unit_detail(engine: Engine, address: str) -> dict[str, Any]:
     outputs = {}
     for name, meta in rec["outputs"].items():
         value = load_artifact(engine.objects, meta)
-        info: dict[str, Any] = {"kind": meta["kind"], "digest": meta["digest"], "bytes": meta["bytes"]}
-        if meta["kind"] in ("array", "compressed"):
-            info.update(_array_stats(value))
-        elif meta["kind"] == "ragged":
-            info.update(rows=len(value), values=_array_stats(value.values))
-        elif meta["kind"] == "mcap":
-            info.update(summarize_mcap(Path(value)))
-        elif meta["kind"] == "json":
-            info["content"] = value
-        outputs[name] = info
+        outputs[name] = {"kind": meta["kind"], "digest": meta["digest"], "bytes": meta["bytes"],
+                         **output_stats(meta, value)}
     return {"unit": address, "key": rec["key"], "stage": stage.name, "version": rec["version"],
-            "code": rec["code"], "code_current": rec["code"] == stage.code_digest,
+            "code": rec["code"], "code_current": stage.code_is_current(rec["code"]),
             "params": rec["params"], "inputs": rec["inputs"], "sources": rec["sources"],
             "env": rec["env"], "timing": rec["timing"], "outputs": outputs}
 

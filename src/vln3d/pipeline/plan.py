@@ -18,7 +18,7 @@ from vln3d.pipeline.dag import relation
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
-from vln3d.store.artifacts import missing_objects
+from vln3d.store.codecs import missing_objects
 from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
 from vln3d.store.sources import SourceHashCache, Stat
 

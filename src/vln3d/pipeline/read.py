@@ -18,7 +18,7 @@ from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import plan_units, planned_record
 from vln3d.pipeline.stage import Partition
-from vln3d.store.artifacts import load_artifact
+from vln3d.store.codecs import load_artifact
 from vln3d.store.manifests import (
     ALL_SCANS,
     MACHINE,

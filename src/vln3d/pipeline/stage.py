@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import importlib
 import inspect
 import re
 from collections.abc import Callable, Mapping
@@ -19,8 +18,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 from vln3d.errors import DagError
+from vln3d.formats import OutputSpec
 from vln3d.ids import check_id  # noqa: F401  (re-exported)
-from vln3d.store.artifacts import OutputSpec
+from vln3d.pipeline.code import code_digest, equivalent_digests, legacy_code_digest
 
 Per = Literal["viewpoint", "scan", "all"]
 GRANULARITY = {"all": 0, "scan": 1, "viewpoint": 2}
@@ -149,15 +149,19 @@ class Stage:
 
     @functools.cached_property
     def code_digest(self) -> str:
-        """sha256 of the source of ``fn``'s module and of the ``code`` modules: recorded, not
-        keyed; status reports drift."""
-        h = hashlib.sha256()
-        for mod in [inspect.getmodule(self.fn), *(importlib.import_module(m) for m in self.code)]:
-            try:
-                h.update(inspect.getsource(mod).encode())  # type: ignore[arg-type]
-            except (OSError, TypeError):
-                h.update(self.fn.__qualname__.encode())
-        return "sha256:" + h.hexdigest()
+        """The digest of the code that computes this stage (:mod:`vln3d.pipeline.code`: comments
+        and docstrings left out, helpers found through imports): recorded, not keyed; status
+        reports drift."""
+        return code_digest(self.fn, self.code)
+
+    @functools.cached_property
+    def legacy_code_digest(self) -> str:
+        """How stores made before issue 17 digested the same source (whole files, listed modules)."""
+        return legacy_code_digest(self.fn, self.code)
+
+    def code_is_current(self, recorded: str | None) -> bool:
+        """Whether a run record's code digest names the code as it is now (either way of digesting)."""
+        return recorded in (self.code_digest, self.legacy_code_digest) or recorded in equivalent_digests(self.name)
 
     @property
     def doc(self) -> str:

@@ -48,7 +48,7 @@ def unit_state(engine: Engine, planner: Planner, u: Unit) -> tuple[str, str]:
     """The reported state of one planned unit (code drift and blocked inputs resolved)."""
     stage = engine.pipeline.stage(u.stage)
     if u.state == "FRESH":
-        if u.entry is not None and u.entry.get("code") != stage.code_digest:
+        if u.entry is not None and not stage.code_is_current(u.entry.get("code")):
             return "STALE", CODE_DRIFT
         return "FRESH", ""
     if u.state == "BLOCKED":

@@ -26,7 +26,7 @@ from vln3d.errors import StageError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
 from vln3d.pipeline.stage import Partition, Stage
-from vln3d.store.artifacts import Mcap, load_artifact, missing_objects
+from vln3d.store.codecs import load_artifact, missing_objects, save_output
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
 from vln3d.store.sources import Stat, check_unchanged
@@ -179,17 +179,13 @@ def _compute(stage: Stage, objects: ObjectStore, task: Task, store_root: Path) -
     seconds = time.perf_counter() - t0
     check_unchanged(task.source_stats)  # what the stage read is what the key names
     _validate(stage, task, out)
+    # what an MCAP log carries of its unit: no code digest, so artifact bytes move only with data
     provenance = {
         "stage": stage.name, "version": stage.version, "partition": task.partition.id,
-        "params_digest": task.params_digest, "code": code,
+        "params_digest": task.params_digest,
         "inputs": ",".join(f"{k}={v}" for k, v in sorted(task.input_digests.items())),
     }
-    metas = {}
-    for name, spec in stage.outputs.items():
-        if isinstance(spec, Mcap):
-            metas[name] = spec.save(objects, out[name], provenance)
-        else:
-            metas[name] = spec.save(objects, out[name])
+    metas = {name: save_output(objects, spec, out[name], provenance) for name, spec in stage.outputs.items()}
     return {
         "key": task.key, "key_schema": KEY_SCHEMA, "stage": stage.name, "version": stage.version,
         "partition": task.partition.id,

@@ -36,8 +36,8 @@ def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping,
     import torch
     from safetensors.torch import load_file
 
-    from vln3d.devices import resolve_device
-    from vln3d.models.pretraining import RegionQueryModel, torch_threads
+    from vln3d.devices import resolve_device, torch_threads
+    from vln3d.models.pretraining import RegionQueryModel
     from vln3d.models.voxels import sparse_batch
 
     enc_cfg = EncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["encoder"].items()})

@@ -49,7 +49,7 @@ def encode_instructions(r2r: dict[str, Path], graph: dict[str, Path], model: dic
     """Frozen-layer states of the scan's instructions, plus its episodes and graph."""
     from safetensors.torch import save
 
-    from vln3d.models.pretraining import torch_threads
+    from vln3d.devices import torch_threads
     from vln3d.nav.language import load, model_dir
 
     scan = partition.scan

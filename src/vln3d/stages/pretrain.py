@@ -22,11 +22,11 @@ from typing import Literal
 
 import numpy as np
 
-from vln3d.devices import resolve_device
+from vln3d.devices import resolve_device, torch_threads
 from vln3d.distributed import DistParams, is_main, launch
 from vln3d.models.augment import AugmentParams
 from vln3d.models.encoder import EncoderConfig
-from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, torch_threads, train
+from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, train
 from vln3d.models.region_query import HeadConfig
 from vln3d.models.voxels import GRID_KEYS, gather_grids
 from vln3d.pipeline import Blob, Json, Stage

@@ -52,7 +52,7 @@ def rgb_extract(intrinsics: np.ndarray, cam_to_vp: np.ndarray, images: Mapping[s
     """The 36 views' pooled backbone features (36, D) float32 for one viewpoint, and the views'
     size and field of view (``view``)."""
     from vln3d.data.images import read_color
-    from vln3d.models.pretraining import torch_threads
+    from vln3d.devices import torch_threads
     from vln3d.models.resnet import load_backbone, view_features
     from vln3d.models.views import render_views
 

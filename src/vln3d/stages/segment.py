@@ -25,10 +25,10 @@ from vln3d.data.layout import CAMERAS, VIEWS, YAWS, ScanLayout, color_name, view
 from vln3d.data.mapping import default_table
 from vln3d.data.png import encode_png
 from vln3d.errors import SourceError
+from vln3d.formats import foxglove
 from vln3d.models.segmenters import hf_segmenter, mesh_labeler
 from vln3d.pipeline import Compressed, Mcap, McapLog, Partition, Source, SourceContext, Stage
 from vln3d.stages.sources import colour_images
-from vln3d.store import foxglove
 
 
 @dataclass(frozen=True)
@@ -131,6 +131,6 @@ STAGE = Stage(
              "model": Source(_model, "model files (hf)"), "rgb": Source(colour_images, "18 colour images")},
     outputs={"labels": Compressed(np.uint8, ndim=3), "log": Mcap()},
     code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.data.raycast", "vln3d.data.png",
-          "vln3d.store.foxglove"),
+          "vln3d.formats.foxglove"),
     portable=_portable,
 )

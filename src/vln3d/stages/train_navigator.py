@@ -68,7 +68,7 @@ def train_navigator(states: Mapping, lengths: Mapping, index: Mapping, episodes:
                     features: Mapping | None = None, feature_index: Mapping | None = None,
                     rgb: Mapping | None = None, rgb_index: Mapping | None = None) -> dict[str, object]:
     """Train on ``train_split``, evaluate greedy decoding on ``eval_splits``."""
-    from vln3d.models.pretraining import torch_threads
+    from vln3d.devices import torch_threads
 
     with torch_threads(p.threads):
         return launch(_train, p.distributed, workdir, states, lengths, index, episodes, graph, last_layer, language,

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vln3d.store.artifacts import object_refs
+from vln3d.store.codecs import object_refs
 from vln3d.store.lease import exclusive_store, try_remove_lock
 from vln3d.store.manifests import (
     MACHINE,

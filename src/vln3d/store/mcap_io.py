@@ -1,6 +1,6 @@
 """MCAP artifacts: inspectable per-view records with registered schemas and provenance.
 
-Stages build an :class:`McapLog` in memory (pure data); the store writes it with the ``mcap``
+Stages build a :class:`vln3d.formats.McapLog` in memory (pure data); the store writes it with the ``mcap``
 package through the same publish protocol as every other object, adding a ``provenance``
 metadata record. Messages use JSON encoding with JSON-Schema schemas, so Foxglove opens them;
 Foxglove schemas fit in the same way.
@@ -8,7 +8,6 @@ Foxglove schemas fit in the same way.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -16,33 +15,7 @@ import orjson
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-
-@dataclass(frozen=True)
-class Schema:
-    """A registered message schema (``jsonschema`` encoding by default)."""
-
-    name: str
-    data: dict[str, Any]
-    encoding: str = "jsonschema"
-
-
-@dataclass
-class McapLog:
-    """An in-memory MCAP log: messages per topic, written by the store on publish."""
-
-    messages: list[tuple[str, Schema, int, bytes]] = field(default_factory=list)
-    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-
-    def add(self, topic: str, schema: Schema, message: dict[str, Any] | bytes, log_time_ns: int) -> None:
-        """Append one message. ``log_time_ns`` must be deterministic (not the wall clock)."""
-        data = message if isinstance(message, bytes) else orjson.dumps(message)
-        self.messages.append((topic, schema, int(log_time_ns), data))
-
-    def topic_counts(self) -> dict[str, int]:
-        counts: dict[str, int] = {}
-        for topic, _, _, _ in self.messages:
-            counts[topic] = counts.get(topic, 0) + 1
-        return dict(sorted(counts.items()))
+from vln3d.formats.mcap_log import McapLog, Schema
 
 
 def write_mcap(log: McapLog, path: Path, provenance: dict[str, str]) -> None:

@@ -8,8 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from vln3d.colours import distinct_colours
 from vln3d.data.categories import ade20k_classes, ade20k_palette
-from vln3d.viz.palette import distinct_colours
 
 CEILING = 5  # ADE20K train id of "ceiling": hidden in the pictures so the rooms can be seen
 

@@ -9,8 +9,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from vln3d.colours import distinct_colours
 from vln3d.data.categories import ade20k_index, ade20k_palette
-from vln3d.viz.palette import distinct_colours
 
 if TYPE_CHECKING:
     from vln3d.data.synthetic.generate import SynthScan

@@ -9,7 +9,7 @@ import base64
 
 import numpy as np
 
-from vln3d.store.mcap_io import Schema
+from vln3d.formats.mcap_log import Schema
 
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}

@@ -1,0 +1,131 @@
+"""Code digests that move only with code: recorded in each run record, reported as drift by status.
+
+A stage's code is its function's module, the modules it declares (``Stage.code``) and every
+vln3d module of the computing floors those import, transitively (so a helper missing from
+``code=`` still counts). Each module is hashed as its token stream without comments, docstrings
+or blank lines: a comment or docstring edit leaves the digest, the manifests and ``pipeline
+status`` as they were; any change to what runs moves it. Tokens, not ``ast.unparse``, so the
+digest does not depend on the Python version's unparser.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import io
+import json
+import tokenize
+from collections.abc import Callable, Sequence
+from functools import cache
+from importlib import resources
+
+# The floors whose modules compute what a stage returns: not the engine, store or CLI around it,
+# not the pictures (viz: for inspect), not other stage modules (resolvers and dataset bindings).
+CODE_FLOORS = ("data", "models", "nav", "formats", "hashing", "devices", "distributed", "checkpoint")
+
+
+def _docstring_lines(tree: ast.AST) -> set[int]:
+    lines: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef):
+            body = getattr(node, "body", [])
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) \
+                    and isinstance(body[0].value.value, str):
+                lines.update(range(body[0].lineno, (body[0].end_lineno or body[0].lineno) + 1))
+    return lines
+
+
+def stripped(source: str) -> bytes:
+    """The module's tokens without comments, docstrings and blank lines, as bytes to hash."""
+    doc = _docstring_lines(ast.parse(source))
+    out, in_doc = [], False
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type in (tokenize.COMMENT, tokenize.NL, tokenize.ENCODING):
+            continue
+        if tok.type == tokenize.STRING and tok.start[0] in doc:
+            in_doc = True  # the docstring's statement ends at the next NEWLINE: drop that too
+            continue
+        if tok.type == tokenize.NEWLINE and in_doc:
+            in_doc = False
+            continue
+        out.append(f"{tok.type}:{tok.string}")
+    return "\x00".join(out).encode()
+
+
+def _floor(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[0] == "vln3d" else ""
+
+
+def _module_of(name: str) -> str | None:
+    try:
+        return name if importlib.util.find_spec(name) is not None else None
+    except (ImportError, ValueError):
+        return None
+
+
+@cache
+def _imports(module: str) -> tuple[str, ...]:
+    """The vln3d modules ``module`` imports (module level and inside functions)."""
+    try:
+        tree = ast.parse(inspect.getsource(importlib.import_module(module)))
+    except (OSError, TypeError):
+        return ()
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and node.module.startswith("vln3d"):
+            for a in node.names:  # `from vln3d.data import layout` imports a module
+                sub = _module_of(f"{node.module}.{a.name}")
+                found.add(sub or node.module)
+        elif isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name.startswith("vln3d."))
+    return tuple(sorted(m for m in found if _floor(m) in CODE_FLOORS))
+
+
+def code_modules(fn: Callable[..., object], declared: Sequence[str]) -> list[str]:
+    """fn's module, then every declared module and the computing modules they import, transitively."""
+    first = inspect.getmodule(fn)
+    start = first.__name__ if first is not None else ""
+    seen, todo = [start], [*declared, *_imports(start)]
+    while todo:
+        m = todo.pop(0)
+        if m not in seen:
+            seen.append(m)
+            todo.extend(_imports(m))
+    return [seen[0], *sorted(seen[1:])]
+
+
+def code_digest(fn: Callable[..., object], declared: Sequence[str]) -> str:
+    """sha256 over the stripped tokens of :func:`code_modules` (their names included)."""
+    h = hashlib.sha256()
+    for name in code_modules(fn, declared):
+        h.update(name.encode() + b"\x01")
+        try:
+            h.update(stripped(inspect.getsource(importlib.import_module(name))))
+        except (OSError, TypeError):
+            h.update(getattr(fn, "__qualname__", "?").encode())
+    return "sha256:" + h.hexdigest()
+
+
+@cache
+def equivalent_digests(stage: str) -> frozenset[str]:
+    """Older digests of code that computes what this release's code computes (a migration table,
+    ``vln3d/resources/code_equivalents.json``), so a digest change does not strand cached units."""
+    doc = json.loads(resources.files("vln3d.resources").joinpath("code_equivalents.json").read_text())
+    return frozenset(doc["stages"].get(stage, ()))
+
+
+def legacy_code_digest(fn: Callable[..., object], declared: Sequence[str]) -> str:
+    """The digest stores made before issue 17 recorded: the whole source of fn's module and of the
+    declared modules, comments included. A record carrying it is still current while that source
+    is unchanged, so the new digest does not strand every cached unit."""
+    h = hashlib.sha256()
+    for mod in [inspect.getmodule(fn), *(importlib.import_module(m) for m in declared)]:
+        try:
+            h.update(inspect.getsource(mod).encode())  # type: ignore[arg-type]
+        except (OSError, TypeError):
+            h.update(getattr(fn, "__qualname__", "?").encode())
+    return "sha256:" + h.hexdigest()
