@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup system-deps demo test lint smoke bench lock clean
+.PHONY: setup system-deps demo test test-fast lint smoke bench lock clean
 LOCK   := requirements.lock
 
 setup: system-deps $(STAMP)
@@ -38,8 +38,12 @@ test: setup  ## lint + the whole test suite
 	@# one that fails to import) is kept: the check looks for the package without importing it
 	@$(BIN)/python -c "import importlib.util as u, sys; sys.exit(u.find_spec('spconv') is None)" \
 	  || $(BIN)/python -m pip install -q -c $(LOCK) -e '.[spconv-cpu]'
-	$(BIN)/ruff check src tests benchmarks studies
+	$(BIN)/ruff check src tests benchmarks studies docs/examples
 	$(BIN)/python -m pytest -q
+
+test-fast: setup  ## the edit loop: lint + unit and engine tests, no training or subprocess runs (under a minute)
+	$(BIN)/ruff check src tests benchmarks studies docs/examples
+	$(BIN)/python -m pytest -q -m "not slow" tests/unit tests/func/test_engine_run.py tests/func/test_cli.py
 
 smoke: setup  ## one scan end to end, nothing stale after, manifests unchanged
 	bash tests/smoke/run.sh

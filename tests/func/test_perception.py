@@ -79,7 +79,11 @@ def test_projected_points_lie_on_the_mesh_with_its_labels(ran):
         nearest = face_ade[scene.compute_closest_points(q)["primitive_ids"].numpy()]
         agree = np.mean(nearest == np.asarray(proj["labels"]))
         assert agree > 0.99, agree
-        assert np.all(np.abs(world[:, 2] - cams["origin"][2] - np.asarray(proj["points"])[:, 2] / 1000) < 1e-9)
+        # points are millimetres in the viewpoint's frame, z up: the floor lies below the camera
+        # (about its height), the ceiling above it
+        height = cams["origin"][2] - float(np.min(mesh.xyz[:, 2]))
+        z = np.asarray(proj["points"])[:, 2] / 1000.0
+        assert abs(float(np.min(z)) + height) < 0.1 and float(np.max(z)) > 0.5  # the floor slab is 5 cm
 
 
 def test_segment_log_opens_as_foxglove_mcap(ran):

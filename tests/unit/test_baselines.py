@@ -4,6 +4,7 @@ the volume rule are at chance on matched queries but not on paper-style ones."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from grids import grid
 from vln3d.models.baselines import class_prior, histogram_mlp, tile_rule, volume_rule
@@ -45,7 +46,10 @@ def test_shortcuts_work_on_paper_queries_and_fail_on_matched_ones():
     assert tile_m > 0.7  # the information is in the grid
 
 
-def test_histogram_mlp_runs_and_gives_one_answer_per_query():
+@pytest.mark.slow
+def test_histogram_mlp_beats_chance_on_paper_queries():
     train, test = items(range(0, 4), "paper"), items(range(4, 6), "paper")
     pred = histogram_mlp(train, test, max_epochs=20, patience=3)
     assert len(pred) == sum(len(i[1]) for i in test) and set(np.unique(pred)) <= {0, 1}
+    _, bacc = balanced_accuracy(pred, np.concatenate([i[2] for i in test]))
+    assert bacc > 0.53  # 0.576 measured: the class histogram carries the shortcut paper queries allow

@@ -55,6 +55,7 @@ def test_skip_stage_must_match_the_map() -> None:
         RegionQueryModel(enc, HeadConfig(kind="box", dim=16, skip_stage=7))
 
 
+@pytest.mark.slow
 def test_the_f_sem_only_path_ignores_the_skip_and_both_paths_train() -> None:
     torch.manual_seed(0)
     enc = EncoderConfig(widths=(8, 8, 8, 8, 8), out_channels=16)

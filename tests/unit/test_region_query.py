@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from vln3d.models.region_query import HeadConfig, RegionQueryHead, box_features, tokens
@@ -18,6 +19,7 @@ def test_shapes_and_features():
     assert box_features(q, (128, 128, 32), 3).shape[-1] == 6 * 7
 
 
+@pytest.mark.slow
 def test_learns_which_token_holds_the_class():
     torch.manual_seed(0)
     head = RegionQueryHead(HeadConfig(dim=32, heads=4, hidden=32, num_classes=4))

@@ -116,9 +116,16 @@ def test_flipped_byte_is_found_by_verify_and_fails_reads(tmp_path):
 
 
 def test_gc_removes_only_unreferenced_objects(tmp_path):
+    from vln3d.store import RecordStore
+
     store = ObjectStore(tmp_path)
     orphan = store.put_bytes(b"orphan", "bin")
+    kept = save_output(store, Array(np.float32, ndim=1), np.arange(4, dtype=np.float32), {})
+    RecordStore(tmp_path).write({"key": "sha256:" + "1" * 64, "stage": "s", "partition": "*",
+                                 "outputs": {"x": kept}})
     rep = gc(tmp_path, dry=True)
     assert rep.removed == [orphan] and store.find(orphan) is not None
     rep = gc(tmp_path)
     assert rep.removed == [orphan] and store.find(orphan) is None
+    assert store.find(kept["digest"]) is not None  # what a record references stays
+    np.testing.assert_array_equal(load_artifact(store, kept), np.arange(4, dtype=np.float32))
