@@ -50,11 +50,9 @@ def _print_json(obj: object) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     config = _config(args)
     engine = _engine(args, config)
-    report = run(engine, stages=args.stage, force=args.force, dry=args.dry,
-                 keep_going=args.keep_going or config.run.keep_going,
-                 jobs=args.jobs or config.run.jobs, executor=args.executor or config.run.executor,
-                 address=args.address or config.run.ray_address,
-                 progress=not (args.quiet or args.json))
+    report = run(engine, stages=args.stage, force=args.force, dry=args.dry, keep_going=args.keep_going or None,
+                 jobs=args.jobs, executor=args.executor, address=args.address,
+                 progress=not (args.quiet or args.json))  # flags left unset: the config's run options
     if args.json:
         _print_json(report.as_dict())
     else:

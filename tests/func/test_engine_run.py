@@ -291,3 +291,20 @@ def test_the_recorded_code_is_the_code_that_ran(tmp_path, monkeypatch):
 
     assert rec["code"] == "sha256:" + hashlib.sha256(b"selfedit_stages\x01" + stripped(SELF_EDITING)).hexdigest()
     assert mod.read_text() != SELF_EDITING
+
+
+def test_run_takes_its_run_options_from_the_config(tmp_path, test_log):
+    """keep_going / jobs not passed to run() come from the config's run section (resolved once)."""
+    from vln3d.config import Config, RunOptions
+    from vln3d.pipeline import Engine, load_pipeline
+
+    ref = "engine_stages:PIPELINE"
+    cfg = Config(RunOptions(pipeline=ref, keep_going=True, jobs=2), {"gen": {"fail": ["s0/v1"]}}, "t")
+    eng = Engine.from_config(cfg, pipeline=load_pipeline(ref), store=str(tmp_path / "s"),
+                             manifests=str(tmp_path / "m"), data_root=str(tmp_path / "d"))
+    rep = run(eng, progress=False)
+    assert [u for u, _ in rep.failures] == ["gen@s0/v1"]
+    assert len([ln for ln in read_log(test_log) if ln.startswith("gen ")]) == 8  # kept going past the failure
+    assert "jobs 2" in Path(rep.log).read_text()
+    stopped = run(eng, keep_going=False, force=True, progress=False)  # an explicit argument wins
+    assert stopped.failures and not any(s.stage == "square" and s.ran for s in stopped.stages)

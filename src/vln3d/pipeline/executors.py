@@ -19,13 +19,14 @@ from typing import Any, Protocol
 
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.dag import Pipeline, load_pipeline
-from vln3d.pipeline.worker import Result, Task, execute
+from vln3d.pipeline.unit import Unit
+from vln3d.pipeline.worker import Result, execute
 
 
 class Executor(Protocol):
     """Runs tasks of one stage and yields their results in completion order."""
 
-    def map(self, tasks: Sequence[Task]) -> Iterator[Result]: ...
+    def map(self, tasks: Sequence[Unit]) -> Iterator[Result]: ...
 
     def close(self) -> None: ...
 
@@ -36,7 +37,7 @@ class InlineExecutor:
     def __init__(self, pipeline: Pipeline, store_root: Path) -> None:
         self.pipeline, self.store_root = pipeline, Path(store_root)
 
-    def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
+    def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
         for t in tasks:
             yield execute(self.pipeline, self.store_root, t)
 
@@ -66,7 +67,7 @@ def _die_with(parent: int) -> None:
         os._exit(1)
 
 
-def _run_in_worker(store_root: str, task: Task) -> Result:
+def _run_in_worker(store_root: str, task: Unit) -> Result:
     assert _WORKER_PIPELINE is not None
     return execute(_WORKER_PIPELINE, Path(store_root), task)
 
@@ -82,9 +83,9 @@ class ProcessExecutor:
                                         initializer=_init_worker, initargs=(pipeline.ref, os.getpid()))
         self.jobs = jobs
 
-    def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
+    def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
         queue = list(reversed(tasks))
-        running: dict[Future, Task] = {}
+        running: dict[Future, Unit] = {}
         try:
             while queue or running:
                 while queue and len(running) < 2 * self.jobs:

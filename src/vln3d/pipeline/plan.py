@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import gc
 from collections import defaultdict
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -18,35 +17,12 @@ from vln3d.pipeline.dag import relation
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
+from vln3d.pipeline.unit import Outputs, Unit
 from vln3d.store.codecs import missing_objects
 from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
-from vln3d.store.sources import SourceHashCache, Stat
+from vln3d.store.sources import SourceHashCache
 
-Outputs = dict[str, dict[str, Any]]
-
-
-@dataclass
-class Unit:
-    """One stage@partition: its key (None when an upstream is unavailable), state and cause."""
-
-    stage: str
-    partition: Partition
-    state: str  # FRESH | STALE | MISSING | BLOCKED | ERROR
-    cause: str = ""
-    key: str | None = None
-    inputs: dict[str, Any] = field(default_factory=dict)  # arg -> meta | {pid: meta}
-    input_digests: dict[str, str] = field(default_factory=dict)
-    sources: dict[str, dict[str, str]] = field(default_factory=dict)  # name -> {file: path}
-    source_digests: dict[str, str] = field(default_factory=dict)
-    source_stats: dict[str, Stat] = field(default_factory=dict)  # path -> the file status that was hashed
-    outputs: Outputs | None = None
-    entry: dict[str, Any] | None = None  # manifest entry when FRESH
-    force: bool = False  # recompute although a record may exist (--force)
-    blocked_by: str = ""  # BLOCKED: the upstream unit that is not available
-
-    @property
-    def address(self) -> str:
-        return f"{self.stage}@{self.partition.id}"
+__all__ = ["ManifestCache", "Planner", "Unit", "group_by_scan", "plan_units", "planned_record"]
 
 
 def manifest_scan(p: Partition) -> str:
@@ -118,7 +94,7 @@ class Planner:
 
     def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool,
                    links: list[tuple[str, Stage, str, str]]) -> Unit:
-        unit = Unit(stage.name, part, "MISSING")
+        unit = Unit(stage.name, part, "MISSING", params=self.engine.params[stage.name], params_digest=pd)
         for arg, producer, output, rel in links:
             if rel == "finer":
                 metas = {}

@@ -20,12 +20,13 @@ from typing import Any
 from vln3d.config import StageResources
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.dag import Pipeline, load_pipeline
-from vln3d.pipeline.worker import Result, Task, execute
+from vln3d.pipeline.unit import Unit
+from vln3d.pipeline.worker import Result, execute
 
 _PIPELINES: dict[str, Pipeline] = {}
 
 
-def _run_remote(ref: str, store_root: str, task: Task) -> Result:
+def _run_remote(ref: str, store_root: str, task: Unit) -> Result:
     """Runs inside a Ray worker: the pipeline is imported once per worker process."""
     pipe = _PIPELINES.get(ref)
     if pipe is None:
@@ -59,7 +60,7 @@ class RayExecutor:
         r = self.resources.get(stage, StageResources())
         return {"num_cpus": r.num_cpus, "num_gpus": r.num_gpus, "max_retries": self.retries, "retry_exceptions": False}
 
-    def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
+    def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
         ray = self.ray
         pending = {self.remote.options(**self._options(t.stage)).remote(self.ref, self.store_root, t): t
                    for t in tasks}

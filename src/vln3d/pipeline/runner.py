@@ -23,7 +23,6 @@ from vln3d.pipeline.plan import ManifestCache, Planner, Unit, group_by_scan
 from vln3d.pipeline.portability import portable_entry
 from vln3d.pipeline.runlog import RunLog
 from vln3d.pipeline.stage import Partition, Stage
-from vln3d.pipeline.worker import Task
 from vln3d.progress import Progress
 from vln3d.store.lease import folder_lock, run_lease
 from vln3d.store.manifests import (
@@ -75,16 +74,22 @@ class RunReport:
 
 
 def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry: bool = False,
-        keep_going: bool = False, jobs: int = 1, executor: str = "local", address: str = "",
-        progress: bool = True, stream: TextIO | None = None) -> RunReport:
+        keep_going: bool | None = None, jobs: int | None = None, executor: str | None = None,
+        address: str | None = None, progress: bool = True, stream: TextIO | None = None) -> RunReport:
     """Bring the selected stages (default: all) and what they need up to date.
 
     ``force`` recomputes the named stages (all when none are named) even when fresh. Without
     ``keep_going`` the first failure stops the run; with it, only the failed partitions'
     dependents are skipped. Manifests are written for every stage that ran. ``executor`` "ray"
     (with ``address``, and the engine's ``run.resources`` / ``run.ray_retries``) schedules
-    partitions as Ray tasks.
+    partitions as Ray tasks. ``keep_going``, ``jobs``, ``executor`` and ``address`` left as None
+    come from the engine's ``run`` options (the config's ``run:`` section): resolved here, once.
     """
+    opts = engine.run_options
+    keep_going = opts.keep_going if keep_going is None else keep_going
+    jobs = opts.jobs if jobs is None else jobs
+    executor = opts.executor if executor is None else executor
+    address = opts.ray_address if address is None else address
     pipe = engine.pipeline
     targets = list(stages) or [s.name for s in pipe.stages]
     for t in targets:
@@ -179,7 +184,7 @@ def _run_stage(engine: Engine, stage: Stage, units: list[Unit], ex: Executor | N
             if log is not None:
                 log.failure(u.address, u.cause)
         else:
-            tasks.append(_task(engine, stage, u))
+            tasks.append(u)  # the planned unit is the task: one shape from plan to worker
     prog.update("cached", summary.cached)
     prog.update("failed", summary.failed)
     if summary.skipped:
@@ -203,13 +208,6 @@ def _run_stage(engine: Engine, stage: Stage, units: list[Unit], ex: Executor | N
             entries[r.partition.id] = entry_from_record(r.record)
     prog.close()
     return entries
-
-
-def _task(engine: Engine, stage: Stage, u: Unit) -> Task:
-    assert u.key is not None
-    return Task(stage.name, u.partition, u.key, engine.params[stage.name],
-                engine.params_digests[stage.name], u.inputs, u.input_digests, u.sources,
-                u.source_digests, force=u.force, source_stats=u.source_stats)
 
 
 def _valid_ids(engine: Engine, stage: Stage, scan: str) -> set[str]:

@@ -26,31 +26,11 @@ from vln3d.errors import StageError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
 from vln3d.pipeline.stage import Partition, Stage
+from vln3d.pipeline.unit import Unit
 from vln3d.store.codecs import load_artifact, missing_objects, save_output
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
-from vln3d.store.sources import Stat, check_unchanged
-
-
-@dataclass(frozen=True)
-class Task:
-    """Everything a worker needs to compute one stage@partition (picklable)."""
-
-    stage: str
-    partition: Partition
-    key: str
-    params: Any
-    params_digest: str
-    inputs: dict[str, Any]
-    input_digests: dict[str, str]
-    sources: dict[str, dict[str, str]]
-    source_digests: dict[str, str]
-    force: bool = False
-    source_stats: dict[str, Stat] = field(default_factory=dict)  # checked again after the stage read them
-
-    @property
-    def address(self) -> str:
-        return f"{self.stage}@{self.partition.id}"
+from vln3d.store.sources import check_unchanged
 
 
 @dataclass
@@ -104,7 +84,7 @@ def _environment() -> dict[str, str]:
     return env
 
 
-def execute(pipeline: Pipeline, store_root: Path, task: Task) -> Result:
+def execute(pipeline: Pipeline, store_root: Path, task: Unit) -> Result:
     """Compute ``task`` unless its record already exists; never raises for stage failures."""
     objects, records = ObjectStore(store_root), RecordStore(store_root)
     stage = pipeline.stage(task.stage)
@@ -158,7 +138,7 @@ def _finish_workdir(store_root: Path, key: str, name: str) -> None:
     shutil.rmtree(wd, ignore_errors=True)
 
 
-def _compute(stage: Stage, objects: ObjectStore, task: Task, store_root: Path) -> dict[str, Any]:
+def _compute(stage: Stage, objects: ObjectStore, task: Unit, store_root: Path) -> dict[str, Any]:
     kwargs: dict[str, Any] = {"p": task.params}
     if stage.resumable:
         kwargs["workdir"] = work_dir(store_root, task.key)
@@ -198,7 +178,7 @@ def _compute(stage: Stage, objects: ObjectStore, task: Task, store_root: Path) -
     }
 
 
-def _validate(stage: Stage, task: Task, out: Any) -> None:
+def _validate(stage: Stage, task: Unit, out: Any) -> None:
     where = f"{task.address}"
     if not isinstance(out, Mapping):
         raise StageError(f"{where}: {stage.fn.__name__}() must return a dict of outputs, "

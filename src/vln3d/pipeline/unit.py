@@ -1,0 +1,39 @@
+"""The one shape of a unit of work through the engine: planned, scheduled, computed."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from vln3d.pipeline.stage import Partition
+from vln3d.store.sources import Stat
+
+Outputs = dict[str, dict[str, Any]]
+
+
+@dataclass
+class Unit:
+    """One stage@partition from planning to the worker: its key (None when an upstream is
+    unavailable), state and cause, and everything a worker needs to compute it (picklable: it
+    travels to pool and Ray workers as it is)."""
+
+    stage: str
+    partition: Partition
+    state: str  # FRESH | STALE | MISSING | BLOCKED | ERROR
+    cause: str = ""
+    key: str | None = None
+    inputs: dict[str, Any] = field(default_factory=dict)  # arg -> meta | {pid: meta}
+    input_digests: dict[str, str] = field(default_factory=dict)
+    sources: dict[str, dict[str, str]] = field(default_factory=dict)  # name -> {file: path}
+    source_digests: dict[str, str] = field(default_factory=dict)
+    source_stats: dict[str, Stat] = field(default_factory=dict)  # path -> the file status that was hashed
+    outputs: Outputs | None = None
+    entry: dict[str, Any] | None = None  # manifest entry when FRESH
+    force: bool = False  # recompute although a record may exist (--force)
+    blocked_by: str = ""  # BLOCKED: the upstream unit that is not available
+    params: Any = None  # the stage's typed Params
+    params_digest: str = ""
+
+    @property
+    def address(self) -> str:
+        return f"{self.stage}@{self.partition.id}"
