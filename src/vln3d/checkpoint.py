@@ -1,20 +1,12 @@
-"""Atomic checkpoint files for resumable training loops."""
+"""Atomic checkpoint files for resumable training loops (written through :mod:`vln3d.atomic`)."""
 
 from __future__ import annotations
 
 import json
-import os
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-
-def atomic_write(write: Callable[[str], None], path: Path) -> None:
-    """``write(tmp)`` then rename over ``path``: a kill never leaves a half-written checkpoint."""
-    tmp = path.with_name(path.name + ".tmp")
-    write(str(tmp))
-    os.replace(tmp, path)
-
+from vln3d.atomic import replacing, write_bytes
 
 STATE, OPTIM = "state.json", "optim.pt"
 
@@ -39,6 +31,8 @@ def save_checkpoint(workdir: Path, model: Any, opt: Any, weights: str, state: di
     import torch
     from safetensors.torch import save_file
 
-    atomic_write(lambda p: save_file(model.state_dict(), p), Path(workdir) / weights)
-    atomic_write(lambda p: torch.save(opt.state_dict(), p), Path(workdir) / OPTIM)
-    atomic_write(lambda p: Path(p).write_text(json.dumps(state)), Path(workdir) / STATE)
+    with replacing(Path(workdir) / weights) as tmp:
+        save_file(model.state_dict(), str(tmp))
+    with replacing(Path(workdir) / OPTIM) as tmp:
+        torch.save(opt.state_dict(), tmp)
+    write_bytes(Path(workdir) / STATE, json.dumps(state).encode(), durable=False)

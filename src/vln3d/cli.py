@@ -132,11 +132,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_dag(args: argparse.Namespace) -> int:
-    engine = _engine(args)
-    rows = [{"stage": s.name, "version": s.version, "per": s.per, "doc": s.doc,
-             "inputs": {k: v.ref for k, v in s.inputs.items()}, "sources": sorted(s.sources),
-             "outputs": {k: v.describe() for k, v in s.outputs.items()}}
-            for s in engine.pipeline.order]
+    rows = _engine(args).pipeline.describe()
     if args.json:
         _print_json(rows)
         return 0
@@ -221,8 +217,9 @@ def cmd_synth(args: argparse.Namespace) -> int:
         w, h = (int(v) for v in args.resolution.lower().split("x"))
     except ValueError:
         raise Vln3dError(f"--resolution {args.resolution!r}: write WIDTHxHEIGHT, e.g. 1280x1024") from None
-    realism = {"depth_noise": 0.005, "depth_holes": 0.02, "rgb_noise": 4.0, "lighting": 0.1} if args.realism else {}
-    p = SynthParams(scans=args.scans, seed=args.seed, width=w, height=h, episodes_per_scan=args.episodes, **realism)
+    p = SynthParams(scans=args.scans, seed=args.seed, width=w, height=h, episodes_per_scan=args.episodes)
+    if args.realism:
+        p = p.realistic()
     try:
         scans = generate(Path(args.out), p)
     except FileExistsError as e:
@@ -235,13 +232,13 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 def cmd_check_data(args: argparse.Namespace) -> int:
     from vln3d.data.check import check_scan
-    from vln3d.data.connectivity import list_scans
+    from vln3d.data.connectivity import misnamed_graphs, scans_on_disk
 
     root = Path(args.data_root)
     conn = Path(args.connectivity_dir) if args.connectivity_dir else root / "connectivity"
-    scans = args.scan or [s for s in list_scans(conn) if (root / "v1" / "scans" / s).is_dir()]
+    scans = args.scan or scans_on_disk(root, conn)
     if not scans:
-        raise Vln3dError(f"no scans under {root / 'v1' / 'scans'} have a graph in {conn}")
+        raise Vln3dError(f"no scans under {root / 'v1' / 'scans'} have a graph in {conn}{misnamed_graphs(conn)}")
     reports = [check_scan(root, s, conn, decode=not args.headers_only, progress=not args.json) for s in scans]
     if args.json:
         _print_json([{"scan": r.scan, "ok": r.ok, "conf": r.conf, "graph": r.graph,
@@ -265,21 +262,13 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_init_backbone(args: argparse.Namespace) -> int:
-    import torch
-    from safetensors.torch import save_file
+    from vln3d.models.resnet import write_random_checkpoint
 
-    from vln3d.models.resnet import ResNet
-
-    torch.manual_seed(args.seed)
     try:
-        model = ResNet(args.name)
+        dim = write_random_checkpoint(args.name, args.seed, args.out)
     except ValueError as e:
         raise Vln3dError(f"--name: {e}") from None
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_name(args.out.name + ".tmp")
-    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp))
-    tmp.replace(args.out)
-    print(f"wrote a randomly initialised {args.name} (seed {args.seed}, {model.dim}-d features) to {args.out}")
+    print(f"wrote a randomly initialised {args.name} (seed {args.seed}, {dim}-d features) to {args.out}")
     return 0
 
 

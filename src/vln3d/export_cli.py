@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import orjson
 
+from vln3d.atomic import replacing, write_bytes
 from vln3d.cli_args import command_flags
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
@@ -97,10 +98,7 @@ def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> i
 
 
 def _write(out: Path, data: bytes) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(out)
+    write_bytes(out, data, durable=False)
 
 
 def export_rgb_tsv(store: FeatureStore, out: Path) -> int:
@@ -141,8 +139,7 @@ def export_hdf5(store: FeatureStore, out: Path, stage: str = "encode",
     import vln3d
 
     n = 0
-    tmp = Path(out).with_name(Path(out).name + ".tmp")
-    with h5py.File(tmp, "w") as f:
+    with replacing(Path(out)) as tmp, h5py.File(tmp, "w") as f:
         f.attrs.update({"producer": f"vln3d {vln3d.__version__}", "stage": stage, **LAYOUTS.get(stage, {})})
         for scan, vp in store.viewpoints():
             d = f.create_dataset(f"{scan}_{vp}", data=np.asarray(store.get(scan, vp)))
@@ -150,5 +147,4 @@ def export_hdf5(store: FeatureStore, out: Path, stage: str = "encode",
             if records is not None:
                 d.attrs.update({"unit_key": records[scan]["key"], "stage_version": records[scan]["version"]})
             n += 1
-    tmp.replace(out)
     return n

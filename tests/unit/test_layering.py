@@ -18,16 +18,17 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2] / "src" / "vln3d"
-LEAVES = {"errors", "ids", "hashing", "formats", "progress", "cpuinfo", "colours", "resources"}
+LEAVES = {"errors", "ids", "hashing", "formats", "progress", "cpuinfo", "colours", "resources", "atomic"}
 ALLOWED: dict[str, set[str]] = {
     "errors": set(), "ids": {"errors"}, "hashing": set(), "formats": set(), "progress": set(), "cpuinfo": set(),
-    "colours": set(), "resources": set(), "config": {"errors"}, "devices": {"errors"}, "checkpoint": {"errors"},
+    "colours": set(), "resources": set(), "atomic": set(), "config": {"errors"}, "devices": {"errors"},
+    "checkpoint": {"errors", "atomic"},
     "distributed": {"errors", "progress", "devices"},
     "data": LEAVES,
     "viz": LEAVES | {"data"},
     "models": LEAVES | {"data", "devices", "distributed", "checkpoint"},
     "nav": LEAVES | {"data", "models", "devices", "distributed", "checkpoint"},
-    "store": {"errors", "formats", "hashing"},
+    "store": {"errors", "formats", "hashing", "atomic"},
     "pipeline": LEAVES | {"store", "config"},
     "stages": LEAVES | {"pipeline", "data", "models", "nav", "viz", "config", "devices", "distributed", "checkpoint"},
     "experiments": LEAVES | {"pipeline", "config", "store"},

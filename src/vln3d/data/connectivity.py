@@ -39,6 +39,11 @@ def list_scans(connectivity_dir: Path) -> list[str]:
     return sorted(p.name.removesuffix("_connectivity.json") for p in d.glob("*_connectivity.json"))
 
 
+def scans_on_disk(data_root: Path, connectivity_dir: Path) -> list[str]:
+    """Scans that have both a graph in ``connectivity_dir`` and a folder ``<data_root>/v1/scans/<scan>``."""
+    return [s for s in list_scans(connectivity_dir) if (Path(data_root) / "v1" / "scans" / s).is_dir()]
+
+
 def misnamed_graphs(connectivity_dir: Path) -> str:
     """A hint naming the JSON files of a connectivity folder that are not read because their name
     is not ``<scan>_connectivity.json`` (empty when there are none)."""

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from vln3d.atomic import write_bytes
 from vln3d.config import Config, build, deep_merge
 from vln3d.errors import ConfigError, Vln3dError
 
@@ -90,9 +91,7 @@ def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool =
         if name == "3D":
             weights = Path(got["weights"]).read_bytes()
             if not teacher.is_file() or teacher.read_bytes() != weights:
-                tmp = teacher.with_name(teacher.name + ".tmp")
-                tmp.write_bytes(weights)
-                tmp.replace(teacher)
+                write_bytes(teacher, weights, durable=False)
         metrics = got["metrics"]
         evals = [c for c in metrics["curve"] if any(k.endswith("_sr") and k != "sampled_sr" for k in c)]
         results[name] = {"manifests": str(eng.manifests_root), "acting": metrics.get("acting"),

@@ -96,6 +96,21 @@ class ResNet(nn.Module):
         return x.mean((2, 3))
 
 
+def write_random_checkpoint(name: str, seed: int, out: Path) -> int:
+    """A randomly initialised ``name`` (torch seed ``seed``) as safetensors at ``out`` (tests, smoke
+    runs; real runs use torchvision's ImageNet weights); returns its feature width. A ValueError
+    names an unknown architecture."""
+    from safetensors.torch import save_file
+
+    from vln3d.atomic import replacing
+
+    torch.manual_seed(seed)
+    model = ResNet(name)
+    with replacing(Path(out)) as tmp:
+        save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp))
+    return model.dim
+
+
 def load_backbone(name: str, weights: str | Path) -> ResNet:
     """``name`` (resnet18 ... resnet152) with the weights of a local ``.pth`` / ``.safetensors``
     file (a torchvision checkpoint or one this module saved), in eval mode."""

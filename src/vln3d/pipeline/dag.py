@@ -62,6 +62,14 @@ class Pipeline:
     def order(self) -> tuple[Stage, ...]:
         return topological(self.stages)
 
+    def describe(self) -> list[dict[str, Any]]:
+        """The stages in order, each with its version, granularity, inputs, sources and outputs
+        (``pipeline dag``)."""
+        return [{"stage": s.name, "version": s.version, "per": s.per, "doc": s.doc,
+                 "inputs": {k: v.ref for k, v in s.inputs.items()}, "sources": sorted(s.sources),
+                 "outputs": {k: v.describe() for k, v in s.outputs.items()}}
+                for s in self.order]
+
     def upstream(self, name: str) -> list[str]:
         return sorted({inp.stage for inp in self.stage(name).inputs.values()})
 

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from vln3d.data.connectivity import graph_path, list_scans, load_graph, misnamed_graphs, parse_graph
+from vln3d.data.connectivity import graph_path, list_scans, load_graph, misnamed_graphs, parse_graph, scans_on_disk
 from vln3d.data.jsonfile import finite_number
 from vln3d.data.layout import ScanLayout
 from vln3d.data.r2r import load_episodes
@@ -101,7 +101,7 @@ def partitions(p: MatterportParams, root: Path) -> Partitions:
             if not ScanLayout(root, s).scan_dir.is_dir():
                 raise DataError(f"scan {s}: {ScanLayout(root, s).scan_dir} does not exist")
     else:
-        scans = [s for s in known if ScanLayout(root, s).scan_dir.is_dir()]
+        scans = scans_on_disk(root, conn)
         if not scans:
             raise DataError(f"no scan under {Path(root) / 'v1' / 'scans'} has a graph in {conn}{misnamed_graphs(conn)}")
     out, problems = {}, []

@@ -18,6 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
+from vln3d.atomic import fsync_dir
 from vln3d.errors import CorruptObjectError
 from vln3d.hashing import sha256_hex
 
@@ -40,15 +41,6 @@ def digest_file(path: Path) -> str:
         while chunk := f.read(_CHUNK):
             h.update(chunk)
     return "sha256:" + h.hexdigest()
-
-
-def fsync_dir(path: Path) -> None:
-    """Make a rename or link inside ``path`` durable."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 class HashingWriter:

@@ -9,6 +9,7 @@ atomically: it is built under a temporary name and renamed when complete.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -52,6 +53,11 @@ class SynthParams:
     depth_holes: float = 0.0  # fraction of depth pixels with no reading
     rgb_noise: float = 0.0  # sigma, 0..255 units
     lighting: float = 0.0  # +- relative exposure change per image
+
+    def realistic(self) -> SynthParams:
+        """The same scans with sensor effects like a real capture's (``pipeline synth --realism``):
+        0.5 % depth noise, 2 % depth holes, RGB noise of sigma 4, +-10 % exposure."""
+        return dataclasses.replace(self, depth_noise=0.005, depth_holes=0.02, rgb_noise=4.0, lighting=0.1)
 
 
 @dataclass
