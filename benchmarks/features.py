@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vln3d.export_cli import export_hdf5
+from vln3d.cli.export import export_hdf5
 from vln3d.pipeline import Array, Json
 from vln3d.pipeline.read import FeatureStore
 from vln3d.store.codecs import save_output

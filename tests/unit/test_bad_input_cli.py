@@ -152,7 +152,7 @@ def _actions(parser):
 def test_every_subcommand_and_flag_has_help() -> None:
     import argparse
 
-    from vln3d.cli_args import build_parser
+    from vln3d.cli.args import build_parser
 
     ap = build_parser()
     sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
@@ -215,7 +215,7 @@ def test_inspect_lists_a_stage_or_a_scan_and_prints_units_for_people(make_engine
 
 
 def test_metrics_print_as_a_table() -> None:
-    from vln3d.cli_render import metrics_table
+    from vln3d.cli.render import metrics_table
 
     lines = metrics_table({"val_seen": {"episodes": 18.0, "ne": 12.7035, "sr": 0.0, "spl": 0.1, "tl": 10.5},
                            "val_unseen": {"episodes": 4, "ne": 3.0, "sr": 0.5, "spl": 0.25, "tl": 9.0}})

@@ -33,7 +33,7 @@ ALLOWED: dict[str, set[str]] = {
     "stages": LEAVES | {"pipeline", "data", "models", "nav", "viz", "config", "devices", "distributed", "checkpoint"},
     "experiments": LEAVES | {"pipeline", "config", "store"},
 }
-FACE = {"cli", "cli_args", "cli_render", "export_cli", "download_cli", "nav_cli", "__main__", "__init__"}
+FACE = {"cli", "__main__", "__init__"}
 
 
 def _floor(parts: tuple[str, ...]) -> str:

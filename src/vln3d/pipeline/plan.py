@@ -17,7 +17,7 @@ from vln3d.pipeline.dag import relation
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
-from vln3d.pipeline.unit import Outputs, Unit
+from vln3d.pipeline.unit import Outputs, Unit, address
 from vln3d.store.codecs import missing_objects
 from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
 from vln3d.store.sources import SourceHashCache
@@ -101,7 +101,7 @@ class Planner:
                 for child in self.engine.children(part, producer):
                     got = self.available.get((producer.name, child.id))
                     if got is None:
-                        return self._blocked(unit, f"{producer.name}@{child.id}")
+                        return self._blocked(unit, address(producer.name, child))
                     metas[child.id] = got[output]
                 unit.inputs[arg] = metas
                 unit.input_digests[arg] = tree_digest({k: m["digest"] for k, m in metas.items()})
@@ -109,7 +109,7 @@ class Planner:
             up = part if rel == "same" else _coarsen(part, producer.per)
             got = self.available.get((producer.name, up.id))
             if got is None:
-                return self._blocked(unit, f"{producer.name}@{up.id}")
+                return self._blocked(unit, address(producer.name, up))
             unit.inputs[arg] = got[output]
             unit.input_digests[arg] = got[output]["digest"]
         if stage.sources:

@@ -11,6 +11,11 @@ from vln3d.store.sources import Stat
 Outputs = dict[str, dict[str, Any]]
 
 
+def address(stage: str, partition: Partition) -> str:
+    """``stage@scan/viewpoint`` (``stage@scan``, ``stage@*``): how every message names a unit."""
+    return f"{stage}@{partition.id}"
+
+
 @dataclass
 class Unit:
     """One stage@partition from planning to the worker: its key (None when an upstream is
@@ -36,4 +41,4 @@ class Unit:
 
     @property
     def address(self) -> str:
-        return f"{self.stage}@{self.partition.id}"
+        return address(self.stage, self.partition)

@@ -26,7 +26,7 @@ from vln3d.errors import StageError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
 from vln3d.pipeline.stage import Partition, Stage
-from vln3d.pipeline.unit import Unit
+from vln3d.pipeline.unit import Unit, address
 from vln3d.store.codecs import load_artifact, missing_objects, save_output
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
@@ -49,7 +49,7 @@ class Result:
 
     @property
     def address(self) -> str:
-        return f"{self.stage}@{self.partition.id}"
+        return address(self.stage, self.partition)
 
 
 class LazyInputs(Mapping[str, Any]):

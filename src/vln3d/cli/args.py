@@ -12,7 +12,7 @@ import shlex
 from pathlib import Path
 
 import vln3d
-from vln3d import download_cli, nav_cli
+from vln3d.cli import download, nav
 
 DESCRIPTION = ("vln3d: Matterport3D viewpoints -> segmentation -> semantic voxels -> 3D features -> a trained, "
                "evaluated VLN navigator, each step cached per viewpoint in a content-addressed store.")
@@ -131,8 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--headers-only", action="store_true", help="do not decode images (faster)")
     quiet_flag(c)
     _json(c, "the report")
-    nav_cli.add_parsers(sub)
-    download_cli.add_parsers(sub)
+    nav.add_parsers(sub)
+    download.add_parsers(sub)
     return ap
 
 

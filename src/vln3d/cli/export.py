@@ -17,7 +17,8 @@ import numpy as np
 import orjson
 
 from vln3d.atomic import replacing, write_bytes
-from vln3d.cli_args import command_flags
+from vln3d.cli.args import command_flags
+from vln3d.cli.common import engine_of
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.read import FeatureStore, stage_records
@@ -40,7 +41,7 @@ def _format(args: argparse.Namespace) -> str:
     return fmt
 
 
-def cmd_export(args: argparse.Namespace, engine: Engine) -> int:
+def export(args: argparse.Namespace, engine: Engine) -> int:
     """Check the flags, then write the export and say which run it came from."""
     fmt = _format(args)
     flags = command_flags(args)
@@ -148,3 +149,8 @@ def export_hdf5(store: FeatureStore, out: Path, stage: str = "encode",
                 d.attrs.update({"unit_key": records[scan]["key"], "stage_version": records[scan]["version"]})
             n += 1
     return n
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    """`pipeline export`."""
+    return export(args, engine_of(args))

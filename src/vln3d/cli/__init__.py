@@ -1,0 +1,61 @@
+"""The `pipeline` command: one module per command group, each handler one API call and a message.
+
+Exit codes: 0 success; 1 the command worked but found a problem (failed units, not fresh
+under --strict, corrupt objects, a machine's state such as a full disk); 2 bad usage, config or input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+from vln3d.cli import data, download, export, nav, report, run, store
+from vln3d.cli.args import build_parser, merge_top_level
+from vln3d.errors import Vln3dError, describe_os_error
+from vln3d.progress import QUIET_ENV
+
+COMMANDS = {"run": run.cmd_run, "status": report.cmd_status, "dag": report.cmd_dag, "inspect": report.cmd_inspect,
+            "verify": store.cmd_verify, "gc": store.cmd_gc, "export": export.cmd_export, "synth": data.cmd_synth,
+            "check-data": data.cmd_check_data, "init-backbone": data.cmd_init_backbone, **nav.COMMANDS,
+            **download.COMMANDS}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `pipeline` console script."""
+    args = merge_top_level(build_parser().parse_args(argv))
+    quiet_before = os.environ.get(QUIET_ENV)
+    if args.quiet:  # every progress line, in this process and in the workers and training it starts
+        os.environ[QUIET_ENV] = "1"
+    try:
+        return _dispatch(args)
+    finally:
+        if quiet_before is None:
+            os.environ.pop(QUIET_ENV, None)
+        else:
+            os.environ[QUIET_ENV] = quiet_before
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    try:
+        return COMMANDS[args.command](args)
+    except Vln3dError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: finished partitions are kept; rerun to resume", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # `pipeline status | head`: the reader has gone, nothing to report
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+    except OSError as e:
+        line = describe_os_error(e, "a file")
+        if line is None:
+            raise
+        print(f"error: {line}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

@@ -1,0 +1,30 @@
+"""What every command shares: the config and engine its flags name, JSON output."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+import orjson
+
+from vln3d.config import Config, apply_overrides, load_config
+from vln3d.pipeline.engine import Engine
+
+
+def config_of(args: argparse.Namespace) -> Config:
+    """The config file, then --set overrides, then --pipeline."""
+    config = apply_overrides(load_config(args.config), args.set)
+    if args.pipeline:
+        config = dataclasses.replace(config, run=dataclasses.replace(config.run, pipeline=args.pipeline))
+    return config
+
+
+def engine_of(args: argparse.Namespace, config: Config | None = None) -> Engine:
+    return Engine.from_config(config or config_of(args), store=args.store, manifests=args.manifests,
+                              data_root=args.data_root, scans=getattr(args, "scan", ()),
+                              viewpoints=getattr(args, "viewpoint", ()))
+
+
+def print_json(obj: object) -> None:
+    sys.stdout.write(orjson.dumps(obj, option=orjson.OPT_INDENT_2).decode() + "\n")

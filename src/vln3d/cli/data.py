@@ -1,0 +1,65 @@
+"""`pipeline synth`, `check-data` and `init-backbone`: the inputs a run needs, made or checked."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from vln3d.cli.common import print_json
+from vln3d.errors import Vln3dError
+
+
+def cmd_synth(args: argparse.Namespace) -> int:
+    from vln3d.data.synthetic.generate import SynthParams, generate
+
+    try:
+        w, h = (int(v) for v in args.resolution.lower().split("x"))
+    except ValueError:
+        raise Vln3dError(f"--resolution {args.resolution!r}: write WIDTHxHEIGHT, e.g. 1280x1024") from None
+    p = SynthParams(scans=args.scans, seed=args.seed, width=w, height=h, episodes_per_scan=args.episodes)
+    if args.realism:
+        p = p.realistic()
+    try:
+        scans = generate(Path(args.out), p)
+    except FileExistsError as e:
+        raise Vln3dError(str(e)) from None
+    n_vp = sum(int(s.placed.included.sum()) for s in scans)
+    print(f"wrote {len(scans)} scans, {n_vp} viewpoints, {sum(len(s.episodes) for s in scans)} episodes to "
+          f"{args.out}\nrun them: pipeline run --data-root {args.out}\npictures: {args.out}/preview/*.png")
+    return 0
+
+
+def cmd_check_data(args: argparse.Namespace) -> int:
+    from vln3d.data.check import check_scan
+    from vln3d.data.connectivity import misnamed_graphs, scans_on_disk
+
+    root = Path(args.data_root)
+    conn = Path(args.connectivity_dir) if args.connectivity_dir else root / "connectivity"
+    scans = args.scan or scans_on_disk(root, conn)
+    if not scans:
+        raise Vln3dError(f"no scans under {root / 'v1' / 'scans'} have a graph in {conn}{misnamed_graphs(conn)}")
+    reports = [check_scan(root, s, conn, decode=not args.headers_only, progress=not args.json) for s in scans]
+    if args.json:
+        print_json([{"scan": r.scan, "ok": r.ok, "conf": r.conf, "graph": r.graph,
+                      "viewpoints": len(r.viewpoints), "problems": [m for v in r.viewpoints for m in v.messages()]}
+                     for r in reports])
+    else:
+        for r in reports:
+            bad = [v for v in r.viewpoints if not v.ok]
+            print(f"{r.scan}: {'OK' if r.ok else 'PROBLEMS'}  {len(r.viewpoints) - len(bad)}/{len(r.viewpoints)} "
+                  "viewpoints complete")
+            for line in [r.graph, r.conf, *(m for v in bad for m in v.messages())]:
+                if line:
+                    print(f"    {line}")
+    return 0 if all(r.ok for r in reports) else 1
+
+
+def cmd_init_backbone(args: argparse.Namespace) -> int:
+    from vln3d.models.resnet import write_random_checkpoint
+
+    try:
+        dim = write_random_checkpoint(args.name, args.seed, args.out)
+    except ValueError as e:
+        raise Vln3dError(f"--name: {e}") from None
+    print(f"wrote a randomly initialised {args.name} (seed {args.seed}, {dim}-d features) to {args.out}")
+    return 0

@@ -1,0 +1,84 @@
+"""`pipeline status`, `dag` and `inspect`: what the store holds, for people or as JSON."""
+
+from __future__ import annotations
+
+import argparse
+
+from vln3d.cli.common import engine_of, print_json
+from vln3d.cli.render import unit_text, units_text
+from vln3d.pipeline import inspect as insp
+from vln3d.pipeline.status import status
+
+
+def cmd_status(args: argparse.Namespace) -> int:
+    engine = engine_of(args)
+    rows = status(engine, stages=args.stage)
+    if args.json:
+        print_json({"stages": [r.as_dict(detail=args.detail) for r in rows],
+                     "problems": [{"scan": s, "viewpoint": v, "cause": c} for s, v, c in engine.problems]})
+    else:
+        w = max([18, *(len(r.stage) + 1 for r in rows)])
+        print(f"{'stage':<{w}} {'scan':<16} {'state':<8} {'fresh':>6} {'stale':>6} {'missing':>8}  cause")
+        for r in rows:
+            causes = "; ".join(f"{c} (x{n})" for c, n in r.causes.most_common(3))
+            print(f"{r.stage:<{w}} {r.scan:<16} {r.state:<8} {r.fresh:>6} {r.stale:>6} {r.missing:>8}  {causes}")
+            if args.detail:
+                for u in r.units:
+                    if u["state"] != "FRESH":
+                        print(f"    {u['state']:<8} {u['unit']}: {u['cause']}")
+    problems = engine.problems
+    if problems and not args.json:
+        print(f"dataset problems ({len(problems)}):")
+        for scan, vp, why in problems[:20]:
+            print(f"    dataset@{scan} {vp!r}: {why}")
+    fresh = all(r.state == "FRESH" for r in rows) and not problems
+    return 1 if args.strict and not fresh else 0
+
+
+def cmd_dag(args: argparse.Namespace) -> int:
+    rows = engine_of(args).pipeline.describe()
+    if args.json:
+        print_json(rows)
+        return 0
+    for r in rows:
+        ins = ", ".join(f"{k}<-{v}" for k, v in r["inputs"].items()) or "(no stage inputs)"
+        src = f"  sources: {', '.join(r['sources'])}" if r["sources"] else ""
+        print(f"{r['stage']} v{r['version']} [{r['per']}]  {ins}{src}")
+        print(f"    -> {', '.join(f'{k}: {v}' for k, v in r['outputs'].items())}")
+    return 0
+
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    engine = engine_of(args)
+    if not args.target:
+        rows = insp.overview(engine)
+        if args.json:
+            print_json(rows)
+            return 0
+        for r in rows:
+            print(f"{r['stage']} v{r['version']} [{r['per']}] {r['partitions']} partitions  {r['doc']}")
+            for name, o in r["outputs"].items():
+                print(f"    {name:<14} {o['declared']:<32} e.g. shape {o['example_shape']}  "
+                      f"{o['artifacts']} artifacts, {o['bytes'] / 1e6:.2f} MB")
+        return 0
+    if args.png or args.ply:
+        for kind, path in (("png", args.png), ("ply", args.ply)):
+            if path:
+                print(f"wrote {insp.render_view(engine, args.target, kind, path)} ({args.target})")
+        return 0
+    if args.target.startswith("sha256:"):
+        print_json(insp.object_detail(engine, args.target))
+        return 0
+    units = insp.listing(engine, args.target)
+    if units is not None:
+        if args.json:
+            print_json(units)
+        else:
+            print(units_text(units))
+        return 0
+    detail = insp.unit_detail(engine, args.target)
+    if args.json:
+        print_json(detail)
+    else:
+        print(unit_text(detail))
+    return 0

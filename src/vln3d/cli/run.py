@@ -1,0 +1,70 @@
+"""`pipeline run`: bring stages up to date, then say what happened and where to look."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+
+from vln3d.cli.args import command_flags
+from vln3d.cli.common import config_of, engine_of, print_json
+from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.runner import RunReport, run
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    config = config_of(args)
+    engine = engine_of(args, config)
+    report = run(engine, stages=args.stage, force=args.force, dry=args.dry, keep_going=args.keep_going or None,
+                 jobs=args.jobs, executor=args.executor, address=args.address,
+                 progress=not (args.quiet or args.json))  # flags left unset: the config's run options
+    if args.json:
+        print_json(report.as_dict())
+    else:
+        _render_run(report, engine, command_flags(args))
+    return 0 if report.ok else 1
+
+
+def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
+    verb = "would run" if report.dry else "ran"
+    w = max([18, *(len(s.stage) + 1 for s in report.stages)])
+    print(f"{'stage':<{w}} {'parts':>6} {verb:>9} {'cached':>7} {'failed':>7} {'skipped':>8}")
+    for s in report.stages:
+        print(f"{s.stage:<{w}} {s.partitions:>6} {s.ran:>9} {s.cached:>7} {s.failed:>7} {s.skipped:>8}"
+              + (f"  ({s.note})" if s.note else ""))
+    for unit, cause, more in _grouped(report.failures):
+        print(f"FAILED  {unit}: {cause}" + (f"  (and {more} more units with the same cause)" if more else ""))
+    for unit, cause in report.skipped[:20]:
+        print(f"SKIPPED {unit}: {cause}")
+    if len(report.skipped) > 20:
+        print(f"SKIPPED ... and {len(report.skipped) - 20} more")
+    if report.dry:
+        return
+    state = "OK" if report.ok else f"{len(report.failures)} failed, {len(report.skipped)} skipped"
+    print(f"\n{state}. Store: {engine.store_root}   manifests: {engine.manifests_root}"
+          f" ({len(report.manifests_changed)} changed)   log: {report.log}")
+    print(f"Look at: `pipeline status{flags}`, `pipeline inspect{flags}` (every artifact)")
+    done = [s for s in report.stages if s.ran + s.cached]
+    if done:  # a unit that exists, of the last stage that has any
+        last = engine.pipeline.stage(done[-1].stage)
+        failed = {u for u, _ in report.failures + report.skipped}
+        parts = [p for p in engine.partitions(last) if f"{last.name}@{p.id}" not in failed]
+        if parts:
+            unit = shlex.quote(f"{last.name}@{parts[0].id}")
+            print(f"         `pipeline inspect {unit}{flags}` (one unit: stats, provenance, metrics)")
+            if last.views:
+                kinds = " ".join(f"--{k} {last.name}.{k}" for k in last.views)
+                print(f"         `pipeline inspect {unit} {kinds}{flags}` (its pictures / exports)")
+    preview = engine.root / "preview"
+    if preview.is_dir():
+        print(f"Pictures: {preview}/*.png (floor plans, viewpoints, navigation graph, an episode)")
+
+
+def _grouped(failures: list[tuple[str, str]]) -> list[tuple[str, str, int]]:
+    """Failures with the same cause (once the unit's own address is taken out of it) as one line:
+    (first unit, its cause, how many more), in the order they came."""
+    groups: dict[str, list[tuple[str, str]]] = {}
+    for unit, cause in failures:
+        stage = unit.split("@", 1)[0]
+        key = stage + "\0" + cause.replace(unit, "<unit>").replace(unit.split("@", 1)[-1], "<partition>")
+        groups.setdefault(key, []).append((unit, cause))
+    return [(units[0][0], units[0][1], len(units) - 1) for units in groups.values()]

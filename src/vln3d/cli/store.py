@@ -1,0 +1,39 @@
+"""`pipeline verify` and `gc`: the store's integrity and its garbage."""
+
+from __future__ import annotations
+
+import argparse
+
+from vln3d.cli.common import engine_of, print_json
+from vln3d.errors import Vln3dError
+from vln3d.store.maintenance import gc, verify
+
+
+def cmd_verify(args: argparse.Namespace) -> int:
+    engine = engine_of(args)
+    if not engine.store_root.is_dir():
+        raise Vln3dError(f"store {engine.store_root} does not exist (--store, $VLN3D_STORE): nothing to verify")
+    rep = verify(engine.store_root, engine.manifests_root)
+    if args.json:
+        print_json(rep.as_dict())
+    else:
+        print(f"{rep.objects} objects, {rep.records} run records checked")
+        for c in rep.corrupt:
+            print(f"CORRUPT {c}")
+        for m in rep.missing:
+            print(f"MISSING {m}")
+        if rep.absent_records:
+            print(f"note: {len(rep.absent_records)} manifest entries have no run record in this store")
+        print("OK" if rep.ok else "FAILED")
+    return 0 if rep.ok else 1
+
+
+def cmd_gc(args: argparse.Namespace) -> int:
+    engine = engine_of(args)
+    rep = gc(engine.store_root, engine.manifests_root, dry=args.dry, wait=args.wait)
+    if args.json:
+        print_json(rep.as_dict())
+    else:
+        verb = "would remove" if args.dry else "removed"
+        print(f"{verb} {len(rep.removed)} objects ({rep.bytes / 1e6:.2f} MB), {rep.tmp_removed} stale temp files")
+    return 0
