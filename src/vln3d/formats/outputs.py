@@ -44,6 +44,7 @@ class Array:
             return f"has shape {value.shape}, declared {self.shape}"
         return None
 
+
 @dataclass(frozen=True)
 class Compressed:
     """A dense tensor stored as a zstd-compressed .npy (label maps): lossless and compact, read
@@ -114,6 +115,7 @@ class Ragged:
             return "has decreasing offsets"
         return None
 
+
 @dataclass(frozen=True)
 class Json:
     """A small JSON document (summaries, metrics), stored canonically (sorted keys)."""
@@ -130,6 +132,7 @@ class Json:
             return f"is not JSON-serialisable ({e})"
         return None
 
+
 @dataclass(frozen=True)
 class Mcap:
     """An MCAP file of JSON messages with registered schemas and a provenance record."""
@@ -141,6 +144,7 @@ class Mcap:
 
     def problem(self, value: Any) -> str | None:
         return None if isinstance(value, McapLog) else f"expected an McapLog, got {type(value).__name__}"
+
 
 @dataclass(frozen=True)
 class Blob:
