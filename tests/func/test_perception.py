@@ -134,6 +134,9 @@ def test_inspect_png_and_ply(ran, tmp_path, capsys):
     pts = tmp_path / "p.ply"
     assert main(["inspect", f"project@{scan}/{vp}", "--ply", str(pts), *base]) == 0
     assert len(o3d.io.read_point_cloud(str(pts)).points) == len(outputs(eng, f"project@{scan}/{vp}")["points"])
+    capsys.readouterr()
+    assert main(["inspect", "voxelize", "--png", str(png), *base]) == 0  # a bare stage: its first unit, named
+    assert f"wrote {png}: voxelize@{scan}/" in capsys.readouterr().out
     assert main(["inspect", f"cameras@{scan}/{vp}", "--png", str(png), *base]) == 2
     assert "has no --png view" in capsys.readouterr().err
 

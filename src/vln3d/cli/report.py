@@ -64,7 +64,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     if args.png or args.ply:
         for kind, path in (("png", args.png), ("ply", args.ply)):
             if path:
-                print(f"wrote {insp.render_view(engine, args.target, kind, path)} ({args.target})")
+                print(f"wrote {path}: {insp.render_view(engine, args.target, kind, path)}")
         return 0
     if args.target.startswith("sha256:"):
         print_json(insp.object_detail(engine, args.target))

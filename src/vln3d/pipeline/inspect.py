@@ -53,9 +53,9 @@ def overview(engine: Engine) -> list[dict[str, Any]]:
     return rows
 
 
-def render_view(engine: Engine, address: str, kind: str, path: Path) -> Path:
+def render_view(engine: Engine, address: str, kind: str, path: Path) -> str:
     """Write the stage's ``kind`` picture/export (png, ply) of one unit to ``path``; a bare stage
-    name means its first partition."""
+    name means its first partition. Returns the unit's address (which viewpoint it shows)."""
     if "@" not in address:
         address = first_unit(engine, address)
     stage, rec = unit_record(engine, address)
@@ -67,7 +67,7 @@ def render_view(engine: Engine, address: str, kind: str, path: Path) -> Path:
     params = build(stage.params, rec["params"], f"run record {rec['key']}")
     path.parent.mkdir(parents=True, exist_ok=True)
     fn(outputs, params, path)
-    return path
+    return address
 
 
 def unit_detail(engine: Engine, address: str) -> dict[str, Any]:
