@@ -308,3 +308,27 @@ def test_failures_with_one_cause_print_as_one_line(make_engine, tmp_path: Path, 
     assert main(["run", *flags, "--keep-going", "--quiet"]) == 1
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("FAILED")]
     assert len(lines) == 1 and "missing input file" in lines[0] and "(and 7 more units with the same cause)" in lines[0]
+
+
+@pytest.mark.parametrize("setting, message", [
+    ("pretrain.encoder.grid=[128,128,16]",
+     "pretrain.encoder.grid is [128, 128, 16], but voxelize makes [128, 128, 32]"),
+    ("voxelize.half_extent_z=2.0", "pretrain.encoder.grid is [128, 128, 32], but voxelize makes [128, 128, 16]"),
+    ("voxelize.num_classes=40", "sample_queries.num_classes is 150, but voxelize.num_classes is 40"),
+    ("pretrain.head.num_classes=151", "pretrain.head.num_classes is 151, but voxelize.num_classes is 150"),
+])
+def test_values_stages_share_are_checked_before_anything_runs(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                              setting: str, message: str) -> None:
+    store = tmp_path / "store"
+    assert main(["run", "--set", setting, "--store", str(store), "--manifests", str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err
+    assert "inconsistent config" in err and message in err and err.count("\n") == 1
+    assert not store.exists()  # found at plan time: nothing was built or computed
+
+
+def test_the_default_config_is_consistent() -> None:
+    from vln3d.config import load_config
+    from vln3d.pipeline import Engine
+
+    for cfg in ("configs/default.yaml", "configs/smoke.yaml", "configs/paper.yaml", "configs/study.yaml"):
+        Engine.from_config(load_config(str(Path(__file__).resolve().parents[2] / cfg)))

@@ -43,6 +43,9 @@ class Pipeline:
     stages: tuple[Stage, ...]
     dataset: Dataset
     ref: str = field(default="", compare=False)
+    # Plan-time checks of values several stages share: fn({stage: params}) -> problems (messages
+    # naming the keys); the engine refuses a config with any, before anything runs.
+    checks: tuple[Callable[[Mapping[str, Any]], list[str]], ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "stages", tuple(self.stages))

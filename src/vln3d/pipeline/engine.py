@@ -47,6 +47,9 @@ class Engine:
                 keyed_params(p, f"params of stage {name!r}")
             except UnhashableError as e:
                 raise ConfigError(str(e)) from None
+        problems = [msg for check in self.pipeline.checks for msg in check(self.params)]
+        if problems:
+            raise ConfigError("inconsistent config: " + "; ".join(problems))
 
     @classmethod
     def from_config(cls, config: Config, *, pipeline: Pipeline | None = None, store: str | None = None,

@@ -19,11 +19,12 @@ def default_pipeline() -> Pipeline:
         train_navigator,
         voxelize,
     )
+    from vln3d.stages.consistency import CHECKS
     from vln3d.stages.datasets import MATTERPORT
 
     stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
               encode.STAGE, encode_instructions.STAGE, train_navigator.STAGE)
-    return Pipeline(stages, MATTERPORT)
+    return Pipeline(stages, MATTERPORT, checks=CHECKS)
 
 
 def navigation_pipeline() -> Pipeline:
@@ -43,7 +44,8 @@ def rgb_pipeline() -> Pipeline:
 
     base = default_pipeline()
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
-    return Pipeline((*stages, rgb.EXTRACT_STAGE, rgb.GATHER_STAGE, train_navigator.RGB_STAGE), base.dataset)
+    return Pipeline((*stages, rgb.EXTRACT_STAGE, rgb.GATHER_STAGE, train_navigator.RGB_STAGE), base.dataset,
+                    checks=base.checks)
 
 
 def rgb_tsv_pipeline() -> Pipeline:
