@@ -206,8 +206,11 @@ def apply_overrides(config: Config, items: list[str]) -> Config:
         except yaml.YAMLError as e:
             raise ConfigError(f"--set {item!r}: the value is not valid YAML ({e})") from None
         node = sections.setdefault(keys[0], {})
-        for k in keys[1:-1]:
-            node[k] = dict(node.get(k) or {})
+        for i, k in enumerate(keys[1:-1], start=1):
+            here = node.get(k)
+            if here is not None and not isinstance(here, Mapping):
+                raise ConfigError(f"--set {item!r}: {'.'.join(keys[:i + 1])} is a value ({here!r}), not a section")
+            node[k] = dict(here or {})
             node = node[k]
         node[keys[-1]] = value
     run = sections.pop("run")

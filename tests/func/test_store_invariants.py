@@ -267,6 +267,14 @@ def test_a_corrupt_source_digest_cache_is_rebuilt(make_engine, tmp_path, test_lo
     assert (db.parent / "sources.sqlite.corrupt").exists()
 
 
+def _unshare(script: str) -> subprocess.CompletedProcess | None:
+    """``script`` as root of a new user and mount namespace, or None where the machine has none."""
+    try:
+        return subprocess.run(["unshare", "-rm", "sh", "-c", script], capture_output=True, text=True)
+    except FileNotFoundError:  # no util-linux
+        return None
+
+
 def test_status_on_a_read_only_store(make_engine, tmp_path):
     """A read-only store (another user's, a mounted snapshot) answers status and verify."""
     _texts(tmp_path)
@@ -277,10 +285,9 @@ def test_status_on_a_read_only_store(make_engine, tmp_path):
     assert subprocess.run(pipeline_cmd(cfg, tmp_path, "run", "--quiet"), env=env).returncode == 0
     (tmp_path / "store" / "cache" / "sources.sqlite").unlink()
     store = tmp_path / "store"
-    probe = subprocess.run(["unshare", "-rm", "sh", "-c", f"mount --bind -o ro {store} {store}"],
-                           capture_output=True, text=True)
-    if probe.returncode != 0:
-        pytest.skip(f"needs user namespaces to mount the store read-only: {probe.stderr.strip()}")
+    probe = _unshare(f"mount --bind -o ro {store} {store}")
+    if probe is None or probe.returncode != 0:
+        pytest.skip(f"needs unshare and user namespaces to mount the store read-only: {probe and probe.stderr.strip()}")
 
     def read_only(cmd: list[str]) -> subprocess.CompletedProcess:
         inner = f"mount --bind -o ro {store} {store} && exec {' '.join(map(str, cmd))}"
@@ -303,10 +310,9 @@ def test_a_full_disk_fails_units_in_one_line_keeps_nothing_partial_and_resumes(t
     """A 600 kB tmpfs (mounted in a user namespace) fills after a few units of 120 kB."""
     mnt = tmp_path / "disk"
     mnt.mkdir()
-    probe = subprocess.run(["unshare", "-rm", "sh", "-c", f"mount -t tmpfs -o size=600k tmpfs {mnt}"],
-                           capture_output=True, text=True)
-    if probe.returncode != 0:
-        pytest.skip(f"needs user namespaces to mount a small tmpfs: {probe.stderr.strip()}")
+    probe = _unshare(f"mount -t tmpfs -o size=600k tmpfs {mnt}")
+    if probe is None or probe.returncode != 0:
+        pytest.skip(f"needs unshare and user namespaces to mount a small tmpfs: {probe and probe.stderr.strip()}")
     cfg = tmp_path / "big.yaml"
     cfg.write_text("run:\n  pipeline: engine_stages:PIPELINE\ngen:\n  n: 30000\n")
     args = f"--config {cfg} --store {mnt}/store --manifests {mnt}/manifests"

@@ -109,3 +109,5 @@ def test_set_run_options_on_a_config_with_resources(tmp_path):
     assert got.run.resources["pretrain"].num_cpus == 4.0 and got.run.executor == "ray"
     with pytest.raises(ConfigError, match="resources"):
         apply_overrides(base, ["run.resources=1"])
+    with pytest.raises(ConfigError, match=r"run.jobs is a value \(1\), not a section"):
+        apply_overrides(base, ["run.jobs.x=1"])  # was: TypeError 'int' object is not iterable
