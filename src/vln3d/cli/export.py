@@ -80,7 +80,7 @@ def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> i
     where = f"{which}, key {rec['key'][:19]}..."
     if args.what == "navigator":
         data = Path(load_artifact(engine.objects, rec["outputs"]["weights"])).read_bytes()
-        _write(args.out, data)
+        write_bytes(args.out, data, durable=False)
         print(f"wrote the navigator's weights to {args.out} from {where} "
               f"(use: --set train_navigator.init_weights={args.out})")
         return 0
@@ -89,17 +89,13 @@ def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> i
         if args.split is None:
             raise Vln3dError(f"export trajectories needs --split (one of {sorted(trajs)})")
         raise Vln3dError(f"--split {args.split!r}: the navigator was evaluated on {sorted(trajs)}")
-    _write(args.out, orjson.dumps(trajs[args.split]))
+    write_bytes(args.out, orjson.dumps(trajs[args.split]), durable=False)
     conn = getattr(engine.dataset_params, "connectivity_dir", "") or engine.root / "connectivity"
     data = [f"--r2r-dir {shlex.quote(str(r2r_dir(engine.dataset_params, engine.root)))}",
             f"--connectivity-dir {shlex.quote(str(conn))}"]
     print(f"wrote {len(trajs[args.split])} trajectories ({args.split}) to {args.out} from {where}; score them with\n"
           f"  pipeline evaluate --split {args.split} --trajectories {shlex.quote(str(args.out))} {' '.join(data)}")
     return 0
-
-
-def _write(out: Path, data: bytes) -> None:
-    write_bytes(out, data, durable=False)
 
 
 def export_rgb_tsv(store: FeatureStore, out: Path) -> int:

@@ -70,13 +70,10 @@ class SourceHashCache:
         db.execute(_SCHEMA)
         return db
 
-    def digest(self, path: Path) -> str:
-        """The content digest of ``path``; a missing or unreadable file is a SourceError."""
-        return self.digest_and_stat(path)[0]
-
     def digest_and_stat(self, path: Path) -> tuple[str, Stat]:
-        """The digest of ``path`` and the :func:`file_stat` it belongs to (a stage that reads the
-        file later checks the file still has it: :func:`check_unchanged`)."""
+        """The content digest of ``path`` and the :func:`file_stat` it belongs to (a stage that
+        reads the file later checks the file still has it: :func:`check_unchanged`); a missing or
+        unreadable file is a SourceError."""
         key = os.path.abspath(path)
         try:
             st = file_stat(key)
