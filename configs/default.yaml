@@ -42,7 +42,7 @@ voxelize:
   voxel_z: 0.25
   half_extent_xy: 8.0
   half_extent_z: 4.0
-  num_classes: 150
+  num_classes: 150        # the stages after voxelize take the grid and this count from here
 sample_queries:
   seed: 0
   boxes: 64
@@ -50,7 +50,6 @@ sample_queries:
   max_cells: [48, 48, 16]
   matched_per_class: 8
   tries: 64
-  num_classes: 150
 pretrain:
   seed: 0
   steps: 100              # a CPU demo; configs/paper.yaml trains for real
@@ -75,12 +74,9 @@ pretrain:
     noise_cells: 0.25
     drop: 0.0
     spurious: 0.0
-    num_classes: 150
   encoder:
-    in_channels: 150
     widths: [16, 32, 64, 64, 128]
     out_channels: 2048    # F_sem = 2048 x 4 x 4, as in the paper
-    grid: [128, 128, 32]
     out_xy: 4
   head:
     kind: attention       # attention: the paper's head | box: box pooling over a decoded map (docs/results.md)
@@ -89,7 +85,6 @@ pretrain:
     class_dim: 64
     hidden: 256
     fourier: 0
-    num_classes: 150
     decode_xy: 16         # box head: map cells per side (1 m)
     decode_z: 4           # box head: map cells in height (2 m)
     decode_width: 256

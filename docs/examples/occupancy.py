@@ -40,4 +40,4 @@ STAGE = Stage("occupancy", occupancy, version="1", per="viewpoint", params=Param
 def pipeline() -> Pipeline:
     """The default pipeline plus this stage."""
     base = default_pipeline()
-    return Pipeline((*base.stages, STAGE), base.dataset, checks=base.checks)
+    return Pipeline((*base.stages, STAGE), base.dataset, checks=base.checks, derived=base.derived)

@@ -116,18 +116,41 @@ def load_config(path: str | Path | None) -> Config:
 
 
 def build(cls: type, values: Mapping[str, Any], where: str) -> Any:
-    """Instantiate frozen dataclass ``cls`` from ``values``, checking every key and type."""
+    """Instantiate frozen dataclass ``cls`` from ``values``, checking every key and type.
+
+    A nested section (a field whose type is a dataclass) starts from that field's default, so
+    ``pretrain: {encoder: {out_xy: 2}}`` changes ``out_xy`` and keeps the encoder ``pretrain``
+    defines, not the bare ``EncoderConfig()``.
+    """
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     kwargs = {}
     for key, value in values.items():
         if key not in fields:
             raise ConfigError(f"{where}: unknown key {key!r} (known: {', '.join(fields)})")
+        base = _default(fields[key])
+        if isinstance(value, dict) and dataclasses.is_dataclass(base) and type(base) is hints[key]:
+            value = {**{f.name: _plain(getattr(base, f.name)) for f in dataclasses.fields(base)}, **value}
         kwargs[key] = _coerce(value, hints[key], f"{where}.{key}")
     try:
         return cls(**kwargs)
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{where}: {e}") from None
+
+
+def _default(f: dataclasses.Field) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None
+
+
+def _plain(value: Any) -> Any:
+    """A default field value as a config would write it (nested dataclasses as mappings)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    return list(value) if isinstance(value, tuple) else value
 
 
 def _coerce(value: Any, tp: Any, where: str) -> Any:

@@ -313,8 +313,7 @@ def test_failures_with_one_cause_print_as_one_line(make_engine, tmp_path: Path, 
 @pytest.mark.parametrize("setting, message", [
     ("pretrain.encoder.grid=[128,128,16]",
      "pretrain.encoder.grid is [128, 128, 16], but voxelize makes [128, 128, 32]"),
-    ("voxelize.half_extent_z=2.0", "pretrain.encoder.grid is [128, 128, 32], but voxelize makes [128, 128, 16]"),
-    ("voxelize.num_classes=40", "sample_queries.num_classes is 150, but voxelize.num_classes is 40"),
+    ("sample_queries.num_classes=40", "sample_queries.num_classes is 40, but voxelize.num_classes is 150"),
     ("pretrain.head.num_classes=151", "pretrain.head.num_classes is 151, but voxelize.num_classes is 150"),
 ])
 def test_values_stages_share_are_checked_before_anything_runs(tmp_path: Path, capsys: pytest.CaptureFixture,

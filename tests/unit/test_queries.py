@@ -48,9 +48,9 @@ def test_matched_pairs_share_class_size_and_height():
 
 def test_stage_is_seeded_per_partition():
     g = grid(3)
-    a = sample_queries(**g, p=Params(), partition=Partition("s", "v1"))
-    b = sample_queries(**g, p=Params(), partition=Partition("s", "v1"))
-    c = sample_queries(**g, p=Params(), partition=Partition("s", "v2"))
+    a = sample_queries(g, p=Params(), partition=Partition("s", "v1"))
+    b = sample_queries(g, p=Params(), partition=Partition("s", "v1"))
+    c = sample_queries(g, p=Params(), partition=Partition("s", "v2"))
     for k in a:
         np.testing.assert_array_equal(a[k], b[k])
     assert not np.array_equal(a["paper"], c["paper"])
@@ -61,5 +61,5 @@ def test_empty_grid_gives_no_queries():
     empty = {"coords": np.zeros((0, 3), np.int16), "offsets": np.zeros(1, np.int32),
              "classes": np.zeros(0, np.uint8), "counts": np.zeros(0, np.uint32),
              "shape": np.array([128, 128, 32], np.int16)}
-    out = sample_queries(**empty, p=Params(), partition=Partition("s", "v"))
+    out = sample_queries(empty, p=Params(), partition=Partition("s", "v"))
     assert all(len(v) == 0 for v in out.values())

@@ -14,10 +14,18 @@ import numpy as np
 GRID_KEYS = ("coords", "offsets", "classes", "counts", "shape")  # the outputs of the voxelize stage
 
 
-def gather_grids(inputs: Sequence[Mapping[str, np.ndarray]], ids: Sequence[str]) -> dict[str, dict[str, np.ndarray]]:
-    """Per-viewpoint grids from the five per-output mappings a coarser stage receives
-    (coords, offsets, classes, counts, shape, each ``{partition id: array}``)."""
-    return {i: {k: np.asarray(src[i]) for k, src in zip(GRID_KEYS, inputs, strict=True)} for i in ids}
+def grids_of(grid: Mapping[str, Mapping[str, np.ndarray]], ids: Sequence[str],
+             expected: Sequence[int]) -> dict[str, dict[str, np.ndarray]]:
+    """Per-viewpoint grids (``{partition id: {output: array}}``, what a coarser stage receives),
+    each checked against the grid size the network was built for."""
+    out = {}
+    for i in ids:
+        g = {k: np.asarray(v) for k, v in grid[i].items()}
+        if tuple(int(n) for n in g["shape"]) != tuple(expected):
+            raise ValueError(f"{i}: its voxel grid is {tuple(int(n) for n in g['shape'])} cells, but the encoder "
+                             f"was built for {tuple(expected)} (pretrain.encoder.grid)")
+        out[i] = g
+    return out
 
 
 def sparse_batch(grids: Sequence[Mapping[str, np.ndarray]], num_classes: int = 150) -> tuple[np.ndarray, np.ndarray]:

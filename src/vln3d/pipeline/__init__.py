@@ -14,11 +14,11 @@ from vln3d.pipeline.dag import Dataset, Pipeline, load_pipeline
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.read import FeatureStore, outputs
 from vln3d.pipeline.runner import RunReport, run
-from vln3d.pipeline.stage import Input, Partition, Source, SourceContext, Stage
+from vln3d.pipeline.stage import Group, Input, Partition, Source, SourceContext, Stage
 from vln3d.pipeline.status import status
 
 __all__ = [
-    "Array", "Blob", "Compressed", "Dataset", "Engine", "FeatureStore", "Input", "Json", "Mcap", "McapLog", "Partition",
-    "Pipeline", "Ragged", "RaggedValue", "RunReport", "Schema", "Source", "SourceContext",
+    "Array", "Blob", "Compressed", "Dataset", "Engine", "FeatureStore", "Group", "Input", "Json", "Mcap", "McapLog",
+    "Partition", "Pipeline", "Ragged", "RaggedValue", "RunReport", "Schema", "Source", "SourceContext",
     "Stage", "load_pipeline", "outputs", "run", "status",
 ]

@@ -46,6 +46,10 @@ class Pipeline:
     # Plan-time checks of values several stages share: fn({stage: params}) -> problems (messages
     # naming the keys); the engine refuses a config with any, before anything runs.
     checks: tuple[Callable[[Mapping[str, Any]], list[str]], ...] = field(default=(), compare=False)
+    # Values one stage's params take from another's, so a config states them once: dotted key
+    # ("pretrain.encoder.grid") -> fn({stage: params built so far}) -> value. The engine fills a
+    # derived key a config leaves out; one the config sets is kept (and ``checks`` judge it).
+    derived: Mapping[str, Callable[[Mapping[str, Any]], Any]] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "stages", tuple(self.stages))

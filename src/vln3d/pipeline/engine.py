@@ -66,10 +66,11 @@ class Engine:
                     f"{config.source}: unknown section {section!r} "
                     f"(sections: run, {', '.join(sorted(known))})"
                 )
-        params = {
-            s.name: build(s.params, config.sections.get(s.name, {}), f"{config.source}: {s.name}")
-            for s in pipe.stages
-        }
+        params: dict[str, Any] = {}
+        for s in pipe.order:  # in DAG order: a derived value comes from a stage built before it
+            section = _with_derived(pipe, s.name, config.sections.get(s.name, {}), params)
+            params[s.name] = build(s.params, section, f"{config.source}: {s.name}")
+        params = {s.name: params[s.name] for s in pipe.stages}
         dataset_params = build(pipe.dataset.params, config.sections.get("dataset", {}),
                                f"{config.source}: dataset")
         store_root = Path(store or config.run.store or os.environ.get("VLN3D_STORE", "") or "store")
@@ -152,3 +153,26 @@ class Engine:
 
     def source_cache(self) -> SourceHashCache:
         return SourceHashCache(self.store_root / "cache" / "sources.sqlite")
+
+
+def _with_derived(pipe: Pipeline, stage: str, section: Mapping[str, Any], built: Mapping[str, Any]) -> dict[str, Any]:
+    """``section`` with each of the pipeline's derived keys for ``stage`` that it leaves out filled in."""
+    out = dict(section)
+    for dotted, fn in pipe.derived.items():
+        head, *path = dotted.split(".")
+        if head != stage or not path:
+            continue
+        node = out
+        for part in path[:-1]:
+            child = node.get(part)
+            if child is not None and not isinstance(child, Mapping):
+                break  # a scalar where a section belongs: build() names the key
+            node[part] = node = dict(child or {})
+        else:
+            if path[-1] not in node:
+                try:
+                    value = fn(built)
+                except Vln3dError as e:
+                    raise ConfigError(f"{dotted} (derived): {e}") from None
+                node[path[-1]] = list(value) if isinstance(value, tuple) else value
+    return out

@@ -92,6 +92,23 @@ class Input:
 
 
 @dataclass(frozen=True)
+class Group:
+    """Several outputs of one stage as one argument: ``Group("voxelize", ("coords", "shape"))``.
+
+    The function receives ``{output: value}`` (from a coarser or equal stage) or, from a finer
+    one, ``{partition id: {output: value}}``, loaded on access. Each member is keyed, planned and
+    recorded as if wired alone under its output name (``coords``, ``shape``), so grouping inputs
+    is a calling convention: it never changes a key or strands a cache.
+    """
+
+    stage: str
+    outputs: tuple[str, ...]
+
+    def members(self) -> dict[str, Input]:
+        return {name: Input(f"{self.stage}.{name}") for name in self.outputs}
+
+
+@dataclass(frozen=True)
 class Stage:
     """A DAG node: ``fn`` mapped over partitions of granularity ``per``."""
 
@@ -101,7 +118,7 @@ class Stage:
     per: Per
     params: type
     outputs: Mapping[str, OutputSpec]
-    inputs: Mapping[str, str | Input] = field(default_factory=dict)
+    inputs: Mapping[str, str | Input | Group] = field(default_factory=dict)
     sources: Mapping[str, Source] = field(default_factory=dict)
     # Optional pictures/exports for `pipeline inspect --png/--ply`: kind -> fn(outputs, params, path).
     views: Mapping[str, Callable[..., None]] = field(default_factory=dict)
@@ -115,6 +132,9 @@ class Stage:
     # which is deterministic on one machine only; a function of the params where it depends on
     # them. See vln3d.pipeline.portability.
     portable: bool | Callable[[Any], bool] = True
+    # Filled from ``inputs`` (argument -> the member inputs a Group packs into it); a field, not
+    # derived, so ``dataclasses.replace`` of a stage keeps its groups.
+    groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         where = f"stage {self.name!r}"
@@ -128,17 +148,30 @@ class Stage:
             raise DagError(f"{where}: params must be a frozen dataclass")
         if not self.outputs:
             raise DagError(f"{where}: declares no outputs")
-        inputs = {k: v if isinstance(v, Input) else Input(v) for k, v in self.inputs.items()}
-        for arg, inp in inputs.items():
-            if inp.ref.count(".") != 1:
-                raise DagError(f"{where}: input {arg!r} must be written 'stage.output', got {inp.ref!r}")
+        inputs: dict[str, Input] = {}
+        groups: dict[str, tuple[str, ...]] = dict(self.groups)
+        for arg, v in self.inputs.items():
+            if isinstance(v, Group):  # flattened: the members are the inputs the engine keys
+                clash = [m for m in v.outputs if m in inputs or m in self.inputs]
+                if clash or not v.outputs:
+                    raise DagError(f"{where}: group {arg!r} needs outputs whose names no other input uses "
+                                   f"(clash: {clash})")
+                inputs.update(v.members())
+                groups[arg] = tuple(v.outputs)
+                continue
+            inputs[arg] = v if isinstance(v, Input) else Input(v)
+            if inputs[arg].ref.count(".") != 1:
+                raise DagError(f"{where}: input {arg!r} must be written 'stage.output', got {inputs[arg].ref!r}")
         object.__setattr__(self, "inputs", inputs)
+        object.__setattr__(self, "groups", groups)
         clash = set(inputs) & set(self.sources)
         if clash or {"p", "partition", "workdir"} & (set(inputs) | set(self.sources)):
             raise DagError(f"{where}: argument names clash: {sorted(clash) or ['p/partition']}")
         sig = inspect.signature(self.fn)
         accepts_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
-        needed = [*inputs, *self.sources, "p", *(["workdir"] if self.resumable else [])]
+        grouped = {m for ms in groups.values() for m in ms}
+        needed = [*(a for a in inputs if a not in grouped), *groups, *self.sources, "p",
+                  *(["workdir"] if self.resumable else [])]
         missing = [a for a in needed if a not in sig.parameters]
         if missing and not accepts_any:
             raise DagError(f"{where}: {self.fn.__name__}() has no argument(s) {missing}")

@@ -70,6 +70,23 @@ class LazyInputs(Mapping[str, Any]):
         return len(self._metas)
 
 
+class GroupedInputs(Mapping[str, dict[str, Any]]):
+    """A Group's members from a finer stage: partition id -> {output: value}, loaded on access."""
+
+    def __init__(self, members: dict[str, LazyInputs]) -> None:
+        self._members = members
+        self._ids = next(iter(members.values()))
+
+    def __getitem__(self, pid: str) -> dict[str, Any]:
+        return {name: values[pid] for name, values in self._members.items()}
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._ids)
+
+    def __len__(self) -> int:
+        return len(self._ids)
+
+
 def _environment() -> dict[str, str]:
     env = {"python": platform.python_version(), "platform": platform.platform(),
            "host": socket.gethostname(), "vln3d": vln3d.__version__}
@@ -148,6 +165,10 @@ def _compute(stage: Stage, objects: ObjectStore, task: Unit, store_root: Path) -
             kwargs[arg] = load_artifact(objects, meta)
         else:
             kwargs[arg] = LazyInputs(objects, meta)
+    for arg, members in stage.groups.items():
+        values = {m: kwargs.pop(m) for m in members}
+        finer = all(isinstance(v, LazyInputs) for v in values.values())
+        kwargs[arg] = GroupedInputs(values) if finer else values
     for name, files in task.sources.items():
         kwargs[name] = {f: Path(path) for f, path in files.items()}
     if stage.wants_partition:

@@ -19,12 +19,12 @@ def default_pipeline() -> Pipeline:
         train_navigator,
         voxelize,
     )
-    from vln3d.stages.consistency import CHECKS
+    from vln3d.stages.consistency import CHECKS, DERIVED
     from vln3d.stages.datasets import MATTERPORT
 
     stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
               encode.STAGE, encode_instructions.STAGE, train_navigator.STAGE)
-    return Pipeline(stages, MATTERPORT, checks=CHECKS)
+    return Pipeline(stages, MATTERPORT, checks=CHECKS, derived=DERIVED)
 
 
 def navigation_pipeline() -> Pipeline:
@@ -45,7 +45,7 @@ def rgb_pipeline() -> Pipeline:
     base = default_pipeline()
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
     return Pipeline((*stages, rgb.EXTRACT_STAGE, rgb.GATHER_STAGE, train_navigator.RGB_STAGE), base.dataset,
-                    checks=base.checks)
+                    checks=base.checks, derived=base.derived)
 
 
 def rgb_tsv_pipeline() -> Pipeline:

@@ -1,10 +1,12 @@
-"""Values several stages must share, checked when the engine is built: before anything runs.
+"""Values several stages share, stated once: derived when the engine is built, checked before anything runs.
 
-The voxel grid and the class count are made by ``voxelize`` (its sizes and ``num_classes``); the
-stages after it still carry their own copies of them (``pretrain.encoder.grid``, the class counts
-of ``sample_queries`` and ``pretrain``), because removing those fields would change every
-downstream cache key. A copy that disagrees with ``voxelize`` is a config error naming both keys,
-found at plan time instead of after cameras -> voxelize have run.
+The voxel grid and the class count are ``voxelize``'s (its sizes and ``num_classes``). The stages
+after it take them from there (:data:`DERIVED`): a config states them once, under ``voxelize``.
+Their params keep the fields (``pretrain.encoder.grid``, the class counts of ``sample_queries``
+and ``pretrain``), so a unit's key is what it was when every config wrote the copies out, and
+caches made then stay valid. A config may still set a copy; one that disagrees with ``voxelize``
+is a config error naming both keys (:func:`grid_and_classes`), found at plan time instead of
+after cameras -> voxelize have run.
 """
 
 from __future__ import annotations
@@ -40,4 +42,19 @@ def grid_and_classes(params: Mapping[str, Any]) -> list[str]:
     return problems
 
 
+def _grid(params: Mapping[str, Any]) -> tuple[int, int, int]:
+    return params["voxelize"].shape
+
+
+def _classes(params: Mapping[str, Any]) -> int:
+    return params["voxelize"].num_classes
+
+
+DERIVED = {
+    "sample_queries.num_classes": _classes,
+    "pretrain.augmentation.num_classes": _classes,
+    "pretrain.encoder.in_channels": _classes,
+    "pretrain.encoder.grid": _grid,
+    "pretrain.head.num_classes": _classes,
+}
 CHECKS = (grid_and_classes,)

@@ -16,8 +16,8 @@ import numpy as np
 
 from vln3d.models.encoder import EncoderConfig
 from vln3d.models.region_query import HeadConfig, tokens
-from vln3d.models.voxels import GRID_KEYS, gather_grids
-from vln3d.pipeline import Array, Json, Stage
+from vln3d.models.voxels import GRID_KEYS, grids_of
+from vln3d.pipeline import Array, Group, Json, Stage
 
 
 @dataclass(frozen=True)
@@ -30,8 +30,7 @@ class Params:
     threads: int = field(default=1, metadata={"key": False})  # 1: bit-reproducible; 0: all cores
 
 
-def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping, shape: Mapping, weights: Path,
-           config: dict, p: Params) -> dict[str, object]:
+def encode(grid: Mapping, weights: Path, config: dict, p: Params) -> dict[str, object]:
     """F_sem (N, 16, 2048) float16 for the scan's viewpoints, in sorted viewpoint order."""
     import torch
     from safetensors.torch import load_file
@@ -46,8 +45,8 @@ def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping,
     model.load_state_dict(load_file(str(weights)))
     device = resolve_device(p.device, "encode.device")
     encoder = model.encoder.to(device).eval()
-    ids = sorted(coords)
-    grids = gather_grids((coords, offsets, classes, counts, shape), ids)
+    ids = sorted(grid)
+    grids = grids_of(grid, ids, enc_cfg.grid)
     out = []
     with torch.inference_mode(), torch_threads(p.threads):
         encoder.use_backend(p.backend, "encode.backend")
@@ -62,7 +61,7 @@ def encode(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping,
 
 STAGE = Stage(
     "encode", encode, version="1", per="scan", params=Params,
-    inputs={**{k: f"voxelize.{k}" for k in GRID_KEYS}, "weights": "pretrain.weights", "config": "pretrain.config"},
+    inputs={"grid": Group("voxelize", GRID_KEYS), "weights": "pretrain.weights", "config": "pretrain.config"},
     outputs={"features": Array(np.float16, ndim=3), "index": Json()},
     code=("vln3d.models.encoder", "vln3d.models.sparse_conv", "vln3d.models.spconv_backend", "vln3d.models.voxels",
           "vln3d.models.pretraining"),

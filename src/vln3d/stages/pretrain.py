@@ -28,8 +28,8 @@ from vln3d.models.augment import AugmentParams
 from vln3d.models.encoder import EncoderConfig
 from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, train
 from vln3d.models.region_query import HeadConfig
-from vln3d.models.voxels import GRID_KEYS, gather_grids
-from vln3d.pipeline import Blob, Json, Stage
+from vln3d.models.voxels import GRID_KEYS, grids_of
+from vln3d.pipeline import Blob, Group, Json, Stage
 from vln3d.progress import Progress
 
 
@@ -73,27 +73,22 @@ def held_out(pid: str, p: Params) -> bool:
     return h < p.val_fraction
 
 
-def pretrain(coords: Mapping, offsets: Mapping, classes: Mapping, counts: Mapping, shape: Mapping,
-             paper: Mapping, paper_labels: Mapping, matched: Mapping, matched_labels: Mapping, p: Params,
-             workdir: Path) -> dict[str, object]:
+def pretrain(grid: Mapping, paper: Mapping, paper_labels: Mapping, matched: Mapping, matched_labels: Mapping,
+             p: Params, workdir: Path) -> dict[str, object]:
     """Train the encoder and region-query head; evaluate on train and held-out viewpoints."""
 
     with torch_threads(p.threads):
-        return launch(_pretrain, p.distributed, workdir, coords, offsets, classes, counts, shape, paper,
-                      paper_labels, matched, matched_labels, p, workdir)
+        return launch(_pretrain, p.distributed, workdir, grid, paper, paper_labels, matched, matched_labels, p,
+                      workdir)
 
 
-def _pretrain(coords, offsets, classes, counts, shape, paper, paper_labels, matched, matched_labels, p: Params,
-              workdir: Path) -> dict[str, object]:
+def _pretrain(grid, paper, paper_labels, matched, matched_labels, p: Params, workdir: Path) -> dict[str, object]:
     import torch
     from torch.utils.tensorboard import SummaryWriter
 
     torch.manual_seed(p.seed)
-    ids = sorted(coords)
-    grids = gather_grids((coords, offsets, classes, counts, shape), ids)
-    for i in ids:
-        if tuple(grids[i]["shape"]) != tuple(p.encoder.grid):
-            raise ValueError(f"{i}: grid {tuple(grids[i]['shape'])} does not match encoder.grid {p.encoder.grid}")
+    ids = sorted(grid)
+    grids = grids_of(grid, ids, p.encoder.grid)
     train_ids = [i for i in ids if not held_out(i, p)]
     val_ids = [i for i in ids if held_out(i, p)]
     if not train_ids:
@@ -180,7 +175,7 @@ def _png(outputs: dict, params: Params, path: Path) -> None:
 
 STAGE = Stage(
     "pretrain", pretrain, version="2", per="all", params=Params,
-    inputs={**{k: f"voxelize.{k}" for k in GRID_KEYS},
+    inputs={"grid": Group("voxelize", GRID_KEYS),
             **{k: f"sample_queries.{k}" for k in ("paper", "paper_labels", "matched", "matched_labels")}},
     outputs={"weights": Blob("safetensors"), "config": Json(), "metrics": Json()},
     views={"png": _png}, resumable=True,

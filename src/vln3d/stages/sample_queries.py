@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from vln3d.models.queries import BoxCounter, matched_queries, paper_queries
-from vln3d.pipeline import Array, Partition, Stage
+from vln3d.models.voxels import GRID_KEYS
+from vln3d.pipeline import Array, Group, Partition, Stage
 
 
 @dataclass(frozen=True)
@@ -25,14 +26,12 @@ class Params:
     max_cells: tuple[int, int, int] = (48, 48, 16)
     matched_per_class: int = 8  # matched positive/negative pairs per class and viewpoint (at most)
     tries: int = 64  # placements tried for each matched negative
-    num_classes: int = 150
+    num_classes: int = 150  # derived from voxelize.num_classes (stages/consistency.py)
 
 
-def sample_queries(coords: np.ndarray, offsets: np.ndarray, classes: np.ndarray, counts: np.ndarray,
-                   shape: np.ndarray, p: Params, partition: Partition) -> dict[str, np.ndarray]:
-    """Paper-style and matched region queries with their labels, for one viewpoint."""
-    counter = BoxCounter({"coords": coords, "offsets": offsets, "classes": classes, "shape": shape},
-                         p.num_classes)
+def sample_queries(grid: dict[str, np.ndarray], p: Params, partition: Partition) -> dict[str, np.ndarray]:
+    """Paper-style and matched region queries with their labels, for one viewpoint's grid."""
+    counter = BoxCounter(grid, p.num_classes)
     rng = np.random.default_rng(partition.seed(p.seed))
     paper, paper_labels = paper_queries(counter, rng, p.boxes, p.min_cells, p.max_cells)
     matched, matched_labels = matched_queries(counter, rng, p.boxes, p.min_cells, p.max_cells,
@@ -42,7 +41,7 @@ def sample_queries(coords: np.ndarray, offsets: np.ndarray, classes: np.ndarray,
 
 STAGE = Stage(
     "sample_queries", sample_queries, version="1", per="viewpoint", params=Params,
-    inputs={k: f"voxelize.{k}" for k in ("coords", "offsets", "classes", "counts", "shape")},
+    inputs={"grid": Group("voxelize", GRID_KEYS)},
     outputs={"paper": Array(np.int16, shape=(None, 7)), "paper_labels": Array(np.uint8, ndim=1),
              "matched": Array(np.int16, shape=(None, 7)), "matched_labels": Array(np.uint8, ndim=1)},
     code=("vln3d.models.queries",),
