@@ -98,12 +98,65 @@ def test_a2c_returns_bootstrap_only_agents_cut_off_by_the_step_limit() -> None:
     logps = [torch.zeros(2, requires_grad=True), torch.zeros(2, requires_grad=True)]
     ents = [torch.zeros(2), torch.zeros(2)]
     rl = RLParams(discount=0.9, entropy=0.0, value=0.5)
-    loss = _a2c(logps, ents, values, rewards, alive, [_A(True), _A(False)], rl, 4)
+    loss = _a2c(logps, ents, values, rewards, alive, [_A(True), _A(False)], rl, 4, values[-1])
     # value errors: agent 0 returns [1 + .9 * 3, 3], agent 1 [1 + .9 * (1 + .9 * 5), 1 + .9 * 5]
     r0 = [1 + 0.9 * 3, 3.0]
     r1 = [1 + 0.9 * (1 + 0.9 * 5), 1 + 0.9 * 5]
     expect = 0.5 * ((r0[0] - 0) ** 2 + (r1[0] - 0) ** 2 + (r0[1] - 0) ** 2 + (r1[1] - 5) ** 2) / 4
     assert float(loss) == pytest.approx(expect)
+    # bootstrapped after the final move instead (VLN-BERT): the critic there says 2, not 5
+    after = _a2c(logps, ents, values, rewards, alive, [_A(True), _A(False)], rl, 4, torch.tensor([9.0, 2.0]))
+    r1 = [1 + 0.9 * (1 + 0.9 * 2), 1 + 0.9 * 2]
+    expect = 0.5 * ((r0[0] - 0) ** 2 + (r1[0] - 0) ** 2 + (r0[1] - 0) ** 2 + (r1[1] - 5) ** 2) / 4
+    assert float(after) == pytest.approx(expect)
+
+
+def test_after_move_bootstrap_reads_the_critic_where_the_last_move_led(tmp_path: Path) -> None:
+    g, eps, instr, agent = _toy(tmp_path)
+    seen: list[str] = []
+
+    def visual(scan: str, vp: str) -> np.ndarray:
+        seen.append(vp)
+        return np.zeros((16, 8), np.float16)
+
+    def sampled(bootstrap: str) -> tuple[float, int]:
+        seen.clear()
+        gen = torch.Generator().manual_seed(0)
+        torch.manual_seed(0)
+        out = rollout(agent.nav, agent.lang, NavEnv(lambda s: g, 1), pairs(eps), instr, {"3d": visual}, "sample",
+                      RLParams(bootstrap=bootstrap), gen)
+        return float(out["rl"]), len(seen)
+
+    agent.eval()
+    with torch.no_grad():
+        rl_last, reads_last = sampled("last_decision")
+        rl_after, reads_after = sampled("after_move")
+    # one step of 2 agents, which (with this seed) both move and are cut off: after_move looks once
+    # more, at the viewpoints they reached, and its bootstrap changes the loss
+    assert reads_last == 2 and reads_after == 4
+    assert rl_after != pytest.approx(rl_last)
+
+
+def test_il_normalised_per_episode_weighs_the_sum_over_each_episodes_decisions(tmp_path: Path) -> None:
+    """VLN-BERT's ml_loss / batch_size: the per-decision mean times decisions per episode."""
+    from vln3d.nav.training import _iteration_loss
+
+    g, eps, instr, agent = _toy(tmp_path)
+    batch = pairs(eps)
+    losses, points = {}, {}
+    for norm in ("decision", "episode"):
+        s = Schedule(il_weight=0.5, rl=False, il_norm=norm)
+        torch.manual_seed(0)
+        points[norm] = {}
+        losses[norm] = float(_iteration_loss(agent, NavEnv(lambda _: g, 4), batch, instr, {}, s, RLParams(), 0, 0,
+                                             None, points[norm]))
+    with torch.no_grad():
+        torch.manual_seed(0)
+        agent.train()
+        out = rollout(agent.nav, agent.lang, NavEnv(lambda _: g, 4), batch, instr, {}, "teacher")
+    assert out["steps"] > len(batch)  # several decisions per episode: the two differ
+    assert losses["decision"] == pytest.approx(0.5 * float(out["il"]), rel=1e-5)
+    assert losses["episode"] == pytest.approx(0.5 * float(out["il"]) * out["steps"] / len(batch), rel=1e-5)
 
 
 def test_rollout_feeds_zeros_without_vision_and_features_with_it(tmp_path: Path) -> None:

@@ -1,17 +1,18 @@
 """The 3DSR navigator (the paper's section 3.3): an LSTM with cross-modal attention over F_sem.
 
-    h0, c0, g0   = linear(f_L*)
+    h0, c0, g0   = tanh(linear(f_L*))
     v_t          = psi(Attn(g_t, K=V=F_sem_t), g_t)
     h_t+1, c_t+1 = LSTMCell([v_t; angle(a_t-1)], (h_t, c_t))
     Q^L          = psi(Attn(h_t+1, K=V=f_L), h_t+1)
     g_t+1        = psi(Attn(Q^L, K=V=F_sem_t), Q^L)
     logit_k      = g_t+1^T W angle(candidate k)        (+ a learned STOP vector in place of an angle)
 
-psi(a, q) = q + MLP_GELU([a; q]) (two layers, a residual). F_sem_t is the 16 x 2048 feature of the
+psi(a, q) = LayerNorm(q + MLP_GELU([a; q])) (two layers with dropout, a residual: the paper's psi
+plus a LayerNorm and dropout, docs/paper.md). F_sem_t is the 16 x 2048 feature of the
 agent's viewpoint, projected to the hidden size; ``visual="none"`` (the no-vision ablation) feeds
 zeros instead. A critic V(h_t+1) serves A2C.
 
-Token positions (``positions``, on by default; our addition, the paper does not say how its
+Token positions (``positions``, on by default, off in configs/paper.yaml; our addition, the paper does not say how its
 attention sees where a token is): F_sem's 4 x 4 cells lie in world axes around the viewpoint,
 while candidates are given relative to the agent's heading, so a bag of 16 tokens cannot tell the
 agent which way the bed is. Each token gets an embedding of its cell centre's direction relative
@@ -159,19 +160,32 @@ class Navigator(nn.Module):
         :func:`token_positions` (required with visual input when the model has ``positions``).
         Returns (new state, logits (B, K + 1) with STOP last, value (B,))."""
         h, c, g = state
+        vis = self.tokens(visual, vis_pos, h)
+        v = self.see(g, vis)
+        h, c = self.lstm(torch.cat([self.drop(v), prev_angle], dim=-1), (h, c))
+        q_l = self.read(h, text_kv, text_pad)
+        g = self.look(q_l, vis)
+        return (h, c, g), self.act(g, cand_angles, cand_mask), self.critic(h)[:, 0]
+
+    def tokens(self, visual: torch.Tensor | None, vis_pos: torch.Tensor | None, like: torch.Tensor) -> torch.Tensor:
+        """The visual tokens the attentions read: projected, plus their positions; zeros without
+        vision (``like`` gives the batch size)."""
         if visual is None:  # no vision: zeros in place of F_sem, and no positions
-            visual = h.new_zeros(h.shape[0], 16 if self.cfg.tokens == "grid" else 36, self.cfg.visual_dim)
+            visual = like.new_zeros(like.shape[0], 16 if self.cfg.tokens == "grid" else 36, self.cfg.visual_dim)
         elif self.vis_pos is not None and vis_pos is None:
             raise ValueError("this navigator has token positions: pass vis_pos (token_positions)")
         vis = self.vis_proj(visual)
         if self.vis_pos is not None and vis_pos is not None:
             vis = vis + self.vis_pos(vis_pos)
-        v = self.see(g, vis)
-        h, c = self.lstm(torch.cat([self.drop(v), prev_angle], dim=-1), (h, c))
-        q_l = self.read(h, text_kv, text_pad)
-        g = self.look(q_l, vis)
-        w = self.bilinear(self.drop(g))  # (B, 128)
-        logits = torch.einsum("bd,bkd->bk", w, cand_angles)
-        logits = logits.masked_fill(~cand_mask, float("-inf"))
-        stop = (w * self.stop).sum(-1, keepdim=True)
-        return (h, c, g), torch.cat([logits, stop], dim=1), self.critic(h)[:, 0]
+        return vis
+
+    def act(self, g: torch.Tensor, cand_angles: torch.Tensor, cand_mask: torch.Tensor,
+            frozen: bool = False) -> torch.Tensor:
+        """Action logits (B, K + 1), STOP last: g's bilinear product with each candidate's angle
+        feature. ``frozen``: the head's weights pass no gradient (a student scored by the teacher's head)."""
+        weight, stop = self.bilinear.weight, self.stop
+        if frozen:
+            weight, stop = weight.detach(), stop.detach()
+        w = nn.functional.linear(self.drop(g), weight)  # (B, 128)
+        logits = torch.einsum("bd,bkd->bk", w, cand_angles).masked_fill(~cand_mask, float("-inf"))
+        return torch.cat([logits, (w * stop).sum(-1, keepdim=True)], dim=1)

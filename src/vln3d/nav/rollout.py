@@ -4,15 +4,17 @@ greedy decoding (evaluation).
 Rewards follow Recurrent-VLN-BERT: at STOP, +2 + 2 nDTW on success (< 3 m) and -2 otherwise; per
 move, +1 / -1 as the graph distance to the goal falls / rises (0 if unchanged), plus the change
 in nDTW, minus 2 (1 - d) when an agent that was within d <= 1 m of the goal moves away from it.
-A2C: discounted returns bootstrapped by the critic for agents still going, advantage = return -
-value, loss = policy gradient + 0.5 value error - entropy bonus, averaged over the steps taken.
+A2C: discounted returns bootstrapped by the critic for agents cut off by the step limit (its value
+at their last decision, or with ``bootstrap: after_move`` as VLN-BERT does, its value at the
+viewpoint the final move reached), advantage = return - value, loss = policy gradient + 0.5 value
+error - entropy bonus, averaged over the steps taken.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -34,6 +36,10 @@ class RLParams:
     discount: float = 0.9
     entropy: float = 0.01
     value: float = 0.5
+    # the critic's value that bootstraps an agent cut off by the step limit: at its last decision,
+    # or at the viewpoint its final move reached (Recurrent VLN-BERT, which the paper follows, §3.3)
+    bootstrap: Literal["last_decision", "after_move"] = field(default="last_decision",
+                                                            metadata={"key": "non_default"})
 
 
 class Instructions:
@@ -82,6 +88,7 @@ def rollout(model: Fused, lang: LastLayer, env: NavEnv, items: Sequence[tuple[Ep
     ``submission`` and ``steps`` (decisions taken). ``text``: the batch's :func:`encode_text`,
     when two rollouts of one batch share it."""
     names = model.acting if distill is None else tuple(dict.fromkeys((*model.acting, *distill)))
+    mix = None if distill is None else distill[:1]  # a shared navigator's core follows the teacher alone
     for k in names:
         if k not in visual and model.branches[k].vis_pos is not None:
             raise ValueError(f"the {k} branch sees F_sem / views with positions, but no {k} features were given")
@@ -98,23 +105,9 @@ def rollout(model: Fused, lang: LastLayer, env: NavEnv, items: Sequence[tuple[Ep
         live = np.array([not a.done for a in agents])
         if not live.any():
             break
-        cands = [env.candidates(i) for i in range(b)]
-        k = max(1, max(len(c) for c in cands))
-        ang = np.zeros((b, k, ANGLE_DIM), np.float32)
-        cmask = np.zeros((b, k), bool)
-        for i, cs in enumerate(cands):
-            if cs:
-                ang[i, : len(cs)] = angle_feature([c.rel_heading for c in cs], [c.rel_elevation for c in cs])
-                cmask[i, : len(cs)] = True
-        headings = np.array([a.heading for a in agents])
-        obs = {}
-        for name in names:
-            if name in visual:
-                vis = torch.from_numpy(np.stack([np.asarray(visual[name](a.episode.scan, a.viewpoint), np.float32)
-                                                 for a in agents]))
-                obs[name] = (vis, model.branches[name].positions(headings, vis.shape[1]))
+        cands, k, ang, cmask, obs = _observe(model, env, names, visual)
         state, logits, value, each = model.step(state, text_kv, pad, obs, prev, torch.from_numpy(ang),
-                                                torch.from_numpy(cmask))
+                                                torch.from_numpy(cmask), mix)
         teacher = np.array([env.teacher(i, cands[i]) if live[i] else 0 for i in range(b)])
         teacher_m = np.where(teacher == np.array([len(c) for c in cands]), k, teacher)  # STOP is column k
         live_t = torch.from_numpy(live)
@@ -162,14 +155,44 @@ def rollout(model: Fused, lang: LastLayer, env: NavEnv, items: Sequence[tuple[Ep
     if dist_terms:
         out["distill"] = torch.stack(dist_terms).sum() / n_steps
     if rl is not None and feedback == "sample" and logps:
-        out["rl"] = _a2c(logps, ents, values, rewards, alive, agents, rl, n_steps)
+        last = values[-1]
+        if rl.bootstrap == "after_move" and not all(a.stopped for a in agents):
+            with torch.no_grad():  # the critic where the final move led (VLN-BERT's last_h_)
+                _, _, ang, cmask, obs = _observe(model, env, names, visual)
+                last = model.step(state, text_kv, pad, obs, prev, torch.from_numpy(ang), torch.from_numpy(cmask),
+                                  mix)[2]
+        out["rl"] = _a2c(logps, ents, values, rewards, alive, agents, rl, n_steps, last)
     return out
 
 
-def _a2c(logps, ents, values, rewards, alive, agents, rl: RLParams, n_steps: int) -> torch.Tensor:
+def _observe(model: Fused, env: NavEnv, names: Sequence[str], visual: Visual
+             ) -> tuple[list, int, np.ndarray, np.ndarray, dict[str, tuple[torch.Tensor, torch.Tensor | None]]]:
+    """What every agent sees where it stands: its candidates, their angle features and mask, and
+    each branch's visual tokens with their positions."""
+    agents = env.agents
+    cands = [env.candidates(i) for i in range(len(agents))]
+    k = max(1, max(len(c) for c in cands))
+    ang = np.zeros((len(agents), k, ANGLE_DIM), np.float32)
+    cmask = np.zeros((len(agents), k), bool)
+    for i, cs in enumerate(cands):
+        if cs:
+            ang[i, : len(cs)] = angle_feature([c.rel_heading for c in cs], [c.rel_elevation for c in cs])
+            cmask[i, : len(cs)] = True
+    headings = np.array([a.heading for a in agents])
+    obs = {}
+    for name in names:
+        if name in visual:
+            vis = torch.from_numpy(np.stack([np.asarray(visual[name](a.episode.scan, a.viewpoint), np.float32)
+                                             for a in agents]))
+            obs[name] = (vis, model.branches[name].positions(headings, vis.shape[1]))
+    return cands, k, ang, cmask, obs
+
+
+def _a2c(logps, ents, values, rewards, alive, agents, rl: RLParams, n_steps: int,
+         last: torch.Tensor) -> torch.Tensor:
     # agents that chose STOP end with return 0; those cut off by the step limit are bootstrapped
-    # with the critic's value at their last decision
-    ret = np.array([0.0 if a.stopped else float(values[-1][i].detach()) for i, a in enumerate(agents)])
+    # with ``last``, the critic's value at their last decision or after their final move
+    ret = np.array([0.0 if a.stopped else float(last[i].detach()) for i, a in enumerate(agents)])
     loss = torch.zeros(())
     for t in reversed(range(len(rewards))):
         ret = rewards[t] + rl.discount * ret * alive[t]

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -40,6 +40,11 @@ class Schedule:
     lr: float = 1e-4  # the paper: 4e-5 on augmented data, 1e-5 on R2R train (configs)
     weight_decay: float = 0.01
     il_weight: float = 0.2
+    # How the IL cross-entropy is normalised: "decision" = its mean over the batch's teacher
+    # decisions; "episode" = summed over each episode's decisions, divided by the episodes in the
+    # batch (Recurrent VLN-BERT's ``ml_loss / batch_size``, the balance the paper follows, §3.3):
+    # with ~6 decisions per R2R episode, IL weighs ~6x more against RL at the same il_weight.
+    il_norm: Literal["decision", "episode"] = field(default="decision", metadata={"key": "non_default"})
     rl: bool = True
     clip: float = 2.0
     checkpoint_every: int = 50
@@ -102,7 +107,10 @@ def _iteration_loss(agent: Agent, env: NavEnv, batch: list, instructions: Instru
     agent.train()
     text = encode_text(agent.lang, instructions, ids)
     il = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text)
-    loss = s.il_weight * _global(il["il"], il["steps"], point, "il")
+    if s.il_norm == "episode":  # the sum over decisions, per episode: rollout's mean times its decisions
+        loss = s.il_weight * _global(il["il"] * il["steps"] / len(batch), len(batch), point, "il")
+    else:
+        loss = s.il_weight * _global(il["il"], il["steps"], point, "il")
     if s.rl:
         gen = torch.Generator().manual_seed(seed * 7919 + it)
         sampled = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "sample", rl, gen, text)

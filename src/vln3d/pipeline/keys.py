@@ -6,7 +6,8 @@ their fields; anything else (numpy scalars, paths, objects) is an error, never p
 A Params field with ``metadata={"key": False}`` (e.g. a local model directory whose files are
 hashed by content as a source) is recorded but left out of the key. ``metadata={"key":
 "non_default"}`` keys a field only when it differs from its default, so adding a field whose
-default reproduces the old behaviour leaves existing keys (and caches) valid.
+default reproduces the old behaviour leaves existing keys (and caches) valid. Both hold in nested
+params too (``train_navigator.schedule.il_norm``).
 """
 
 from __future__ import annotations
@@ -27,11 +28,20 @@ def keyed_params(params: Any, where: str) -> dict[str, Any]:
     """The part of a Params instance that goes into keys (fields not marked key=False)."""
     if not (dataclasses.is_dataclass(params) and not isinstance(params, type)):
         raise UnhashableError(f"{where}: params must be a dataclass instance, got {type(params).__name__}")
-    return {
-        f.name: to_canonical(getattr(params, f.name), f"{where}.{f.name}")
-        for f in dataclasses.fields(params)
-        if _keyed(f, getattr(params, f.name), where)
-    }
+    return _keyed_fields(params, where)
+
+
+def _keyed_fields(obj: Any, where: str) -> dict[str, Any]:
+    """A dataclass's keyed fields; nested dataclasses (``schedule``, ``rl``) the same way, so
+    their fields' ``key`` metadata holds at any depth."""
+    out = {}
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if not _keyed(f, value, where):
+            continue
+        nested = dataclasses.is_dataclass(value) and not isinstance(value, type)
+        out[f.name] = _keyed_fields(value, f"{where}.{f.name}") if nested else to_canonical(value, f"{where}.{f.name}")
+    return out
 
 
 def _keyed(f: dataclasses.Field, value: Any, where: str) -> bool:

@@ -16,13 +16,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from vln3d.errors import ConfigError, SourceError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.executors import Executor, make_executor
 from vln3d.pipeline.keys import keyed_params
 from vln3d.pipeline.plan import ManifestCache, Planner, Unit, group_by_scan
 from vln3d.pipeline.portability import portable_entry
 from vln3d.pipeline.runlog import RunLog
-from vln3d.pipeline.stage import Partition, Stage
+from vln3d.pipeline.stage import Partition, SourceContext, Stage
 from vln3d.progress import Progress
 from vln3d.store.lease import folder_lock, run_lease
 from vln3d.store.manifests import (
@@ -73,6 +74,22 @@ class RunReport:
                 "manifests_changed": self.manifests_changed, "log": self.log}
 
 
+def preflight(engine: Engine, stages: set[str]) -> None:
+    """Resolve the shared sources (models, checkpoints) of ``stages`` before anything runs: one
+    that is missing is a ConfigError naming its key, not a failure after the stages before it."""
+    ctx = SourceContext(engine.data_root or Path("."), engine.dataset_params)
+    problems = []
+    for stage in engine.pipeline.order:
+        for src in stage.sources.values() if stage.name in stages else ():
+            if src.shared:
+                try:
+                    src.resolve(Partition(), engine.params[stage.name], ctx)
+                except SourceError as e:
+                    problems.append(str(e))
+    if problems:
+        raise ConfigError("cannot run: " + "; ".join(problems))
+
+
 def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry: bool = False,
         keep_going: bool | None = None, jobs: int | None = None, executor: str | None = None,
         address: str | None = None, progress: bool = True, stream: TextIO | None = None) -> RunReport:
@@ -95,6 +112,7 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
     for t in targets:
         pipe.stage(t)
     selected = pipe.ancestors(targets)
+    preflight(engine, selected)
     forced = set(targets) if force else set()
     report = RunReport(dry=dry)
     report.failures += [(f"dataset@{scan}", f"{vp!r}: {why}") for scan, vp, why in engine.problems]

@@ -73,6 +73,9 @@ class Source:
 
     resolve: Callable[[Partition, Any, SourceContext], Mapping[str, Path]]
     doc: str = ""
+    # The same files for every partition (a model, a checkpoint): resolved once before anything
+    # runs, so a missing one stops a run at once, not after the stages before it have run.
+    shared: bool = False
 
 
 @dataclass(frozen=True)

@@ -55,3 +55,15 @@ def rgb_tsv_pipeline() -> Pipeline:
     from vln3d.stages.datasets import R2R_GRAPHS
 
     return Pipeline((encode_instructions.STAGE, rgb.TSV_STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS)
+
+
+def rgb_tsv_3d_pipeline() -> Pipeline:
+    """The default pipeline plus RGB features imported from an R2R feature TSV (``rgb_features``,
+    e.g. the release's ResNet-152-places365.tsv, as in the paper) and the navigator over both:
+    the paper's stage 3, 3D + RGB(*) (configs/paper-stage3.yaml)."""
+    from vln3d.stages import rgb, train_navigator
+
+    base = default_pipeline()
+    stages = tuple(s for s in base.stages if s.name != "train_navigator")
+    return Pipeline((*stages, rgb.TSV_STAGE, train_navigator.RGB_STAGE), base.dataset, checks=base.checks,
+                    derived=base.derived)

@@ -86,7 +86,7 @@ def _config_json(config: object) -> dict:
 STAGE = Stage(
     "encode_instructions", encode_instructions, version="1", per="scan", params=Params,
     sources={"r2r": Source(_r2r_files, "R2R annotation files"), "graph": Source(graph_file, "connectivity graph"),
-             "model": Source(_model, "language model files")},
+             "model": Source(_model, "language model files", shared=True)},
     outputs={"states": Array(np.float16, ndim=3), "lengths": Array(np.int16, ndim=1), "index": Json(),
              "episodes": Json(), "graph": Json(), "last_layer": Blob("safetensors"), "language": Json()},
     code=("vln3d.nav.language", "vln3d.data.r2r"),

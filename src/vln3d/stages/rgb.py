@@ -129,7 +129,8 @@ def rgb_import(tsv: Mapping[str, Path], graph: Mapping[str, Path], p: TsvParams,
 EXTRACT_STAGE = Stage(
     "rgb_extract", rgb_extract, version="1", per="viewpoint", params=ExtractParams,
     inputs={"intrinsics": "cameras.intrinsics", "cam_to_vp": "cameras.cam_to_vp"},
-    sources={"images": Source(colour_images, "18 colour images"), "weights": Source(_weights, "backbone checkpoint")},
+    sources={"images": Source(colour_images, "18 colour images"),
+             "weights": Source(_weights, "backbone checkpoint", shared=True)},
     outputs={"features": Array(np.float32, ndim=2), "view": Json()},
     code=("vln3d.models.views", "vln3d.models.resnet", "vln3d.data.images"),
     portable=False,  # a ResNet in torch float32: same-machine deterministic
@@ -141,7 +142,8 @@ GATHER_STAGE = Stage(
 )
 TSV_STAGE = Stage(
     "rgb_features", rgb_import, version="1", per="scan", params=TsvParams,
-    sources={"tsv": Source(_tsv, "R2R view-feature TSV"), "graph": Source(graph_file, "connectivity graph")},
+    sources={"tsv": Source(_tsv, "R2R view-feature TSV", shared=True),
+             "graph": Source(graph_file, "connectivity graph")},
     outputs={"features": Array(np.float32, ndim=3), "index": Json()},
     code=("vln3d.data.rgb_tsv",),
 )

@@ -10,6 +10,7 @@ the label map in the ADE20K palette and the camera pose, for Foxglove.
 from __future__ import annotations
 
 import io
+import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,10 +59,24 @@ def _model(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
     if p.segmenter != "hf":
         return {}
     root = Path(p.model_dir)
-    if not p.model_dir or not root.is_dir():
-        raise SourceError(f"segment.model_dir {p.model_dir!r} is not a folder: give the local folder of a "
-                          "transformers segmentation model (150 ADE20K classes); nothing is downloaded")
+    want = ("segment.segmenter: hf needs segment.model_dir, the local folder of a transformers semantic-"
+            "segmentation checkpoint with 150 ADE20K classes (config.json + weights; the paper: Swin/UperNet); "
+            "nothing is downloaded")
+    if not p.model_dir or not (root / "config.json").is_file():
+        raise SourceError(f"segment.model_dir {p.model_dir!r} is not a folder with a config.json: {want}")
+    try:
+        labels = _num_labels(json.loads((root / "config.json").read_text()))
+    except (OSError, ValueError) as e:
+        raise SourceError(f"{root / 'config.json'}: not a readable model config ({e})") from None
+    if labels != 150:
+        raise SourceError(f"{root / 'config.json'}: the model has {labels} classes, not ADE20K's 150: {want}")
     return {str(f.relative_to(root)): f for f in sorted(root.rglob("*")) if f.is_file()}
+
+
+def _num_labels(cfg: dict) -> int | None:
+    if "id2label" in cfg:
+        return len(cfg["id2label"])
+    return cfg.get("num_labels")
 
 
 def _stamp(paths: list[Path]) -> tuple:
@@ -128,7 +143,8 @@ STAGE = Stage(
     inputs={"intrinsics": "cameras.intrinsics", "cam_to_vp": "cameras.cam_to_vp", "origin": "cameras.origin",
             "image_size": "cameras.image_size"},
     sources={"mesh": Source(_mesh, "house_segmentations mesh + mapping table (mesh)"),
-             "model": Source(_model, "model files (hf)"), "rgb": Source(colour_images, "18 colour images")},
+             "model": Source(_model, "model files (hf)", shared=True),
+             "rgb": Source(colour_images, "18 colour images")},
     outputs={"labels": Compressed(np.uint8, ndim=3), "log": Mcap()},
     code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.data.raycast", "vln3d.data.png",
           "vln3d.formats.foxglove"),

@@ -35,6 +35,9 @@ class Params:
     seed: int = 0
     # the acting branches: f_sem (3D), rgb, f_sem+rgb (their average); none = the no-vision ablation
     visual: Literal["f_sem", "rgb", "f_sem+rgb", "none"] = "f_sem"
+    # how f_sem+rgb fuses (vln3d.nav.fusion): logits = two navigators, their action logits averaged;
+    # attention = the paper's (§3.4): one navigator, the same attention operations on both, averaged
+    fusion: Literal["logits", "attention"] = field(default="logits", metadata={"key": "non_default"})
     train_split: str = "train"
     eval_splits: tuple[str, ...] = ("val_seen", "val_unseen")
     max_steps: int = 15  # actions per episode in training
@@ -136,7 +139,7 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
 
 def _policy(p: Params, rgb: Mapping | None):
     """The branches this run builds, which of them act, and the distillation pair (or None)."""
-    from vln3d.nav.fusion import Fused
+    from vln3d.nav.fusion import Fused, Shared
 
     branches: dict[str, NavigatorConfig] = {}
     if p.visual == "none":  # no vision, no token positions: the navigator without its visual input
@@ -158,7 +161,8 @@ def _policy(p: Params, rgb: Mapping | None):
             raise ValueError("schedule.distill_iterations needs init_weights: a trained 3D navigator "
                              "(`pipeline export navigator`), the teacher")
         distill = ("3d", "rgb")
-    return Fused(branches, acting), distill
+    policy = Shared if p.fusion == "attention" and len(acting) > 1 else Fused  # one branch: nothing to fuse
+    return policy(branches, acting), distill
 
 
 def _load_init(agent, init: Mapping, p: Params, distill) -> list[str]:
@@ -204,7 +208,7 @@ def _png(outputs: dict, params: Params, path: Path) -> None:
 _COMMON = dict(version="2",  # 2: F_sem tokens with egocentric positions
                per="all", params=Params, resumable=True, views={"png": _png},
                portable=False,  # float training in torch: same-machine deterministic
-               sources={"init": Source(_init_file, "initial weights (init_weights)")},
+               sources={"init": Source(_init_file, "initial weights (init_weights)", shared=True)},
                outputs={"weights": Blob("safetensors"), "metrics": Json(), "trajectories": Json()},
                code=("vln3d.nav.env", "vln3d.nav.model", "vln3d.nav.fusion", "vln3d.nav.rollout", "vln3d.nav.training",
                      "vln3d.distributed",

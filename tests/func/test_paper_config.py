@@ -1,0 +1,113 @@
+"""configs/paper.yaml end to end on a synthetic data root at smoke scale (a tiny local 150-class
+segmenter, sizes shrunk with --set), its fail-fast without a segmenter checkpoint, and stage 3
+(configs/paper-stage3.yaml: the 3D stages joined with an R2R feature TSV written here)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tiny_models import tiny_segmenter
+from vln3d.cli import main
+from vln3d.config import apply_overrides, load_config
+from vln3d.data.rgb_tsv import Row, write_tsv
+from vln3d.data.synthetic.generate import SynthParams, generate
+from vln3d.pipeline import Engine
+from vln3d.pipeline.read import outputs
+
+REPO = Path(__file__).resolve().parents[2]
+# paper.yaml at smoke scale: only sizes and the two checkpoints this machine lacks (BERT -> MiniLM)
+SMALL = ["encode_instructions.model_dir=''", "train_navigator.model.text_dim=384", "train_navigator.init_weights=''",
+         "pretrain.steps=2", "pretrain.eval_every=2", "pretrain.checkpoint_every=2", "pretrain.batch_size=2",
+         "pretrain.queries_per_viewpoint=8", "pretrain.encoder.widths=[8,8,8,8,8]", "pretrain.encoder.out_channels=64",
+         "pretrain.head.dim=64", "pretrain.head.heads=4", "pretrain.head.hidden=32",
+         "train_navigator.model.hidden=32", "train_navigator.model.heads=2", "train_navigator.model.visual_dim=64",
+         "train_navigator.schedule.iterations=3", "train_navigator.schedule.batch_size=4",
+         "train_navigator.schedule.eval_every=2", "train_navigator.schedule.checkpoint_every=2",
+         "train_navigator.eval_splits=[val_seen]"]
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("paper")
+    generate(root / "mp", SynthParams(scans=1, width=64, height=48, episodes_per_scan=8), progress=False)
+    tiny_segmenter(root / "segmenter")
+    return {"root": root, "data": root / "mp", "segmenter": root / "segmenter"}
+
+
+def _flags(world: dict[str, Path], config: str, *settings: str) -> list[str]:
+    sets = [f for s in settings for f in ("--set", s)]
+    return ["--config", str(REPO / "configs" / config), "--data-root", str(world["data"]),
+            "--store", str(world["root"] / "store"), "--manifests", str(world["root"] / "m"), "--quiet", *sets]
+
+
+def test_without_a_segmenter_checkpoint_it_stops_before_anything_runs(world: dict[str, Path], tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture) -> None:
+    store = tmp_path / "store"
+    code = main(["run", "--config", str(REPO / "configs" / "paper.yaml"), "--data-root", str(world["data"]),
+                 "--store", str(store), "--manifests", str(tmp_path / "m"), "--set",
+                 f"segment.model_dir={tmp_path / 'nowhere'}"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert "segment.model_dir" in err and "150 ADE20K classes" in err and "config.json" in err
+    assert not store.exists()  # nothing ran: no store, no mesh oracle in its place
+
+
+def test_a_segmenter_with_other_classes_is_refused_by_name(world: dict[str, Path], tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture) -> None:
+    import transformers as tf
+
+    cfg = tf.SegformerConfig(num_labels=19, hidden_sizes=[8, 16, 24, 32], depths=[1, 1, 1, 1],
+                             num_attention_heads=[1, 1, 1, 1], decoder_hidden_size=16)
+    tf.SegformerForSemanticSegmentation(cfg).save_pretrained(tmp_path / "city")
+    code = main(["run", *_flags(world, "paper.yaml", f"segment.model_dir={tmp_path / 'city'}")])
+    err = capsys.readouterr().err
+    assert code == 2 and "has 19 classes, not ADE20K's 150" in err
+
+
+def test_paper_yaml_runs_every_stage_with_a_local_segmenter(world: dict[str, Path]) -> None:
+    assert main(["run", *_flags(world, "paper.yaml", f"segment.model_dir={world['segmenter']}", *SMALL)]) == 0
+    eng = _engine(world, "paper.yaml", f"segment.model_dir={world['segmenter']}", *SMALL)
+    assert eng.params["segment"].segmenter == "hf" and eng.params["project"].stride == 1
+    assert eng.params["train_navigator"].schedule.il_norm == "episode"
+    metrics = outputs(eng, "train_navigator@*")["metrics"]
+    assert metrics["visual"] == "f_sem" and metrics["final"]["val_seen"]["episodes"] > 0
+    assert "il" in metrics["curve"][-1] and "rl" in metrics["curve"][-1]
+    labels = outputs(eng, f"segment@synth000000/{eng.universe['synth000000'][0]}")["labels"]
+    assert labels.shape[0] == 18  # labelled by the model, through the hf path
+
+
+def _engine(world: dict[str, Path], config: str, *settings: str) -> Engine:
+    cfg = apply_overrides(load_config(REPO / "configs" / config), list(settings))
+    return Engine.from_config(cfg, store=str(world["root"] / "store"), manifests=str(world["root"] / "m"),
+                              data_root=str(world["data"]))
+
+
+def test_stage_3_joins_the_3d_stages_with_an_r2r_feature_tsv(world: dict[str, Path]) -> None:
+    """3D + RGB* from the stage-2 export: the RGB branch reads the TSV, the 3D units are reused."""
+    seg = f"segment.model_dir={world['segmenter']}"
+    stage2 = _engine(world, "paper.yaml", seg, *SMALL)
+    init = world["root"] / "stage2.safetensors"
+    assert main(["export", "navigator", "--out", str(init), *_flags(world, "paper.yaml", seg, *SMALL)]) == 0
+    graph_ids = outputs(stage2, "encode@synth000000")["index"]["viewpoints"]
+    rng = np.random.default_rng(0)
+    tsv = world["root"] / "places365.tsv"
+    write_tsv([Row("synth000000", vp, 640, 480, 60, rng.standard_normal((36, 16)).astype(np.float32))
+               for vp in graph_ids], tsv)
+    settings = [seg, *SMALL, f"rgb_features.tsv={tsv}", "rgb_features.dim=16", f"train_navigator.init_weights={init}",
+                "train_navigator.schedule.distill_iterations=2"]
+    assert main(["run", *_flags(world, "paper-stage3.yaml", *settings)]) == 0
+    eng = _engine(world, "paper-stage3.yaml", *settings)
+    assert eng.params["train_navigator"].fusion == "attention"  # the paper's single navigator
+    assert [s.name for s in eng.pipeline.order][-2:] == ["encode", "train_navigator"]
+    from vln3d.pipeline import status
+
+    assert all(r.state == "FRESH" for r in status(eng))
+    metrics = outputs(eng, "train_navigator@*")["metrics"]
+    assert metrics["visual"] == "f_sem+rgb" and metrics["final"]["val_seen"]["episodes"] > 0
+    assert any("distill" in c for c in metrics["curve"])
+    assert metrics["branches"] == ["3d", "rgb"] and metrics["acting"] == ["3d", "rgb"]
+    # the 3D units are stage 2's: pretrain and encode ran once for both configs
+    assert outputs(eng, "encode@synth000000")["index"] == outputs(stage2, "encode@synth000000")["index"]
