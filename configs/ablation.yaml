@@ -1,5 +1,5 @@
-# The paper's Table 2 (3D, RGB, RGB*, 3D + RGB, 3D + RGB*) at smoke scale on the study's synthetic
-# scans (docs/results.md section 3):
+# The paper's Table 2 (3D, RGB, RGB*, 3D + RGB, 3D + RGB*, and row 5 with 30 actions) at smoke
+# scale on the study's synthetic scans (docs/results.md section 3):
 #   pipeline init-backbone --name resnet18 --seed 0 --out out/backbones/resnet18-seed0.safetensors
 #   pipeline ablate --config configs/ablation.yaml
 # The RGB backbone is randomly initialised: no ImageNet weights can be fetched here. With real data,

@@ -6,7 +6,7 @@ base: paper.yaml
 run:
   manifests: manifests/paper-stage1
 encode_instructions:
-  splits: [prevalent_aug, train, val_seen, val_unseen]
+  splits: [prevalent_aug, train, val_seen, val_unseen, test]
 train_navigator:
   train_split: prevalent_aug
   init_weights: ""

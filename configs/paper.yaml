@@ -10,6 +10,7 @@
 # configs/paper-stage3.yaml. Token positions (our extension): configs/paper-positions.yaml.
 base: matterport.yaml
 run:
+  pipeline: vln3d.stages:paper_pipeline   # the default stages + evaluate_navigator (Table 1, the leaderboard)
   manifests: manifests/paper
 segment:
   segmenter: hf                           # §3.1: "Swin Transformer trained on ADE20k with 150 classes"
@@ -45,6 +46,7 @@ pretrain:
     hidden: 1024                          # §4.1: hidden size 1024
 encode_instructions:
   model_dir: models/bert-base-uncased     # §3.2: BERT; a local copy (config.json, weights, vocab)
+  splits: [train, val_seen, val_unseen, test]
 train_navigator:
   init_weights: models/navigator-stage1.safetensors   # §4.1 stage 1: configs/paper-stage1.yaml
   max_steps: 15                           # Table 2: 15 actions
@@ -68,3 +70,6 @@ train_navigator:
     entropy: 0.01
     value: 0.5
     bootstrap: after_move                 # VLN-BERT: the critic after the final move
+evaluate_navigator:                       # Table 1: val seen, val unseen and the test server's split
+  splits: [val_seen, val_unseen, test]    # test has no goals: trajectories for the leaderboard, no scores
+  max_steps: 15                           # Table 2; its row 6 evaluates the same weights with 30

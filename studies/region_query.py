@@ -25,6 +25,11 @@ VARIANTS: dict[str, list[str]] = {
                    "pretrain.eval_every=100", "pretrain.baselines=false"],
     # configs/study.yaml as it is: noisy-OR pooling, the F_sem-only path weighted 0.25
     "box-skip": [],
+    # the fair comparison (issue 18): the paper's head with box-skip's budget and data: the same
+    # 3000 steps, encoder widths, batch, lr, augmentation and training queries (paper + matched);
+    # only the dense per-cell loss, which needs the box head's decoded map, has no counterpart
+    "paper-head-fair": ["pretrain.head.kind=attention", "pretrain.head.skip_stage=-1", "pretrain.dense_weight=0",
+                        "pretrain.baselines=false"],
 }
 
 

@@ -1,4 +1,4 @@
-# The paper's setting "3D + RGB*" alone (pipeline ablate runs all five from ../ablation.yaml):
+# The paper's setting "3D + RGB*" (Table 2 row 5) alone (pipeline ablate runs all six from ../ablation.yaml):
 #   pipeline run --config configs/settings/3d-rgb-star.yaml
 # It starts from the 3D setting's weights (written by pipeline ablate, or by
 # pipeline export navigator --out out/ablation/3d.safetensors after the 3D run).

@@ -1,4 +1,4 @@
-# The paper's setting "3D" alone (pipeline ablate runs all five from ../ablation.yaml):
+# The paper's setting "3D" alone (pipeline ablate runs all six from ../ablation.yaml):
 #   pipeline run --config configs/settings/3d.yaml
 base: ../ablation.yaml
 run:

@@ -1,4 +1,4 @@
-# The paper's setting "RGB*" alone (pipeline ablate runs all five from ../ablation.yaml):
+# The paper's setting "RGB*" alone (pipeline ablate runs all six from ../ablation.yaml):
 #   pipeline run --config configs/settings/rgb-star.yaml
 # It starts from the 3D setting's weights (written by pipeline ablate, or by
 # pipeline export navigator --out out/ablation/3d.safetensors after the 3D run).

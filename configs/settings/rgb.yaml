@@ -1,4 +1,4 @@
-# The paper's setting "RGB" alone (pipeline ablate runs all five from ../ablation.yaml):
+# The paper's setting "RGB" alone (pipeline ablate runs all six from ../ablation.yaml):
 #   pipeline run --config configs/settings/rgb.yaml
 base: ../ablation.yaml
 run:

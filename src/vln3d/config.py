@@ -130,7 +130,7 @@ def build(cls: type, values: Mapping[str, Any], where: str) -> Any:
             raise ConfigError(f"{where}: unknown key {key!r} (known: {', '.join(fields)})")
         base = _default(fields[key])
         if isinstance(value, dict) and dataclasses.is_dataclass(base) and type(base) is hints[key]:
-            value = {**{f.name: _plain(getattr(base, f.name)) for f in dataclasses.fields(base)}, **value}
+            value = {**{f.name: plain(getattr(base, f.name)) for f in dataclasses.fields(base)}, **value}
         kwargs[key] = _coerce(value, hints[key], f"{where}.{key}")
     try:
         return cls(**kwargs)
@@ -146,10 +146,10 @@ def _default(f: dataclasses.Field) -> Any:
     return None
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
     """A default field value as a config would write it (nested dataclasses as mappings)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
     return list(value) if isinstance(value, tuple) else value
 
 

@@ -13,6 +13,7 @@ from realdata import real_data
 from vln3d.cli import main
 from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate
+from vln3d.errors import ConfigError
 from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import outputs, unit_record
 from vln3d.stages import default_pipeline, navigation_pipeline
@@ -65,9 +66,9 @@ def test_synthetic_scan_with_f_sem(tmp_path: Path) -> None:
                               manifests=str(tmp_path / "m"), data_root=str(data))
     rep = run(eng2, stages=["train_navigator"], progress=False)
     assert rep.ok and [s.ran for s in rep.stages if s.stage == "train_navigator"] == [1]
-    weights.unlink()
-    rep = run(eng2, stages=["train_navigator"], force=True, keep_going=True, progress=False)
-    assert "init_weights" in str(rep.failures) and "is not a file" in str(rep.failures)
+    weights.unlink()  # refused before anything runs, naming the key (a shared source)
+    with pytest.raises(ConfigError, match=r"cannot run: train_navigator.init_weights .* is not a file"):
+        run(eng2, stages=["train_navigator"], force=True, keep_going=True, progress=False)
 
 
 def test_no_vision_pipeline_on_real_graphs(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -4,6 +4,7 @@ segmenter, sizes shrunk with --set), its fail-fast without a segmenter checkpoin
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,13 @@ SMALL = ["encode_instructions.model_dir=''", "train_navigator.model.text_dim=384
 def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("paper")
     generate(root / "mp", SynthParams(scans=1, width=64, height=48, episodes_per_scan=8), progress=False)
+    # a leaderboard-style test split: val_seen's instructions with each path cut to its start (no goals)
+    r2r = root / "mp" / "r2r"
+    test = [{**e, "path": e["path"][:1], "path_id": 90000 + i} for i, e in
+            enumerate(json.loads((r2r / "R2R_val_seen.json").read_text()))]
+    for e in test:
+        e.pop("distance", None)
+    (r2r / "R2R_test.json").write_text(json.dumps(test))
     tiny_segmenter(root / "segmenter")
     return {"root": root, "data": root / "mp", "segmenter": root / "segmenter"}
 
@@ -77,6 +85,35 @@ def test_paper_yaml_runs_every_stage_with_a_local_segmenter(world: dict[str, Pat
     assert "il" in metrics["curve"][-1] and "rl" in metrics["curve"][-1]
     labels = outputs(eng, f"segment@synth000000/{eng.universe['synth000000'][0]}")["labels"]
     assert labels.shape[0] == 18  # labelled by the model, through the hf path
+    # evaluate_navigator, a step of its own: val_seen scored, test (no goals) trajectories only
+    ev = outputs(eng, "evaluate_navigator@*")
+    assert ev["metrics"]["splits"]["val_seen"]["scored"] and ev["metrics"]["splits"]["val_seen"]["episodes"] > 0
+    assert ev["metrics"]["splits"]["test"]["scored"] is False
+    assert ev["metrics"]["splits"]["val_seen"]["sr"] == metrics["final"]["val_seen"]["sr"]  # the same greedy run
+
+
+def test_the_leaderboard_submission_for_the_test_split(world: dict[str, Path], capsys: pytest.CaptureFixture) -> None:
+    out = world["root"] / "test_submission.json"
+    seg = f"segment.model_dir={world['segmenter']}"
+    assert main(["export", "trajectories", "--split", "test", "--out", str(out),
+                 *_flags(world, "paper.yaml", seg, *SMALL)]) == 0
+    assert "the leaderboard scores it" in capsys.readouterr().out
+    sub = json.loads(out.read_text())
+    test = json.loads((world["data"] / "r2r" / "R2R_test.json").read_text())
+    assert {t["instr_id"] for t in sub} == {f"{e['path_id']}_{k}" for e in test for k in range(len(e["instructions"]))}
+    assert all(t["trajectory"][0][0] == next(e["path"][0] for e in test if t["instr_id"].startswith(f"{e['path_id']}_"))
+               for t in sub)  # each starts where its episode starts, in [viewpoint, heading, elevation] steps
+
+
+def test_30_actions_re_evaluate_the_same_weights_without_retraining(world: dict[str, Path]) -> None:
+    from vln3d.pipeline import run
+
+    seg = f"segment.model_dir={world['segmenter']}"
+    eng = _engine(world, "paper.yaml", seg, *SMALL, "evaluate_navigator.max_steps=30")
+    report = run(eng, progress=False)
+    ran = {s.stage: s.ran for s in report.stages}
+    assert report.ok and ran["evaluate_navigator"] == 1 and ran["train_navigator"] == 0 and ran["pretrain"] == 0
+    assert outputs(eng, "evaluate_navigator@*")["metrics"]["max_steps"] == 30
 
 
 def _engine(world: dict[str, Path], config: str, *settings: str) -> Engine:
@@ -101,7 +138,7 @@ def test_stage_3_joins_the_3d_stages_with_an_r2r_feature_tsv(world: dict[str, Pa
     assert main(["run", *_flags(world, "paper-stage3.yaml", *settings)]) == 0
     eng = _engine(world, "paper-stage3.yaml", *settings)
     assert eng.params["train_navigator"].fusion == "attention"  # the paper's single navigator
-    assert [s.name for s in eng.pipeline.order][-2:] == ["encode", "train_navigator"]
+    assert [s.name for s in eng.pipeline.order][-3:] == ["encode", "train_navigator", "evaluate_navigator"]
     from vln3d.pipeline import status
 
     assert all(r.state == "FRESH" for r in status(eng))

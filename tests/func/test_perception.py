@@ -16,6 +16,7 @@ from vln3d.data.mapping import VOID, category_lookup, map_categories, read_table
 from vln3d.data.ply import read_ply
 from vln3d.data.synthetic.furniture import STRUCTURE, K
 from vln3d.data.synthetic.generate import SynthParams, generate
+from vln3d.errors import ConfigError
 from vln3d.models.voxels import sparse_batch
 from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import outputs
@@ -183,5 +184,6 @@ def test_hf_segmenter_through_the_stage(ran, tmp_path):
     rows = {r.stage: r for r in status(hf_engine(sections), stages=["segment"])}
     assert next(iter(rows["segment"].causes)) == "sources: model"
     bad = {"segment": {**sections["segment"], "model_dir": str(tmp_path / "missing")}}
-    rep = run(hf_engine(bad), stages=["segment"], keep_going=True, progress=False)
-    assert "segment.model_dir" in rep.failures[0][1] and "missing" in rep.failures[0][1]
+    with pytest.raises(ConfigError, match=r"cannot run: segment\.model_dir") as e:  # before anything runs
+        run(hf_engine(bad), stages=["segment"], keep_going=True, progress=False)
+    assert "missing" in str(e.value) and "150 ADE20K classes" in str(e.value)

@@ -115,9 +115,13 @@ def test_tsv_export_and_import_round_trip(tmp_path: Path, scan: tuple[Path, Path
     assert not rep.ok and "has image_w, image_h, vfov (40, 30, 60), config says (640, 480, 60)" in str(rep.failures)
 
 
-def test_ablate_writes_the_five_settings_table(tmp_path: Path, scan: tuple[Path, Path],
-                                               capsys: pytest.CaptureFixture) -> None:
+def test_ablate_writes_the_six_rows_of_table_2(tmp_path: Path, scan: tuple[Path, Path],
+                                              capsys: pytest.CaptureFixture) -> None:
     import json
+
+    from vln3d.config import load_config
+    from vln3d.experiments.ablate import SETTINGS, setting_config, split_config
+    from vln3d.pipeline.read import unit_record
 
     data, weights = scan
     nav = {**TINY_NAV, "schedule": {**TINY_NAV["schedule"], "iterations": 2}}
@@ -130,15 +134,32 @@ def test_ablate_writes_the_five_settings_table(tmp_path: Path, scan: tuple[Path,
     assert main(["ablate", "--config", str(tmp_path / "ablation.yaml"), "--store", str(tmp_path / "store"),
                  "--data-root", str(data), "--quiet"]) == 0
     table = json.loads((tmp_path / "out" / "ablation.json").read_text())
-    assert list(table["settings"]) == ["3D", "RGB", "RGB*", "3D + RGB", "3D + RGB*"]
-    acting = {k: v["acting"] for k, v in table["settings"].items()}
+    rows = table["settings"]
+    assert list(rows) == ["3D", "RGB", "RGB*", "3D + RGB", "3D + RGB*", "3D + RGB*†"]
+    acting = {k: v.get("acting") for k, v in rows.items()}
     assert acting == {"3D": ["3d"], "RGB": ["rgb"], "RGB*": ["rgb"], "3D + RGB": ["3d", "rgb"],
-                      "3D + RGB*": ["3d", "rgb"]}
+                      "3D + RGB*": ["3d", "rgb"], "3D + RGB*†": None}
+    # rows 4 and 5 differ only in the RGB branch's start: the same 3D weights, the same fine-tuning
+    assert rows["3D + RGB"]["initialised"] == ["3d"] == rows["3D + RGB*"]["initialised"]
+    tuned = {k: [c["iteration"] for c in rows[k]["curve"]][-1] for k in ("3D + RGB", "3D + RGB*")}
+    assert tuned["3D + RGB*"] - tuned["3D + RGB"] == 1  # row 5's one distillation iteration comes first
+    # row 6 re-evaluates row 5's trained weights with 30 actions: the same weights, nothing retrained
+    assert rows["3D + RGB*†"]["max_steps"] == 30 and rows["3D + RGB*†"]["final"]["val_seen"]["episodes"] > 0
+    base, params = split_config(load_config(tmp_path / "ablation.yaml"))
+    engines = {k: Engine.from_config(setting_config(base, k, params, tmp_path / "out" / "3d.safetensors"),
+                                     store=str(tmp_path / "store"), data_root=str(data))
+               for k in ("3D + RGB*", "3D + RGB*†")}
+    _, trained = unit_record(engines["3D + RGB*"], "train_navigator@*")
+    _, evaluated = unit_record(engines["3D + RGB*†"], "evaluate_navigator@*")
+    assert evaluated["inputs"]["weights"] == trained["outputs"]["weights"]["digest"]
+    assert engines["3D + RGB*"].params["train_navigator"] == engines["3D + RGB*†"].params["train_navigator"]
     md = (tmp_path / "out" / "ablation.md").read_text()
-    assert md.startswith("| setting | val_seen TL | val_seen NE | val_seen SR | val_seen SPL |")
+    assert md.startswith("| model | setting | 3D | RGB | RGB* | val_seen TL | val_seen NE | val_seen SR |")
+    assert [ln.split(" | ")[0] for ln in md.splitlines()[2:]] == [f"| {SETTINGS[k]['row']}" for k in rows]
+    assert "| 3 | RGB* |  |  | ✓ |" in md and "| 4 | 3D + RGB | ✓ | ✓ |  |" in md
     assert (tmp_path / "out" / "ablation.png").stat().st_size > 1000
     assert (tmp_path / "out" / "3d.safetensors").is_file()
-    assert len(list((tmp_path / "m").iterdir())) == 5  # one manifest folder per setting
+    assert len(list((tmp_path / "m").iterdir())) == 6  # one manifest folder per row
     (tmp_path / "bad.yaml").write_text(json.dumps({**cfg, "ablate": {"settings": ["4D"]}}))
     assert main(["ablate", "--config", str(tmp_path / "bad.yaml"), "--store", str(tmp_path / "store"),
                  "--data-root", str(data), "--quiet"]) != 0

@@ -86,3 +86,33 @@ def test_non_default_without_a_default_is_an_error_naming_the_field():
 
     with pytest.raises(UnhashableError, match=r"p\.workers: key='non_default' needs a default"):
         keyed_params(NoDefault(workers=2), "p")
+
+
+@dataclass(frozen=True)
+class _Schedule:
+    lr: float = 1e-4
+    norm: str = field(default="decision", metadata={"key": "non_default"})
+    path: str = field(default="", metadata={"key": False})
+
+
+@dataclass(frozen=True)
+class _Outer:
+    seed: int = 0
+    schedule: _Schedule = field(default_factory=_Schedule)
+
+
+def test_key_metadata_holds_in_nested_params():
+    """A new nested option at its default leaves the key as it was before the option existed."""
+
+    @dataclass(frozen=True)
+    class _Before:
+        lr: float = 1e-4
+
+    @dataclass(frozen=True)
+    class _OuterBefore:
+        seed: int = 0
+        schedule: _Before = field(default_factory=_Before)
+
+    assert keyed_params(_Outer(), "p") == keyed_params(_OuterBefore(), "p") == {"seed": 0, "schedule": {"lr": 1e-4}}
+    assert params_digest(_Outer(schedule=_Schedule(path="/a")), "p") == params_digest(_OuterBefore(), "p")
+    assert keyed_params(_Outer(schedule=_Schedule(norm="episode")), "p")["schedule"] == {"lr": 1e-4, "norm": "episode"}

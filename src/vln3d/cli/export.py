@@ -75,7 +75,12 @@ def export(args: argparse.Namespace, engine: Engine) -> int:
 def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> int:
     from vln3d.store.codecs import load_artifact
 
-    records, which = stage_records(engine, "train_navigator", flags)
+    # trajectories: evaluate_navigator's (any split, the leaderboard's test included) where the
+    # pipeline has that step and it has run; else those train_navigator made of its eval_splits
+    stage = "train_navigator"
+    if args.what == "trajectories" and "evaluate_navigator" in engine.pipeline.by_name:
+        stage = "evaluate_navigator"
+    records, which = stage_records(engine, stage, flags)
     (rec,) = records.values()
     where = f"{which}, key {rec['key'][:19]}..."
     if args.what == "navigator":
@@ -88,8 +93,15 @@ def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> i
     if args.split not in trajs:
         if args.split is None:
             raise Vln3dError(f"export trajectories needs --split (one of {sorted(trajs)})")
-        raise Vln3dError(f"--split {args.split!r}: the navigator was evaluated on {sorted(trajs)}")
+        hint = (" (add it to evaluate_navigator.splits, and to encode_instructions.splits)"
+                if stage == "evaluate_navigator" else "")
+        raise Vln3dError(f"--split {args.split!r}: the navigator was evaluated on {sorted(trajs)}{hint}")
     write_bytes(args.out, orjson.dumps(trajs[args.split]), durable=False)
+    scored = load_artifact(engine.objects, rec["outputs"]["metrics"]).get("splits", {}).get(args.split, {})
+    if scored.get("scored") is False:  # a split without goals
+        print(f"wrote {len(trajs[args.split])} trajectories ({args.split}) to {args.out} from {where}: the R2R "
+              "leaderboard's submission format; this split has no goals here, the leaderboard scores it")
+        return 0
     conn = getattr(engine.dataset_params, "connectivity_dir", "") or engine.root / "connectivity"
     data = [f"--r2r-dir {shlex.quote(str(r2r_dir(engine.dataset_params, engine.root)))}",
             f"--connectivity-dir {shlex.quote(str(conn))}"]

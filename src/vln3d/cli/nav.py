@@ -23,8 +23,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--allow-missing", action="store_true", help="score a subset of the split's instructions "
                    "(default: every instruction of the split needs a trajectory)")
     e.add_argument("--json", action="store_true", help="print the metrics as JSON (vln3d's and eval.py's names)")
-    a = sub.add_parser("ablate", help="train and evaluate the five navigator settings (3D, RGB, RGB*, "
-                                      "3D + RGB, 3D + RGB*) and write their table")
+    a = sub.add_parser("ablate", help="the paper's Table 2: train and evaluate its six rows (3D, RGB, RGB*, "
+                                      "3D + RGB, 3D + RGB*, 3D + RGB* with 30 actions) and write the table")
     a.add_argument("--config", required=True, help="an RGB-pipeline config with an ablate section")
     a.add_argument("--store", help="artifact store (default: $VLN3D_STORE, else ./store)")
     a.add_argument("--data-root", help="dataset root (Matterport3D layout)")

@@ -1,17 +1,22 @@
-"""`pipeline ablate`: the paper's Table 2 — five navigator settings trained and evaluated the
-same way, one table.
+"""`pipeline ablate`: the paper's Table 2 — six rows, each compared with its neighbour on one thing.
 
-    3D          the 3D branch alone (F_sem)
-    RGB         the RGB branch alone (36 view features)
-    RGB*        the RGB branch, first distilled from the trained 3D branch, then fine-tuned alone
-    3D + RGB    both branches trained together, actions from the average of their outputs
-    3D + RGB*   the distilled RGB branch and the trained 3D branch, fine-tuned together (stage 3)
+    1  3D            the 3D branch alone (F_sem)
+    2  RGB           the RGB branch alone (36 view features)
+    3  RGB*          the RGB branch, first distilled from the trained 3D branch, then fine-tuned alone
+    4  3D + RGB      the trained 3D branch and a new RGB branch from scratch, fine-tuned together
+    5  3D + RGB*     the trained 3D branch and the distilled RGB branch, fine-tuned together (stage 3)
+    6† 3D + RGB*†    row 5's weights evaluated with 30 actions instead of 15 (not retrained)
+
+Rows 4 and 5 differ only in the RGB branch's initialisation: both start their 3D branch from the
+3D setting's weights and fine-tune for the same ``schedule.iterations``; row 5 first distils for
+``distill_iterations`` (the RGB branch alone learns). Row 6 is ``evaluate_navigator`` over row 5's
+trained weights with ``max_steps: 30``: evaluation is a step of its own, so it retrains nothing.
 
 A config for the RGB pipeline (``run.pipeline: vln3d.stages:rgb_pipeline``) plus an ``ablate``
 section (:class:`AblationParams`). Each setting is the config with its ``train_navigator``
 overrides, run through the pipeline on one store (upstream stages are shared and cached) with its
 own manifests under ``<run.manifests>/<setting>``. The 3D setting runs first; its exported
-weights (``<out>/3d.safetensors``) are the teacher and initialisation of the starred settings.
+weights (``<out>/3d.safetensors``) are the teacher and initialisation of rows 3-5.
 Writes ``<out>/ablation.json``, ``ablation.md`` and ``ablation.png``.
 """
 
@@ -29,14 +34,17 @@ from vln3d.config import Config, build, deep_merge
 from vln3d.errors import ConfigError, Vln3dError
 
 SETTINGS: dict[str, dict[str, Any]] = {
-    "3D": {"visual": "f_sem"},
-    "RGB": {"visual": "rgb"},
-    "RGB*": {"visual": "rgb", "distill": True},
-    "3D + RGB": {"visual": "f_sem+rgb"},
-    "3D + RGB*": {"visual": "f_sem+rgb", "distill": True},
+    "3D": {"visual": "f_sem", "row": "1"},
+    "RGB": {"visual": "rgb", "row": "2"},
+    "RGB*": {"visual": "rgb", "distill": True, "row": "3"},
+    "3D + RGB": {"visual": "f_sem+rgb", "init": True, "row": "4"},
+    "3D + RGB*": {"visual": "f_sem+rgb", "distill": True, "row": "5"},
+    "3D + RGB*†": {"visual": "f_sem+rgb", "distill": True, "evaluates": "3D + RGB*", "max_steps": 30, "row": "6†"},
 }
-SLUGS = {"3D": "3d", "RGB": "rgb", "RGB*": "rgb-star", "3D + RGB": "3d-rgb", "3D + RGB*": "3d-rgb-star"}
+SLUGS = {"3D": "3d", "RGB": "rgb", "RGB*": "rgb-star", "3D + RGB": "3d-rgb", "3D + RGB*": "3d-rgb-star",
+         "3D + RGB*†": "3d-rgb-star-30"}
 COLUMNS = ("tl", "ne", "sr", "spl")
+FEATURES = {"3D": ("f_sem",), "RGB": ("rgb",), "RGB*": ("rgb*",)}  # the paper's checkmark columns
 
 
 @dataclass(frozen=True)
@@ -58,11 +66,17 @@ def split_config(config: Config) -> tuple[Config, AblationParams]:
 
 def setting_config(config: Config, name: str, params: AblationParams, teacher: Path) -> Config:
     """``config`` with setting ``name``'s train_navigator overrides and its own manifests."""
-    over: dict[str, Any] = {"visual": SETTINGS[name]["visual"]}
-    if SETTINGS[name].get("distill"):
-        over.update(init_weights=str(teacher), schedule={"distill_iterations": params.distill_iterations})
+    setting = SETTINGS[name]
+    over: dict[str, Any] = {"visual": setting["visual"]}
+    if setting.get("distill") or setting.get("init"):
+        over["init_weights"] = str(teacher)
+    if setting.get("distill"):
+        over["schedule"] = {"distill_iterations": params.distill_iterations}
     sections = dict(config.sections)
     sections["train_navigator"] = deep_merge(sections.get("train_navigator", {}), over)
+    if "max_steps" in setting:
+        sections["evaluate_navigator"] = deep_merge(sections.get("evaluate_navigator", {}),
+                                                    {"max_steps": setting["max_steps"]})
     run = dataclasses.replace(config.run, manifests=str(Path(config.run.manifests) / SLUGS[name]))
     return Config(run, sections, f"{config.source} [{name}]")
 
@@ -77,26 +91,42 @@ def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool =
     out.mkdir(parents=True, exist_ok=True)
     teacher = out / "3d.safetensors"
     order = list(params.settings)
-    if any(SETTINGS[s].get("distill") for s in order) and "3D" not in order:
+    for name in list(order):  # what a row needs runs before it: the 3D weights, row 6's row 5
+        need = SETTINGS[name].get("evaluates")
+        if need and need not in order:
+            order.insert(0, need)
+    if any(SETTINGS[s].get("distill") or SETTINGS[s].get("init") for s in order) and "3D" not in order:
         order.insert(0, "3D")
-    order.sort(key=lambda s: s != "3D")
+    order.sort(key=lambda s: (s != "3D", "evaluates" in SETTINGS[s]))
     results: dict[str, Any] = {}
     for name in order:
         eng = engine_for(setting_config(base, name, params, teacher))
-        report = run(eng, stages=["train_navigator"], progress=progress)
+        evaluates = "evaluates" in SETTINGS[name]
+        if evaluates and "evaluate_navigator" not in eng.pipeline.by_name:
+            raise Vln3dError(f"ablation setting {name} re-evaluates row 5's weights: the pipeline needs the "
+                             "evaluate_navigator stage (vln3d.stages:rgb_pipeline has it)")
+        stage = "evaluate_navigator" if evaluates else "train_navigator"
+        report = run(eng, stages=[stage], progress=progress)
         if report.failures:
             raise Vln3dError(f"ablation setting {name}: {report.failures}")
-        _, rec = unit_record(eng, "train_navigator@*")
-        got = outputs(eng, "train_navigator@*")
+        _, rec = unit_record(eng, f"{stage}@*")
+        got = outputs(eng, f"{stage}@*")
         if name == "3D":
             weights = Path(got["weights"]).read_bytes()
             if not teacher.is_file() or teacher.read_bytes() != weights:
                 write_bytes(teacher, weights, durable=False)
         metrics = got["metrics"]
+        if evaluates:
+            final = {s: {k: v for k, v in m.items() if k != "scored"} for s, m in metrics["splits"].items()
+                     if m.get("scored")}
+            results[name] = {"manifests": str(eng.manifests_root), "evaluates": SETTINGS[name]["evaluates"],
+                             "max_steps": metrics["max_steps"], "final": final,
+                             "seconds": round(float(rec["timing"]["seconds"]), 1), "curve": []}
+            continue
         evals = [c for c in metrics["curve"] if any(k.endswith("_sr") and k != "sampled_sr" for k in c)]
         results[name] = {"manifests": str(eng.manifests_root), "acting": metrics.get("acting"),
-                         "final": metrics["final"], "seconds": round(float(rec["timing"]["seconds"]), 1),
-                         "curve": evals}
+                         "initialised": metrics.get("initialised", []), "final": metrics["final"],
+                         "seconds": round(float(rec["timing"]["seconds"]), 1), "curve": evals}
     table = {"config": config.source, "out": str(out), "distill_iterations": params.distill_iterations,
              "settings": {s: results[s] for s in params.settings}}
     (out / "ablation.json").write_text(json.dumps(table, indent=1) + "\n")
@@ -108,15 +138,26 @@ def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool =
 def markdown(table: dict[str, Any]) -> str:
     """TL, NE, SR, SPL per setting on each evaluated split (the paper's Table 2 layout)."""
     splits = sorted({s for r in table["settings"].values() for s in r["final"]})
-    head = "| setting | " + " | ".join(f"{s} {c.upper()}" for s in splits for c in COLUMNS) + " |"
-    rows = [head, "|---|" + "---|" * (len(splits) * len(COLUMNS))]
+    head = ("| model | setting | 3D | RGB | RGB* | " + " | ".join(f"{s} {c.upper()}" for s in splits for c in COLUMNS)
+            + " |")
+    rows = [head, "|---|---|---|---|---|" + "---|" * (len(splits) * len(COLUMNS))]
     for name, r in table["settings"].items():
-        cells = []
+        marks = [("✓" if _uses(name, f) else "") for f in ("3D", "RGB", "RGB*")]
+        cells = [SETTINGS[name]["row"], name, *marks]
         for s in splits:
             m = r["final"].get(s, {})
             cells += [f"{m[c]:.2f}" if c in ("tl", "ne") else f"{m[c]:.3f}" for c in COLUMNS] if m else ["-"] * 4
-        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+        rows.append("| " + " | ".join(cells) + " |")
     return "\n".join(rows)
+
+
+def _uses(name: str, feature: str) -> bool:
+    """The paper's checkmarks: which features a row's navigator reads (RGB* = the distilled branch)."""
+    setting = SETTINGS[name]
+    if feature == "3D":
+        return "f_sem" in setting["visual"].split("+")
+    has_rgb = "rgb" in setting["visual"].split("+")
+    return has_rgb and bool(setting.get("distill")) == (feature == "RGB*")
 
 
 def plot(table: dict[str, Any], path: Path) -> None:

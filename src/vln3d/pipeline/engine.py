@@ -9,7 +9,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import Any
 
-from vln3d.config import COMMAND_SECTIONS, Config, RunOptions, build
+from vln3d.config import COMMAND_SECTIONS, Config, RunOptions, build, plain
 from vln3d.errors import ConfigError, Vln3dError
 from vln3d.pipeline.dag import Partitions, Pipeline, load_pipeline
 from vln3d.pipeline.keys import UnhashableError, keyed_params, params_digest
@@ -174,5 +174,5 @@ def _with_derived(pipe: Pipeline, stage: str, section: Mapping[str, Any], built:
                     value = fn(built)
                 except Vln3dError as e:
                     raise ConfigError(f"{dotted} (derived): {e}") from None
-                node[path[-1]] = list(value) if isinstance(value, tuple) else value
+                node[path[-1]] = plain(value)
     return out

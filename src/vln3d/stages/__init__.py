@@ -36,16 +36,28 @@ def navigation_pipeline() -> Pipeline:
     return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS)
 
 
+def paper_pipeline() -> Pipeline:
+    """The default pipeline plus ``evaluate_navigator``: the trained weights evaluated as a step of
+    their own (other splits, the leaderboard's test split, 30 actions) without retraining
+    (configs/paper.yaml)."""
+    from vln3d.stages import evaluate_navigator
+
+    base = default_pipeline()
+    return Pipeline((*base.stages, evaluate_navigator.STAGE), base.dataset, checks=base.checks,
+                    derived={**base.derived, **evaluate_navigator.DERIVED})
+
+
 def rgb_pipeline() -> Pipeline:
     """The default pipeline plus the RGB branch's features, extracted from the colour images
-    (``rgb_extract`` per viewpoint, ``rgb_features`` per scan): the paper's five settings
-    (``pipeline ablate``)."""
-    from vln3d.stages import rgb, train_navigator
+    (``rgb_extract`` per viewpoint, ``rgb_features`` per scan), and ``evaluate_navigator``: the
+    paper's Table 2 (``pipeline ablate``)."""
+    from vln3d.stages import evaluate_navigator, rgb, train_navigator
 
     base = default_pipeline()
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
-    return Pipeline((*stages, rgb.EXTRACT_STAGE, rgb.GATHER_STAGE, train_navigator.RGB_STAGE), base.dataset,
-                    checks=base.checks, derived=base.derived)
+    return Pipeline((*stages, rgb.EXTRACT_STAGE, rgb.GATHER_STAGE, train_navigator.RGB_STAGE,
+                     evaluate_navigator.RGB_STAGE), base.dataset, checks=base.checks,
+                    derived={**base.derived, **evaluate_navigator.DERIVED})
 
 
 def rgb_tsv_pipeline() -> Pipeline:
@@ -61,9 +73,9 @@ def rgb_tsv_3d_pipeline() -> Pipeline:
     """The default pipeline plus RGB features imported from an R2R feature TSV (``rgb_features``,
     e.g. the release's ResNet-152-places365.tsv, as in the paper) and the navigator over both:
     the paper's stage 3, 3D + RGB(*) (configs/paper-stage3.yaml)."""
-    from vln3d.stages import rgb, train_navigator
+    from vln3d.stages import evaluate_navigator, rgb, train_navigator
 
     base = default_pipeline()
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
-    return Pipeline((*stages, rgb.TSV_STAGE, train_navigator.RGB_STAGE), base.dataset, checks=base.checks,
-                    derived=base.derived)
+    return Pipeline((*stages, rgb.TSV_STAGE, train_navigator.RGB_STAGE, evaluate_navigator.RGB_STAGE), base.dataset,
+                    checks=base.checks, derived={**base.derived, **evaluate_navigator.DERIVED})

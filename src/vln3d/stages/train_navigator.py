@@ -102,7 +102,7 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
     empty = [s for s in p.eval_splits if not split_eps[s]]  # e.g. val_unseen of a one-scan demo
     if len(empty) == len(p.eval_splits):
         raise ValueError(f"eval_splits {list(p.eval_splits)} have no episodes in the encoded scans")
-    visual = {b: _lookup(stores[src], src, p.visual) for b, src in (("3d", "f_sem"), ("rgb", "rgb"))
+    visual = {b: lookup(stores[src], src, p.visual) for b, src in (("3d", "f_sem"), ("rgb", "rgb"))
               if src in p.visual.split("+") or (b == "3d" and p.schedule.distill_iterations)}
     if p.model.text_dim != int(language[scans[0]]["config"]["hidden_size"]):
         raise ValueError(f"model.text_dim {p.model.text_dim} != the language model's hidden_size "
@@ -139,30 +139,36 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
 
 def _policy(p: Params, rgb: Mapping | None):
     """The branches this run builds, which of them act, and the distillation pair (or None)."""
-    from vln3d.nav.fusion import Fused, Shared
-
-    branches: dict[str, NavigatorConfig] = {}
-    if p.visual == "none":  # no vision, no token positions: the navigator without its visual input
-        branches["3d"] = replace(p.model, positions=False)
-    if "f_sem" in p.visual.split("+") or p.schedule.distill_iterations:
-        branches["3d"] = p.model
-    if "rgb" in p.visual.split("+"):
-        dims = {int(a.shape[-1]) for a in rgb.values()} if rgb else set()
-        if len(dims) != 1:
-            raise ValueError(f"visual: {p.visual} needs rgb_features of one width, got {sorted(dims)}")
-        branches["rgb"] = replace(p.model, tokens="views", visual_dim=dims.pop())
-    acting = [b for b, src in (("3d", "f_sem"), ("rgb", "rgb"), ("3d", "none")) if src in p.visual.split("+")]
     distill = None
     if p.schedule.distill_iterations:
-        if "rgb" not in branches:
+        if "rgb" not in p.visual.split("+"):
             raise ValueError("schedule.distill_iterations distils the 3D branch into the RGB branch: "
                              f"visual must be rgb or f_sem+rgb, not {p.visual}")
         if not p.init_weights:
             raise ValueError("schedule.distill_iterations needs init_weights: a trained 3D navigator "
                              "(`pipeline export navigator`), the teacher")
         distill = ("3d", "rgb")
-    policy = Shared if p.fusion == "attention" and len(acting) > 1 else Fused  # one branch: nothing to fuse
-    return policy(branches, acting), distill
+    return policy(p.visual, p.model, p.fusion, rgb, teacher=distill is not None), distill
+
+
+def policy(visual: str, model: NavigatorConfig, fusion: str, rgb: Mapping | None, teacher: bool = False):
+    """The navigator for ``visual`` (f_sem, rgb, f_sem+rgb or none): its branches (``teacher``:
+    also a 3D branch that does not act, RGB*'s), which act, and how they fuse."""
+    from vln3d.nav.fusion import Fused, Shared
+
+    branches: dict[str, NavigatorConfig] = {}
+    if visual == "none":  # no vision, no token positions: the navigator without its visual input
+        branches["3d"] = replace(model, positions=False)
+    if "f_sem" in visual.split("+") or teacher:
+        branches["3d"] = model
+    if "rgb" in visual.split("+"):
+        dims = {int(a.shape[-1]) for a in rgb.values()} if rgb else set()
+        if len(dims) != 1:
+            raise ValueError(f"visual: {visual} needs rgb_features of one width, got {sorted(dims)}")
+        branches["rgb"] = replace(model, tokens="views", visual_dim=dims.pop())
+    acting = [b for b, src in (("3d", "f_sem"), ("rgb", "rgb"), ("3d", "none")) if src in visual.split("+")]
+    kind = Shared if fusion == "attention" and len(acting) > 1 else Fused  # one branch: nothing to fuse
+    return kind(branches, acting)
 
 
 def _load_init(agent, init: Mapping, p: Params, distill) -> list[str]:
@@ -182,7 +188,7 @@ def _load_init(agent, init: Mapping, p: Params, distill) -> list[str]:
     return have
 
 
-def _lookup(store: tuple[Mapping | None, Mapping | None], name: str, visual: str):
+def lookup(store: tuple[Mapping | None, Mapping | None], name: str, visual: str):
     features, index = store
     if features is None or index is None:
         stage = "encode" if name == "f_sem" else "rgb_features"
@@ -218,7 +224,7 @@ STAGE = Stage("train_navigator", train_navigator,
               inputs={**LANGUAGE, "features": "encode.features", "feature_index": "encode.index"}, **_COMMON)
 BLIND_STAGE = Stage("train_navigator", train_navigator, inputs=LANGUAGE, **_COMMON)
 RGB = {"rgb": "rgb_features.features", "rgb_index": "rgb_features.index"}
-RGB_STAGE = Stage("train_navigator", train_navigator,  # both branches' features: the paper's five settings
+RGB_STAGE = Stage("train_navigator", train_navigator,  # both branches' features: the paper's Table 2
                   inputs={**LANGUAGE, "features": "encode.features", "feature_index": "encode.index", **RGB},
                   **_COMMON)
 RGB_ONLY_STAGE = Stage("train_navigator", train_navigator, inputs={**LANGUAGE, **RGB}, **_COMMON)
