@@ -16,14 +16,16 @@ from __future__ import annotations
 import os
 import pickle
 import shutil
+import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
-import torch
-from torch import nn
+if TYPE_CHECKING:  # torch is imported where it is used: reading DistParams loads no compute
+    import torch
+    from torch import nn
 
 T = TypeVar("T")
 
@@ -35,8 +37,9 @@ class DistParams:
 
 
 def rank_world() -> tuple[int, int]:
-    """(rank, world size); (0, 1) outside a process group."""
-    if torch.distributed.is_available() and torch.distributed.is_initialized():
+    """(rank, world size); (0, 1) outside a process group (and before torch is imported at all)."""
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.distributed.is_available() and torch.distributed.is_initialized():
         return torch.distributed.get_rank(), torch.distributed.get_world_size()
     return 0, 1
 
@@ -55,6 +58,8 @@ def global_sum(x: float) -> float:
     """The sum of ``x`` over the ranks (``x`` itself in one process)."""
     if rank_world()[1] == 1:
         return float(x)
+    import torch
+
     t = torch.tensor([float(x)], dtype=torch.float64)
     torch.distributed.all_reduce(t)
     return float(t[0])
@@ -71,25 +76,25 @@ def share_weighted(loss: torch.Tensor, count: int) -> tuple[torch.Tensor, float]
     return loss * (count * world / total), global_sum(float(loss.detach()) * count) / total
 
 
-class _Closure(nn.Module):
-    """DDP needs the step's computation to pass through a module's ``forward``; the training loops
-    call their models' methods (rollouts, losses), so forward just runs the given closure."""
-
-    def __init__(self, model: nn.Module) -> None:
-        super().__init__()
-        self.model = model
-
-    def forward(self, fn: Callable[[], torch.Tensor]) -> torch.Tensor:
-        return fn()
-
-
 def wrap(model: nn.Module) -> Callable[[Callable[[], torch.Tensor]], torch.Tensor]:
     """``run(closure) -> loss``: through DistributedDataParallel in a process group (parameters
     broadcast from rank 0 now, gradients averaged in backward), else just ``closure()``."""
     if rank_world()[1] == 1:
         return lambda fn: fn()
-    ddp = nn.parallel.DistributedDataParallel(_Closure(model), find_unused_parameters=True)
-    return ddp
+    from torch import nn
+
+    class _Closure(nn.Module):
+        """DDP needs the step's computation to pass through a module's ``forward``; the training
+        loops call their models' methods (rollouts, losses), so forward just runs the closure."""
+
+        def __init__(self, model: nn.Module) -> None:
+            super().__init__()
+            self.model = model
+
+        def forward(self, fn: Callable[[], torch.Tensor]) -> torch.Tensor:
+            return fn()
+
+    return nn.parallel.DistributedDataParallel(_Closure(model), find_unused_parameters=True)
 
 
 def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any) -> T:
@@ -99,6 +104,9 @@ def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any) -> T:
         raise ValueError(f"distributed.world_size must be at least 1, got {p.world_size}")
     if p.world_size == 1:
         return fn(*args)
+    import torch
+    import torch.multiprocessing
+
     backend = p.backend if p.backend != "auto" else ("nccl" if torch.cuda.is_available() else "gloo")
     # Rank 0's result is pickled into a private folder of this launch (mode 0700, outside the
     # store), never into ``workdir``: a file planted in the store could otherwise run code when
@@ -119,6 +127,9 @@ def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any) -> T:
 def _rank_main(rank: int, fn, args, world: int, backend: str, threads: int, rendezvous: Path, result: Path) -> None:
     # a forked child must not reuse the parent's OpenMP thread pool (it would hang in the first
     # parallel op): the ranks run their ops on ``threads`` threads of their own
+    import torch
+    import torch.distributed
+
     torch.set_num_threads(threads)
     if backend == "nccl":
         torch.cuda.set_device(rank % torch.cuda.device_count())

@@ -20,10 +20,11 @@ def config_of(args: argparse.Namespace) -> Config:
     return config
 
 
-def engine_of(args: argparse.Namespace, config: Config | None = None) -> Engine:
+def engine_of(args: argparse.Namespace, config: Config | None = None, read_only: bool = False) -> Engine:
+    """The engine the flags name; ``read_only`` (status, inspect, ...): it never builds a dataset."""
     return Engine.from_config(config or config_of(args), store=args.store, manifests=args.manifests,
                               data_root=args.data_root, scans=getattr(args, "scan", ()),
-                              viewpoints=getattr(args, "viewpoint", ()))
+                              viewpoints=getattr(args, "viewpoint", ()), read_only=read_only)
 
 
 def print_json(obj: object) -> None:

@@ -161,4 +161,4 @@ def export_hdf5(store: FeatureStore, out: Path, stage: str = "encode",
 
 def cmd_export(args: argparse.Namespace) -> int:
     """`pipeline export`."""
-    return export(args, engine_of(args))
+    return export(args, engine_of(args, read_only=True))

@@ -7,12 +7,20 @@ import argparse
 from vln3d.cli.common import engine_of, print_json
 from vln3d.cli.render import unit_text, units_text
 from vln3d.pipeline import inspect as insp
+from vln3d.pipeline.engine import DatasetNotBuilt
 from vln3d.pipeline.status import status
 
 
 def cmd_status(args: argparse.Namespace) -> int:
-    engine = engine_of(args)
-    rows = status(engine, stages=args.stage)
+    engine = engine_of(args, read_only=True)
+    try:
+        rows = status(engine, stages=args.stage)
+    except DatasetNotBuilt as e:  # a new store: say so, build nothing
+        if args.json:
+            print_json({"stages": [], "problems": [], "not_built": str(e)})
+        else:
+            print(f"{e}; stages: {', '.join(s.name for s in engine.pipeline.order)}")
+        return 1 if args.strict else 0
     if args.json:
         print_json({"stages": [r.as_dict(detail=args.detail) for r in rows],
                      "problems": [{"scan": s, "viewpoint": v, "cause": c} for s, v, c in engine.problems]})
@@ -36,7 +44,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_dag(args: argparse.Namespace) -> int:
-    rows = engine_of(args).pipeline.describe()
+    rows = engine_of(args, read_only=True).pipeline.describe()
     if args.json:
         print_json(rows)
         return 0
@@ -49,7 +57,7 @@ def cmd_dag(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    engine = engine_of(args)
+    engine = engine_of(args, read_only=True)
     if not args.target:
         rows = insp.overview(engine)
         if args.json:

@@ -10,7 +10,7 @@ from vln3d.store.maintenance import gc, verify
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
-    engine = engine_of(args)
+    engine = engine_of(args, read_only=True)
     if not engine.store_root.is_dir():
         raise Vln3dError(f"store {engine.store_root} does not exist (--store, $VLN3D_STORE): nothing to verify")
     rep = verify(engine.store_root, engine.manifests_root)
@@ -29,7 +29,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def cmd_gc(args: argparse.Namespace) -> int:
-    engine = engine_of(args)
+    engine = engine_of(args, read_only=True)
     rep = gc(engine.store_root, engine.manifests_root, dry=args.dry, wait=args.wait)
     if args.json:
         print_json(rep.as_dict())

@@ -12,22 +12,12 @@ The weights and checkpoints are the same for both.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import torch
 from torch import nn
 
+from vln3d.models.configs import EncoderConfig
 from vln3d.models.sparse_conv import SparseBatchNorm, SparseConv3d, SparseReLU, SparseTensor, SubMConv3d
 from vln3d.models.spconv_backend import resolve_backend
-
-
-@dataclass(frozen=True)
-class EncoderConfig:
-    in_channels: int = 150
-    widths: tuple[int, ...] = (32, 64, 128, 256, 512)
-    out_channels: int = 2048  # the paper's F_sem width
-    grid: tuple[int, int, int] = (128, 128, 32)
-    out_xy: int = 4
 
 
 class SemanticEncoder(nn.Module):

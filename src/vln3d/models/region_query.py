@@ -8,27 +8,10 @@ paper's raw coordinates).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
-
 import torch
 from torch import nn
 
-
-@dataclass(frozen=True)
-class HeadConfig:
-    kind: Literal["attention", "box"] = "attention"  # the paper's head | box pooling (vln3d.models.box_head)
-    dim: int = 2048  # token width = F_sem channels
-    heads: int = 64  # the paper config
-    class_dim: int = 64
-    hidden: int = 512
-    fourier: int = 0  # frequencies per coordinate; 0 = raw coordinates
-    num_classes: int = 150
-    decode_xy: int = 16  # box head: map cells per side (16 = 1 m on the paper's grid)
-    decode_z: int = 4  # box head: map cells in height (4 = 2 m)
-    decode_width: int = 256  # box head: decoder channels
-    pool: Literal["max", "noisy_or"] = "max"  # box head: how map cells inside the box combine
-    skip_stage: int = -1  # box head: also read this encoder stage's output (-1: F_sem only); see box_head
+from vln3d.models.configs import HeadConfig
 
 
 def tokens(f_sem: torch.Tensor) -> torch.Tensor:

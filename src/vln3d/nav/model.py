@@ -22,28 +22,13 @@ to the current heading and its distance (:func:`token_positions`), added to the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 import torch
 from torch import nn
 
 from vln3d.data.geometry import ANGLE_DIM
-
-
-@dataclass(frozen=True)
-class NavigatorConfig:
-    hidden: int = 256  # the paper: 1024 (configs/paper.yaml)
-    heads: int = 8
-    visual_dim: int = 2048
-    text_dim: int = 384  # the language model's width (MiniLM 384, bert-base 768)
-    dropout: float = 0.1
-    positions: bool = True  # egocentric token positions (module docstring); off for the no-vision ablation
-    extent_m: float = 8.0  # half-width of the area F_sem covers (the voxel grid's +-8 m)
-    # "grid": F_sem's cells (positions: direction + distance); "views": the 36 RGB views
-    # (positions: their angle features relative to the heading), the paper's RGB branch
-    tokens: Literal["grid", "views"] = "grid"
+from vln3d.nav.configs import NavigatorConfig
 
 
 def token_positions(headings: np.ndarray, tokens: int, extent_m: float) -> np.ndarray:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -23,23 +22,13 @@ from torch import nn
 
 from vln3d.data.geometry import ANGLE_DIM, angle_feature
 from vln3d.data.r2r import Episode
+from vln3d.nav.configs import RLParams
 from vln3d.nav.env import NavEnv
 from vln3d.nav.fusion import Fused, distill_terms
 from vln3d.nav.language import LastLayer, token_mask
 from vln3d.nav.metrics import SUCCESS_M, dtw
 
 Feedback = Literal["teacher", "sample", "argmax"]
-
-
-@dataclass(frozen=True)
-class RLParams:
-    discount: float = 0.9
-    entropy: float = 0.01
-    value: float = 0.5
-    # the critic's value that bootstraps an agent cut off by the step limit: at its last decision,
-    # or at the viewpoint its final move reached (Recurrent VLN-BERT, which the paper follows, §3.3)
-    bootstrap: Literal["last_decision", "after_move"] = field(default="last_decision",
-                                                            metadata={"key": "non_default"})
 
 
 class Instructions:

@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
@@ -24,6 +23,7 @@ from torch import nn
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
 from vln3d.data.r2r import Episode
 from vln3d.distributed import global_sum, is_main, shard, share_weighted, wrap
+from vln3d.nav.configs import Schedule
 from vln3d.nav.env import NavEnv
 from vln3d.nav.fusion import Fused
 from vln3d.nav.language import LastLayer
@@ -31,26 +31,6 @@ from vln3d.nav.metrics import evaluate as score
 from vln3d.nav.metrics import parse_submission
 from vln3d.nav.rollout import Instructions, RLParams, Visual, encode_text, rollout
 from vln3d.progress import Progress
-
-
-@dataclass(frozen=True)
-class Schedule:
-    iterations: int = 60  # a CPU demo; configs/r2r-blind.yaml and configs/paper.yaml train for real
-    batch_size: int = 32
-    lr: float = 1e-4  # the paper: 4e-5 on augmented data, 1e-5 on R2R train (configs)
-    weight_decay: float = 0.01
-    il_weight: float = 0.2
-    # How the IL cross-entropy is normalised: "decision" = its mean over the batch's teacher
-    # decisions; "episode" = summed over each episode's decisions, divided by the episodes in the
-    # batch (Recurrent VLN-BERT's ``ml_loss / batch_size``, the balance the paper follows, §3.3):
-    # with ~6 decisions per R2R episode, IL weighs ~6x more against RL at the same il_weight.
-    il_norm: Literal["decision", "episode"] = field(default="decision", metadata={"key": "non_default"})
-    rl: bool = True
-    clip: float = 2.0
-    checkpoint_every: int = 50
-    eval_every: int = 20
-    eval_limit: int = 0  # instructions per split scored at intermediate evaluations (0 = all)
-    distill_iterations: int = 0  # first, the student branch mimics the teacher (RGB*: rgb mimics 3d)
 
 
 class Agent(nn.Module):

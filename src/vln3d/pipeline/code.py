@@ -61,19 +61,42 @@ def _floor(module: str) -> str:
 
 
 def _module_of(name: str) -> str | None:
+    """``name`` if it is a module. Only a package's spec is asked for its submodules, so that
+    finding ``vln3d.devices.torch_threads`` never runs ``vln3d.devices`` (nor the torch it imports)."""
+    parent = name.rpartition(".")[0]
     try:
+        if parent and parent != "vln3d":
+            spec = importlib.util.find_spec(parent)
+            if spec is None or spec.submodule_search_locations is None:
+                return None  # a plain module has no submodules: the name is an attribute
         return name if importlib.util.find_spec(name) is not None else None
     except (ImportError, ValueError):
+        return None
+
+
+def source(module: str) -> str | None:
+    """A module's source text, read from its file without importing (running) it; read afresh
+    each time, so an edit is seen (as ``inspect.getsource`` did)."""
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        return None
+    try:
+        with open(spec.origin, encoding="utf-8") as f:
+            return f.read()
+    except OSError:
         return None
 
 
 @cache
 def _imports(module: str) -> tuple[str, ...]:
     """The vln3d modules ``module`` imports (module level and inside functions)."""
-    try:
-        tree = ast.parse(inspect.getsource(importlib.import_module(module)))
-    except (OSError, TypeError):
+    text = source(module)
+    if text is None:
         return ()
+    tree = ast.parse(text)
     found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and node.module.startswith("vln3d"):
@@ -103,10 +126,8 @@ def code_digest(fn: Callable[..., object], declared: Sequence[str]) -> str:
     h = hashlib.sha256()
     for name in code_modules(fn, declared):
         h.update(name.encode() + b"\x01")
-        try:
-            h.update(stripped(inspect.getsource(importlib.import_module(name))))
-        except (OSError, TypeError):
-            h.update(getattr(fn, "__qualname__", "?").encode())
+        text = source(name)
+        h.update(stripped(text) if text is not None else getattr(fn, "__qualname__", "?").encode())
     return "sha256:" + h.hexdigest()
 
 
@@ -123,9 +144,8 @@ def legacy_code_digest(fn: Callable[..., object], declared: Sequence[str]) -> st
     declared modules, comments included. A record carrying it is still current while that source
     is unchanged, so the new digest does not strand every cached unit."""
     h = hashlib.sha256()
-    for mod in [inspect.getmodule(fn), *(importlib.import_module(m) for m in declared)]:
-        try:
-            h.update(inspect.getsource(mod).encode())  # type: ignore[arg-type]
-        except (OSError, TypeError):
-            h.update(getattr(fn, "__qualname__", "?").encode())
+    first = inspect.getmodule(fn)
+    for name in [first.__name__ if first is not None else "", *declared]:
+        text = source(name) if name else None
+        h.update(text.encode() if text is not None else getattr(fn, "__qualname__", "?").encode())
     return "sha256:" + h.hexdigest()

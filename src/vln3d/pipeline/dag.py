@@ -34,6 +34,9 @@ class Dataset:
     fn: Callable[[Any, Path], Mapping[str, Sequence[str]] | Partitions]
     params: type
     prepare: Callable[[Any, Path | None, Path], Path] | None = None
+    # Where ``prepare`` would find the data root without building anything, or None when it
+    # would have to build it: read-only commands (status, inspect...) use this, never prepare.
+    locate: Callable[[Any, Path | None, Path], Path | None] | None = None
 
 
 @dataclass(frozen=True)

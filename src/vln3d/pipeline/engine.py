@@ -20,6 +20,10 @@ from vln3d.store.records import RecordStore
 from vln3d.store.sources import SourceHashCache
 
 
+class DatasetNotBuilt(Vln3dError):
+    """A read-only command on a store whose dataset the first run has not built yet."""
+
+
 @dataclass
 class Engine:
     """Everything a run, a status query or an inspection needs, resolved once."""
@@ -33,6 +37,8 @@ class Engine:
     scans: Sequence[str] = ()
     viewpoints: Sequence[str] = ()
     run_options: RunOptions = field(default_factory=RunOptions)
+    # read-only commands: never build the dataset (a synthetic one is made by the first run)
+    read_only: bool = False
     objects: ObjectStore = field(init=False)
     records: RecordStore = field(init=False)
 
@@ -54,7 +60,7 @@ class Engine:
     @classmethod
     def from_config(cls, config: Config, *, pipeline: Pipeline | None = None, store: str | None = None,
                     manifests: str | None = None, data_root: str | None = None,
-                    scans: Sequence[str] = (), viewpoints: Sequence[str] = ()) -> Engine:
+                    scans: Sequence[str] = (), viewpoints: Sequence[str] = (), read_only: bool = False) -> Engine:
         """Resolve a config (plus CLI overrides) into an engine; unknown sections are errors."""
         pipe = pipeline or load_pipeline(config.run.pipeline)
         known = {"dataset", *pipe.by_name}
@@ -79,13 +85,19 @@ class Engine:
             manifests_root=Path(manifests or config.run.manifests),
             data_root=data_root or config.run.data_root or None,
             params=params, dataset_params=dataset_params,
-            scans=tuple(scans), viewpoints=tuple(viewpoints), run_options=config.run,
+            scans=tuple(scans), viewpoints=tuple(viewpoints), run_options=config.run, read_only=read_only,
         )
 
     @cached_property
     def root(self) -> Path:
         """The data root stages read: --data-root, or what the dataset's ``prepare`` made."""
         ds = self.pipeline.dataset
+        if self.read_only and ds.prepare is not None and ds.locate is not None:
+            found = ds.locate(self.dataset_params, self.data_root, self.store_root)
+            if found is None:
+                raise DatasetNotBuilt(f"nothing has been computed in {self.store_root}: its dataset is not built "
+                                      "yet (the first `pipeline run` builds it)")
+            return Path(found)
         if ds.prepare is not None:
             return Path(ds.prepare(self.dataset_params, self.data_root, self.store_root))
         return self.data_root or Path(".")

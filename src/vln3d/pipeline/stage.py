@@ -197,7 +197,9 @@ class Stage:
 
     def code_is_current(self, recorded: str | None) -> bool:
         """Whether a run record's code digest names the code as it is now (either way of digesting)."""
-        return recorded in (self.code_digest, self.legacy_code_digest) or recorded in equivalent_digests(self.name)
+        # in order of cost: the legacy digest (only old stores carry it) is computed last
+        return (recorded == self.code_digest or recorded in equivalent_digests(self.name)
+                or recorded == self.legacy_code_digest)
 
     @property
     def doc(self) -> str:

@@ -63,18 +63,25 @@ def synthetic_root(store_root: Path, sp: SynthParams) -> Path:
     return Path(store_root) / "datasets" / f"synthetic-{digest[7:23]}"
 
 
-def prepare(p: MatterportParams, data_root: Path | None, store_root: Path) -> Path:
-    """The data root to read: the given one, or a synthetic dataset built once per store."""
-    source = resolve_source(p, data_root)
-    if source == "matterport":
+def locate(p: MatterportParams, data_root: Path | None, store_root: Path) -> Path | None:
+    """The data root without building anything: the given one, the store's synthetic dataset if
+    it is built, else None."""
+    if resolve_source(p, data_root) == "matterport":
         if data_root is None:
             raise ConfigError("dataset.source is 'matterport' but no --data-root was given")
         if not (Path(data_root) / "v1" / "scans").is_dir():
             raise DataError(f"{data_root} has no v1/scans folder: pass the folder that holds v1/")
         return Path(data_root)
     out = synthetic_root(store_root, p.synthetic)
-    if out.is_dir():
-        return out
+    return out if out.is_dir() else None
+
+
+def prepare(p: MatterportParams, data_root: Path | None, store_root: Path) -> Path:
+    """The data root to read: the given one, or a synthetic dataset built once per store."""
+    found = locate(p, data_root, store_root)
+    if found is not None:
+        return found
+    out = synthetic_root(store_root, p.synthetic)
     out.parent.mkdir(parents=True, exist_ok=True)
     lock = os.open(out.parent / f".{out.name}.lock", os.O_RDWR | os.O_CREAT, 0o644)
     try:
@@ -156,7 +163,7 @@ def load_graph_skipping(conn: Path, scan: str, bad: list[str]):
     return parse_graph(trimmed, scan, str(path))
 
 
-MATTERPORT = Dataset(partitions, MatterportParams, prepare)
+MATTERPORT = Dataset(partitions, MatterportParams, prepare, locate)
 
 # -- navigation only: the scans of the R2R annotations that have a connectivity graph ---------------
 # For runs that need no images (the no-vision ablation on real R2R): ``--data-root`` holds

@@ -14,8 +14,7 @@ from typing import Literal
 
 import numpy as np
 
-from vln3d.models.encoder import EncoderConfig
-from vln3d.models.region_query import HeadConfig, tokens
+from vln3d.models.configs import EncoderConfig, HeadConfig
 from vln3d.models.voxels import GRID_KEYS, grids_of
 from vln3d.pipeline import Array, Group, Json, Stage
 
@@ -37,6 +36,7 @@ def encode(grid: Mapping, weights: Path, config: dict, p: Params) -> dict[str, o
 
     from vln3d.devices import resolve_device, torch_threads
     from vln3d.models.pretraining import RegionQueryModel
+    from vln3d.models.region_query import tokens
     from vln3d.models.voxels import sparse_batch
 
     enc_cfg = EncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["encoder"].items()})

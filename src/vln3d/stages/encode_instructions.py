@@ -39,7 +39,7 @@ def _r2r_files(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path
 
 
 def _model(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
-    from vln3d.nav.language import model_dir, model_files
+    from vln3d.nav.model_files import model_dir, model_files
 
     return model_files(model_dir(p.model_dir))
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from vln3d.nav.model import NavigatorConfig
+from vln3d.nav.configs import NavigatorConfig
 from vln3d.pipeline import Json, Stage
 from vln3d.stages.train_navigator import LANGUAGE, RGB, lookup, policy
 

@@ -22,15 +22,11 @@ from typing import Literal
 
 import numpy as np
 
-from vln3d.devices import resolve_device, torch_threads
 from vln3d.distributed import DistParams, is_main, launch
 from vln3d.models.augment import AugmentParams
-from vln3d.models.encoder import EncoderConfig
-from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, train
-from vln3d.models.region_query import HeadConfig
+from vln3d.models.configs import EncoderConfig, HeadConfig
 from vln3d.models.voxels import GRID_KEYS, grids_of
 from vln3d.pipeline import Blob, Group, Json, Stage
-from vln3d.progress import Progress
 
 
 @dataclass(frozen=True)
@@ -76,6 +72,7 @@ def held_out(pid: str, p: Params) -> bool:
 def pretrain(grid: Mapping, paper: Mapping, paper_labels: Mapping, matched: Mapping, matched_labels: Mapping,
              p: Params, workdir: Path) -> dict[str, object]:
     """Train the encoder and region-query head; evaluate on train and held-out viewpoints."""
+    from vln3d.devices import torch_threads
 
     with torch_threads(p.threads):
         return launch(_pretrain, p.distributed, workdir, grid, paper, paper_labels, matched, matched_labels, p,
@@ -85,6 +82,10 @@ def pretrain(grid: Mapping, paper: Mapping, paper_labels: Mapping, matched: Mapp
 def _pretrain(grid, paper, paper_labels, matched, matched_labels, p: Params, workdir: Path) -> dict[str, object]:
     import torch
     from torch.utils.tensorboard import SummaryWriter
+
+    from vln3d.devices import resolve_device
+    from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, train
+    from vln3d.progress import Progress
 
     torch.manual_seed(p.seed)
     ids = sorted(grid)

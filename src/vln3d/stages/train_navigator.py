@@ -22,9 +22,7 @@ import numpy as np
 
 from vln3d.distributed import DistParams, is_main, launch
 from vln3d.errors import SourceError
-from vln3d.nav.model import NavigatorConfig
-from vln3d.nav.rollout import RLParams
-from vln3d.nav.training import Schedule
+from vln3d.nav.configs import NavigatorConfig, RLParams, Schedule
 from vln3d.pipeline import Blob, Json, Partition, Source, SourceContext, Stage
 
 LANGUAGE_INPUTS = ("states", "lengths", "index", "episodes", "graph", "last_layer", "language")

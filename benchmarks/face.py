@@ -1,0 +1,79 @@
+"""How fast the face answers: `pipeline status`, `dag` and `--help` on the demo store, each in a
+fresh interpreter (what a user types), this checkout against a baseline commit, same run.
+
+The baseline is another commit's `src/` (a git worktree; default 2a267f3, before the stages'
+configs left the torch modules), run on the same store with the same config. Prints medians of
+``--repeats`` wall times per command and the ratio baseline / now, and which heavy modules each
+side loaded.
+
+    python benchmarks/face.py [--store store] [--baseline 2a267f3] [--repeats 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+HEAVY = ("torch", "open3d", "transformers", "numba", "scipy")
+PROBE = """
+import contextlib, io, sys
+from vln3d.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    try:
+        main(sys.argv[2:])
+    except SystemExit:
+        pass
+print(",".join(m for m in sys.argv[1].split(",") if m in sys.modules))
+"""
+
+
+def timed(src: Path, args: list[str]) -> tuple[float, str]:
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-c", PROBE, ",".join(HEAVY), *args], cwd=REPO, env=env,
+                       capture_output=True, text=True, check=True)
+    return time.perf_counter() - t0, r.stdout.strip().splitlines()[-1] if r.stdout.strip() else ""
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    ap.add_argument("--store", default="store")
+    ap.add_argument("--baseline", default="2a267f3")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    commands = {"status": ["status", "--store", args.store], "dag": ["dag"], "--help": ["--help"]}
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(tmp) / "base"
+        subprocess.run(["git", "worktree", "add", "--detach", str(base), args.baseline], cwd=REPO, check=True,
+                       capture_output=True)
+        try:
+            sides = {"baseline": base / "src", "now": REPO / "src"}
+            out: dict[str, dict] = {}
+            for name, cmd in commands.items():
+                times: dict[str, list[float]] = {s: [] for s in sides}
+                loaded: dict[str, str] = {}
+                for _ in range(args.repeats):  # interleaved, so drift hits both sides alike
+                    for side, src in sides.items():
+                        t, loaded[side] = timed(src, cmd)
+                        times[side].append(t)
+                med = {s: statistics.median(v) for s, v in times.items()}
+                out[name] = {"median_s": {s: round(v, 3) for s, v in med.items()}, "loaded": loaded,
+                             "speedup": round(med["baseline"] / med["now"], 2)}
+                print(f"{name:<8} baseline {args.baseline} {med['baseline']:.2f} s [{loaded['baseline']}]   "
+                      f"now {med['now']:.2f} s [{loaded['now']}]   {med['baseline'] / med['now']:.2f}x")
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=REPO, capture_output=True)
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
