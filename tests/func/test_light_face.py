@@ -1,6 +1,6 @@
 """The face does not load the compute: reading the pipeline, its params and its code digests, and
-the read-only commands, import neither torch nor open3d nor transformers (checked in a fresh
-interpreter from sys.modules)."""
+the read-only commands, import neither torch nor open3d nor transformers, nor the numba kernels
+(checked in a fresh interpreter from sys.modules)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import pytest
 from vln3d.data.synthetic.generate import SynthParams, generate
 
 REPO = Path(__file__).resolve().parents[2]
-HEAVY = ("torch", "open3d", "transformers")
+HEAVY = ("torch", "open3d", "transformers", "numba", "scipy")
 
 PROBE = """
 import contextlib, io, json, sys

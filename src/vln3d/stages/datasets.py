@@ -23,7 +23,7 @@ from vln3d.data.connectivity import graph_path, list_scans, load_graph, misnamed
 from vln3d.data.jsonfile import finite_number
 from vln3d.data.layout import ScanLayout
 from vln3d.data.r2r import load_episodes
-from vln3d.data.synthetic.generate import GENERATOR_VERSION, SynthParams, generate
+from vln3d.data.synthetic.params import GENERATOR_VERSION, SynthParams
 from vln3d.errors import ConfigError, DataError
 from vln3d.hashing import canonical_bytes, sha256_hex
 from vln3d.ids import check_id
@@ -87,6 +87,8 @@ def prepare(p: MatterportParams, data_root: Path | None, store_root: Path) -> Pa
     try:
         fcntl.flock(lock, fcntl.LOCK_EX)  # a concurrent run builds it once
         if not out.is_dir():
+            from vln3d.data.synthetic.generate import generate  # the renderer: only to build one
+
             generate(out, p.synthetic)
     finally:
         with contextlib.suppress(OSError):

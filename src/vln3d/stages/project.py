@@ -17,7 +17,6 @@ import numpy as np
 from vln3d.data.images import read_depth
 from vln3d.data.layout import CAMERAS, DEPTH_UNITS_PER_M, VIEWS, YAWS, ScanLayout, depth_name
 from vln3d.errors import StageError
-from vln3d.models.kernels import project_view
 from vln3d.pipeline import Array, Partition, Source, SourceContext, Stage
 
 
@@ -37,6 +36,8 @@ def _depth(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
 def project_views(depths: list[np.ndarray], labels: np.ndarray, intrinsics: np.ndarray, cam_to_vp: np.ndarray,
                   p: Params) -> tuple[np.ndarray, np.ndarray]:
     """The kernel over 18 views: (points int16 (n, 3) mm, labels uint8 (n,))."""
+    from vln3d.models.kernels import project_view  # numba: loaded to compute, not to plan
+
     if not 0 < p.near_m < p.far_m <= 32.0:
         raise StageError(f"project: need 0 < near_m < far_m <= 32 m (int16 millimetres), got {p.near_m}, {p.far_m}")
     if p.stride < 1:

@@ -27,7 +27,6 @@ from vln3d.data.mapping import default_table
 from vln3d.data.png import encode_png
 from vln3d.errors import SourceError
 from vln3d.formats import foxglove
-from vln3d.models.segmenters import hf_segmenter, mesh_labeler
 from vln3d.pipeline import Compressed, Mcap, McapLog, Partition, Source, SourceContext, Stage
 from vln3d.stages.sources import colour_images
 
@@ -87,6 +86,8 @@ def segment(mesh: Mapping[str, Path], model: Mapping[str, Path], rgb: Mapping[st
             cam_to_vp: np.ndarray, origin: np.ndarray, image_size: np.ndarray, p: Params,
             partition: Partition) -> dict[str, object]:
     """Label maps (18, H, W) uint8 in ADE20K train ids (255 void) and a per-view MCAP log."""
+    from vln3d.models.segmenters import hf_segmenter, mesh_labeler  # the caster and models: to compute only
+
     w, h = (int(v) for v in image_size)
     vp = partition.viewpoint
     names = [color_name(vp, c, y) for c in range(CAMERAS) for y in range(YAWS)]

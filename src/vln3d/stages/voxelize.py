@@ -16,7 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from vln3d.errors import StageError
-from vln3d.models.kernels import voxel_counts
 from vln3d.pipeline import Array, Stage
 
 
@@ -49,6 +48,8 @@ class Params:
 
 def voxelize(points: np.ndarray, labels: np.ndarray, p: Params) -> dict[str, np.ndarray]:
     """Quantise one viewpoint's cloud (int16 mm) into the sparse 128x128x32 class-count grid."""
+    from vln3d.models.kernels import voxel_counts  # numba: loaded to compute, not to plan
+
     vxy, vz, hxy, hz, nx, nz = p.grid_mm()
     coords, offsets, classes, counts = voxel_counts(np.asarray(points), np.asarray(labels), vxy, vz, hxy, hz, nx, nz,
                                                     p.num_classes)
