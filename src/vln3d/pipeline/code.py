@@ -19,7 +19,7 @@ import io
 import json
 import tokenize
 from collections.abc import Callable, Sequence
-from functools import cache
+from functools import cache, lru_cache
 from importlib import resources
 
 # The floors whose modules compute what a stage returns: not the engine, store or CLI around it,
@@ -38,8 +38,10 @@ def _docstring_lines(tree: ast.AST) -> set[int]:
     return lines
 
 
+@lru_cache(maxsize=512)
 def stripped(source: str) -> bytes:
-    """The module's tokens without comments, docstrings and blank lines, as bytes to hash."""
+    """The module's tokens without comments, docstrings and blank lines, as bytes to hash
+    (memoised by the text itself: the stages share most modules, and an edit is a new text)."""
     doc = _docstring_lines(ast.parse(source))
     out, in_doc = [], False
     for tok in tokenize.generate_tokens(io.StringIO(source).readline):
