@@ -75,8 +75,16 @@ def test_a_segmenter_with_other_classes_is_refused_by_name(world: dict[str, Path
     assert code == 2 and "has 19 classes, not ADE20K's 150" in err
 
 
-def test_paper_yaml_runs_every_stage_with_a_local_segmenter(world: dict[str, Path]) -> None:
+@pytest.fixture(scope="module")
+def trained(world: dict[str, Path]) -> dict[str, Path]:
+    """paper.yaml run once at smoke scale on the world's store: what the tests after it read (each
+    of them also runs alone, e.g. with -k)."""
     assert main(["run", *_flags(world, "paper.yaml", f"segment.model_dir={world['segmenter']}", *SMALL)]) == 0
+    return world
+
+
+def test_paper_yaml_runs_every_stage_with_a_local_segmenter(trained: dict[str, Path]) -> None:
+    world = trained
     eng = _engine(world, "paper.yaml", f"segment.model_dir={world['segmenter']}", *SMALL)
     assert eng.params["segment"].segmenter == "hf" and eng.params["project"].stride == 1
     assert eng.params["train_navigator"].schedule.il_norm == "episode"
@@ -92,7 +100,8 @@ def test_paper_yaml_runs_every_stage_with_a_local_segmenter(world: dict[str, Pat
     assert ev["metrics"]["splits"]["val_seen"]["sr"] == metrics["final"]["val_seen"]["sr"]  # the same greedy run
 
 
-def test_the_leaderboard_submission_for_the_test_split(world: dict[str, Path], capsys: pytest.CaptureFixture) -> None:
+def test_the_leaderboard_submission_for_the_test_split(trained: dict[str, Path], capsys: pytest.CaptureFixture) -> None:
+    world = trained
     out = world["root"] / "test_submission.json"
     seg = f"segment.model_dir={world['segmenter']}"
     assert main(["export", "trajectories", "--split", "test", "--out", str(out),
@@ -105,7 +114,8 @@ def test_the_leaderboard_submission_for_the_test_split(world: dict[str, Path], c
                for t in sub)  # each starts where its episode starts, in [viewpoint, heading, elevation] steps
 
 
-def test_30_actions_re_evaluate_the_same_weights_without_retraining(world: dict[str, Path]) -> None:
+def test_30_actions_re_evaluate_the_same_weights_without_retraining(trained: dict[str, Path]) -> None:
+    world = trained
     from vln3d.pipeline import run
 
     seg = f"segment.model_dir={world['segmenter']}"
@@ -122,8 +132,9 @@ def _engine(world: dict[str, Path], config: str, *settings: str) -> Engine:
                               data_root=str(world["data"]))
 
 
-def test_stage_3_joins_the_3d_stages_with_an_r2r_feature_tsv(world: dict[str, Path]) -> None:
+def test_stage_3_joins_the_3d_stages_with_an_r2r_feature_tsv(trained: dict[str, Path]) -> None:
     """3D + RGB* from the stage-2 export: the RGB branch reads the TSV, the 3D units are reused."""
+    world = trained
     seg = f"segment.model_dir={world['segmenter']}"
     stage2 = _engine(world, "paper.yaml", seg, *SMALL)
     init = world["root"] / "stage2.safetensors"
