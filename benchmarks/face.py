@@ -1,12 +1,13 @@
-"""How fast the face answers: `pipeline status`, `dag` and `--help` on the demo store, each in a
-fresh interpreter (what a user types), this checkout against a baseline commit, same run.
+"""How fast the face answers: `pipeline status`, `dag` and `--help` on the demo store (and, with
+``--run``, a no-op `pipeline run` of the demo), each in a fresh interpreter (what a user types),
+this checkout against a baseline commit, same run.
 
 The baseline is another commit's `src/` (a git worktree; default 2a267f3, before the stages'
 configs left the torch modules), run on the same store with the same config. Prints medians of
 ``--repeats`` wall times per command and the ratio baseline / now, and which heavy modules each
 side loaded.
 
-    python benchmarks/face.py [--store store] [--baseline 2a267f3] [--repeats 5]
+    python benchmarks/face.py [--store store] [--baseline 2a267f3] [--repeats 5] [--run]
 """
 
 from __future__ import annotations
@@ -48,6 +49,8 @@ def main() -> int:
     ap.add_argument("--store", default="store")
     ap.add_argument("--baseline", default="2a267f3")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--run", action="store_true", help="also time a no-op `pipeline run` of the demo: each side on "
+                    "a demo store its own code built (the baseline's is built first, a few minutes)")
     args = ap.parse_args()
     commands = {"status": ["status", "--store", args.store], "dag": ["dag"], "--help": ["--help"]}
     with tempfile.TemporaryDirectory() as tmp:
@@ -56,18 +59,25 @@ def main() -> int:
                        capture_output=True)
         try:
             sides = {"baseline": base / "src", "now": REPO / "src"}
+            per_side: dict[str, dict[str, list[str]]] = {}
+            if args.run:  # a store made by other code is not fresh for this code: each side runs on its own
+                own = ["run", "--quiet", "--store", str(Path(tmp) / "base-store"), "--manifests",
+                       str(Path(tmp) / "base-manifests")]
+                timed(sides["baseline"], own)
+                commands["run (no-op)"] = ["run", "--quiet", "--store", args.store]
+                per_side["run (no-op)"] = {"baseline": own}
             out: dict[str, dict] = {}
             for name, cmd in commands.items():
                 times: dict[str, list[float]] = {s: [] for s in sides}
                 loaded: dict[str, str] = {}
                 for _ in range(args.repeats):  # interleaved, so drift hits both sides alike
                     for side, src in sides.items():
-                        t, loaded[side] = timed(src, cmd)
+                        t, loaded[side] = timed(src, per_side.get(name, {}).get(side, cmd))
                         times[side].append(t)
                 med = {s: statistics.median(v) for s, v in times.items()}
                 out[name] = {"median_s": {s: round(v, 3) for s, v in med.items()}, "loaded": loaded,
                              "speedup": round(med["baseline"] / med["now"], 2)}
-                print(f"{name:<8} baseline {args.baseline} {med['baseline']:.2f} s [{loaded['baseline']}]   "
+                print(f"{name:<12} baseline {args.baseline} {med['baseline']:.2f} s [{loaded['baseline']}]   "
                       f"now {med['now']:.2f} s [{loaded['now']}]   {med['baseline'] / med['now']:.2f}x")
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(base)], cwd=REPO, capture_output=True)

@@ -1,147 +1,154 @@
-"""How the per-viewpoint stages scale: project + voxelize + encode over 1, 2 and 4 synthetic
-scans, with the local executor (1 and 2 workers) and Ray (2 workers), and the store they write.
+"""How the per-viewpoint stages scale, and what the engine itself costs (issue 19, items 2 and 4).
 
-The scans are generated once (``--work``), upstream stages (cameras, segment, a 1-step pretrain
-for the encoder's weights) run once; then each configuration recomputes exactly
-project, voxelize and encode (``force``) on the same store. Baseline, same run: the local
-executor with 1 worker. Also measured: project + voxelize per viewpoint at two resolutions (the
-cost grows with the pixels), from which the time and disk for all 10,800 Matterport3D
-viewpoints at 1280 x 1024 are projected.
+cameras -> segment (the mesh oracle) -> project -> voxelize over synthetic scans at 640 x 512,
+force-recomputed on one store after one untimed warm-up run, with
 
-    python benchmarks/scaling.py [--scans 1 2 4] [--repeats 3] [--no-ray]
+* the local executor, 1 and 2 workers, **stage by stage** (``run.chain: false``: a barrier after
+  every stage, each stage's units scheduled on their own — the scheduler before issue 19; the
+  named baseline, measured in the same run), and
+* the same **chained** (the default: a viewpoint's four stages in one worker task, no barrier),
+* Ray with 2 CPUs on this machine, chained.
+
+Prints median wall times, speed-ups against local x1 (stage by stage and chained), the engine's
+share beside the stage functions' own compute (from the run records: the wall time of a one-worker
+run less the seconds the stage functions took), and first-time source hashing in MB/s against
+``sha256sum`` of the same files.
+
+    python benchmarks/scaling.py [--scans 4] [--repeats 3] [--resolution 640x512] [--no-ray]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 from vln3d.config import Config, RunOptions
-from vln3d.data.synthetic.generate import SynthParams, generate
+from vln3d.data.synthetic.params import SynthParams
 from vln3d.pipeline import Engine, run
+from vln3d.pipeline.plan import Planner
 from vln3d.pipeline.read import unit_record
 
-STAGES = ("project", "voxelize", "encode")
-MATTERPORT_VIEWPOINTS = 10_800
-REAL_PIXELS = 1280 * 1024
-SECTIONS = {"pretrain": {"steps": 1, "eval_every": 1, "checkpoint_every": 1, "batch_size": 2,
-                         "queries_per_viewpoint": 8}}
+STAGES = ("cameras", "segment", "project", "voxelize")
 
 
 def dataset(work: Path, scans: int, width: int, height: int) -> Path:
+    from vln3d.data.synthetic.generate import generate
+
     out = work / f"synth-{scans}x{width}x{height}"
     if not (out / "connectivity").is_dir():
         generate(out, SynthParams(scans=scans, width=width, height=height, episodes_per_scan=2), progress=False)
     return out
 
 
-def engine(data: Path, store: Path, scans: list[str], jobs: int = 1) -> Engine:
-    cfg = Config(RunOptions(pipeline="vln3d.stages:default_pipeline", jobs=jobs), SECTIONS, "scaling")
+def engine(data: Path, store: Path, scans: list[str], jobs: int = 1, chain: bool = True) -> Engine:
+    cfg = Config(RunOptions(pipeline="vln3d.stages:default_pipeline", jobs=jobs, chain=chain), {}, "scaling")
     return Engine.from_config(cfg, store=str(store), manifests=str(store / "manifests"), data_root=str(data),
                               scans=scans)
 
 
-def unit_times(eng: Engine, scans: list[str]) -> dict[str, list[float]]:
-    """Compute seconds per unit of each stage, and bytes written per unit, from the run records."""
-    out: dict[str, list[float]] = {s: [] for s in STAGES}
-    size: dict[str, list[float]] = {s: [] for s in STAGES}
-    for scan in scans:
-        vps = [v for v in eng.universe[scan]]
+def compute_seconds(eng: Engine) -> float:
+    """The stage functions' own seconds over every unit of STAGES (from the run records)."""
+    total = 0.0
+    for scan, vps in eng.universe.items():
         for stage in STAGES:
-            parts = [f"{scan}/{v}" for v in vps] if stage != "encode" else [scan]
-            for p in parts:
-                _, rec = unit_record(eng, f"{stage}@{p}")
-                out[stage].append(rec["timing"]["seconds"])
-                size[stage].append(sum(m.get("bytes", 0) for m in rec["outputs"].values()))
-    return {"seconds": out, "bytes": size}
+            for v in vps:
+                total += unit_record(eng, f"{stage}@{scan}/{v}")[1]["timing"]["seconds"]
+    return total
 
 
-def measure(data: Path, store: Path, scans: list[str], executor: str, jobs: int, repeats: int) -> dict:
-    """Median wall time of ``repeats`` forced runs, after one untimed warm-up run (imports, JIT)."""
-    walls = []
+def measure(data: Path, store: Path, scans: list[str], executor: str, jobs: int, chain: bool,
+            repeats: int) -> dict:
+    """Median wall time of ``repeats`` forced runs after one untimed warm-up run (imports, JIT)."""
+    walls, computes = [], []
     for i in range(repeats + 1):
-        eng = engine(data, store, scans, jobs)
+        eng = engine(data, store, scans, jobs, chain)
         t0 = time.perf_counter()
         rep = run(eng, stages=list(STAGES), force=True, jobs=jobs, executor=executor, progress=False)
-        if i:
-            walls.append(time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
         assert rep.ok, rep.failures
+        if i:
+            walls.append(wall)
+            computes.append(compute_seconds(eng))
     vps = sum(len(eng.universe[s]) for s in scans)
-    return {"wall_s": statistics.median(walls), "viewpoints": vps, **unit_times(eng, scans)}
+    return {"wall_s": statistics.median(walls), "compute_s": statistics.median(computes), "viewpoints": vps}
+
+
+def hashing(data: Path, store: Path, scans: list[str], repeats: int) -> dict:
+    """First-time source hashing (an empty source cache) of STAGES' source files: MB/s of the
+    planner against ``sha256sum`` of the same files, both from the page cache (read once first)."""
+    eng = engine(data, store, scans)
+    files: list[str] = []
+    mine, theirs = [], []
+    for _ in range(repeats):
+        cache = store / "cache" / "sources.sqlite"
+        for p in cache.parent.glob("sources.sqlite*"):
+            p.unlink()
+        eng = engine(data, store, scans)
+        planner = Planner(eng)
+        t0 = time.perf_counter()
+        units = [u for s in eng.pipeline.order if s.name in STAGES for u in planner.plan_stage(s)]
+        mine.append(time.perf_counter() - t0)
+        planner.close()
+        files = sorted({p for u in units for f in u.sources.values() for p in f.values()})
+        t0 = time.perf_counter()
+        for i in range(0, len(files), 500):
+            subprocess.run(["sha256sum", *files[i:i + 500]], check=True, stdout=subprocess.DEVNULL)
+        theirs.append(time.perf_counter() - t0)
+    size = sum(os.path.getsize(f) for f in files)
+    return {"files": len(files), "mb": size / 1e6, "planner_s": statistics.median(mine),
+            "sha256sum_s": statistics.median(theirs)}
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
-    ap.add_argument("--scans", type=int, nargs="+", default=[1, 2, 4])
+    ap.add_argument("--scans", type=int, default=4)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--resolution", default="320x256")
-    ap.add_argument("--calibrate", default="640x512", help="a second resolution for the pixel scaling")
+    ap.add_argument("--resolution", default="640x512")
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "vln3d-scaling")
     ap.add_argument("--no-ray", action="store_true")
     args = ap.parse_args(argv)
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     w, h = (int(v) for v in args.resolution.split("x"))
-    data = dataset(args.work, max(args.scans), w, h)
+    data = dataset(args.work, args.scans, w, h)
     store = args.work / f"store-{w}x{h}"
-    all_scans = sorted(p.name for p in (data / "v1" / "scans").iterdir())
-    run(engine(data, store, all_scans), stages=list(STAGES), progress=False)  # upstream once (+ pretrain weights)
-    configs = [("local", 1), ("local", 2)] + ([] if args.no_ray else [("ray", 2)])
+    shutil.rmtree(store, ignore_errors=True)
+    scans = sorted(p.name for p in (data / "v1" / "scans").iterdir())[:args.scans]
+    run(engine(data, store, scans), stages=list(STAGES), progress=False)  # sources hashed once: a warm store
+    configs = [("local", 1, False), ("local", 1, True), ("local", 2, False), ("local", 2, True)]
+    configs += [] if args.no_ray else [("ray", 2, True)]
     rows = []
-    for k in args.scans:
-        scans = all_scans[:k]
-        for executor, jobs in configs:
-            m = measure(data, store, scans, executor, jobs, args.repeats)
-            rows.append((k, executor, jobs, m))
-            print(f"  {k} scan(s), {executor} x{jobs}: {m['wall_s']:.2f} s", file=sys.stderr)
-    print(f"project + voxelize + encode, {args.resolution}, median of {args.repeats} (wall, force-recomputed)\n")
-    print("| scans | viewpoints | executor | workers | wall (s) | per viewpoint (ms) | speed-up vs local x1 |")
+    for executor, jobs, chain in configs:
+        m = measure(data, store, scans, executor, jobs, chain, args.repeats)
+        rows.append((executor, jobs, chain, m))
+        print(f"  {executor} x{jobs} {'chained' if chain else 'stage by stage'}: {m['wall_s']:.2f} s",
+              file=sys.stderr)
+    n = rows[0][3]["viewpoints"]
+    base = {chain: m["wall_s"] for e, j, chain, m in rows if (e, j) == ("local", 1)}
+    print(f"cameras -> segment -> project -> voxelize, {len(scans)} scans ({n} viewpoints) at {args.resolution}, "
+          f"median of {args.repeats} forced runs (wall)\n")
+    print("| executor | workers | scheduling | wall (s) | per viewpoint (ms) | vs local x1 stage by stage "
+          "(baseline) | vs local x1 chained |")
     print("|---|---|---|---|---|---|---|")
-    base = {k: m["wall_s"] for k, e, j, m in rows if (e, j) == ("local", 1)}
-    for k, e, j, m in rows:
-        print(f"| {k} | {m['viewpoints']} | {e} | {j} | {m['wall_s']:.2f} | {1000 * m['wall_s'] / m['viewpoints']:.1f} "
-              f"| {base[k] / m['wall_s']:.2f}x |")
-    k, _, _, m = next(r for r in reversed(rows) if r[1:3] == ("local", 1))  # the most scans, 1 worker
-    n = m["viewpoints"]
-    per_unit = {s: statistics.median(v) for s, v in m["seconds"].items()}
-    per_vp_bytes = {s: sum(v) / n for s, v in m["bytes"].items()}
-    print(f"\nper unit, {k} scans (compute only, median s): " +
-          ", ".join(f"{s} {per_unit[s]:.3f}" for s in STAGES) + " (encode: per scan)")
-    print("store per viewpoint (MB): " + ", ".join(f"{s} {per_vp_bytes[s] / 1e6:.3f}" for s in STAGES))
-    # pixel scaling of project + voxelize, measured at a second resolution (one scan)
-    cw, ch = (int(v) for v in args.calibrate.split("x"))
-    cdata = dataset(args.work, 1, cw, ch)
-    cstore = args.work / f"store-{cw}x{ch}"
-    cscan = sorted(p.name for p in (cdata / "v1" / "scans").iterdir())
-    run(engine(cdata, cstore, cscan), stages=list(STAGES), progress=False)
-    cm = measure(cdata, cstore, cscan, "local", 1, args.repeats)
-    lo = {s: statistics.median(m["seconds"][s]) for s in ("project", "voxelize")}
-    hi = {s: statistics.median(cm["seconds"][s]) for s in ("project", "voxelize")}
-    lo_b = {s: statistics.median(m["bytes"][s]) for s in ("project", "voxelize")}
-    hi_b = {s: statistics.median(cm["bytes"][s]) for s in ("project", "voxelize")}
-    px_lo, px_hi = w * h, cw * ch
-
-    def at_real(a: float, b: float) -> float:  # linear in pixels through the two measurements
-        return a + (b - a) * (REAL_PIXELS - px_lo) / (px_hi - px_lo)
-
-    t_real = sum(at_real(lo[s], hi[s]) for s in lo) + per_unit["encode"] * len(all_scans[:k]) / n
-    # the cloud grows with the pixels (7 bytes a point); the grid with the scene, not the pixels
-    b_real = {"project": at_real(lo_b["project"], hi_b["project"]), "voxelize": max(lo_b["voxelize"], hi_b["voxelize"])}
-    print(f"\nproject + voxelize per viewpoint (compute, median s): {args.resolution} "
-          f"{lo['project']:.3f} + {lo['voxelize']:.3f}; {args.calibrate} {hi['project']:.3f} + {hi['voxelize']:.3f}")
-    print(f"at 1280 x 1024 (linear in pixels): {t_real:.2f} s per viewpoint with encode; "
-          f"project cloud {b_real['project'] / 1e6:.0f} MB, grid {b_real['voxelize'] / 1e6:.3f} MB per viewpoint "
-          "(the grid's size as measured: it depends on the scene, not the resolution)")
-    for workers in (1, 16, 64, 256):
-        print(f"  all {MATTERPORT_VIEWPOINTS:,} viewpoints on {workers} workers: "
-              f"{MATTERPORT_VIEWPOINTS * t_real / workers / 3600:.2f} h")
-    disk = MATTERPORT_VIEWPOINTS * (b_real["project"] + b_real["voxelize"] + per_vp_bytes["encode"])
-    print(f"  store: {disk / 1e12:.2f} TB with the project clouds, "
-          f"{MATTERPORT_VIEWPOINTS * (b_real['voxelize'] + per_vp_bytes['encode']) / 1e9:.1f} GB without them")
+    for e, j, chain, m in rows:
+        print(f"| {e} | {j} | {'chained' if chain else 'stage by stage'} | {m['wall_s']:.2f} | "
+              f"{1000 * m['wall_s'] / n:.0f} | {base[False] / m['wall_s']:.2f}x | {base[True] / m['wall_s']:.2f}x |")
+    one = next(m for e, j, chain, m in rows if (e, j, chain) == ("local", 1, True))
+    engine_s = one["wall_s"] - one["compute_s"]
+    print(f"\nengine's share, local x1 chained: wall {one['wall_s']:.2f} s, stage functions {one['compute_s']:.2f} s, "
+          f"the rest (planning, loading and saving artifacts, records, manifests) {engine_s:.2f} s = "
+          f"{100 * engine_s / one['compute_s']:.1f} % of the stage compute ({1000 * engine_s / n:.0f} ms a viewpoint)")
+    hs = hashing(data, store, scans, args.repeats)
+    print(f"first-time source hashing: {hs['files']} files, {hs['mb']:.0f} MB: planning with an empty cache "
+          f"{hs['planner_s']:.2f} s ({hs['mb'] / hs['planner_s']:.0f} MB/s, planning included) against sha256sum "
+          f"{hs['sha256sum_s']:.2f} s ({hs['mb'] / hs['sha256sum_s']:.0f} MB/s): "
+          f"{hs['sha256sum_s'] / hs['planner_s']:.2f}x sha256sum's speed")
     return 0
 
 

@@ -54,6 +54,11 @@ class RunOptions:
     ray_address: str = ""  # --address: a running Ray cluster ("" = start a local one)
     ray_retries: int = 2  # Ray re-runs a task whose worker died this many times
     resources: dict[str, StageResources] = dataclasses.field(default_factory=dict)  # per stage, for Ray
+    # transient stages (project) whose outputs are published anyway, for inspection and debugging
+    keep: tuple[str, ...] = ()
+    # a viewpoint's chain of per-viewpoint stages in one worker task, no barrier between stages;
+    # false: stage by stage, a barrier after each (how runs went before issue 19; for comparison)
+    chain: bool = True
 
 
 @dataclass(frozen=True)

@@ -21,12 +21,13 @@ class Progress:
     every ``interval`` seconds and a final one, so CI logs stay short."""
 
     def __init__(self, label: str, total: int, stream: TextIO | None = None,
-                 interval: float = 5.0, enabled: bool = True) -> None:
+                 interval: float = 5.0, enabled: bool = True, live: bool = True) -> None:
         self.label, self.total = label, total
         self.stream = stream or sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.interval = 0.1 if self.tty else interval
         self.enabled = enabled and os.environ.get(QUIET_ENV) != "1"
+        self.live = live  # False: only the final line (units counted inside another stage's tasks)
         self.done = self.cached = self.failed = 0
         self.t0 = self._last = time.monotonic()
 
@@ -42,7 +43,7 @@ class Progress:
         else:
             self.failed += n
         now = time.monotonic()
-        if self.enabled and now - self._last >= self.interval and self.count < self.total:
+        if self.enabled and self.live and now - self._last >= self.interval and self.count < self.total:
             self._last = now
             self._draw(final=False)
 

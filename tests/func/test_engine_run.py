@@ -307,4 +307,5 @@ def test_run_takes_its_run_options_from_the_config(tmp_path, test_log):
     assert len([ln for ln in read_log(test_log) if ln.startswith("gen ")]) == 8  # kept going past the failure
     assert "jobs 2" in Path(rep.log).read_text()
     stopped = run(eng, keep_going=False, force=True, progress=False)  # an explicit argument wins
-    assert stopped.failures and not any(s.stage == "square" and s.ran for s in stopped.stages)
+    # the first failure stops it: no stage after the chain of gen -> square (one task per viewpoint) runs
+    assert stopped.failures and not any(s.stage in ("total", "summary") for s in stopped.stages)

@@ -190,3 +190,28 @@ EXPORT_PIPELINE = Pipeline(
                        outputs={"features": Array(np.float16, ndim=3), "index": Json()})),
     Dataset(partitions, DataParams),
 )
+
+
+@dataclass(frozen=True)
+class HalfParams:
+    divisor: float = 2.0
+    fail: tuple[str, ...] = ()
+
+
+def half(y: np.ndarray, p: HalfParams, partition: Partition) -> dict[str, np.ndarray]:
+    """y / divisor (reads a transient stage's output)."""
+    log("half", partition.id)
+    if partition.id in p.fail:
+        raise ValueError(f"synthetic failure of half@{partition.id}")
+    return {"z": (np.asarray(y) / p.divisor).astype(np.float32)}
+
+
+# gen -> square (transient: recorded, handed on in the worker, not stored) -> half -> total
+TRANSIENT_PIPELINE = Pipeline(
+    (CHAIN[0], dataclasses.replace(CHAIN[1], transient=True),
+     Stage("half", half, version="1", per="viewpoint", params=HalfParams, inputs={"y": "square.y"},
+           outputs={"z": Array(np.float32, ndim=1)}),
+     Stage("total", total, version="1", per="scan", params=TotalParams, inputs={"y": "half.z"},
+           outputs={"sum": Array(np.float64, shape=(1,))})),
+    Dataset(partitions, DataParams),
+)

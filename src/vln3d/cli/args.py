@@ -73,6 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--address", help="--executor ray: a running cluster's address (default: start a local one "
                                      "with --jobs CPUs)")
     r.add_argument("--keep-going", action="store_true", help="continue past failed partitions")
+    r.add_argument("--keep", action="append", metavar="STAGE", help="store a transient stage's outputs "
+                   "(project's point clouds; default: recorded, handed on, not stored; repeatable)")
     r.add_argument("--force", action="store_true", help="recompute the --stage stages (or all)")
     r.add_argument("--dry", action="store_true", help="show what would run, run nothing")
     _json(r, "the report")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shlex
 
 from vln3d.cli.args import command_flags
@@ -13,6 +14,8 @@ from vln3d.pipeline.runner import RunReport, run
 
 def cmd_run(args: argparse.Namespace) -> int:
     config = config_of(args)
+    if args.keep:
+        config = dataclasses.replace(config, run=dataclasses.replace(config.run, keep=tuple(args.keep)))
     engine = engine_of(args, config)
     report = run(engine, stages=args.stage, force=args.force, dry=args.dry, keep_going=args.keep_going or None,
                  jobs=args.jobs, executor=args.executor, address=args.address,

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from vln3d.errors import DagError
-from vln3d.pipeline.stage import GRANULARITY, Stage
+from vln3d.pipeline.stage import GRANULARITY, TRANSIENT_KINDS, Stage
 
 
 @dataclass(frozen=True)
@@ -121,6 +121,14 @@ def validate(stages: Sequence[Stage]) -> None:
                     f"(it has {', '.join(producer.outputs)})"
                 )
             declared = producer.outputs[inp.output]
+            if inp.output in producer.transient:
+                if relation(s, producer) != "same":
+                    raise DagError(f"{where}: {inp.ref} is transient (handed on within one partition's task), so "
+                                   f"only stages per {producer.per} may read it; {s.name!r} is per {s.per}")
+                if declared.kind not in TRANSIENT_KINDS:
+                    raise DagError(f"{where}: a transient output that a stage reads must be of kinds "
+                                   f"{', '.join(TRANSIENT_KINDS)} (handed on in memory as it is); {inp.ref} is "
+                                   f"{declared.kind}")
             if inp.spec is not None and inp.spec != declared:
                 raise DagError(
                     f"{where}: expects {inp.spec.describe()}, but {inp.ref} is {declared.describe()}"

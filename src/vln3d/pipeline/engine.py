@@ -39,6 +39,8 @@ class Engine:
     run_options: RunOptions = field(default_factory=RunOptions)
     # read-only commands: never build the dataset (a synthetic one is made by the first run)
     read_only: bool = False
+    # stages whose transient outputs this run publishes (None: the config's ``run.keep``)
+    keep: Sequence[str] | None = None
     objects: ObjectStore = field(init=False)
     records: RecordStore = field(init=False)
 
@@ -53,6 +55,12 @@ class Engine:
                 keyed_params(p, f"params of stage {name!r}")
             except UnhashableError as e:
                 raise ConfigError(str(e)) from None
+        for name in self.kept:
+            stage = self.pipeline.by_name.get(name)
+            if stage is None or not stage.transient:
+                transient = [s.name for s in self.pipeline.stages if s.transient]
+                raise ConfigError(f"run.keep: {name!r} is not a transient stage (transient: "
+                                  f"{', '.join(transient) or 'none'}; every other stage's outputs are always kept)")
         problems = [msg for check in self.pipeline.checks for msg in check(self.params)]
         if problems:
             raise ConfigError("inconsistent config: " + "; ".join(problems))
@@ -87,6 +95,15 @@ class Engine:
             params=params, dataset_params=dataset_params,
             scans=tuple(scans), viewpoints=tuple(viewpoints), run_options=config.run, read_only=read_only,
         )
+
+    @property
+    def kept(self) -> tuple[str, ...]:
+        """The transient stages whose outputs this run publishes (``--keep``, else ``run.keep``)."""
+        return tuple(self.run_options.keep if self.keep is None else self.keep)
+
+    def transient_outputs(self, stage: Stage) -> tuple[str, ...]:
+        """The outputs of ``stage`` a run records but does not publish."""
+        return () if stage.name in self.kept else tuple(stage.transient)
 
     @cached_property
     def root(self) -> Path:

@@ -24,7 +24,10 @@ from vln3d.pipeline.worker import Result, execute
 
 
 class Executor(Protocol):
-    """Runs tasks of one stage and yields their results in completion order."""
+    """Runs tasks and yields their results in completion order. ``survives_worker_death``: a task
+    whose worker died comes back failed and the executor goes on (Ray); a local pool breaks."""
+
+    survives_worker_death: bool
 
     def map(self, tasks: Sequence[Unit]) -> Iterator[Result]: ...
 
@@ -33,6 +36,8 @@ class Executor(Protocol):
 
 class InlineExecutor:
     """Runs tasks one after another in this process (``--jobs 1``)."""
+
+    survives_worker_death = False
 
     def __init__(self, pipeline: Pipeline, store_root: Path) -> None:
         self.pipeline, self.store_root = pipeline, Path(store_root)
@@ -74,6 +79,8 @@ def _run_in_worker(store_root: str, task: Unit) -> Result:
 
 class ProcessExecutor:
     """A pool of ``jobs`` spawned processes; the pipeline is re-imported by reference in each."""
+
+    survives_worker_death = False
 
     def __init__(self, pipeline: Pipeline, store_root: Path, jobs: int) -> None:
         if not pipeline.ref:

@@ -8,9 +8,9 @@ from typing import Any
 from vln3d.config import build
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
-from vln3d.pipeline.read import first_unit, unit_record
+from vln3d.pipeline.read import first_unit, unit_record, unit_values
 from vln3d.pipeline.status import status
-from vln3d.store.codecs import describe_object, load_artifact, output_stats
+from vln3d.store.codecs import describe_object, output_stats, unstored
 from vln3d.store.manifests import iter_manifests, read_manifest
 from vln3d.store.objects import is_digest
 
@@ -63,7 +63,7 @@ def render_view(engine: Engine, address: str, kind: str, path: Path) -> str:
     if fn is None:
         have = ", ".join(f"{s.name} ({'/'.join(s.views)})" for s in engine.pipeline.stages if s.views) or "none"
         raise Vln3dError(f"stage {stage.name!r} has no --{kind} view; stages with views: {have}")
-    outputs = {name: load_artifact(engine.objects, meta) for name, meta in rec["outputs"].items()}
+    outputs = unit_values(engine, rec)
     params = build(stage.params, rec["params"], f"run record {rec['key']}")
     path.parent.mkdir(parents=True, exist_ok=True)
     fn(outputs, params, path)
@@ -74,10 +74,10 @@ def unit_detail(engine: Engine, address: str) -> dict[str, Any]:
     """One unit's record (params, inputs, provenance) and its outputs with statistics."""
     stage, rec = unit_record(engine, address)
     outputs = {}
+    values = unit_values(engine, rec)  # a transient output (not kept) is recomputed
     for name, meta in rec["outputs"].items():
-        value = load_artifact(engine.objects, meta)
         outputs[name] = {"kind": meta["kind"], "digest": meta["digest"], "bytes": meta["bytes"],
-                         **output_stats(meta, value)}
+                         **({"stored": False} if name in unstored(rec) else {}), **output_stats(meta, values[name])}
     return {"unit": address, "key": rec["key"], "stage": stage.name, "version": rec["version"],
             "code": rec["code"], "code_current": stage.code_is_current(rec["code"]),
             "params": rec["params"], "inputs": rec["inputs"], "sources": rec["sources"],

@@ -7,8 +7,10 @@ Otherwise its cause is found by comparing with the manifest's last successful en
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 from collections import defaultdict
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +20,7 @@ from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
 from vln3d.pipeline.unit import Outputs, Unit, address
-from vln3d.store.codecs import missing_objects
+from vln3d.store.codecs import missing_objects, unstored
 from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
 from vln3d.store.sources import SourceHashCache
 
@@ -53,11 +55,20 @@ class ManifestCache:
 class Planner:
     """Computes units stage by stage; ``available`` holds outputs of units usable downstream."""
 
-    def __init__(self, engine: Engine, manifests: ManifestCache | None = None) -> None:
+    def __init__(self, engine: Engine, manifests: ManifestCache | None = None, *,
+                 chain: Collection[str] = ()) -> None:
         self.engine = engine
         self.manifests = manifests or ManifestCache(engine.manifests_root)
         self.available: dict[tuple[str, str], Outputs] = {}
         self._sources: SourceHashCache | None = None
+        # Stages whose units that must be computed are deferred: computed in the task of their
+        # consumer of the same partition (a chain), not on their own; (stage, pid) -> unit.
+        self.chain = set(chain)
+        self.deferred: dict[tuple[str, str], Unit] = {}
+        self.fresh: dict[tuple[str, str], Unit] = {}  # planned FRESH units (recomputed for a transient value)
+        self.unstored: dict[tuple[str, str], tuple[str, ...]] = {}  # FRESH units' outputs not published
+        # (stage, pid) -> the inputs it reads from unpublished outputs: (arg, stage, pid, output)
+        self.needs: dict[tuple[str, str], list[tuple[str, str, str, str]]] = {}
 
     def close(self) -> None:
         """Save the source-digest cache and let the collector see what planning froze."""
@@ -94,7 +105,9 @@ class Planner:
 
     def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool,
                    links: list[tuple[str, Stage, str, str]]) -> Unit:
-        unit = Unit(stage.name, part, "MISSING", params=self.engine.params[stage.name], params_digest=pd)
+        unit = Unit(stage.name, part, "MISSING", params=self.engine.params[stage.name], params_digest=pd,
+                    transient=self.engine.transient_outputs(stage))
+        needs: list[tuple[str, str, str, str]] = []
         for arg, producer, output, rel in links:
             if rel == "finer":
                 metas = {}
@@ -109,15 +122,26 @@ class Planner:
             up = part if rel == "same" else _coarsen(part, producer.per)
             got = self.available.get((producer.name, up.id))
             if got is None:
-                return self._blocked(unit, address(producer.name, up))
+                dep = self.deferred.get((producer.name, up.id)) if rel == "same" else None
+                if dep is None:
+                    return self._blocked(unit, address(producer.name, up))
+                _chain(unit, dep)  # computed first in this unit's task; its digest gives our key there
+                unit.pending[arg] = (producer.name, output)
+                continue
             unit.inputs[arg] = got[output]
             unit.input_digests[arg] = got[output]["digest"]
+            if output in self.unstored.get((producer.name, up.id), ()):
+                needs.append((arg, producer.name, up.id, output))
+        if needs:
+            self.needs[(stage.name, part.id)] = needs
         if stage.sources:
             try:
                 self._resolve_sources(stage, part, unit)
             except SourceError as e:
                 unit.state, unit.cause = "ERROR", f"{unit.address}: {e}"
                 return unit
+        if unit.pending:
+            return self._defer(stage, unit, force)
         unit.key = cache_key(stage.name, stage.version, part.id, pd, unit.input_digests,
                              unit.source_digests)
         entry = self.manifests.entry(stage.name, part)
@@ -125,16 +149,87 @@ class Planner:
             rec = self.engine.records.read(unit.key)
             if rec is not None:
                 gone = missing_objects(self.engine.objects, rec)
-                if gone:
+                if not gone and set(unstored(rec)) - set(unit.transient):
+                    unit.state = "MISSING"
+                    unit.cause = (f"outputs not kept ({', '.join(unstored(rec))}: transient); "
+                                  "a run with them kept recomputes and stores them")
+                elif gone:
                     unit.state = "MISSING"
                     unit.cause = (f"objects of its run record are gone from the store ({', '.join(gone)}): "
                                   "deleted, or set aside by `pipeline verify`; a run recomputes it")
+                else:
+                    unit.state, unit.outputs, unit.entry = "FRESH", rec["outputs"], entry_from_record(rec)
+                    self.available[(stage.name, part.id)] = rec["outputs"]
+                    self.fresh[(stage.name, part.id)] = unit
+                    if unstored(rec):
+                        self.unstored[(stage.name, part.id)] = unstored(rec)
                     return unit
-                unit.state, unit.outputs, unit.entry = "FRESH", rec["outputs"], entry_from_record(rec)
-                self.available[(stage.name, part.id)] = rec["outputs"]
-                return unit
         unit.force = force
-        unit.state, unit.cause = self._cause(stage, unit, entry, force)
+        if unit.state != "MISSING" or not unit.cause:
+            unit.state, unit.cause = self._cause(stage, unit, entry, force)
+        for arg, pstage, pid, output in needs:  # unpublished inputs: recomputed in its task first
+            _chain(unit, self.fetchable(pstage, pid))
+            unit.pending[arg] = (pstage, output)
+        return self._defer(stage, unit, force)
+
+    def _defer(self, stage: Stage, unit: Unit, force: bool) -> Unit:
+        """A unit to compute: deferred into a consumer's task when its stage chains, else a task."""
+        if unit.pending and unit.key is None:
+            has_entry = self.manifests.entry(stage.name, unit.partition) is not None
+            unit.state = "STALE" if has_entry else "MISSING"
+            unit.cause = "inputs: computed first in the same task (" + ", ".join(u.address for u in unit.upstream) + ")"
+            unit.force = force
+        if stage.name in self.chain:
+            self.deferred[(stage.name, unit.partition.id)] = unit
+        return unit
+
+    def computed(self, unit: Unit, key: str, outputs: Outputs, unpublished: tuple[str, ...]) -> None:
+        """A unit a task computed (or found): its outputs available downstream; when some were not
+        published, it is kept as a FRESH unit that a consumer's task can recompute. Results come
+        upstream first, so the outputs its pending inputs came from are available already."""
+        where = (unit.stage, unit.partition.id)
+        self.available[where] = outputs
+        self.deferred.pop(where, None)
+        if not unpublished:
+            return
+        done = dataclasses.replace(unit, key=key, state="FRESH", upstream=[], pending={}, inputs=dict(unit.inputs),
+                                   input_digests=dict(unit.input_digests))
+        needs = []
+        for arg, (pstage, output) in unit.pending.items():
+            meta = self.available[(pstage, unit.partition.id)][output]
+            done.inputs[arg], done.input_digests[arg] = meta, meta["digest"]
+            if output in self.unstored.get((pstage, unit.partition.id), ()):
+                needs.append((arg, pstage, unit.partition.id, output))
+        self.fresh[where], self.unstored[where], self.needs[where] = done, unpublished, needs
+
+    def replan(self, unit: Unit) -> Unit:
+        """A deferred unit as a task of its own (its chain was lost with its worker): its pending
+        inputs taken from what is available now; BLOCKED when one is not."""
+        stage = self.engine.pipeline.stage(unit.stage)
+        u = dataclasses.replace(unit, upstream=[], pending={}, inputs=dict(unit.inputs),
+                                input_digests=dict(unit.input_digests))
+        for arg, (pstage, output) in unit.pending.items():
+            where = (pstage, unit.partition.id)
+            got = self.available.get(where)
+            if got is None:
+                return self._blocked(u, address(pstage, unit.partition))
+            u.inputs[arg], u.input_digests[arg] = got[output], got[output]["digest"]
+            if output in self.unstored.get(where, ()):
+                _chain(u, self.fetchable(*where))
+                u.pending[arg] = (pstage, output)
+        u.key = cache_key(stage.name, stage.version, u.partition.id, u.params_digest, u.input_digests,
+                          u.source_digests)
+        return u
+
+    def fetchable(self, stage: str, pid: str) -> Unit:
+        """A FRESH unit as a step of a task that needs its unpublished outputs: the worker finds its
+        record and recomputes the values (and, first, those of its own unpublished inputs)."""
+        planned = self.fresh[(stage, pid)]
+        unit = dataclasses.replace(planned, upstream=[], pending={}, inputs=dict(planned.inputs),
+                                   input_digests=dict(planned.input_digests))
+        for arg, pstage, ppid, output in self.needs.get((stage, pid), ()):
+            _chain(unit, self.fetchable(pstage, ppid))
+            unit.pending[arg] = (pstage, output)
         return unit
 
     def _blocked(self, unit: Unit, upstream: str) -> Unit:
@@ -208,6 +303,15 @@ def planned_record(engine: Engine, stage_name: str, part: Partition) -> dict[str
     if unit is None or unit.state != "FRESH" or unit.key is None:
         return None
     return engine.records.read(unit.key)
+
+
+def _chain(unit: Unit, dep: Unit) -> None:
+    """Put ``dep`` (and what its own task computes first) before ``unit`` in ``unit``'s task."""
+    have = {u.address for u in unit.upstream}
+    for u in (*dep.upstream, dep):
+        if u.address not in have:
+            unit.upstream.append(u)
+            have.add(u.address)
 
 
 def _coarsen(part: Partition, per: str) -> Partition:

@@ -37,6 +37,8 @@ def _run_remote(ref: str, store_root: str, task: Unit) -> Result:
 class RayExecutor:
     """Runs tasks as Ray tasks and yields their results in completion order."""
 
+    survives_worker_death = True
+
     def __init__(self, pipeline: Pipeline, store_root: Path, jobs: int, address: str = "",
                  resources: Mapping[str, StageResources] | None = None, retries: int = 2) -> None:
         try:
@@ -56,13 +58,15 @@ class RayExecutor:
             ray.init(**kwargs, include_dashboard=False, log_to_driver=False, configure_logging=False)
         self.remote = ray.remote(_run_remote)
 
-    def _options(self, stage: str) -> dict[str, Any]:
-        r = self.resources.get(stage, StageResources())
-        return {"num_cpus": r.num_cpus, "num_gpus": r.num_gpus, "max_retries": self.retries, "retry_exceptions": False}
+    def _options(self, task: Unit) -> dict[str, Any]:
+        """A task's resources: the most any unit of its chain asks for (segment's GPU, say)."""
+        rs = [self.resources.get(s, StageResources()) for s in {task.stage, *(u.stage for u in task.upstream)}]
+        return {"num_cpus": max(r.num_cpus for r in rs), "num_gpus": max(r.num_gpus for r in rs),
+                "max_retries": self.retries, "retry_exceptions": False}
 
     def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
         ray = self.ray
-        pending = {self.remote.options(**self._options(t.stage)).remote(self.ref, self.store_root, t): t
+        pending = {self.remote.options(**self._options(t)).remote(self.ref, self.store_root, t): t
                    for t in tasks}
         try:
             while pending:

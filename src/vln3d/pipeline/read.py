@@ -16,9 +16,10 @@ import numpy as np
 
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
-from vln3d.pipeline.plan import plan_units, planned_record
+from vln3d.pipeline.plan import Planner, plan_units, planned_record
 from vln3d.pipeline.stage import Partition
-from vln3d.store.codecs import load_artifact
+from vln3d.pipeline.worker import Task
+from vln3d.store.codecs import load_artifact, unstored
 from vln3d.store.manifests import (
     ALL_SCANS,
     MACHINE,
@@ -69,9 +70,43 @@ def unit_record(engine: Engine, address: str) -> tuple[Any, dict[str, Any]]:
 
 def outputs(engine: Engine, address: str) -> dict[str, Any]:
     """``{output name: value}`` of one unit (``stage@scan/viewpoint``, ``stage@scan``, ``stage@*``):
-    arrays as read-only memmaps, JSON as data, blobs and MCAP as paths; hashed once per process."""
+    arrays as read-only memmaps, JSON as data, blobs and MCAP as paths; hashed once per process.
+    A transient output (recorded, not stored) is recomputed, checked against its recorded digest."""
     _, rec = unit_record(engine, address)
-    return {name: load_artifact(engine.objects, meta) for name, meta in rec["outputs"].items()}
+    return unit_values(engine, rec)
+
+
+def unit_values(engine: Engine, rec: Mapping[str, Any]) -> dict[str, Any]:
+    """The outputs of one run record: loaded from the store, or recomputed when not kept."""
+    skip = unstored(rec)
+    values = {name: load_artifact(engine.objects, meta) for name, meta in rec["outputs"].items() if name not in skip}
+    if skip:
+        values.update(_recompute(engine, rec, skip))
+    return values
+
+
+def _recompute(engine: Engine, rec: Mapping[str, Any], names: tuple[str, ...]) -> dict[str, Any]:
+    """Recompute a recorded unit's unpublished outputs (in this process, nothing written): planned
+    for the current config, its inputs found (or recomputed the same way) in the store."""
+    stage_name, pid = rec["stage"], rec["partition"]
+    planner = Planner(engine)
+    try:
+        need = engine.pipeline.ancestors([stage_name])
+        for s in engine.pipeline.order:
+            if s.name in need:
+                planner.plan_stage(s)
+        unit = planner.fresh.get((stage_name, pid))
+        if unit is None or unit.key != rec["key"]:
+            raise Vln3dError(f"{stage_name}@{pid}: its outputs {', '.join(names)} were not kept (a transient "
+                             "stage) and the current config does not plan that run, so they cannot be recomputed: "
+                             f"`pipeline run --stage {stage_name} --keep {stage_name}` with the config that made it")
+        chain = planner.fetchable(stage_name, pid)
+    finally:
+        planner.close()
+    task = Task(engine.pipeline, engine.store_root)
+    for u in (*chain.upstream, chain):
+        task.adopt(u)
+    return {name: task.value(chain.address, name) for name in names}
 
 
 def first_unit(engine: Engine, stage_name: str) -> str:

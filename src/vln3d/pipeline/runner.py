@@ -1,8 +1,12 @@
 """``pipeline run``: plan each selected stage, run what is not fresh, write manifests.
 
-Stages run in topological order with a barrier between them, so a partition's key is known
-(from its inputs' content digests) before it is scheduled and an upstream rerun that
-reproduces identical bytes stops there (early cutoff).
+Stages are planned in topological order; a partition's key is known from its inputs' content
+digests before it is computed, so an upstream rerun that reproduces identical bytes stops there
+(early cutoff). A stage that a later selected stage of the same partitions consumes is chained:
+its units that must be computed go into that consumer's tasks, so one worker runs a viewpoint's
+``cameras -> segment -> project -> voxelize -> sample_queries`` back to back, keys computed in the
+worker as each input appears, with no barrier between the stages (:class:`vln3d.pipeline.worker.Task`).
+Counts, failures and manifests stay per stage.
 """
 
 from __future__ import annotations
@@ -11,12 +15,13 @@ import contextlib
 import sys
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
 from vln3d.errors import ConfigError, SourceError
+from vln3d.pipeline.dag import Pipeline, relation
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.executors import Executor, make_executor
 from vln3d.pipeline.keys import keyed_params
@@ -24,7 +29,9 @@ from vln3d.pipeline.plan import ManifestCache, Planner, Unit, group_by_scan
 from vln3d.pipeline.portability import portable_entry
 from vln3d.pipeline.runlog import RunLog
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
+from vln3d.pipeline.worker import Result
 from vln3d.progress import Progress
+from vln3d.store.codecs import unstored
 from vln3d.store.lease import folder_lock, run_lease
 from vln3d.store.manifests import (
     ALL_SCANS,
@@ -118,11 +125,12 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
     report.failures += [(f"dataset@{scan}", f"{vp!r}: {why}") for scan, vp, why in engine.problems]
     if report.failures and not keep_going and not dry:
         return report
-    planner = Planner(engine)
-    ex: Executor | None = None
+    chain = set() if dry or not opts.chain else chained_stages(pipe, selected)
+    planner = Planner(engine, chain=chain)
     out = stream or sys.stderr
     lease = contextlib.ExitStack()
     log: RunLog | None = None
+    ctx: _Run | None = None
     try:
         if not dry:  # gc waits while any run may hold objects it has published but not yet recorded
             lease.enter_context(run_lease(engine.store_root))
@@ -133,9 +141,14 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
                       f"executor {executor}")
             for unit, cause in report.failures:  # the dataset's rejected entries
                 log.failure(unit, cause)
-        for stage in pipe.order:
-            if stage.name not in selected:
-                continue
+        ctx = _Run(engine, planner, report, keep_going, log, out, progress,
+                   lambda: make_executor(executor, pipe, engine.store_root, jobs, address,
+                                         engine.run_options.resources, engine.run_options.ray_retries))
+        order = [s for s in pipe.order if s.name in selected]
+        for i, stage in enumerate(order):
+            for x in ctx.open_stages():  # deferred units this stage reads other than one-to-one: settle them first
+                if any(inp.stage == x and relation(stage, pipe.by_name[x]) != "same" for inp in stage.inputs.values()):
+                    ctx.settle(x)
             units = planner.plan_stage(stage, force=stage.name in forced)
             summary = StageSummary(stage.name, partitions=len(units))
             report.stages.append(summary)
@@ -145,34 +158,56 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
             if dry:
                 _dry_counts(summary, units)
                 continue
-            if ex is None and any(u.state in ("STALE", "MISSING") for u in units):
-                engine.objects.ensure()
-                ex = make_executor(executor, pipe, engine.store_root, jobs, address, engine.run_options.resources,
-                                   engine.run_options.ray_retries)
-            t0 = time.monotonic()
             if log is not None:
                 states = Counter(u.state for u in units)
                 log.write(f"{stage.name} v{stage.version}: {len(units)} units ("
                           + ", ".join(f"{n} {k}" for k, n in sorted(states.items()))
-                          + f"), params {engine.params_digests[stage.name][:19]}...")
-            entries = _run_stage(engine, stage, units, ex, planner, summary, report,
-                                 keep_going, Progress(stage.name, len(units), out, enabled=progress), log)
-            report.manifests_changed += _write_manifests(engine, stage, units, entries, planner.manifests)
-            if log is not None:
-                log.write(f"{stage.name}: ran {summary.ran}, cached {summary.cached}, failed {summary.failed}, "
-                          f"skipped {summary.skipped} in {time.monotonic() - t0:.1f} s")
+                          + f"), params {engine.params_digests[stage.name][:19]}..."
+                          + (" (computed in its consumers' tasks)" if stage.name in chain else ""))
+            ctx.stage(stage, summary, units)
+            later = order[i + 1:]
+            for x in reversed(ctx.open_stages()):  # no later stage takes its units into a task: settle now
+                if not _absorbable(pipe, x, later, ctx.open_stages()):
+                    ctx.settle(x)
             if report.failures and not keep_going:
                 break
+        if report.failures and not keep_going:  # the stages the run reached before it stopped
+            report.stages = [s for s in report.stages if s.ran or s.cached or s.failed or s.skipped or s.note]
     finally:
-        planner.close()
-        if ex is not None:
-            ex.close()
-        if log is not None:
-            log.write(f"{'OK' if report.ok else f'{len(report.failures)} failed, {len(report.skipped)} skipped'}; "
-                      f"manifests changed: {len(report.manifests_changed)}")
-            log.close()
-        lease.close()
+        try:
+            if ctx is not None:  # what did run is recorded in the manifests, also after a failure
+                for x in ctx.open_stages():
+                    ctx.settle(x, run_leftovers=False)
+        finally:
+            planner.close()
+            if ctx is not None:
+                ctx.close()
+            if log is not None:
+                log.write(f"{'OK' if report.ok else f'{len(report.failures)} failed, {len(report.skipped)} skipped'}; "
+                          f"manifests changed: {len(report.manifests_changed)}")
+                log.close()
+            lease.close()
     return report
+
+
+def chained_stages(pipe: Pipeline, selected: set[str]) -> set[str]:
+    """The selected stages that a selected stage of the same partitions consumes: their units are
+    computed in that consumer's tasks (one worker runs a viewpoint's chain, no stage barrier)."""
+    return {inp.stage for s in pipe.order if s.name in selected for inp in s.inputs.values()
+            if relation(s, pipe.by_name[inp.stage]) == "same"}
+
+
+def _reads_one_to_one(pipe: Pipeline, consumer: Stage, producer: str) -> bool:
+    return any(inp.stage == producer and relation(consumer, pipe.by_name[producer]) == "same"
+               for inp in consumer.inputs.values())
+
+
+def _absorbable(pipe: Pipeline, x: str, later: Sequence[Stage], open_: Sequence[str]) -> bool:
+    """Whether a later stage's tasks can still take in ``x``'s deferred units: it reads ``x`` one
+    to one, or reads a deferred stage whose units carry ``x``'s in their own chains."""
+    return (any(_reads_one_to_one(pipe, s, x) for s in later)
+            or any(y != x and _reads_one_to_one(pipe, pipe.by_name[y], x) and _absorbable(pipe, y, later, open_)
+                   for y in open_))
 
 
 def _dry_counts(summary: StageSummary, units: list[Unit]) -> None:
@@ -185,47 +220,149 @@ def _dry_counts(summary: StageSummary, units: list[Unit]) -> None:
             summary.ran += 1  # would run (BLOCKED ones run after their upstream)
 
 
-def _run_stage(engine: Engine, stage: Stage, units: list[Unit], ex: Executor | None,
-               planner: Planner, summary: StageSummary, report: RunReport, keep_going: bool,
-               prog: Progress, log: RunLog | None) -> dict[str, dict[str, Any]]:
-    entries: dict[str, dict[str, Any]] = {}
-    tasks = []
-    for u in units:
-        if u.state == "FRESH":
-            summary.cached += 1
-        elif u.state == "BLOCKED":
-            summary.skipped += 1
-            report.skipped.append((u.address, u.cause))
-        elif u.state == "ERROR":
-            summary.failed += 1
-            report.failures.append((u.address, u.cause))
-            if log is not None:
-                log.failure(u.address, u.cause)
-        else:
-            tasks.append(u)  # the planned unit is the task: one shape from plan to worker
-    prog.update("cached", summary.cached)
-    prog.update("failed", summary.failed)
-    if summary.skipped:
-        prog.update("failed", summary.skipped)
-    if tasks and (keep_going or not report.failures):
-        assert ex is not None
-        for r in ex.map(tasks):
-            prog.update(r.status)
-            if r.status == "failed":
+@dataclass
+class _StageRun:
+    stage: Stage
+    summary: StageSummary
+    units: list[Unit]
+    progress: Progress
+    t0: float
+    entries: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+class _Run:
+    """One run's bookkeeping: each stage's counts, progress and manifest entries, filled from the
+    results of tasks, whichever stage's task computed a unit."""
+
+    def __init__(self, engine: Engine, planner: Planner, report: RunReport, keep_going: bool,
+                 log: RunLog | None, out: TextIO, progress: bool, new_executor: Callable[[], Executor]) -> None:
+        self.engine, self.planner, self.report, self.keep_going, self.log = engine, planner, report, keep_going, log
+        self.out, self.progress, self.new_executor = out, progress, new_executor
+        self.runs: dict[str, _StageRun] = {}
+        self.open: list[str] = []  # stages whose manifests are not written yet, in order
+        self.ex: Executor | None = None
+
+    def open_stages(self) -> list[str]:
+        return list(self.open)
+
+    def stage(self, stage: Stage, summary: StageSummary, units: list[Unit]) -> None:
+        """Count what planning settled, run the units that are tasks of their own; a chained stage's
+        other units wait for the tasks of their consumers (or :meth:`settle`)."""
+        chained = stage.name in self.planner.chain
+        label = stage.name if not chained else f"{stage.name}*"
+        sr = _StageRun(stage, summary, units, Progress(label, len(units), self.out, enabled=self.progress,
+                                                       live=not chained), time.monotonic())
+        self.runs[stage.name] = sr
+        self.open.append(stage.name)
+        tasks = []
+        for u in units:
+            if u.state == "FRESH":
+                summary.cached += 1
+            elif u.state == "BLOCKED":
+                summary.skipped += 1
+                self.report.skipped.append((u.address, u.cause))
+            elif u.state == "ERROR":
                 summary.failed += 1
-                report.failures.append((r.address, r.error))
-                if log is not None:
-                    log.failure(r.address, r.error, r.traceback)
-                if not keep_going:
-                    break
+                self.report.failures.append((u.address, u.cause))
+                if self.log is not None:
+                    self.log.failure(u.address, u.cause)
+            elif (u.stage, u.partition.id) not in self.planner.deferred:
+                tasks.append(u)  # the planned unit is the task: one shape from plan to worker
+        sr.progress.update("cached", summary.cached)
+        sr.progress.update("failed", summary.failed + summary.skipped)
+        self._execute(tasks)
+        if not chained:
+            self.settle(stage.name)
+
+    def settle(self, name: str, run_leftovers: bool = True) -> None:
+        """Finish a stage: run its deferred units no consumer's task took (each a task of its
+        own), then write its manifests."""
+        if name not in self.open:
+            return
+        sr = self.runs[name]
+        if run_leftovers:
+            self._execute([u for u in sr.units if (name, u.partition.id) in self.planner.deferred])
+        self.open.remove(name)
+        sr.progress.close()
+        s = sr.summary
+        self.report.manifests_changed += _write_manifests(self.engine, sr.stage, sr.units, sr.entries,
+                                                          self.planner.manifests)
+        if self.log is not None:
+            self.log.write(f"{name}: ran {s.ran}, cached {s.cached}, failed {s.failed}, skipped {s.skipped} "
+                           f"in {time.monotonic() - sr.t0:.1f} s")
+
+    def _execute(self, tasks: list[Unit]) -> None:
+        if not tasks or (self.report.failures and not self.keep_going):
+            return
+        if self.ex is None:
+            self.engine.objects.ensure()
+            self.ex = self.new_executor()
+        units = {u.address: u for u in tasks}
+        for r in self.ex.map(tasks):
+            if self._absorb(r, units[r.address]) and not self.keep_going:
+                break
+
+    def _absorb(self, r: Result, task: Unit) -> bool:
+        """Count a task's results (its chained units' too); True when one failed."""
+        if r.status == "failed" and task.upstream and not r.chained:
+            return self._lost(r, task)
+        return self._count(r, task)
+
+    def _count(self, r: Result, task: Unit) -> bool:
+        failed = False
+        for res in (*r.chained, r):
+            where = (res.stage, res.partition.id)
+            unit = task if res is r else self.planner.deferred.get(where)
+            if unit is None:
+                continue  # a FRESH unit its task only read (counted when planned)
+            self.planner.deferred.pop(where, None)
+            sr = self.runs[res.stage]
+            s = sr.summary
+            if res is not r and res.stage != r.stage:
+                s.note = f"computed in the tasks of {r.stage} (same worker, no stage barrier)"
+            sr.progress.update(res.status)
+            if res.status == "failed":
+                failed = True
+                s.failed += 1
+                self.report.failures.append((res.address, res.error))
+                if self.log is not None:
+                    self.log.failure(res.address, res.error, res.traceback)
+            elif res.status == "skipped":
+                if self.keep_going:  # without it the run stops at the failure: its dependents are not reached
+                    s.skipped += 1
+                    self.report.skipped.append((res.address, res.error))
+            else:
+                s.ran += res.status == "ok"
+                s.cached += res.status == "cached"
+                assert res.record is not None
+                self.planner.computed(unit, res.key, res.outputs, unstored(res.record))
+                sr.entries[res.partition.id] = entry_from_record(res.record)
+        return failed
+
+    def _lost(self, r: Result, task: Unit) -> bool:
+        """A chained task whose worker died. Where the executor goes on (Ray), its units are tried
+        again one task each, in order, so the failure lands on the unit that kills its worker and
+        the units before it are kept; a local pool is broken: each unit of the chain is failed."""
+        chain = [u for u in task.upstream if (u.stage, u.partition.id) in self.planner.deferred] + [task]
+        assert self.ex is not None
+        if not self.ex.survives_worker_death:
+            for u in chain:
+                self._count(Result(u.stage, u.partition, u.key or "", "failed",
+                                    error=f"{r.error} (computing the task of {task.address})"), u)
+            return True
+        failed = False
+        for unit in chain:
+            single = self.planner.replan(unit)
+            if single.state == "BLOCKED":
+                self._absorb(Result(unit.stage, unit.partition, "", "skipped", error=single.cause), unit)
                 continue
-            summary.ran += r.status == "ok"
-            summary.cached += r.status == "cached"
-            planner.available[(stage.name, r.partition.id)] = r.outputs
-            assert r.record is not None
-            entries[r.partition.id] = entry_from_record(r.record)
-    prog.close()
-    return entries
+            for res in self.ex.map([single]):
+                failed |= self._absorb(res, single)
+        return failed
+
+    def close(self) -> None:
+        if self.ex is not None:
+            self.ex.close()
 
 
 def _valid_ids(engine: Engine, stage: Stage, scan: str) -> set[str]:

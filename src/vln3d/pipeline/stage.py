@@ -24,6 +24,8 @@ from vln3d.pipeline.code import code_digest, equivalent_digests, legacy_code_dig
 
 Per = Literal["viewpoint", "scan", "all"]
 GRANULARITY = {"all": 0, "scan": 1, "viewpoint": 2}
+# kinds whose in-memory value is what a consumer would read back (a transient output is handed on as it is)
+TRANSIENT_KINDS = ("array", "compressed", "ragged")
 _NAME_RE = re.compile(r"^[a-z][a-z0-9_]*$")
 
 
@@ -138,6 +140,11 @@ class Stage:
     # Filled from ``inputs`` (argument -> the member inputs a Group packs into it); a field, not
     # derived, so ``dataclasses.replace`` of a stage keeps its groups.
     groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    # Intermediate outputs (True: all of them, or a tuple of names): computed, recorded (digests,
+    # so keys stay content-based) and handed to consumers in the same worker task, but not
+    # published; a consumer that runs later has them recomputed, and so does `pipeline inspect`.
+    # ``run.keep`` / ``--keep STAGE`` publishes them (inspection, debugging).
+    transient: bool | tuple[str, ...] = False
 
     def __post_init__(self) -> None:
         where = f"stage {self.name!r}"
@@ -151,6 +158,11 @@ class Stage:
             raise DagError(f"{where}: params must be a frozen dataclass")
         if not self.outputs:
             raise DagError(f"{where}: declares no outputs")
+        transient = tuple(self.outputs) if self.transient is True else tuple(self.transient or ())
+        unknown = [n for n in transient if n not in self.outputs]
+        if unknown:
+            raise DagError(f"{where}: transient names outputs it does not declare: {unknown}")
+        object.__setattr__(self, "transient", transient)
         inputs: dict[str, Input] = {}
         groups: dict[str, tuple[str, ...]] = dict(self.groups)
         for arg, v in self.inputs.items():

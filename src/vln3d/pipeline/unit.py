@@ -38,6 +38,12 @@ class Unit:
     blocked_by: str = ""  # BLOCKED: the upstream unit that is not available
     params: Any = None  # the stage's typed Params
     params_digest: str = ""
+    # Its task (a chain): units computed first in the same worker, in order; and the arguments
+    # whose value and digest come from one of them, arg -> (stage, output) of the same partition.
+    # A unit with pending inputs gets its key in the worker, once they are computed.
+    upstream: list[Unit] = field(default_factory=list)
+    pending: dict[str, tuple[str, str]] = field(default_factory=dict)
+    transient: tuple[str, ...] = ()  # outputs recorded (digests) but not published
 
     @property
     def address(self) -> str:

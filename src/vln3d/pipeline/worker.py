@@ -22,13 +22,13 @@ from typing import Any
 
 import vln3d
 from vln3d.cpuinfo import cpu_environment
-from vln3d.errors import StageError, describe_os_error
+from vln3d.errors import StageError, StoreError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
-from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
-from vln3d.pipeline.stage import Partition, Stage
+from vln3d.pipeline.keys import KEY_SCHEMA, cache_key, to_canonical
+from vln3d.pipeline.stage import TRANSIENT_KINDS, Partition, Stage
 from vln3d.pipeline.unit import Unit, address
-from vln3d.store.codecs import load_artifact, missing_objects, save_output
-from vln3d.store.objects import ObjectStore
+from vln3d.store.codecs import load_artifact, materialize, missing_objects, save_output, unstored
+from vln3d.store.objects import DigestOnlyStore, ObjectStore
 from vln3d.store.records import RecordStore
 from vln3d.store.sources import check_unchanged
 
@@ -46,6 +46,7 @@ class Result:
     error: str = ""
     seconds: float = 0.0
     traceback: str = ""
+    chained: list[Result] = field(default_factory=list)  # the units its task computed first
 
     @property
     def address(self) -> str:
@@ -102,34 +103,194 @@ def _environment() -> dict[str, str]:
 
 
 def execute(pipeline: Pipeline, store_root: Path, task: Unit) -> Result:
-    """Compute ``task`` unless its record already exists; never raises for stage failures."""
-    objects, records = ObjectStore(store_root), RecordStore(store_root)
-    stage = pipeline.stage(task.stage)
-    t0 = time.perf_counter()
-    with records.lock(task.key):
-        if not task.force:
-            rec = records.read(task.key)
-            if rec is not None and not missing_objects(objects, rec):  # another run made it meanwhile
-                return Result(task.stage, task.partition, task.key, "cached", rec["outputs"], rec)
-        try:
-            record = _compute(stage, objects, task, Path(store_root))
-            records.write(record)
-            records.clear_failure(task.key)
-            if stage.resumable:
-                _finish_workdir(Path(store_root), task.key, unit_log_name(task.address, task.key))
-        except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
-            env = describe_os_error(e, f"the store {store_root}") if isinstance(e, OSError) else None
-            msg = env or f"{type(e).__name__}: {e}"
-            tb = traceback.format_exc()
-            with contextlib.suppress(OSError):  # the note is informational (and a full disk refuses it)
-                records.write_failure(task.key, {
-                    "stage": task.stage, "partition": task.partition.id, "key": task.key,
-                    "error": msg, "traceback": tb,
-                })
-            return Result(task.stage, task.partition, task.key, "failed", error=msg,
-                          seconds=time.perf_counter() - t0, traceback=tb)
-    return Result(task.stage, task.partition, task.key, "ok", record["outputs"], record,
-                  seconds=time.perf_counter() - t0)
+    """Compute ``task`` unless its record already exists, after the units its task computes
+    first (``task.upstream``, a chain of the same partition: their results come back in
+    ``Result.chained``); never raises for stage failures."""
+    return Task(pipeline, Path(store_root)).run(task)
+
+
+class Task:
+    """One worker task: a chain of units of one partition, computed in order in this process.
+
+    A unit's pending inputs are the outputs of earlier units of the task; its key is computed
+    here, once they exist. Values pass in memory; a transient output (never published) that a
+    later unit needs but that was found already recorded is recomputed on demand.
+    """
+
+    def __init__(self, pipeline: Pipeline, store_root: Path) -> None:
+        self.pipeline, self.store_root = pipeline, Path(store_root)
+        self.objects, self.records = ObjectStore(store_root), RecordStore(store_root)
+        self.units: dict[str, Unit] = {}
+        self.outputs: dict[str, dict[str, dict[str, Any]]] = {}  # address -> output metas
+        self.unstored: dict[str, tuple[str, ...]] = {}  # address -> outputs not in the store
+        self.values: dict[str, dict[str, Any]] = {}  # address -> outputs held in memory
+        self.unavailable: dict[str, str] = {}  # address -> why its outputs are not there
+
+    def run(self, task: Unit) -> Result:
+        chained = [self.step(u) for u in task.upstream]
+        result = self.step(task)
+        result.chained = chained
+        return result
+
+    def step(self, u: Unit) -> Result:
+        """Key (when it waited on this task), then compute or find one unit."""
+        self.units[u.address] = u
+        for arg, (stage, output) in u.pending.items():
+            src = address(stage, u.partition)
+            if src not in self.outputs:
+                why = self.unavailable.get(src, "is not part of this task")
+                self.unavailable[u.address] = "was skipped"
+                return Result(u.stage, u.partition, u.key or "", "skipped", error=f"inputs: {src} {why}")
+            meta = self.outputs[src][output]
+            u.inputs[arg], u.input_digests[arg] = meta, meta["digest"]
+        if u.pending:
+            stage = self.pipeline.stage(u.stage)
+            u.key = cache_key(stage.name, stage.version, u.partition.id, u.params_digest, u.input_digests,
+                              u.source_digests)
+        r = self._execute(u)
+        if r.status in ("ok", "cached"):
+            assert r.record is not None
+            self.outputs[u.address], self.unstored[u.address] = r.outputs, unstored(r.record)
+        else:
+            self.unavailable[u.address] = "failed"
+        return r
+
+    def adopt(self, u: Unit) -> None:
+        """Take a recorded unit as done in this task, without computing or locking anything (its
+        unpublished values are recomputed only when :meth:`value` asks for them)."""
+        rec = self.records.read(u.key or "")
+        if rec is None:
+            raise StoreError(f"{u.address}: its run record {u.key} is not in store {self.store_root}")
+        self.units[u.address], self.outputs[u.address], self.unstored[u.address] = u, rec["outputs"], unstored(rec)
+
+    def value(self, src: str, output: str) -> Any:
+        """An output of an earlier unit of this task: in memory, from the store, or recomputed."""
+        held = self.values.get(src, {})
+        if output in held:
+            return held[output]
+        meta = self.outputs[src][output]
+        if output not in self.unstored[src]:
+            return load_artifact(self.objects, meta)
+        u = self.units[src]  # recorded, not published: recompute it (the same bytes, or an error)
+        stage = self.pipeline.stage(u.stage)
+        out = self._call(stage, u)
+        sink, provenance = DigestOnlyStore(), _provenance(stage, u)
+        for name, spec in stage.outputs.items():
+            got = save_output(sink, spec, out[name], provenance)["digest"]
+            if name in self.unstored[src] and got != self.outputs[src][name]["digest"]:
+                raise StageError(f"{src} recomputed (its output {name!r} is not kept) gives other bytes than its "
+                                 f"run record says ({got} against {self.outputs[src][name]['digest']}): the stage is "
+                                 f"not deterministic here; rerun it with --force --stage {u.stage}")
+        self._hold(stage, src, out)
+        if output not in self.values[src]:  # an MCAP log, a blob: read back as a file, so written to one
+            return materialize(stage.outputs[output], out[output], provenance)
+        return self.values[src][output]
+
+    def _hold(self, stage: Stage, src: str, out: Mapping[str, Any]) -> None:
+        """Keep a unit's array outputs in memory (read-only) for the units after it in this task."""
+        held = {}
+        for name, spec in stage.outputs.items():
+            if spec.kind in TRANSIENT_KINDS:
+                _freeze(out[name])
+                held[name] = out[name]
+        self.values[src] = held
+
+    def _execute(self, task: Unit) -> Result:
+        stage = self.pipeline.stage(task.stage)
+        objects, records, store_root = self.objects, self.records, self.store_root
+        t0 = time.perf_counter()
+        with records.lock(task.key):
+            if not task.force:
+                rec = records.read(task.key)
+                if (rec is not None and not missing_objects(objects, rec)
+                        and not set(unstored(rec)) - set(task.transient)):  # another run made it meanwhile
+                    return Result(task.stage, task.partition, task.key, "cached", rec["outputs"], rec)
+            try:
+                record = self._compute(stage, task)
+                records.write(record)
+                records.clear_failure(task.key)
+                if stage.resumable:
+                    _finish_workdir(store_root, task.key, unit_log_name(task.address, task.key))
+            except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
+                env = describe_os_error(e, f"the store {store_root}") if isinstance(e, OSError) else None
+                msg = env or f"{type(e).__name__}: {e}"
+                tb = traceback.format_exc()
+                with contextlib.suppress(OSError):  # the note is informational (and a full disk refuses it)
+                    records.write_failure(task.key, {
+                        "stage": task.stage, "partition": task.partition.id, "key": task.key,
+                        "error": msg, "traceback": tb,
+                    })
+                return Result(task.stage, task.partition, task.key, "failed", error=msg,
+                              seconds=time.perf_counter() - t0, traceback=tb)
+        return Result(task.stage, task.partition, task.key, "ok", record["outputs"], record,
+                      seconds=time.perf_counter() - t0)
+
+    def _call(self, stage: Stage, task: Unit) -> Mapping[str, Any]:
+        """Load the unit's inputs, call the stage function, check what it returned."""
+        kwargs: dict[str, Any] = {"p": task.params}
+        if stage.resumable:
+            kwargs["workdir"] = work_dir(self.store_root, task.key or "")
+            kwargs["workdir"].mkdir(parents=True, exist_ok=True)
+        for arg, meta in task.inputs.items():
+            if arg in task.pending:
+                pstage, output = task.pending[arg]
+                kwargs[arg] = self.value(address(pstage, task.partition), output)
+            elif "kind" in meta:
+                kwargs[arg] = load_artifact(self.objects, meta)
+            else:
+                kwargs[arg] = LazyInputs(self.objects, meta)
+        for arg, members in stage.groups.items():
+            values = {m: kwargs.pop(m) for m in members}
+            finer = all(isinstance(v, LazyInputs) for v in values.values())
+            kwargs[arg] = GroupedInputs(values) if finer else values
+        for name, files in task.sources.items():
+            kwargs[name] = {f: Path(path) for f, path in files.items()}
+        if stage.wants_partition:
+            kwargs["partition"] = task.partition
+        out = stage.fn(**kwargs)
+        check_unchanged(task.source_stats)  # what the stage read is what the key names
+        _validate(stage, task, out)
+        return out
+
+    def _compute(self, stage: Stage, task: Unit) -> dict[str, Any]:
+        code = stage.code_digest  # the source that runs, read before it runs (not after an edit mid-run)
+        started = time.time()
+        t0 = time.perf_counter()
+        out = self._call(stage, task)
+        seconds = time.perf_counter() - t0
+        provenance = _provenance(stage, task)
+        sink = DigestOnlyStore() if task.transient else None
+        metas = {name: save_output(sink if name in task.transient and sink else self.objects, spec, out[name],
+                                   provenance)
+                 for name, spec in stage.outputs.items()}
+        self._hold(stage, task.address, out)
+        record = {
+            "key": task.key, "key_schema": KEY_SCHEMA, "stage": stage.name, "version": stage.version,
+            "partition": task.partition.id,
+            "params": to_canonical(dataclasses.asdict(task.params), stage.name),
+            "params_digest": task.params_digest, "inputs": task.input_digests,
+            "sources": task.source_digests, "outputs": metas, "code": code,
+            "env": _environment(),
+            "timing": {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
+                       "seconds": round(seconds, 6)},
+        }
+        if task.transient:
+            record["transient"] = list(task.transient)  # recorded, not published: recomputed when needed
+        return record
+
+
+def _provenance(stage: Stage, task: Unit) -> dict[str, str]:
+    """What an MCAP log carries of its unit: no code digest, so artifact bytes move only with data."""
+    return {"stage": stage.name, "version": stage.version, "partition": task.partition.id,
+            "params_digest": task.params_digest,
+            "inputs": ",".join(f"{k}={v}" for k, v in sorted(task.input_digests.items()))}
+
+
+def _freeze(value: Any) -> None:
+    """Make a value handed to later units read-only (as one read back from the store is)."""
+    for arr in (value.values, value.offsets) if hasattr(value, "offsets") else (value,):
+        if hasattr(arr, "flags"):
+            arr.flags.writeable = False
 
 
 def work_dir(store_root: Path, key: str) -> Path:
@@ -153,50 +314,6 @@ def _finish_workdir(store_root: Path, key: str, name: str) -> None:
         dest.parent.mkdir(parents=True, exist_ok=True)
         os.replace(logs, dest)
     shutil.rmtree(wd, ignore_errors=True)
-
-
-def _compute(stage: Stage, objects: ObjectStore, task: Unit, store_root: Path) -> dict[str, Any]:
-    kwargs: dict[str, Any] = {"p": task.params}
-    if stage.resumable:
-        kwargs["workdir"] = work_dir(store_root, task.key)
-        kwargs["workdir"].mkdir(parents=True, exist_ok=True)
-    for arg, meta in task.inputs.items():
-        if "kind" in meta:
-            kwargs[arg] = load_artifact(objects, meta)
-        else:
-            kwargs[arg] = LazyInputs(objects, meta)
-    for arg, members in stage.groups.items():
-        values = {m: kwargs.pop(m) for m in members}
-        finer = all(isinstance(v, LazyInputs) for v in values.values())
-        kwargs[arg] = GroupedInputs(values) if finer else values
-    for name, files in task.sources.items():
-        kwargs[name] = {f: Path(path) for f, path in files.items()}
-    if stage.wants_partition:
-        kwargs["partition"] = task.partition
-    code = stage.code_digest  # the source that runs, read before it runs (not after an edit mid-run)
-    started = time.time()
-    t0 = time.perf_counter()
-    out = stage.fn(**kwargs)
-    seconds = time.perf_counter() - t0
-    check_unchanged(task.source_stats)  # what the stage read is what the key names
-    _validate(stage, task, out)
-    # what an MCAP log carries of its unit: no code digest, so artifact bytes move only with data
-    provenance = {
-        "stage": stage.name, "version": stage.version, "partition": task.partition.id,
-        "params_digest": task.params_digest,
-        "inputs": ",".join(f"{k}={v}" for k, v in sorted(task.input_digests.items())),
-    }
-    metas = {name: save_output(objects, spec, out[name], provenance) for name, spec in stage.outputs.items()}
-    return {
-        "key": task.key, "key_schema": KEY_SCHEMA, "stage": stage.name, "version": stage.version,
-        "partition": task.partition.id,
-        "params": to_canonical(dataclasses.asdict(task.params), stage.name),
-        "params_digest": task.params_digest, "inputs": task.input_digests,
-        "sources": task.source_digests, "outputs": metas, "code": code,
-        "env": _environment(),
-        "timing": {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
-                   "seconds": round(seconds, 6)},
-    }
 
 
 def _validate(stage: Stage, task: Unit, out: Any) -> None:

@@ -79,4 +79,7 @@ STAGE = Stage(
     outputs={"points": Array(np.int16, shape=(None, 3)), "labels": Array(np.uint8, ndim=1)},
     views={"ply": _ply},
     code=("vln3d.models.kernels", "vln3d.data.images"),
+    # the cloud (165 MB a viewpoint at 1280 x 1024) is handed to voxelize in the same worker and
+    # not stored; `run: {keep: [project]}` or `--keep project` stores it, inspect recomputes it
+    transient=True,
 )

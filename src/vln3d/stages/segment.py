@@ -150,4 +150,7 @@ STAGE = Stage(
     code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.data.raycast", "vln3d.data.png",
           "vln3d.formats.foxglove"),
     portable=_portable,
+    # the Foxglove log (JPEG views and palette labels: ~1.5 MB a viewpoint at 1280 x 1024) is
+    # recorded, not stored: `pipeline inspect segment@...` recomputes it; `--keep segment` stores it
+    transient=("log",),
 )

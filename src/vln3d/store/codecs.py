@@ -10,6 +10,8 @@ adding a kind is one declaration in :mod:`vln3d.formats.outputs` and one codec h
 from __future__ import annotations
 
 import io
+import os
+import tempfile
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -195,6 +197,21 @@ def save_output(store: ObjectStore, spec: OutputSpec, value: Any, provenance: di
     return codec(spec.kind).save(store, spec, value, provenance)
 
 
+def materialize(spec: OutputSpec, value: Any, provenance: dict[str, str]) -> Any:
+    """What :func:`load_artifact` would give for a value that is not stored (a transient output
+    recomputed for ``pipeline inspect``): arrays and JSON as they are; an MCAP log or a blob, read
+    back as a path, written to a new temporary file."""
+    if spec.kind not in ("mcap", "blob"):
+        return value
+    fd, name = tempfile.mkstemp(prefix="vln3d-recomputed-", suffix="." + (spec.ext if spec.kind == "blob" else "mcap"))
+    os.close(fd)
+    if spec.kind == "mcap":
+        write_mcap(value, Path(name), provenance)
+    else:
+        Path(name).write_bytes(value)
+    return Path(name)
+
+
 def load_artifact(store: ObjectStore, meta: Meta) -> Any:
     """Read back one output from its description (memmaps for arrays), verifying its bytes."""
     return codec(meta["kind"]).load(store, meta)
@@ -210,10 +227,17 @@ def output_stats(meta: Meta, value: Any) -> dict[str, Any]:
     return codec(meta["kind"]).stats(value)
 
 
+def unstored(rec: dict[str, Any]) -> tuple[str, ...]:
+    """The outputs a run record names but did not publish: transient ones, recomputed on demand."""
+    return tuple(rec.get("transient", ()))
+
+
 def missing_objects(objects: ObjectStore, rec: dict[str, Any]) -> list[str]:
-    """The outputs of a run record whose objects are not in the store (by name; empty when whole)."""
+    """The published outputs of a run record whose objects are not in the store (by name; empty
+    when whole). Transient outputs were never published, so they are never missing."""
+    skip = unstored(rec)
     return [name for name, meta in rec["outputs"].items()
-            if not all(objects.has(d, ext) for d, ext in object_refs(meta))]
+            if name not in skip and not all(objects.has(d, ext) for d, ext in object_refs(meta))]
 
 
 def describe_object(store: ObjectStore, path: Path) -> dict[str, Any]:

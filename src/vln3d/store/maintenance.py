@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vln3d.store.codecs import object_refs
+from vln3d.store.codecs import object_refs, unstored
 from vln3d.store.lease import exclusive_store, try_remove_lock
 from vln3d.store.manifests import (
     MACHINE,
@@ -73,7 +73,7 @@ def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport
     for rec in records.iter_records(unreadable):
         rep.records += 1
         for name, meta in rec["outputs"].items():
-            for digest, ext in object_refs(meta):
+            for digest, ext in object_refs(meta) if name not in unstored(rec) else ():
                 if digest not in present:
                     rep.missing.append(f"{digest}.{ext}: output {name!r} of "
                                        f"{rec['stage']}@{rec['partition']} (the next run recomputes it)")

@@ -187,3 +187,39 @@ class ObjectStore:
             for p in sorted(folder.iterdir()):
                 stem = p.name.split(".", 1)[0]  # extensions may have dots (npy.zst)
                 yield "sha256:" + folder.name + stem, p
+
+
+class _Discard:
+    """A binary sink that keeps nothing (what :class:`DigestOnlyStore` writes into)."""
+
+    def write(self, data: bytes | memoryview) -> int:
+        return len(data)
+
+    def flush(self) -> None:
+        pass
+
+
+class DigestOnlyStore(ObjectStore):
+    """An object store that names objects without keeping them: a transient output's digests
+    (the same bytes, so the same digests, as a published one) with nothing written to the store."""
+
+    def __init__(self) -> None:
+        super().__init__(Path(tempfile.gettempdir()) / "vln3d-digest-only")
+
+    def ensure(self) -> None:
+        pass
+
+    @contextlib.contextmanager
+    def writer(self, ext: str) -> Iterator[HashingWriter]:
+        yield HashingWriter(_Discard())  # type: ignore[arg-type]
+
+    def put_file(self, src: Path, ext: str) -> str:
+        try:
+            return digest_file(Path(src))
+        finally:
+            Path(src).unlink(missing_ok=True)
+
+    def new_tmp_path(self, ext: str) -> Path:
+        fd, name = tempfile.mkstemp(suffix="." + ext)
+        os.close(fd)
+        return Path(name)
