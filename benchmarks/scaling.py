@@ -64,16 +64,16 @@ def compute_seconds(eng: Engine) -> float:
 
 
 def measure(data: Path, store: Path, scans: list[str], executor: str, jobs: int, chain: bool,
-            repeats: int) -> dict:
-    """Median wall time of ``repeats`` forced runs after one untimed warm-up run (imports, JIT)."""
+            repeats: int, warmup: int = 1) -> dict:
+    """Median wall time of ``repeats`` forced runs after ``warmup`` untimed ones (imports, JIT)."""
     walls, computes = [], []
-    for i in range(repeats + 1):
+    for i in range(repeats + warmup):
         eng = engine(data, store, scans, jobs, chain)
         t0 = time.perf_counter()
         rep = run(eng, stages=list(STAGES), force=True, jobs=jobs, executor=executor, progress=False)
         wall = time.perf_counter() - t0
         assert rep.ok, rep.failures
-        if i:
+        if i >= warmup:
             walls.append(wall)
             computes.append(compute_seconds(eng))
     vps = sum(len(eng.universe[s]) for s in scans)
@@ -113,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resolution", default="640x512")
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "vln3d-scaling")
     ap.add_argument("--no-ray", action="store_true")
+    ap.add_argument("--warmup", type=int, default=1, help="untimed runs before each configuration's timed ones")
+    ap.add_argument("--only-chained", action="store_true", help="local x1 and x2 chained only (plus the baseline)")
     args = ap.parse_args(argv)
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     w, h = (int(v) for v in args.resolution.split("x"))
@@ -123,16 +125,19 @@ def main(argv: list[str] | None = None) -> int:
     run(engine(data, store, scans), stages=list(STAGES), progress=False)  # sources hashed once: a warm store
     configs = [("local", 1, False), ("local", 1, True), ("local", 2, False), ("local", 2, True)]
     configs += [] if args.no_ray else [("ray", 2, True)]
+    if args.only_chained:
+        configs = [("local", 1, False), ("local", 1, True), ("local", 2, True)]
     rows = []
     for executor, jobs, chain in configs:
-        m = measure(data, store, scans, executor, jobs, chain, args.repeats)
+        m = measure(data, store, scans, executor, jobs, chain, args.repeats, args.warmup)
         rows.append((executor, jobs, chain, m))
         print(f"  {executor} x{jobs} {'chained' if chain else 'stage by stage'}: {m['wall_s']:.2f} s",
               file=sys.stderr)
     n = rows[0][3]["viewpoints"]
     base = {chain: m["wall_s"] for e, j, chain, m in rows if (e, j) == ("local", 1)}
+    threads = os.environ.get("NUMBA_NUM_THREADS", f"default (a pool worker: {os.cpu_count()} cores / workers)")
     print(f"cameras -> segment -> project -> voxelize, {len(scans)} scans ({n} viewpoints) at {args.resolution}, "
-          f"median of {args.repeats} forced runs (wall)\n")
+          f"median of {args.repeats} forced runs (wall) after {args.warmup} untimed; numba threads {threads}\n")
     print("| executor | workers | scheduling | wall (s) | per viewpoint (ms) | vs local x1 stage by stage "
           "(baseline) | vs local x1 chained |")
     print("|---|---|---|---|---|---|---|")

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from vln3d.errors import Vln3dError
+from vln3d.pipeline.cores import per_worker, share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
 from vln3d.pipeline.unit import Unit
 from vln3d.pipeline.worker import Result, execute
@@ -53,9 +54,10 @@ class InlineExecutor:
 _WORKER_PIPELINE: Pipeline | None = None
 
 
-def _init_worker(ref: str, parent: int) -> None:
+def _init_worker(ref: str, parent: int, threads: int) -> None:
     global _WORKER_PIPELINE  # one per worker process, set once by the pool initializer
     _die_with(parent)
+    share_cores(threads)  # before any kernel loads: the workers share the cores
     _WORKER_PIPELINE = load_pipeline(ref)
 
 
@@ -87,7 +89,8 @@ class ProcessExecutor:
             raise Vln3dError("--jobs > 1 needs a pipeline importable as 'module:attr' (run.pipeline)")
         self.store_root = str(store_root)
         self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
-                                        initializer=_init_worker, initargs=(pipeline.ref, os.getpid()))
+                                        initializer=_init_worker,
+                                        initargs=(pipeline.ref, os.getpid(), per_worker(jobs)))
         self.jobs = jobs
 
     def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:

@@ -19,6 +19,7 @@ from typing import Any
 
 from vln3d.config import StageResources
 from vln3d.errors import Vln3dError
+from vln3d.pipeline.cores import share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
 from vln3d.pipeline.unit import Unit
 from vln3d.pipeline.worker import Result, execute
@@ -26,8 +27,10 @@ from vln3d.pipeline.worker import Result, execute
 _PIPELINES: dict[str, Pipeline] = {}
 
 
-def _run_remote(ref: str, store_root: str, task: Unit) -> Result:
-    """Runs inside a Ray worker: the pipeline is imported once per worker process."""
+def _run_remote(ref: str, store_root: str, task: Unit, threads: int = 1) -> Result:
+    """Runs inside a Ray worker: the pipeline is imported once per worker process; its kernels
+    use the task's CPUs."""
+    share_cores(threads)
     pipe = _PIPELINES.get(ref)
     if pipe is None:
         pipe = _PIPELINES[ref] = load_pipeline(ref)
@@ -66,8 +69,10 @@ class RayExecutor:
 
     def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
         ray = self.ray
-        pending = {self.remote.options(**self._options(t)).remote(self.ref, self.store_root, t): t
-                   for t in tasks}
+        pending = {}
+        for t in tasks:
+            opts = self._options(t)
+            pending[self.remote.options(**opts).remote(self.ref, self.store_root, t, int(opts["num_cpus"]) or 1)] = t
         try:
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)

@@ -37,6 +37,7 @@ class SourceHashCache:
     def __init__(self, db_path: Path) -> None:
         self.path = Path(db_path)
         self._pending: list[tuple[str, int, int, int, int, str]] = []
+        self._seen: dict[str, tuple[Stat, str]] = {}
         self._db = self._open()
 
     def _open(self) -> sqlite3.Connection:
@@ -44,6 +45,7 @@ class SourceHashCache:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             db = sqlite3.connect(self.path, timeout=60, isolation_level=None)
             db.execute("PRAGMA journal_mode=WAL")
+            db.execute("PRAGMA synchronous=NORMAL")  # a cache: WAL stays consistent, a crash may lose the last rows
             db.execute(_SCHEMA)
             db.execute("DROP TABLE IF EXISTS files")  # the cache before ctime was checked
             return db
@@ -83,8 +85,12 @@ class SourceHashCache:
             raise SourceError(f"cannot read input file {path}: {e}") from None
         if not os.path.isfile(key):
             raise SourceError(f"input {path} is not a regular file")
+        seen = self._seen.get(key)  # hashed earlier in this run (another stage reads the same file)
+        if seen is not None and seen[0] == st:
+            return seen[1], st
         row = self._lookup(key)
         if row is not None and tuple(row[:4]) == st:
+            self._seen[key] = (st, row[4])
             return row[4], st
         try:
             digest = digest_file(Path(key))
@@ -94,6 +100,7 @@ class SourceHashCache:
         if after != st:
             raise SourceError(f"input file {path} changed while being read (hashing it); rerun when it is stable")
         self._pending.append((key, *st, digest))
+        self._seen[key] = (st, digest)
         if len(self._pending) >= 512:
             self.flush()
         return digest, st
@@ -109,7 +116,9 @@ class SourceHashCache:
     def flush(self) -> None:
         if self._pending:
             try:
-                self._db.executemany("INSERT OR REPLACE INTO sources VALUES (?, ?, ?, ?, ?, ?)", self._pending)
+                with self._db:  # one transaction, not one per row (autocommit would commit each)
+                    self._db.execute("BEGIN")
+                    self._db.executemany("INSERT OR REPLACE INTO sources VALUES (?, ?, ?, ?, ?, ?)", self._pending)
             except sqlite3.DatabaseError as e:  # read-only or full store, damaged file: the cache is optional
                 self._db = self._in_memory(str(e))
             self._pending.clear()
