@@ -17,7 +17,7 @@ weights left out), and the projection to 10,800 viewpoints on 1, 16 and 64 worke
 by a learned model is GPU work that this machine cannot measure: its cost is an assumption, stated
 with its source (``--seg-fps``).
 
-    python benchmarks/full_resolution.py [--resolution 1280x1024] [--seg-fps 12.1]
+    python benchmarks/full_resolution.py [--resolution 1280x1024] [--rooms 3] [--seg-fps 12.1]
 """
 
 from __future__ import annotations
@@ -44,13 +44,14 @@ SECTIONS = {"pretrain": {"steps": 1, "eval_every": 1, "checkpoint_every": 1, "ba
 SEG_FPS_512 = 12.10
 
 
-def dataset(work: Path, width: int, height: int) -> Path:
+def dataset(work: Path, width: int, height: int, rooms: int) -> Path:
     from vln3d.data.synthetic.generate import generate
 
-    out = work / f"synth-1x{width}x{height}"
+    out = work / f"synth-1x{width}x{height}-{rooms}rooms"
     if not (out / "connectivity").is_dir():
         t0 = time.perf_counter()
-        generate(out, SynthParams(scans=1, width=width, height=height, episodes_per_scan=2), progress=False)
+        params = SynthParams(scans=1, width=width, height=height, episodes_per_scan=2, rooms_min=rooms, rooms_max=rooms)
+        generate(out, params, progress=False)
         print(f"  generated {out} in {time.perf_counter() - t0:.0f} s")
     return out
 
@@ -85,11 +86,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("--resolution", default="1280x1024")
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "vln3d-full-resolution")
+    ap.add_argument("--rooms", type=int, default=3, help="rooms of the synthetic house (fewer: fewer viewpoints)")
     ap.add_argument("--seg-fps", type=float, default=SEG_FPS_512,
                     help="learned segmenter's images/s at 512 x 512 on one GPU (default: mmsegmentation's figure)")
     args = ap.parse_args(argv)
     w, h = (int(v) for v in args.resolution.split("x"))
-    data = dataset(args.work, w, h)
+    data = dataset(args.work, w, h, args.rooms)
     runs = {}
     for name, keep in (("kept (baseline)", ("project", "segment")), ("as shipped", ())):
         store = args.work / ("store-" + ("kept" if keep else "shipped"))

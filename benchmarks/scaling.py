@@ -115,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-ray", action="store_true")
     ap.add_argument("--warmup", type=int, default=1, help="untimed runs before each configuration's timed ones")
     ap.add_argument("--only-chained", action="store_true", help="local x1 and x2 chained only (plus the baseline)")
+    ap.add_argument("--configs", nargs="+", metavar="EXECUTOR:JOBS:chained|staged",
+                    help="measure only these, e.g. local:1:staged local:2:chained")
     args = ap.parse_args(argv)
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     w, h = (int(v) for v in args.resolution.split("x"))
@@ -127,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     configs += [] if args.no_ray else [("ray", 2, True)]
     if args.only_chained:
         configs = [("local", 1, False), ("local", 1, True), ("local", 2, True)]
+    if args.configs:
+        configs = [(e, int(j), c == "chained") for e, j, c in (x.split(":") for x in args.configs)]
     rows = []
     for executor, jobs, chain in configs:
         m = measure(data, store, scans, executor, jobs, chain, args.repeats, args.warmup)
@@ -135,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
     n = rows[0][3]["viewpoints"]
     base = {chain: m["wall_s"] for e, j, chain, m in rows if (e, j) == ("local", 1)}
+    base = {False: base.get(False, float("nan")), True: base.get(True, float("nan"))}
     threads = os.environ.get("NUMBA_NUM_THREADS", f"default (a pool worker: {os.cpu_count()} cores / workers)")
     print(f"cameras -> segment -> project -> voxelize, {len(scans)} scans ({n} viewpoints) at {args.resolution}, "
           f"median of {args.repeats} forced runs (wall) after {args.warmup} untimed; numba threads {threads}\n")
@@ -144,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     for e, j, chain, m in rows:
         print(f"| {e} | {j} | {'chained' if chain else 'stage by stage'} | {m['wall_s']:.2f} | "
               f"{1000 * m['wall_s'] / n:.0f} | {base[False] / m['wall_s']:.2f}x | {base[True] / m['wall_s']:.2f}x |")
-    one = next(m for e, j, chain, m in rows if (e, j, chain) == ("local", 1, True))
+    one = next((m for e, j, chain, m in rows if (e, j, chain) == ("local", 1, True)), rows[0][3])
     engine_s = one["wall_s"] - one["compute_s"]
     print(f"\nengine's share, local x1 chained: wall {one['wall_s']:.2f} s, stage functions {one['compute_s']:.2f} s, "
           f"the rest (planning, loading and saving artifacts, records, manifests) {engine_s:.2f} s = "
