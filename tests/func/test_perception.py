@@ -160,6 +160,35 @@ def test_depth_holes_and_limits_are_dropped():
     assert [round(x), round(y), -2000] in pts.tolist()
 
 
+def test_hf_segmenter_batches_views_across_viewpoints(ran, tmp_path):
+    """segment.batch_size 36: two viewpoints' 36 views in one forward pass, in one worker; the same
+    keys (batch_size is not keyed) and labels as 18 at a time."""
+    from tiny_models import tiny_segmenter as tiny_model
+    from vln3d.pipeline.read import unit_record
+
+    eng, tmp = ran
+    model = tiny_model(tmp_path / "segformer")
+    scan = next(iter(eng.universe))
+    vps = list(eng.universe[scan][:3])
+
+    def hf_engine(batch_size, name):
+        sec = {"segment": {"segmenter": "hf", "model_dir": str(model), "mapping_table": str(TABLE),
+                           "batch_size": batch_size, "mcap": False}}
+        return Engine.from_config(Config(RunOptions(), sec, "t"), pipeline=default_pipeline(),
+                                  store=str(tmp_path / name), manifests=str(tmp_path / f"m-{name}"),
+                                  data_root=str(tmp / "mp"), viewpoints=vps)
+
+    together, alone = hf_engine(36, "together"), hf_engine(18, "alone")
+    assert run(together, stages=["segment"], progress=False).ok and run(alone, stages=["segment"], progress=False).ok
+    batches = [unit_record(together, f"segment@{scan}/{vp}")[1]["timing"].get("batch", 1) for vp in vps]
+    assert batches == [2, 2, 1]  # three viewpoints, two a call
+    for vp in vps:
+        a, b = unit_record(together, f"segment@{scan}/{vp}")[1], unit_record(alone, f"segment@{scan}/{vp}")[1]
+        assert a["key"] == b["key"] and "batch" not in b["timing"]
+        la, lb = outputs(together, f"segment@{scan}/{vp}")["labels"], outputs(alone, f"segment@{scan}/{vp}")["labels"]
+        assert la.shape == lb.shape == (18, 52, 64) and np.mean(la == lb) > 0.999
+
+
 def test_hf_segmenter_through_the_stage(ran, tmp_path):
     from tiny_models import tiny_segmenter as tiny_model
     from vln3d.pipeline import status

@@ -215,3 +215,38 @@ TRANSIENT_PIPELINE = Pipeline(
            outputs={"sum": Array(np.float64, shape=(1,))})),
     Dataset(partitions, DataParams),
 )
+
+
+@dataclass(frozen=True)
+class BatchParams:
+    units: int = field(default=3, metadata={"key": False})  # units per batch call (1: none): not in the key
+    fail: tuple[str, ...] = ()
+
+
+def _bsq_one(x: np.ndarray, p: BatchParams, partition: Partition) -> dict[str, np.ndarray]:
+    if partition.id in p.fail:
+        raise ValueError(f"synthetic failure of bsq@{partition.id}")
+    return {"y": (np.asarray(x) ** 2).astype(np.float32)}
+
+
+def bsq(x: np.ndarray, p: BatchParams, partition: Partition) -> dict[str, np.ndarray]:
+    """x**2, one unit at a time (a batch call below does several)."""
+    log("bsq", partition.id)
+    return _bsq_one(x, p, partition)
+
+
+def bsq_batch(calls: list[dict]) -> list[dict[str, np.ndarray]]:
+    """x**2 of several units in one call."""
+    log("bsq-batch", ",".join(kw["partition"].id for kw in calls))
+    return [_bsq_one(kw["x"], kw["p"], kw["partition"]) for kw in calls]
+
+
+# gen -> bsq (batched across viewpoints: `units` a call) -> total
+BATCH_PIPELINE = Pipeline(
+    (CHAIN[0],
+     Stage("bsq", bsq, version="1", per="viewpoint", params=BatchParams, inputs={"x": "gen.x"},
+           outputs={"y": Array(np.float32, ndim=1)}, batch=bsq_batch, batch_units=lambda p: p.units),
+     Stage("total", total, version="1", per="scan", params=TotalParams, inputs={"y": "bsq.y"},
+           outputs={"sum": Array(np.float64, shape=(1,))})),
+    Dataset(partitions, DataParams),
+)

@@ -12,6 +12,7 @@ Counts, failures and manifests stay per stage.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
 import time
 from collections import Counter
@@ -298,9 +299,36 @@ class _Run:
             self.engine.objects.ensure()
             self.ex = self.new_executor()
         units = {u.address: u for u in tasks}
-        for r in self.ex.map(tasks):
-            if self._absorb(r, units[r.address]) and not self.keep_going:
+        for r in self.ex.map(self._bundles(tasks)):
+            head = units[r.address]
+            if r.status == "failed" and not r.chained and head.siblings:  # a bundle's worker died
+                results = [(dataclasses.replace(r, stage=m.stage, partition=m.partition, key=m.key or ""), m)
+                           for m in (head, *head.siblings)]
+            else:
+                results = [(res, units[res.address]) for res in (r, *r.bundled)]
+            failed = False
+            for res, unit in results:
+                failed |= self._absorb(res, unit)
+            if failed and not self.keep_going:
                 break
+
+    def _bundles(self, tasks: list[Unit]) -> list[Unit]:
+        """Tasks whose chains hold a unit of a batchable stage (``Stage.batch``), so many to a
+        worker task as one batch call takes (the first of each bundle carries the rest as
+        ``siblings``); the others as they are."""
+        out: list[Unit] = []
+        filling: dict[int, Unit] = {}
+        for t in tasks:
+            t.siblings = []
+            k = max(self.engine.pipeline.stage(u.stage).units_per_call(u.params) for u in (*t.upstream, t))
+            head = filling.get(k)
+            if k > 1 and head is not None and len(head.siblings) + 1 < k:
+                head.siblings.append(t)
+                continue
+            out.append(t)
+            if k > 1:
+                filling[k] = t
+        return out
 
     def _absorb(self, r: Result, task: Unit) -> bool:
         """Count a task's results (its chained units' too); True when one failed."""

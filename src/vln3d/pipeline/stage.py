@@ -145,6 +145,12 @@ class Stage:
     # published; a consumer that runs later has them recomputed, and so does `pipeline inspect`.
     # ``run.keep`` / ``--keep STAGE`` publishes them (inspection, debugging).
     transient: bool | tuple[str, ...] = False
+    # Batching across partitions (a learned model on a GPU): ``batch([kwargs, ...])`` computes the
+    # outputs of several units in one call (each kwargs what ``fn`` would get), and
+    # ``batch_units(params)`` says how many units a call takes (1: none). A worker then runs that
+    # many partitions' chains side by side; records, keys and outputs are per unit as ever.
+    batch: Callable[[list[dict[str, Any]]], list[Mapping[str, Any]]] | None = None
+    batch_units: Callable[[Any], int] | None = None
 
     def __post_init__(self) -> None:
         where = f"stage {self.name!r}"
@@ -163,6 +169,8 @@ class Stage:
         if unknown:
             raise DagError(f"{where}: transient names outputs it does not declare: {unknown}")
         object.__setattr__(self, "transient", transient)
+        if (self.batch is None) != (self.batch_units is None):
+            raise DagError(f"{where}: batch and batch_units go together")
         inputs: dict[str, Input] = {}
         groups: dict[str, tuple[str, ...]] = dict(self.groups)
         for arg, v in self.inputs.items():
@@ -190,6 +198,10 @@ class Stage:
         missing = [a for a in needed if a not in sig.parameters]
         if missing and not accepts_any:
             raise DagError(f"{where}: {self.fn.__name__}() has no argument(s) {missing}")
+
+    def units_per_call(self, params: Any) -> int:
+        """How many units one call of :attr:`batch` takes with these params (1: no batching)."""
+        return max(1, int(self.batch_units(params))) if self.batch_units is not None else 1
 
     @property
     def wants_partition(self) -> bool:

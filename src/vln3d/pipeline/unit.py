@@ -44,6 +44,9 @@ class Unit:
     upstream: list[Unit] = field(default_factory=list)
     pending: dict[str, tuple[str, str]] = field(default_factory=dict)
     transient: tuple[str, ...] = ()  # outputs recorded (digests) but not published
+    # Other tasks run side by side with this one in the same worker (a bundle), so a batchable
+    # stage's units of several partitions are computed in one call (Stage.batch).
+    siblings: list[Unit] = field(default_factory=list)
 
     @property
     def address(self) -> str:

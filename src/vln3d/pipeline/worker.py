@@ -47,6 +47,7 @@ class Result:
     seconds: float = 0.0
     traceback: str = ""
     chained: list[Result] = field(default_factory=list)  # the units its task computed first
+    bundled: list[Result] = field(default_factory=list)  # its siblings' results (a bundle)
 
     @property
     def address(self) -> str:
@@ -105,7 +106,14 @@ def _environment() -> dict[str, str]:
 def execute(pipeline: Pipeline, store_root: Path, task: Unit) -> Result:
     """Compute ``task`` unless its record already exists, after the units its task computes
     first (``task.upstream``, a chain of the same partition: their results come back in
-    ``Result.chained``); never raises for stage failures."""
+    ``Result.chained``); never raises for stage failures. A task with ``siblings`` is a bundle
+    (:mod:`vln3d.pipeline.bundle`): their results come back in ``Result.bundled``."""
+    if task.siblings:
+        from vln3d.pipeline.bundle import execute_bundle
+
+        head, *rest = execute_bundle(pipeline, Path(store_root), [task, *task.siblings])
+        head.bundled = rest
+        return head
     return Task(pipeline, Path(store_root)).run(task)
 
 
@@ -134,12 +142,20 @@ class Task:
 
     def step(self, u: Unit) -> Result:
         """Key (when it waited on this task), then compute or find one unit."""
+        r = self.prepare(u)
+        if r is None:
+            with self.records.lock(u.key or ""):
+                r = self.locked_execute(u)
+        return self.settle(u, r)
+
+    def prepare(self, u: Unit) -> Result | None:
+        """Fill the unit's pending inputs from earlier units of this task and compute its key; a
+        skipped Result when one of them is not there."""
         self.units[u.address] = u
         for arg, (stage, output) in u.pending.items():
             src = address(stage, u.partition)
             if src not in self.outputs:
                 why = self.unavailable.get(src, "is not part of this task")
-                self.unavailable[u.address] = "was skipped"
                 return Result(u.stage, u.partition, u.key or "", "skipped", error=f"inputs: {src} {why}")
             meta = self.outputs[src][output]
             u.inputs[arg], u.input_digests[arg] = meta, meta["digest"]
@@ -147,12 +163,15 @@ class Task:
             stage = self.pipeline.stage(u.stage)
             u.key = cache_key(stage.name, stage.version, u.partition.id, u.params_digest, u.input_digests,
                               u.source_digests)
-        r = self._execute(u)
+        return None
+
+    def settle(self, u: Unit, r: Result) -> Result:
+        """What later units of this task may use of one unit's result."""
         if r.status in ("ok", "cached"):
             assert r.record is not None
             self.outputs[u.address], self.unstored[u.address] = r.outputs, unstored(r.record)
         else:
-            self.unavailable[u.address] = "failed"
+            self.unavailable[u.address] = "failed" if r.status == "failed" else "was skipped"
         return r
 
     def adopt(self, u: Unit) -> None:
@@ -174,6 +193,7 @@ class Task:
         u = self.units[src]  # recorded, not published: recompute it (the same bytes, or an error)
         stage = self.pipeline.stage(u.stage)
         out = self._call(stage, u)
+        _validate(stage, u, out)
         sink, provenance = DigestOnlyStore(), _provenance(stage, u)
         for name, spec in stage.outputs.items():
             got = save_output(sink, spec, out[name], provenance)["digest"]
@@ -195,38 +215,63 @@ class Task:
                 held[name] = out[name]
         self.values[src] = held
 
-    def _execute(self, task: Unit) -> Result:
-        stage = self.pipeline.stage(task.stage)
-        objects, records, store_root = self.objects, self.records, self.store_root
-        t0 = time.perf_counter()
-        with records.lock(task.key):
-            if not task.force:
-                rec = records.read(task.key)
-                if (rec is not None and not missing_objects(objects, rec)
-                        and not set(unstored(rec)) - set(task.transient)):  # another run made it meanwhile
-                    return Result(task.stage, task.partition, task.key, "cached", rec["outputs"], rec)
-            try:
-                record = self._compute(stage, task)
-                records.write(record)
-                records.clear_failure(task.key)
-                if stage.resumable:
-                    _finish_workdir(store_root, task.key, unit_log_name(task.address, task.key))
-            except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
-                env = describe_os_error(e, f"the store {store_root}") if isinstance(e, OSError) else None
-                msg = env or f"{type(e).__name__}: {e}"
-                tb = traceback.format_exc()
-                with contextlib.suppress(OSError):  # the note is informational (and a full disk refuses it)
-                    records.write_failure(task.key, {
-                        "stage": task.stage, "partition": task.partition.id, "key": task.key,
-                        "error": msg, "traceback": tb,
-                    })
-                return Result(task.stage, task.partition, task.key, "failed", error=msg,
-                              seconds=time.perf_counter() - t0, traceback=tb)
-        return Result(task.stage, task.partition, task.key, "ok", record["outputs"], record,
-                      seconds=time.perf_counter() - t0)
+    def cached(self, task: Unit) -> Result | None:
+        """The unit's result when its record exists (another run made it meanwhile), under its lock."""
+        if task.force:
+            return None
+        rec = self.records.read(task.key or "")
+        if (rec is not None and not missing_objects(self.objects, rec)
+                and not set(unstored(rec)) - set(task.transient)):
+            return Result(task.stage, task.partition, task.key or "", "cached", rec["outputs"], rec)
+        return None
 
-    def _call(self, stage: Stage, task: Unit) -> Mapping[str, Any]:
-        """Load the unit's inputs, call the stage function, check what it returned."""
+    def locked_execute(self, task: Unit) -> Result:
+        """Find or compute one unit whose lock the caller holds."""
+        t0 = time.perf_counter()
+        found = self.cached(task)
+        if found is not None:
+            return found
+        stage = self.pipeline.stage(task.stage)
+        stage.code_digest  # noqa: B018  (the source that runs, read before it runs: not after an edit mid-run)
+        started = time.time()
+        try:
+            out = self._call(stage, task)
+        except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
+            return self.failure(task, e, t0)
+        return self.commit(stage, task, out, time.perf_counter() - t0, started)
+
+    def commit(self, stage: Stage, task: Unit, out: Mapping[str, Any], seconds: float, started: float,
+               batch: int = 1) -> Result:
+        """Check and publish one unit's outputs, then write its record (the commit marker)."""
+        t0 = time.perf_counter()
+        try:
+            check_unchanged(task.source_stats)  # what the stage read is what the key names
+            _validate(stage, task, out)
+            record = self._record(stage, task, out, seconds, started, batch)
+            self.records.write(record)
+            self.records.clear_failure(task.key or "")
+            if stage.resumable:
+                _finish_workdir(self.store_root, task.key or "", unit_log_name(task.address, task.key or ""))
+        except Exception as e:
+            return self.failure(task, e, t0)
+        return Result(task.stage, task.partition, task.key or "", "ok", record["outputs"], record,
+                      seconds=seconds + time.perf_counter() - t0)
+
+    def failure(self, task: Unit, e: Exception, t0: float) -> Result:
+        """A failed unit: its error noted in the store and returned (tracebacks go to the run log)."""
+        env = describe_os_error(e, f"the store {self.store_root}") if isinstance(e, OSError) else None
+        msg = env or f"{type(e).__name__}: {e}"
+        tb = traceback.format_exc()
+        with contextlib.suppress(OSError):  # the note is informational (and a full disk refuses it)
+            self.records.write_failure(task.key or "", {
+                "stage": task.stage, "partition": task.partition.id, "key": task.key, "error": msg, "traceback": tb,
+            })
+        return Result(task.stage, task.partition, task.key or "", "failed", error=msg,
+                      seconds=time.perf_counter() - t0, traceback=tb)
+
+    def kwargs(self, stage: Stage, task: Unit) -> dict[str, Any]:
+        """The arguments of the stage function for one unit: its inputs loaded (or handed on),
+        sources as paths, params, and ``partition`` / ``workdir`` when it takes them."""
         kwargs: dict[str, Any] = {"p": task.params}
         if stage.resumable:
             kwargs["workdir"] = work_dir(self.store_root, task.key or "")
@@ -247,17 +292,15 @@ class Task:
             kwargs[name] = {f: Path(path) for f, path in files.items()}
         if stage.wants_partition:
             kwargs["partition"] = task.partition
-        out = stage.fn(**kwargs)
-        check_unchanged(task.source_stats)  # what the stage read is what the key names
-        _validate(stage, task, out)
-        return out
+        return kwargs
 
-    def _compute(self, stage: Stage, task: Unit) -> dict[str, Any]:
-        code = stage.code_digest  # the source that runs, read before it runs (not after an edit mid-run)
-        started = time.time()
-        t0 = time.perf_counter()
-        out = self._call(stage, task)
-        seconds = time.perf_counter() - t0
+    def _call(self, stage: Stage, task: Unit) -> Mapping[str, Any]:
+        """Call the stage function on one unit's arguments."""
+        return stage.fn(**self.kwargs(stage, task))
+
+    def _record(self, stage: Stage, task: Unit, out: Mapping[str, Any], seconds: float, started: float,
+                batch: int = 1) -> dict[str, Any]:
+        """Publish the outputs (a transient one only named) and make the unit's run record."""
         provenance = _provenance(stage, task)
         sink = DigestOnlyStore() if task.transient else None
         metas = {name: save_output(sink if name in task.transient and sink else self.objects, spec, out[name],
@@ -269,10 +312,10 @@ class Task:
             "partition": task.partition.id,
             "params": to_canonical(dataclasses.asdict(task.params), stage.name),
             "params_digest": task.params_digest, "inputs": task.input_digests,
-            "sources": task.source_digests, "outputs": metas, "code": code,
+            "sources": task.source_digests, "outputs": metas, "code": stage.code_digest,
             "env": _environment(),
             "timing": {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
-                       "seconds": round(seconds, 6)},
+                       "seconds": round(seconds, 6), **({"batch": batch} if batch > 1 else {})},
         }
         if task.transient:
             record["transient"] = list(task.transient)  # recorded, not published: recomputed when needed

@@ -86,22 +86,47 @@ def segment(mesh: Mapping[str, Path], model: Mapping[str, Path], rgb: Mapping[st
             cam_to_vp: np.ndarray, origin: np.ndarray, image_size: np.ndarray, p: Params,
             partition: Partition) -> dict[str, object]:
     """Label maps (18, H, W) uint8 in ADE20K train ids (255 void) and a per-view MCAP log."""
-    from vln3d.models.segmenters import hf_segmenter, mesh_labeler  # the caster and models: to compute only
+    from vln3d.models.segmenters import mesh_labeler  # the caster: to compute only
 
     w, h = (int(v) for v in image_size)
     vp = partition.viewpoint
     names = [color_name(vp, c, y) for c in range(CAMERAS) for y in range(YAWS)]
     poses = np.array(cam_to_vp, dtype=np.float64)
     poses[:, :3, 3] += origin
-    if p.segmenter == "mesh":
-        mesh_path, table = mesh[next(k for k in mesh if k.startswith("house"))], mesh["mapping_table.tsv"]
-        lab = mesh_labeler(mesh_path, table, _stamp([mesh_path, table]))
-        labels = np.stack([lab.label(intrinsics[k], poses[k], w, h) for k in range(VIEWS)])
-    else:
-        model_dir = Path(p.model_dir)
-        seg = hf_segmenter(model_dir, p.device, p.batch_size, _stamp(list(model.values())))
-        labels = seg([read_color(rgb[n], (w, h)) for n in names])
+    if p.segmenter != "mesh":
+        return segment_batch([{"model": model, "rgb": rgb, "intrinsics": intrinsics, "cam_to_vp": cam_to_vp,
+                               "image_size": image_size, "p": p, "partition": partition}])[0]
+    mesh_path, table = mesh[next(k for k in mesh if k.startswith("house"))], mesh["mapping_table.tsv"]
+    lab = mesh_labeler(mesh_path, table, _stamp([mesh_path, table]))
+    labels = np.stack([lab.label(intrinsics[k], poses[k], w, h) for k in range(VIEWS)])
     return {"labels": labels, "log": _log(labels, rgb, names, intrinsics, cam_to_vp, p) if p.mcap else McapLog()}
+
+
+def segment_batch(calls: list[dict]) -> list[dict[str, object]]:
+    """Several viewpoints at once: their views through the learned model in shared forward passes
+    (``batch_size`` images each, across viewpoints); the mesh oracle one viewpoint at a time."""
+    from vln3d.models.segmenters import hf_segmenter
+
+    p = calls[0]["p"]
+    sizes = {tuple(int(v) for v in kw["image_size"]) for kw in calls}
+    if p.segmenter == "mesh":
+        return [segment(**kw) for kw in calls]
+    if len(sizes) > 1:  # one image size per forward pass
+        return [segment_batch([kw])[0] for kw in calls]
+    (w, h), = sizes
+    seg = hf_segmenter(Path(p.model_dir), p.device, p.batch_size, _stamp(list(calls[0]["model"].values())))
+    names = [[color_name(kw["partition"].viewpoint, c, y) for c in range(CAMERAS) for y in range(YAWS)]
+             for kw in calls]
+    labels = seg([read_color(kw["rgb"][n], (w, h)) for kw, ns in zip(calls, names, strict=True) for n in ns])
+    return [{"labels": labels[i * VIEWS:(i + 1) * VIEWS],
+             "log": _log(labels[i * VIEWS:(i + 1) * VIEWS], kw["rgb"], names[i], kw["intrinsics"], kw["cam_to_vp"], p)
+             if p.mcap else McapLog()}
+            for i, kw in enumerate(calls)]
+
+
+def _units_per_call(p: Params) -> int:
+    """Viewpoints per call of the learned model: ``batch_size`` images, 18 a viewpoint (the oracle: 1)."""
+    return -(-p.batch_size // VIEWS) if p.segmenter == "hf" else 1
 
 
 def _png(img: np.ndarray) -> bytes:
@@ -150,6 +175,7 @@ STAGE = Stage(
     code=("vln3d.models.segmenters", "vln3d.data.mapping", "vln3d.data.ply", "vln3d.data.raycast", "vln3d.data.png",
           "vln3d.formats.foxglove"),
     portable=_portable,
+    batch=segment_batch, batch_units=_units_per_call,
     # the Foxglove log (JPEG views and palette labels: ~1.5 MB a viewpoint at 1280 x 1024) is
     # recorded, not stored: `pipeline inspect segment@...` recomputes it; `--keep segment` stores it
     transient=("log",),

@@ -1,0 +1,79 @@
+"""Bundles: several partitions' chains run side by side in one worker, so that a batchable
+stage (``Stage.batch``: segment's learned model) computes the units of several viewpoints in one
+call. Everything else is as in a chain of its own: keys, cache checks, records and failures are
+per unit, and one unit that fails inside a batch is retried alone, so it fails alone.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from pathlib import Path
+
+from vln3d.pipeline.dag import Pipeline
+from vln3d.pipeline.stage import Stage
+from vln3d.pipeline.unit import Unit
+from vln3d.pipeline.worker import Result, Task
+
+
+def execute_bundle(pipeline: Pipeline, store_root: Path, tasks: list[Unit]) -> list[Result]:
+    """Run the chains of ``tasks`` stage by stage; a batchable stage's units in one call. One
+    Result per task, in order, each with its chain's results in ``chained``."""
+    chains = [(Task(pipeline, Path(store_root)), t) for t in tasks]
+    results: dict[str, Result] = {}
+    for stage in pipeline.order:
+        group = [(worker, u) for worker, t in chains for u in (*t.upstream, t) if u.stage == stage.name]
+        if stage.batch is not None and len(group) > 1:
+            results.update(_batched(stage, group))
+        else:
+            for worker, u in group:
+                results[u.address] = worker.step(u)
+    out = []
+    for _, t in chains:
+        r = results[t.address]
+        r.chained = [results[u.address] for u in t.upstream]
+        out.append(r)
+    return out
+
+
+def _batched(stage: Stage, group: list[tuple[Task, Unit]]) -> dict[str, Result]:
+    """One stage's units of several chains: found or computed under their locks, computed in
+    calls of ``stage.units_per_call`` units."""
+    results: dict[str, Result] = {}
+    ready = []
+    for worker, u in group:
+        skipped = worker.prepare(u)
+        if skipped is not None:
+            results[u.address] = worker.settle(u, skipped)
+        else:
+            ready.append((worker, u))
+    with contextlib.ExitStack() as locks:
+        for worker, u in sorted(ready, key=lambda wu: wu[1].key or ""):  # one order: no deadlock between runs
+            locks.enter_context(worker.records.lock(u.key or ""))
+        todo = []
+        for worker, u in ready:
+            found = worker.cached(u)
+            if found is not None:
+                results[u.address] = worker.settle(u, found)
+            else:
+                todo.append((worker, u))
+        size = stage.units_per_call(todo[0][1].params) if todo else 1
+        for i in range(0, len(todo), size):
+            results.update(_call(stage, todo[i:i + size]))
+    return results
+
+
+def _call(stage: Stage, part: list[tuple[Task, Unit]]) -> dict[str, Result]:
+    """One batch call (its locks held); on an exception each unit is computed alone."""
+    assert stage.batch is not None
+    stage.code_digest  # noqa: B018  (the source that runs, read before it runs)
+    started, t0 = time.time(), time.perf_counter()
+    try:
+        outs = stage.batch([worker.kwargs(stage, u) for worker, u in part])
+        if len(outs) != len(part):
+            raise ValueError(f"{stage.name}: batch() returned {len(outs)} results for {len(part)} units")
+    except Exception:  # which unit failed is found by computing each alone
+        return {u.address: worker.settle(u, worker.locked_execute(u)) for worker, u in part}
+    seconds = (time.perf_counter() - t0) / len(part)
+    return {u.address: worker.settle(u, worker.commit(stage, u, out, seconds, started, batch=len(part)))
+            for (worker, u), out in zip(part, outs, strict=True)}
