@@ -48,14 +48,17 @@ test-fast: setup  ## the edit loop: lint + unit and engine tests, no training or
 smoke: setup  ## one scan end to end, nothing stale after, manifests unchanged
 	bash tests/smoke/run.sh
 
-bench: setup  ## every benchmark (about 25 minutes: dvc's own populate is slow); figures -> docs/benchmarks.md
+bench: setup  ## the benchmarks (about 75 minutes: dvc's populate, 4 scans at 640 x 512); figures -> docs/benchmarks.md
 	$(BIN)/python -m pip install -q -e '.[bench]'
 	$(BIN)/python benchmarks/noop_overhead.py
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/voxelize.py
 	$(BIN)/python benchmarks/encoder.py
 	$(BIN)/python benchmarks/features.py
 	$(BIN)/python benchmarks/navigator.py
-	$(BIN)/python benchmarks/scaling.py
+	NUMBA_NUM_THREADS=1 $(BIN)/python benchmarks/scaling.py  # about 40 minutes: 4 scans at 640 x 512
+	$(BIN)/python benchmarks/segment.py
+	$(BIN)/python benchmarks/face.py --run
+	@echo "benchmarks/full_resolution.py (one scan at 1280 x 1024, about 25 minutes) is run on its own"
 	$(BIN)/python benchmarks/raycast.py
 	$(BIN)/python benchmarks/image_io.py
 

@@ -14,7 +14,7 @@ share beside the stage functions' own compute (from the run records: the wall ti
 run less the seconds the stage functions took), and first-time source hashing in MB/s against
 ``sha256sum`` of the same files.
 
-    python benchmarks/scaling.py [--scans 4] [--repeats 3] [--resolution 640x512] [--no-ray]
+    NUMBA_NUM_THREADS=1 python benchmarks/scaling.py [--scans 4] [--repeats 1] [--resolution 640x512] [--no-ray]
 """
 
 from __future__ import annotations
@@ -109,11 +109,11 @@ def hashing(data: Path, store: Path, scans: list[str], repeats: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("--scans", type=int, default=4)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=1, help="timed runs per configuration (each takes minutes)")
     ap.add_argument("--resolution", default="640x512")
     ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "vln3d-scaling")
     ap.add_argument("--no-ray", action="store_true")
-    ap.add_argument("--warmup", type=int, default=1, help="untimed runs before each configuration's timed ones")
+    ap.add_argument("--warmup", type=int, default=0, help="untimed runs before each configuration's timed ones")
     ap.add_argument("--only-chained", action="store_true", help="local x1 and x2 chained only (plus the baseline)")
     ap.add_argument("--configs", nargs="+", metavar="EXECUTOR:JOBS:chained|staged",
                     help="measure only these, e.g. local:1:staged local:2:chained")
