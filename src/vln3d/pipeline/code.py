@@ -17,10 +17,12 @@ import importlib.util
 import inspect
 import io
 import json
+import os
 import tokenize
 from collections.abc import Callable, Sequence
 from functools import cache, lru_cache
 from importlib import resources
+from pathlib import Path
 
 # The floors whose modules compute what a stage returns: not the engine, store or CLI around it,
 # not the pictures (viz: for inspect), not other stage modules (resolvers and dataset bindings).
@@ -92,12 +94,60 @@ def source(module: str) -> str | None:
         return None
 
 
+# What parsing found, by the sha256 of a module's text: its vln3d imports, and each stage's digest
+# by the texts of its modules. Kept in the store (``cache/code.json``) by `pipeline run`, read by
+# every command, so `pipeline status` does not parse 50 modules to learn the code is unchanged.
+_KNOWN: dict[str, dict[str, object]] = {"imports": {}, "digests": {}}
+_ADDED = [False]
+
+
+def load_known(path: Path) -> None:
+    """Take what an earlier run found (a missing or unreadable file: nothing; it is only a cache)."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return
+    if isinstance(doc, dict) and doc.get("schema") == 1:
+        for part in ("imports", "digests"):
+            if isinstance(doc.get(part), dict):
+                _KNOWN[part].update(doc[part])
+
+
+def save_known(path: Path) -> None:
+    """Keep what this process found for the next command (written only when something is new)."""
+    if not _ADDED[0]:
+        return
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(json.dumps({"schema": 1, **_KNOWN}, sort_keys=True))
+        os.replace(tmp, path)
+        _ADDED[0] = False
+    except OSError:  # a read-only or full store: the cache is optional
+        tmp.unlink(missing_ok=True)
+
+
+def _text_key(text: str) -> str:
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 @cache
 def _imports(module: str) -> tuple[str, ...]:
     """The vln3d modules ``module`` imports (module level and inside functions)."""
     text = source(module)
     if text is None:
         return ()
+    key = _text_key(text)
+    known = _KNOWN["imports"].get(key)
+    if isinstance(known, list):
+        return tuple(known)
+    found = _parsed_imports(text)
+    _KNOWN["imports"][key], _ADDED[0] = list(found), True
+    return found
+
+
+def _parsed_imports(text: str) -> tuple[str, ...]:
     tree = ast.parse(text)
     found = set()
     for node in ast.walk(tree):
@@ -125,12 +175,20 @@ def code_modules(fn: Callable[..., object], declared: Sequence[str]) -> list[str
 
 def code_digest(fn: Callable[..., object], declared: Sequence[str]) -> str:
     """sha256 over the stripped tokens of :func:`code_modules` (their names included)."""
+    names = code_modules(fn, declared)
+    texts = [source(name) for name in names]
+    key = _text_key(json.dumps([[n, _text_key(t) if t is not None else None] for n, t in zip(names, texts, strict=True)]
+                               + [getattr(fn, "__qualname__", "?")]))
+    known = _KNOWN["digests"].get(key)
+    if isinstance(known, str):
+        return known
     h = hashlib.sha256()
-    for name in code_modules(fn, declared):
+    for name, text in zip(names, texts, strict=True):
         h.update(name.encode() + b"\x01")
-        text = source(name)
         h.update(stripped(text) if text is not None else getattr(fn, "__qualname__", "?").encode())
-    return "sha256:" + h.hexdigest()
+    digest = "sha256:" + h.hexdigest()
+    _KNOWN["digests"][key], _ADDED[0] = digest, True
+    return digest
 
 
 @cache

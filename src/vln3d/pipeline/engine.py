@@ -11,6 +11,7 @@ from typing import Any
 
 from vln3d.config import COMMAND_SECTIONS, Config, RunOptions, build, plain
 from vln3d.errors import ConfigError, Vln3dError
+from vln3d.pipeline.code import load_known
 from vln3d.pipeline.dag import Partitions, Pipeline, load_pipeline
 from vln3d.pipeline.keys import UnhashableError, keyed_params, params_digest
 from vln3d.pipeline.portability import Portability, portability
@@ -50,6 +51,7 @@ class Engine:
         self.data_root = Path(self.data_root) if self.data_root else None
         self.objects = ObjectStore(self.store_root)
         self.records = RecordStore(self.store_root)
+        load_known(self.code_cache)  # what an earlier run learned of the code (status need not parse it)
         for name, p in self.params.items():
             try:
                 keyed_params(p, f"params of stage {name!r}")
@@ -179,6 +181,11 @@ class Engine:
     @cached_property
     def params_digests(self) -> dict[str, str]:
         return {n: params_digest(p, f"params of stage {n!r}") for n, p in self.params.items()}
+
+    @property
+    def code_cache(self) -> Path:
+        """Where `pipeline run` keeps what parsing the stages' code found (vln3d.pipeline.code)."""
+        return self.store_root / "cache" / "code.json"
 
     def source_cache(self) -> SourceHashCache:
         return SourceHashCache(self.store_root / "cache" / "sources.sqlite")

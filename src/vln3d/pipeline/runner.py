@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from vln3d.errors import ConfigError, SourceError
+from vln3d.pipeline.code import save_known
 from vln3d.pipeline.dag import Pipeline, relation
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.executors import Executor, make_executor
@@ -183,6 +184,10 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
             planner.close()
             if ctx is not None:
                 ctx.close()
+            if not dry:  # what status reads to tell drift without parsing (cheap once cached)
+                for stage in pipe.order:
+                    stage.code_digest if stage.name in selected else None  # noqa: B018
+                save_known(engine.code_cache)
             if log is not None:
                 log.write(f"{'OK' if report.ok else f'{len(report.failures)} failed, {len(report.skipped)} skipped'}; "
                           f"manifests changed: {len(report.manifests_changed)}")
