@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from vln3d.pipeline.dag import Pipeline
@@ -40,27 +41,28 @@ def _batched(stage: Stage, group: list[tuple[Task, Unit]]) -> dict[str, Result]:
     """One stage's units of several chains: found or computed under their locks, computed in
     calls of ``stage.units_per_call`` units."""
     results: dict[str, Result] = {}
-    ready = []
-    for worker, u in group:
-        skipped = worker.prepare(u)
-        if skipped is not None:
-            results[u.address] = worker.settle(u, skipped)
-        else:
-            ready.append((worker, u))
+    ready = _sift(group, Task.prepare, results)  # skipped: an input of its chain is missing
     with contextlib.ExitStack() as locks:
         for worker, u in sorted(ready, key=lambda wu: wu[1].key or ""):  # one order: no deadlock between runs
             locks.enter_context(worker.records.lock(u.key or ""))
-        todo = []
-        for worker, u in ready:
-            found = worker.cached(u)
-            if found is not None:
-                results[u.address] = worker.settle(u, found)
-            else:
-                todo.append((worker, u))
+        todo = _sift(ready, Task.cached, results)  # found: another run made it meanwhile
         size = stage.units_per_call(todo[0][1].params) if todo else 1
         for i in range(0, len(todo), size):
             results.update(_call(stage, todo[i:i + size]))
     return results
+
+
+def _sift(pairs: list[tuple[Task, Unit]], check: Callable[[Task, Unit], Result | None],
+          results: dict[str, Result]) -> list[tuple[Task, Unit]]:
+    """The pairs ``check`` has no result for; the others' results settled into ``results``."""
+    left = []
+    for worker, u in pairs:
+        r = check(worker, u)
+        if r is None:
+            left.append((worker, u))
+        else:
+            results[u.address] = worker.settle(u, r)
+    return left
 
 
 def _call(stage: Stage, part: list[tuple[Task, Unit]]) -> dict[str, Result]:
