@@ -122,6 +122,10 @@ def test_inspect_recomputes_a_unit_that_was_not_kept(make_engine):
     detail = unit_detail(eng, "square@s1/v2")
     y = detail["outputs"]["y"]
     assert y["stored"] is False and y["shape"] == [8] and y["dtype"] == "float32"
+    from vln3d.cli.render import unit_text
+
+    assert "transient: not stored, recomputed to show" in unit_text(detail)
+    assert "not stored" not in unit_text(unit_detail(eng, "gen@s1/v2"))
     x = outputs(eng, "gen@s1/v2")["x"]
     assert np.array_equal(outputs(eng, "square@s1/v2")["y"], np.asarray(x) ** 2)
     assert stored(eng) == before  # nothing written

@@ -85,6 +85,8 @@ def unit_text(detail: Mapping[str, Any]) -> str:
             text += f"  {type(c).__name__} of {len(c)}" if isinstance(c, list | dict) else f"  {c!r}"[:80]
             if name == "metrics" and isinstance(c, Mapping):
                 tables += _metrics(name, c)
+        if o.get("stored") is False:
+            text += "  (transient: not stored, recomputed to show; --keep stores it)"
         lines.append(text)
     lines += tables
     lines.append("  (everything, a JSON output's whole content included: --json)")
