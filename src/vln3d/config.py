@@ -62,12 +62,24 @@ class RunOptions:
 
 
 @dataclass(frozen=True)
+class RemoteOptions:
+    """The ``remote:`` section: a cache shared by several stores (``pipeline push / pull``,
+    ``run --remote``; :mod:`vln3d.store.remote`). Credentials are never part of it."""
+
+    url: str = ""  # a folder, file:///..., s3://bucket/prefix, or another fsspec URL ("" = none)
+    endpoint_url: str = ""  # an S3-compatible service (MinIO, Ceph, R2, ...); "" = $AWS_ENDPOINT_URL, else AWS
+    region: str = ""  # "" = $AWS_DEFAULT_REGION, else us-east-1
+    jobs: int = 8  # concurrent transfers
+
+
+@dataclass(frozen=True)
 class Config:
     """A loaded config: run options plus raw sections, typed later against the pipeline."""
 
     run: RunOptions
     sections: Mapping[str, Mapping[str, Any]]
     source: str = "<defaults>"
+    remote: RemoteOptions = dataclasses.field(default_factory=RemoteOptions)
 
 
 def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
@@ -117,7 +129,8 @@ def load_config(path: str | Path | None) -> Config:
     p = Path(path)
     raw = _read(p)
     run = build(RunOptions, raw.pop("run", {}), f"{p}: run")
-    return Config(run=run, sections=raw, source=str(p))
+    remote = build(RemoteOptions, raw.pop("remote", {}), f"{p}: remote")
+    return Config(run=run, sections=raw, source=str(p), remote=remote)
 
 
 def build(cls: type, values: Mapping[str, Any], where: str) -> Any:
@@ -224,6 +237,7 @@ def apply_overrides(config: Config, items: list[str]) -> Config:
         return config
     sections: dict[str, Any] = {k: dict(v) for k, v in config.sections.items()}
     sections["run"] = dataclasses.asdict(config.run)  # plain data again: typed once more below
+    sections["remote"] = dataclasses.asdict(config.remote)
     for item in items:
         if "=" not in item or "." not in item.split("=", 1)[0]:
             raise ConfigError(f"--set {item!r}: write SECTION.KEY=VALUE, e.g. dataset.synthetic.scans=2")
@@ -241,5 +255,6 @@ def apply_overrides(config: Config, items: list[str]) -> Config:
             node[k] = dict(here or {})
             node = node[k]
         node[keys[-1]] = value
-    run = sections.pop("run")
-    return Config(build(RunOptions, run, "--set run"), sections, config.source + " + --set")
+    run, remote = sections.pop("run"), sections.pop("remote")
+    return Config(build(RunOptions, run, "--set run"), sections, config.source + " + --set",
+                  build(RemoteOptions, remote, "--set remote"))

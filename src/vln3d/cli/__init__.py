@@ -11,12 +11,13 @@ import os
 import sys
 from collections.abc import Sequence
 
-from vln3d.cli import data, download, export, nav, report, run, store
+from vln3d.cli import data, download, export, nav, remote, report, run, store
 from vln3d.cli.args import build_parser, merge_top_level
 from vln3d.errors import Vln3dError, describe_os_error
 from vln3d.progress import QUIET_ENV
 
 COMMANDS = {"run": run.cmd_run, "status": report.cmd_status, "dag": report.cmd_dag, "inspect": report.cmd_inspect,
+            "push": remote.cmd_push, "pull": remote.cmd_pull,
             "verify": store.cmd_verify, "gc": store.cmd_gc, "export": export.cmd_export, "synth": data.cmd_synth,
             "check-data": data.cmd_check_data, "init-backbone": data.cmd_init_backbone, **nav.COMMANDS,
             **download.COMMANDS}

@@ -51,6 +51,12 @@ def _common(p: argparse.ArgumentParser, partitions: bool = True) -> None:
                        help="restrict per-viewpoint stages to a viewpoint (repeatable)")
 
 
+def _remote(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--remote", nargs="?", const="", metavar="URL",
+                   help=f"a remote cache (a folder, s3://bucket/prefix, ...; alone: the config's remote.url): {what}. "
+                        "Credentials only in the environment or ~/.aws, never in the URL")
+
+
 def _json(p: argparse.ArgumentParser, what: str = "the result") -> None:
     p.add_argument("--json", action="store_true", help=f"print {what} as JSON (for scripts)")
 
@@ -75,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--keep-going", action="store_true", help="continue past failed partitions")
     r.add_argument("--keep", action="append", metavar="STAGE", help="store a transient stage's outputs "
                    "(project's point clouds; default: recorded, handed on, not stored; repeatable)")
+    _remote(r, "read through it: a unit whose key it holds is fetched, not computed")
+    r.add_argument("--push", action="store_true", help="send what this run computed to the remote")
     r.add_argument("--force", action="store_true", help="recompute the --stage stages (or all)")
     r.add_argument("--dry", action="store_true", help="show what would run, run nothing")
     _json(r, "the report")
@@ -83,7 +91,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--stage", action="append", default=[], help="only stage S (repeatable)")
     _json(s, "the rows")
     s.add_argument("--strict", action="store_true", help="exit 1 unless everything is FRESH")
+    _remote(s, "add a column of what it holds (units it could give this store)")
     s.add_argument("--detail", action="store_true", help="one line per unit that is not FRESH")
+    for name, text in (("push", "send the fresh units of the --stage stages and what they need to the remote cache"),
+                       ("pull", "fetch the --stage stages' units from the remote cache (and the records of what "
+                                "they need: not their objects)")):
+        x = add(name, text)
+        _common(x)
+        x.add_argument("--stage", action="append", default=[], help="only S and what it needs (repeatable)")
+        _remote(x, "the remote cache")
+        _json(x, "the report")
     d = add("dag", "the stages, their inputs and outputs, in order")
     _common(d, partitions=False)
     _json(d, "the stages")

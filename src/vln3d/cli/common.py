@@ -24,7 +24,8 @@ def engine_of(args: argparse.Namespace, config: Config | None = None, read_only:
     """The engine the flags name; ``read_only`` (status, inspect, ...): it never builds a dataset."""
     return Engine.from_config(config or config_of(args), store=args.store, manifests=args.manifests,
                               data_root=args.data_root, scans=getattr(args, "scan", ()),
-                              viewpoints=getattr(args, "viewpoint", ()), read_only=read_only)
+                              viewpoints=getattr(args, "viewpoint", ()), read_only=read_only,
+                              remote=getattr(args, "remote", None))
 
 
 def print_json(obj: object) -> None:

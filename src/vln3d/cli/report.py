@@ -14,7 +14,7 @@ from vln3d.pipeline.status import status
 def cmd_status(args: argparse.Namespace) -> int:
     engine = engine_of(args, read_only=True)
     try:
-        rows = status(engine, stages=args.stage)
+        rows = status(engine, stages=args.stage, remote=args.remote is not None)
     except DatasetNotBuilt as e:  # a new store: say so, build nothing
         if args.json:
             print_json({"stages": [], "problems": [], "not_built": str(e)})
@@ -26,14 +26,20 @@ def cmd_status(args: argparse.Namespace) -> int:
                      "problems": [{"scan": s, "viewpoint": v, "cause": c} for s, v, c in engine.problems]})
     else:
         w = max([18, *(len(r.stage) + 1 for r in rows)])
-        print(f"{'stage':<{w}} {'scan':<16} {'state':<8} {'fresh':>6} {'stale':>6} {'missing':>8}  cause")
+        rcol = f" {'remote':>7}" if args.remote is not None else ""
+        print(f"{'stage':<{w}} {'scan':<16} {'state':<8} {'fresh':>6} {'stale':>6} {'missing':>8}{rcol}  cause")
         for r in rows:
             causes = "; ".join(f"{c} (x{n})" for c, n in r.causes.most_common(3))
-            print(f"{r.stage:<{w}} {r.scan:<16} {r.state:<8} {r.fresh:>6} {r.stale:>6} {r.missing:>8}  {causes}")
+            held = f" {r.remote:>7}" if r.remote is not None else ""
+            print(f"{r.stage:<{w}} {r.scan:<16} {r.state:<8} {r.fresh:>6} {r.stale:>6} {r.missing:>8}{held}  {causes}")
             if args.detail:
                 for u in r.units:
                     if u["state"] != "FRESH":
                         print(f"    {u['state']:<8} {u['unit']}: {u['cause']}")
+        if args.remote is not None and engine.remote is not None:
+            n, nbytes, nrec = engine.remote.counts()
+            print(f"remote {engine.remote.where}: {n} objects ({nbytes / 1e6:.2f} MB), {nrec} run records; "
+                  "'remote': units of the current keys it holds (record and objects)")
     problems = engine.problems
     if problems and not args.json:
         print(f"dataset problems ({len(problems)}):")

@@ -19,21 +19,37 @@ def cmd_run(args: argparse.Namespace) -> int:
     engine = engine_of(args, config)
     report = run(engine, stages=args.stage, force=args.force, dry=args.dry, keep_going=args.keep_going or None,
                  jobs=args.jobs, executor=args.executor, address=args.address,
-                 progress=not (args.quiet or args.json))  # flags left unset: the config's run options
+                 progress=not (args.quiet or args.json), push=args.push)  # flags left unset: the config's run options
     if args.json:
         print_json(report.as_dict())
     else:
         _render_run(report, engine, command_flags(args))
-    return 0 if report.ok else 1
+    return 0 if report.ok and (report.pushed is None or report.pushed.ok) else 1
 
 
 def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
     verb = "would run" if report.dry else "ran"
     w = max([18, *(len(s.stage) + 1 for s in report.stages)])
-    print(f"{'stage':<{w}} {'parts':>6} {verb:>9} {'cached':>7} {'failed':>7} {'skipped':>8}")
+    remote = f" {'remote':>7}" if report.remote else ""
+    print(f"{'stage':<{w}} {'parts':>6} {verb:>9} {'cached':>7}{remote} {'failed':>7} {'skipped':>8}")
     for s in report.stages:
-        print(f"{s.stage:<{w}} {s.partitions:>6} {s.ran:>9} {s.cached:>7} {s.failed:>7} {s.skipped:>8}"
+        taken = f" {s.remote:>7}" if report.remote else ""
+        print(f"{s.stage:<{w}} {s.partitions:>6} {s.ran:>9} {s.cached:>7}{taken} {s.failed:>7} {s.skipped:>8}"
               + (f"  ({s.note})" if s.note else ""))
+    if report.remote:
+        taken = sum(s.remote for s in report.stages)
+        total = sum(s.partitions for s in report.stages)
+        verb = "would come" if report.dry else "came"
+        print(f"remote {report.remote}: {taken} of {total} units {verb} from it (the 'remote' column, "
+              "counted in 'cached')")
+        if report.pulled is not None and (report.pulled.sent or report.pulled.failed):
+            print(report.pulled.line())
+        for f in (report.pulled.failed if report.pulled else [])[:10]:
+            print(f"NOTE    {f}")
+    if report.pushed is not None:
+        print(report.pushed.line())
+        for f in report.pushed.failed[:10]:
+            print(f"FAILED  {f}")
     for unit, cause, more in _grouped(report.failures):
         print(f"FAILED  {unit}: {cause}" + (f"  (and {more} more units with the same cause)" if more else ""))
     for unit, cause in report.skipped[:20]:

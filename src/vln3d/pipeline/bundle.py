@@ -11,16 +11,18 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from vln3d.config import RemoteOptions
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.stage import Stage
 from vln3d.pipeline.unit import Unit
 from vln3d.pipeline.worker import Result, Task
 
 
-def execute_bundle(pipeline: Pipeline, store_root: Path, tasks: list[Unit]) -> list[Result]:
+def execute_bundle(pipeline: Pipeline, store_root: Path, tasks: list[Unit],
+                   remote: RemoteOptions | None = None) -> list[Result]:
     """Run the chains of ``tasks`` stage by stage; a batchable stage's units in one call. One
     Result per task, in order, each with its chain's results in ``chained``."""
-    chains = [(Task(pipeline, Path(store_root)), t) for t in tasks]
+    chains = [(Task(pipeline, Path(store_root), remote), t) for t in tasks]
     results: dict[str, Result] = {}
     for stage in pipeline.order:
         group = [(worker, u) for worker, t in chains for u in (*t.upstream, t) if u.stage == stage.name]

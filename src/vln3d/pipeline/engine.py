@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from vln3d.config import COMMAND_SECTIONS, Config, RunOptions, build, plain
+from vln3d.config import COMMAND_SECTIONS, Config, RemoteOptions, RunOptions, build, plain
 from vln3d.errors import ConfigError, Vln3dError
 from vln3d.pipeline.code import load_known
 from vln3d.pipeline.dag import Partitions, Pipeline, load_pipeline
@@ -19,6 +19,9 @@ from vln3d.pipeline.stage import Partition, Stage, check_id
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
 from vln3d.store.sources import SourceHashCache
+
+if TYPE_CHECKING:
+    from vln3d.store.remote_cache import RemoteCache
 
 
 class DatasetNotBuilt(Vln3dError):
@@ -42,6 +45,8 @@ class Engine:
     read_only: bool = False
     # stages whose transient outputs this run publishes (None: the config's ``run.keep``)
     keep: Sequence[str] | None = None
+    # a remote cache (``remote.url`` / ``--remote``): read through, pushed to, pulled from
+    remote_options: RemoteOptions = field(default_factory=RemoteOptions)
     objects: ObjectStore = field(init=False)
     records: RecordStore = field(init=False)
 
@@ -51,6 +56,10 @@ class Engine:
         self.data_root = Path(self.data_root) if self.data_root else None
         self.objects = ObjectStore(self.store_root)
         self.records = RecordStore(self.store_root)
+        if self.remote_options.url:
+            from vln3d.store.remote_cache import RemoteCache
+
+            self.objects.remote = RemoteCache.open(**asdict(self.remote_options))  # connects on first use
         load_known(self.code_cache)  # what an earlier run learned of the code (status need not parse it)
         for name, p in self.params.items():
             try:
@@ -70,7 +79,8 @@ class Engine:
     @classmethod
     def from_config(cls, config: Config, *, pipeline: Pipeline | None = None, store: str | None = None,
                     manifests: str | None = None, data_root: str | None = None,
-                    scans: Sequence[str] = (), viewpoints: Sequence[str] = (), read_only: bool = False) -> Engine:
+                    scans: Sequence[str] = (), viewpoints: Sequence[str] = (), read_only: bool = False,
+                    remote: str | None = None) -> Engine:
         """Resolve a config (plus CLI overrides) into an engine; unknown sections are errors."""
         pipe = pipeline or load_pipeline(config.run.pipeline)
         known = {"dataset", *pipe.by_name}
@@ -96,7 +106,13 @@ class Engine:
             data_root=data_root or config.run.data_root or None,
             params=params, dataset_params=dataset_params,
             scans=tuple(scans), viewpoints=tuple(viewpoints), run_options=config.run, read_only=read_only,
+            remote_options=replace(config.remote, url=remote) if remote else config.remote,
         )
+
+    @property
+    def remote(self) -> RemoteCache | None:
+        """The remote cache behind this engine's store, or None."""
+        return self.objects.remote
 
     @property
     def kept(self) -> tuple[str, ...]:

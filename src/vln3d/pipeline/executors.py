@@ -17,6 +17,7 @@ from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Protocol
 
+from vln3d.config import RemoteOptions
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.cores import per_worker, share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
@@ -29,6 +30,7 @@ class Executor(Protocol):
     whose worker died comes back failed and the executor goes on (Ray); a local pool breaks."""
 
     survives_worker_death: bool
+    publishes_remotely: bool  # outputs go to the remote, not to the driver's store (Ray, no shared disk)
 
     def map(self, tasks: Sequence[Unit]) -> Iterator[Result]: ...
 
@@ -39,13 +41,14 @@ class InlineExecutor:
     """Runs tasks one after another in this process (``--jobs 1``)."""
 
     survives_worker_death = False
+    publishes_remotely = False
 
-    def __init__(self, pipeline: Pipeline, store_root: Path) -> None:
-        self.pipeline, self.store_root = pipeline, Path(store_root)
+    def __init__(self, pipeline: Pipeline, store_root: Path, remote: RemoteOptions | None = None) -> None:
+        self.pipeline, self.store_root, self.remote = pipeline, Path(store_root), remote
 
     def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
         for t in tasks:
-            yield execute(self.pipeline, self.store_root, t)
+            yield execute(self.pipeline, self.store_root, t, self.remote)
 
     def close(self) -> None:
         pass
@@ -74,24 +77,25 @@ def _die_with(parent: int) -> None:
         os._exit(1)
 
 
-def _run_in_worker(store_root: str, task: Unit) -> Result:
+def _run_in_worker(store_root: str, task: Unit, remote: RemoteOptions | None) -> Result:
     assert _WORKER_PIPELINE is not None
-    return execute(_WORKER_PIPELINE, Path(store_root), task)
+    return execute(_WORKER_PIPELINE, Path(store_root), task, remote)
 
 
 class ProcessExecutor:
     """A pool of ``jobs`` spawned processes; the pipeline is re-imported by reference in each."""
 
     survives_worker_death = False
+    publishes_remotely = False
 
-    def __init__(self, pipeline: Pipeline, store_root: Path, jobs: int) -> None:
+    def __init__(self, pipeline: Pipeline, store_root: Path, jobs: int, remote: RemoteOptions | None = None) -> None:
         if not pipeline.ref:
             raise Vln3dError("--jobs > 1 needs a pipeline importable as 'module:attr' (run.pipeline)")
         self.store_root = str(store_root)
         self.pool = ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"),
                                         initializer=_init_worker,
                                         initargs=(pipeline.ref, os.getpid(), per_worker(jobs)))
-        self.jobs = jobs
+        self.jobs, self.remote = jobs, remote
 
     def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
         queue = list(reversed(tasks))
@@ -100,7 +104,7 @@ class ProcessExecutor:
             while queue or running:
                 while queue and len(running) < 2 * self.jobs:
                     t = queue.pop()
-                    running[self.pool.submit(_run_in_worker, self.store_root, t)] = t
+                    running[self.pool.submit(_run_in_worker, self.store_root, t, self.remote)] = t
                 finished, _ = wait(running, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     task = running.pop(fut)
@@ -123,10 +127,12 @@ class ProcessExecutor:
 
 
 def make_executor(kind: str, pipeline: Pipeline, store_root: Path, jobs: int, address: str = "",
-                  resources: Mapping[str, Any] | None = None, retries: int = 2) -> Executor:
+                  resources: Mapping[str, Any] | None = None, retries: int = 2,
+                  remote: RemoteOptions | None = None) -> Executor:
     """The executor named by ``--executor``: ``local`` (inline for one job, else a process pool)
     or ``ray`` (:mod:`vln3d.pipeline.ray_executor`; ``address``, ``resources`` and ``retries``
-    apply to it)."""
+    apply to it). With a ``remote``, workers fetch inputs missing from the store from it; Ray's
+    workers then use a store of their own and publish to the remote (no shared filesystem)."""
     if kind not in ("local", "ray"):
         raise Vln3dError(f"unknown executor {kind!r} (available: local, ray)")
     if jobs < 1:
@@ -134,9 +140,9 @@ def make_executor(kind: str, pipeline: Pipeline, store_root: Path, jobs: int, ad
     if kind == "ray":
         from vln3d.pipeline.ray_executor import RayExecutor
 
-        return RayExecutor(pipeline, store_root, jobs, address, resources, retries)
+        return RayExecutor(pipeline, store_root, jobs, address, resources, retries, remote)
     if address:
         raise Vln3dError("--address is for --executor ray")
     if jobs == 1:
-        return InlineExecutor(pipeline, store_root)
-    return ProcessExecutor(pipeline, store_root, jobs)
+        return InlineExecutor(pipeline, store_root, remote)
+    return ProcessExecutor(pipeline, store_root, jobs, remote)

@@ -12,7 +12,7 @@ import gc
 from collections import defaultdict
 from collections.abc import Collection
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vln3d.errors import SourceError
 from vln3d.pipeline.dag import relation
@@ -23,6 +23,9 @@ from vln3d.pipeline.unit import Outputs, Unit, address
 from vln3d.store.codecs import missing_objects, unstored
 from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
 from vln3d.store.sources import SourceHashCache
+
+if TYPE_CHECKING:
+    from vln3d.pipeline.through import ReadThrough
 
 __all__ = ["ManifestCache", "Planner", "Unit", "group_by_scan", "plan_units", "planned_record"]
 
@@ -56,8 +59,9 @@ class Planner:
     """Computes units stage by stage; ``available`` holds outputs of units usable downstream."""
 
     def __init__(self, engine: Engine, manifests: ManifestCache | None = None, *,
-                 chain: Collection[str] = ()) -> None:
+                 chain: Collection[str] = (), through: ReadThrough | None = None) -> None:
         self.engine = engine
+        self.through = through  # a remote cache read through: units found there are taken, not computed
         self.manifests = manifests or ManifestCache(engine.manifests_root)
         self.available: dict[tuple[str, str], Outputs] = {}
         self._sources: SourceHashCache | None = None
@@ -91,7 +95,16 @@ class Planner:
         gc.disable()
         try:
             links = self._links(stage)
-            return [self._plan_unit(stage, part, pd, force, links) for part in self.engine.partitions(stage)]
+            parts = self.engine.partitions(stage)
+            units = [self._plan_unit(stage, part, pd, force, links) for part in parts]
+            if self.through is not None and not force:
+                taken = self.through.find(units)
+                for i, u in enumerate(units):
+                    if u.address in taken:  # its record is readable now: planned again, FRESH
+                        self.deferred.pop((stage.name, u.partition.id), None)
+                        self.needs.pop((stage.name, u.partition.id), None)
+                        units[i] = self._plan_unit(stage, parts[i], pd, force, links)
+            return units
         finally:
             gc.freeze()  # what planning keeps is long-lived: spare later collections rescanning it
             if enabled:
@@ -147,6 +160,8 @@ class Planner:
         entry = self.manifests.entry(stage.name, part)
         if not force:  # the run record is the truth; the manifest only explains a change
             rec = self.engine.records.read(unit.key)
+            if rec is None and self.through is not None:
+                rec = self.through.record(unit.key)
             if rec is not None:
                 gone = missing_objects(self.engine.objects, rec)
                 if not gone and set(unstored(rec)) - set(unit.transient):
@@ -155,8 +170,9 @@ class Planner:
                                   "a run with them kept recomputes and stores them")
                 elif gone:
                     unit.state = "MISSING"
-                    unit.cause = (f"objects of its run record are gone from the store ({', '.join(gone)}): "
-                                  "deleted, or set aside by `pipeline verify`; a run recomputes it")
+                    unit.cause = (f"objects of its run record are gone from the store ({', '.join(gone)}): deleted, "
+                                  "set aside by `pipeline verify`, or left on a remote cache by `pipeline pull` "
+                                  "(give it: --remote); a run recomputes it")
                 else:
                     unit.state, unit.outputs, unit.entry = "FRESH", rec["outputs"], entry_from_record(rec)
                     self.available[(stage.name, part.id)] = rec["outputs"]

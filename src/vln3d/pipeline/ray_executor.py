@@ -3,9 +3,12 @@
 Each task (one stage@partition) becomes a Ray task that imports the pipeline by reference and
 runs the same worker code as the local executors (:func:`vln3d.pipeline.worker.execute`), so
 outputs are published with the same atomic store protocol: the store must be a filesystem path
-every Ray node sees (NFS, Lustre, a shared disk). Each stage's Ray resources come from
-``run.resources`` (``{stage: {num_cpus, num_gpus}}``; default 1 CPU, no GPU). A stage that fails
-is reported for its partition as with the local executor (not retried: stage code is
+every Ray node sees (NFS, Lustre, a shared disk) — or, with a remote (``--remote URL``), no shared
+filesystem at all: each worker keeps a store of its own (:func:`vln3d.store.remote.scratch_root`),
+fetches its inputs from the remote, and publishes each unit it computes there (objects, then the
+run record) before it reports it; the driver writes the records and manifests as usual. Each
+stage's Ray resources come from ``run.resources`` (``{stage: {num_cpus, num_gpus}}``; default 1
+CPU, no GPU). A stage that fails is reported for its partition as with the local executor (not retried: stage code is
 deterministic); a Ray worker that dies (killed, out of memory, a lost node) is retried
 ``run.ray_retries`` times by Ray, then reported failed for its partition. Without ``--address``
 a local Ray instance is started with ``--jobs`` CPUs and stopped at the end.
@@ -17,24 +20,52 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from vln3d.config import StageResources
+from vln3d.config import RemoteOptions, StageResources
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.cores import share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
 from vln3d.pipeline.unit import Unit
-from vln3d.pipeline.worker import Result, execute
+from vln3d.pipeline.worker import Result, execute, remote_cache
+from vln3d.store.codecs import object_refs, unstored
+from vln3d.store.objects import ObjectStore
+from vln3d.store.records import RecordStore
+from vln3d.store.remote import scratch_root
+from vln3d.store.remote_cache import RemoteCache
 
 _PIPELINES: dict[str, Pipeline] = {}
 
 
-def _run_remote(ref: str, store_root: str, task: Unit, threads: int = 1) -> Result:
+def _run_remote(ref: str, store_root: str, task: Unit, threads: int = 1,
+                remote: RemoteOptions | None = None) -> Result:
     """Runs inside a Ray worker: the pipeline is imported once per worker process; its kernels
-    use the task's CPUs."""
+    use the task's CPUs. With a remote, the worker's own store and the remote stand in for a
+    shared one."""
     share_cores(threads)
     pipe = _PIPELINES.get(ref)
     if pipe is None:
         pipe = _PIPELINES[ref] = load_pipeline(ref)
-    return execute(pipe, Path(store_root), task)
+    if remote is None:
+        return execute(pipe, Path(store_root), task)
+    root = scratch_root(remote.url)
+    result = execute(pipe, root, task, remote)
+    publish(ObjectStore(root), RecordStore(root), remote_cache(remote), result)
+    return result
+
+
+def publish(objects: ObjectStore, records: RecordStore, remote: RemoteCache, result: Result) -> None:
+    """Send what a task computed to the remote: each unit's published objects, then its record. A
+    unit that cannot be sent is reported failed (the driver must not record what others cannot read)."""
+    for r in (result, *result.chained, *result.bundled, *(c for b in result.bundled for c in b.chained)):
+        if r.status != "ok" or r.record is None:
+            continue
+        try:
+            skip = unstored(r.record)
+            for name, meta in r.record["outputs"].items():
+                for digest, ext in object_refs(meta) if name not in skip else ():
+                    remote.send(objects, digest, ext)
+            remote.send_record(records, r.key)
+        except (Vln3dError, OSError) as e:
+            r.status, r.error = "failed", f"computed, but not published to the remote: {e}"
 
 
 class RayExecutor:
@@ -43,7 +74,8 @@ class RayExecutor:
     survives_worker_death = True
 
     def __init__(self, pipeline: Pipeline, store_root: Path, jobs: int, address: str = "",
-                 resources: Mapping[str, StageResources] | None = None, retries: int = 2) -> None:
+                 resources: Mapping[str, StageResources] | None = None, retries: int = 2,
+                 remote: RemoteOptions | None = None) -> None:
         try:
             import ray
         except ImportError:
@@ -55,6 +87,8 @@ class RayExecutor:
             raise Vln3dError(f"run.resources names unknown stage(s) {unknown} (stages: {sorted(pipeline.by_name)})")
         self.ray, self.ref, self.store_root = ray, pipeline.ref, str(Path(store_root).resolve())
         self.resources, self.retries = dict(resources or {}), retries
+        self.remote_options = remote if remote is not None and remote.url else None
+        self.publishes_remotely = self.remote_options is not None
         self.owns = not ray.is_initialized()
         if self.owns:
             kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": jobs}
@@ -72,7 +106,8 @@ class RayExecutor:
         pending = {}
         for t in tasks:
             opts = self._options(t)
-            pending[self.remote.options(**opts).remote(self.ref, self.store_root, t, int(opts["num_cpus"]) or 1)] = t
+            pending[self.remote.options(**opts).remote(self.ref, self.store_root, t, int(opts["num_cpus"]) or 1,
+                                                         self.remote_options)] = t
         try:
             while pending:
                 done, _ = ray.wait(list(pending), num_returns=1)

@@ -31,6 +31,9 @@ from vln3d.pipeline.plan import ManifestCache, Planner, Unit, group_by_scan
 from vln3d.pipeline.portability import portable_entry
 from vln3d.pipeline.runlog import RunLog
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
+from vln3d.pipeline.sync import input_refs, push_records
+from vln3d.pipeline.through import ReadThrough
+from vln3d.pipeline.transfer import TransferReport, move
 from vln3d.pipeline.worker import Result
 from vln3d.progress import Progress
 from vln3d.store.codecs import unstored
@@ -55,6 +58,7 @@ class StageSummary:
     cached: int = 0
     failed: int = 0
     skipped: int = 0
+    remote: int = 0  # of the cached: taken from the remote cache (read through) instead of computed
     note: str = ""
 
     def as_dict(self) -> dict[str, Any]:
@@ -71,6 +75,9 @@ class RunReport:
     manifests_changed: list[str] = field(default_factory=list)
     dry: bool = False
     log: str = ""  # the run's log file (tracebacks of failures are there)
+    remote: str = ""  # the remote cache read through (redacted), "" for none
+    pulled: TransferReport | None = None  # what reading through fetched
+    pushed: TransferReport | None = None  # what --push sent
 
     @property
     def ok(self) -> bool:
@@ -80,7 +87,9 @@ class RunReport:
         return {"ok": self.ok, "dry": self.dry, "stages": [s.as_dict() for s in self.stages],
                 "failures": [{"unit": a, "cause": c} for a, c in self.failures],
                 "skipped": [{"unit": a, "cause": c} for a, c in self.skipped],
-                "manifests_changed": self.manifests_changed, "log": self.log}
+                "manifests_changed": self.manifests_changed, "log": self.log, "remote": self.remote,
+                "pulled": self.pulled.as_dict() if self.pulled else None,
+                "pushed": self.pushed.as_dict() if self.pushed else None}
 
 
 def preflight(engine: Engine, stages: set[str]) -> None:
@@ -101,7 +110,8 @@ def preflight(engine: Engine, stages: set[str]) -> None:
 
 def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry: bool = False,
         keep_going: bool | None = None, jobs: int | None = None, executor: str | None = None,
-        address: str | None = None, progress: bool = True, stream: TextIO | None = None) -> RunReport:
+        address: str | None = None, progress: bool = True, stream: TextIO | None = None,
+        push: bool = False) -> RunReport:
     """Bring the selected stages (default: all) and what they need up to date.
 
     ``force`` recomputes the named stages (all when none are named) even when fresh. Without
@@ -110,6 +120,8 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
     (with ``address``, and the engine's ``run.resources`` / ``run.ray_retries``) schedules
     partitions as Ray tasks. ``keep_going``, ``jobs``, ``executor`` and ``address`` left as None
     come from the engine's ``run`` options (the config's ``run:`` section): resolved here, once.
+    With a remote cache (``engine.remote``) a unit whose key the remote holds is taken from it
+    instead of computed (:mod:`vln3d.pipeline.through`); ``push`` sends what this run computed.
     """
     opts = engine.run_options
     keep_going = opts.keep_going if keep_going is None else keep_going
@@ -128,8 +140,16 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
     if report.failures and not keep_going and not dry:
         return report
     chain = set() if dry or not opts.chain else chained_stages(pipe, selected)
-    planner = Planner(engine, chain=chain)
     out = stream or sys.stderr
+    through = None
+    if engine.remote is not None:
+        if push and dry:
+            raise ConfigError("--push and --dry: a dry run computes nothing to push")
+        through = ReadThrough(engine, pull_objects=not dry, progress=progress, stream=out)
+        report.remote, report.pulled = engine.remote.where, through.report
+    elif push:
+        raise ConfigError("--push needs a remote: --remote URL, or remote.url in the config")
+    planner = Planner(engine, chain=chain, through=through)
     lease = contextlib.ExitStack()
     log: RunLog | None = None
     ctx: _Run | None = None
@@ -143,16 +163,18 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
                       f"executor {executor}")
             for unit, cause in report.failures:  # the dataset's rejected entries
                 log.failure(unit, cause)
+        remote = engine.remote_options if engine.remote is not None else None
         ctx = _Run(engine, planner, report, keep_going, log, out, progress,
                    lambda: make_executor(executor, pipe, engine.store_root, jobs, address,
-                                         engine.run_options.resources, engine.run_options.ray_retries))
+                                         engine.run_options.resources, engine.run_options.ray_retries, remote))
         order = [s for s in pipe.order if s.name in selected]
         for i, stage in enumerate(order):
             for x in ctx.open_stages():  # deferred units this stage reads other than one-to-one: settle them first
                 if any(inp.stage == x and relation(stage, pipe.by_name[x]) != "same" for inp in stage.inputs.values()):
                     ctx.settle(x)
             units = planner.plan_stage(stage, force=stage.name in forced)
-            summary = StageSummary(stage.name, partitions=len(units))
+            summary = StageSummary(stage.name, partitions=len(units),
+                                   remote=through.taken[stage.name] if through is not None else 0)
             report.stages.append(summary)
             if not units:
                 summary.note = "no partitions selected (--viewpoint selects part of a scan)"
@@ -175,6 +197,13 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
                 break
         if report.failures and not keep_going:  # the stages the run reached before it stopped
             report.stages = [s for s in report.stages if s.ran or s.cached or s.failed or s.skipped or s.note]
+        if push and ctx is not None:
+            if ctx.ex is not None and ctx.ex.publishes_remotely:
+                report.pushed = TransferReport("push", engine.remote.where)  # the workers sent it
+            else:
+                report.pushed = push_records(engine, ctx.computed, progress=progress, stream=out)
+            if log is not None:
+                log.write(report.pushed.line())
     finally:
         try:
             if ctx is not None:  # what did run is recorded in the manifests, also after a failure
@@ -247,6 +276,7 @@ class _Run:
         self.runs: dict[str, _StageRun] = {}
         self.open: list[str] = []  # stages whose manifests are not written yet, in order
         self.ex: Executor | None = None
+        self.computed: list[dict[str, Any]] = []  # the records of the units this run computed
 
     def open_stages(self) -> list[str]:
         return list(self.open)
@@ -304,7 +334,10 @@ class _Run:
             self.engine.objects.ensure()
             self.ex = self.new_executor()
         units = {u.address: u for u in tasks}
-        for r in self.ex.map(self._bundles(tasks)):
+        bundles = self._bundles(tasks)
+        if self.ex.publishes_remotely:  # the workers read their inputs from the remote: send what only we have
+            self._send_inputs(bundles)
+        for r in self.ex.map(bundles):
             head = units[r.address]
             if r.status == "failed" and not r.chained and head.siblings:  # a bundle's worker died
                 results = [(dataclasses.replace(r, stage=m.stage, partition=m.partition, key=m.key or ""), m)
@@ -316,6 +349,17 @@ class _Run:
                 failed |= self._absorb(res, unit)
             if failed and not self.keep_going:
                 break
+        if self.ex.publishes_remotely and self.engine.remote is not None:
+            self.engine.remote.forget()  # the workers have written to it
+
+    def _send_inputs(self, tasks: list[Unit]) -> None:
+        remote = self.engine.remote
+        assert remote is not None
+        refs = {r for r in input_refs(tasks) if not remote.holds(*r) and self.engine.objects.has(*r)}
+        if refs:
+            rep, _ = move("push", refs, self.engine.objects, remote, progress=self.progress, stream=self.out)
+            if self.log is not None:
+                self.log.write("inputs for the workers: " + rep.line())
 
     def _bundles(self, tasks: list[Unit]) -> list[Unit]:
         """Tasks whose chains hold a unit of a batchable stage (``Stage.batch``), so many to a
@@ -368,6 +412,10 @@ class _Run:
                 s.ran += res.status == "ok"
                 s.cached += res.status == "cached"
                 assert res.record is not None
+                if res.status == "ok":
+                    self.computed.append(res.record)
+                    if self.ex is not None and self.ex.publishes_remotely:  # its objects are on the remote
+                        self.engine.records.write(res.record)
                 self.planner.computed(unit, res.key, res.outputs, unstored(res.record))
                 sr.entries[res.partition.id] = entry_from_record(res.record)
         return failed

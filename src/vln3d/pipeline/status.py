@@ -14,6 +14,7 @@ from typing import Any
 
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner, Unit, group_by_scan
+from vln3d.pipeline.sync import need_remote, on_remote
 
 CODE_DRIFT = "code: source changed since it ran, version not bumped (bump it, or run --force)"
 
@@ -27,6 +28,7 @@ class StatusRow:
     fresh: int = 0
     stale: int = 0
     missing: int = 0
+    remote: int | None = None  # units of the current keys the remote cache holds (status --remote)
     causes: Counter = field(default_factory=Counter)
     units: list[dict[str, str]] = field(default_factory=list)
 
@@ -39,6 +41,8 @@ class StatusRow:
     def as_dict(self, detail: bool = False) -> dict[str, Any]:
         d = {"stage": self.stage, "scan": self.scan, "state": self.state, "fresh": self.fresh,
              "stale": self.stale, "missing": self.missing, "causes": dict(self.causes)}
+        if self.remote is not None:
+            d["remote"] = self.remote
         if detail:
             d["units"] = self.units
         return d
@@ -59,14 +63,24 @@ def unit_state(engine: Engine, planner: Planner, u: Unit) -> tuple[str, str]:
     return u.state, u.cause
 
 
-def status(engine: Engine, stages: Sequence[str] = ()) -> list[StatusRow]:
-    """Status rows for every stage (or the named ones), in topological order."""
+ON_REMOTE = "on the remote, not here: `pipeline pull` or `pipeline run --remote` takes it"
+
+
+def status(engine: Engine, stages: Sequence[str] = (), remote: bool = False) -> list[StatusRow]:
+    """Status rows for every stage (or the named ones), in topological order. ``remote``: also
+    count what the remote cache holds (planned through it, so that what only it has is named)."""
     pipe = engine.pipeline
     for s in stages:
         pipe.stage(s)
     wanted = set(stages) or {s.name for s in pipe.stages}
     needed = pipe.ancestors(wanted)
-    planner = Planner(engine)
+    through = None
+    if remote:
+        from vln3d.pipeline.through import ReadThrough
+
+        need_remote(engine, "pipeline status --remote")
+        through = ReadThrough(engine, pull_objects=False)
+    planner = Planner(engine, through=through)
     rows: list[StatusRow] = []
     try:
         for stage in pipe.order:
@@ -76,9 +90,13 @@ def status(engine: Engine, stages: Sequence[str] = ()) -> list[StatusRow]:
             if stage.name not in wanted:
                 continue
             for scan, group in sorted(group_by_scan(units).items()):
-                row = StatusRow(stage.name, scan)
+                row = StatusRow(stage.name, scan, remote=0 if remote else None)
                 for u in group:
                     state, cause = unit_state(engine, planner, u)
+                    if through is not None:
+                        row.remote += on_remote(engine, u, through)
+                        if state == "FRESH" and not engine.records.exists(u.key or ""):
+                            state, cause = "MISSING", ON_REMOTE
                     setattr(row, state.lower(), getattr(row, state.lower()) + 1)
                     if cause:
                         row.causes[cause] += 1

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import vln3d
+from vln3d.config import RemoteOptions
 from vln3d.cpuinfo import cpu_environment
 from vln3d.errors import StageError, StoreError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
@@ -103,18 +104,31 @@ def _environment() -> dict[str, str]:
     return env
 
 
-def execute(pipeline: Pipeline, store_root: Path, task: Unit) -> Result:
+def execute(pipeline: Pipeline, store_root: Path, task: Unit, remote: RemoteOptions | None = None) -> Result:
     """Compute ``task`` unless its record already exists, after the units its task computes
     first (``task.upstream``, a chain of the same partition: their results come back in
     ``Result.chained``); never raises for stage failures. A task with ``siblings`` is a bundle
-    (:mod:`vln3d.pipeline.bundle`): their results come back in ``Result.bundled``."""
+    (:mod:`vln3d.pipeline.bundle`): their results come back in ``Result.bundled``. With a
+    ``remote``, inputs missing from the store are fetched from it (hashed on the way in)."""
     if task.siblings:
         from vln3d.pipeline.bundle import execute_bundle
 
-        head, *rest = execute_bundle(pipeline, Path(store_root), [task, *task.siblings])
+        head, *rest = execute_bundle(pipeline, Path(store_root), [task, *task.siblings], remote)
         head.bundled = rest
         return head
-    return Task(pipeline, Path(store_root)).run(task)
+    return Task(pipeline, Path(store_root), remote).run(task)
+
+
+_REMOTES: dict[RemoteOptions, Any] = {}  # one client per remote per worker process
+
+
+def remote_cache(options: RemoteOptions) -> Any:
+    """This process's :class:`~vln3d.store.remote_cache.RemoteCache` of ``options``."""
+    if options not in _REMOTES:
+        from vln3d.store.remote_cache import RemoteCache
+
+        _REMOTES[options] = RemoteCache.open(options.url, options.endpoint_url, options.region, options.jobs)
+    return _REMOTES[options]
 
 
 class Task:
@@ -125,9 +139,11 @@ class Task:
     later unit needs but that was found already recorded is recomputed on demand.
     """
 
-    def __init__(self, pipeline: Pipeline, store_root: Path) -> None:
+    def __init__(self, pipeline: Pipeline, store_root: Path, remote: RemoteOptions | None = None) -> None:
         self.pipeline, self.store_root = pipeline, Path(store_root)
         self.objects, self.records = ObjectStore(store_root), RecordStore(store_root)
+        if remote is not None and remote.url:
+            self.objects.remote = remote_cache(remote)
         self.units: dict[str, Unit] = {}
         self.outputs: dict[str, dict[str, dict[str, Any]]] = {}  # address -> output metas
         self.unstored: dict[str, tuple[str, ...]] = {}  # address -> outputs not in the store

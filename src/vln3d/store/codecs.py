@@ -233,11 +233,11 @@ def unstored(rec: dict[str, Any]) -> tuple[str, ...]:
 
 
 def missing_objects(objects: ObjectStore, rec: dict[str, Any]) -> list[str]:
-    """The published outputs of a run record whose objects are not in the store (by name; empty
-    when whole). Transient outputs were never published, so they are never missing."""
+    """The published outputs of a run record whose objects are not in the store nor on its remote
+    (by name; empty when whole). Transient outputs were never published, so they are never missing."""
     skip = unstored(rec)
     return [name for name, meta in rec["outputs"].items()
-            if name not in skip and not all(objects.has(d, ext) for d, ext in object_refs(meta))]
+            if name not in skip and not all(objects.reachable(d, ext) for d, ext in object_refs(meta))]
 
 
 def describe_object(store: ObjectStore, path: Path) -> dict[str, Any]:

@@ -16,11 +16,14 @@ import tempfile
 import threading
 from collections.abc import Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO
 
 from vln3d.atomic import fsync_dir
 from vln3d.errors import CorruptObjectError
 from vln3d.hashing import sha256_hex
+
+if TYPE_CHECKING:
+    from vln3d.store.remote_cache import RemoteCache
 
 _DIGEST_RE = re.compile(r"^sha256:[0-9a-f]{64}$")
 _CHUNK = 1 << 20
@@ -73,6 +76,9 @@ class ObjectStore:
         self.tmp = self.root / "tmp"
         self._verified: set[str] = set()
         self._lock = threading.Lock()
+        # a remote cache behind this store: objects missing here are fetched from it when read
+        # (hashed before they are published), and count as present for planning
+        self.remote: RemoteCache | None = None
 
     def ensure(self) -> None:
         self.objects.mkdir(parents=True, exist_ok=True)
@@ -87,6 +93,10 @@ class ObjectStore:
         """Whether the object is in the store (not whether it is intact: :meth:`check`)."""
         hexd = digest[7:]
         return os.path.exists(f"{self.objects}/{hexd[:2]}/{hexd[2:]}.{ext}")
+
+    def reachable(self, digest: str, ext: str) -> bool:
+        """Here, or on the remote behind this store (fetched when read)."""
+        return self.has(digest, ext) or (self.remote is not None and self.remote.holds(digest, ext))
 
     def find(self, digest: str) -> Path | None:
         """The path of an object given only its digest (any extension), or None."""
@@ -138,6 +148,10 @@ class ObjectStore:
             src.unlink(missing_ok=True)
         return digest
 
+    def adopt(self, tmp: Path, digest: str, ext: str) -> None:
+        """Publish a file in tmp/ whose content the caller has hashed to ``digest`` (a download)."""
+        self._publish(Path(tmp), digest, ext)
+
     def new_tmp_path(self, ext: str) -> Path:
         """A fresh path in tmp/ for writers that need a filename (MCAP, safetensors)."""
         self.ensure()
@@ -165,6 +179,9 @@ class ObjectStore:
         with self._lock:
             if digest in self._verified and p.exists():
                 return p
+        if not p.exists() and self.remote is not None and self.remote.holds(digest, ext):
+            self.remote.fetch(self, digest, ext)  # hashed on the way in: verified
+            return p
         if not p.exists():
             raise CorruptObjectError(f"object {digest} is missing from the store ({p})")
         actual = digest_file(p)

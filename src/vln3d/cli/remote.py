@@ -1,0 +1,36 @@
+"""`pipeline push` and `pipeline pull`: a store's units to and from a remote cache."""
+
+from __future__ import annotations
+
+import argparse
+
+from vln3d.cli.common import engine_of, print_json
+from vln3d.pipeline.sync import SyncReport, pull, push
+
+
+def cmd_push(args: argparse.Namespace) -> int:
+    engine = engine_of(args, read_only=True)
+    report = push(engine, args.stage, progress=not (args.quiet or args.json))
+    return _render(report, args)
+
+
+def cmd_pull(args: argparse.Namespace) -> int:
+    engine = engine_of(args)  # a new store builds its dataset (the keys are made from its files)
+    report = pull(engine, args.stage, progress=not (args.quiet or args.json))
+    return _render(report, args)
+
+
+def _render(report: SyncReport, args: argparse.Namespace) -> int:
+    if args.json:
+        print_json(report.as_dict())
+    else:
+        print(report.transfer.line())
+        for f in report.transfer.failed[:20]:
+            print(f"FAILED  {f}")
+        if len(report.transfer.failed) > 20:
+            print(f"FAILED  ... and {len(report.transfer.failed) - 20} more")
+        if report.not_fresh:
+            verb = "here" if report.transfer.direction == "push" else "here or on the remote"
+            print(f"{len(report.not_fresh)} units are not fresh {verb} and were left out, e.g. {report.not_fresh[0]}")
+        print("OK" if report.ok else "FAILED")
+    return 0 if report.ok else 1

@@ -1,0 +1,160 @@
+"""``pipeline push`` / ``pipeline pull``: a store's fresh units to and from its remote cache.
+
+Both plan the selected stages and what they need, as ``pipeline run`` would, so they move
+exactly the units of the current config. ``push --stage S`` sends the objects and run records
+of S's fresh units and of everything S was made from (another machine can then plan S's
+consumers without computing anything); ``pull --stage S`` fetches S's objects and records, and
+only the records of what S was made from (``pull --stage encode`` brings F_sem, not the point
+clouds or label maps: those stay on the remote, reachable, and count as there). Objects move
+first and are hashed on the way in; a record follows only when every object it names made it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+from vln3d.errors import Vln3dError
+from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.plan import Planner
+from vln3d.pipeline.through import ReadThrough, published_refs
+from vln3d.pipeline.transfer import Ref, TransferReport, move, move_records
+from vln3d.pipeline.unit import Unit
+from vln3d.store.codecs import object_refs
+from vln3d.store.remote_cache import RemoteCache
+
+
+@dataclass
+class SyncReport:
+    """A push or pull: the transfer's counts, and the units that could not take part (not fresh)."""
+
+    transfer: TransferReport
+    units: int = 0
+    not_fresh: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.transfer.ok
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**self.transfer.as_dict(), "units": self.units, "not_fresh": self.not_fresh}
+
+
+def need_remote(engine: Engine, command: str) -> RemoteCache:
+    if engine.remote is None:
+        raise Vln3dError(f"{command} needs a remote: --remote URL, or remote.url in the config "
+                         "(a folder, s3://bucket/prefix; docs/remote.md)")
+    return engine.remote
+
+
+def _plan(engine: Engine, stages: Sequence[str], through: ReadThrough | None) -> tuple[set[str], dict[str, list[Unit]]]:
+    pipe = engine.pipeline
+    targets = list(stages) or [s.name for s in pipe.stages]
+    for t in targets:
+        pipe.stage(t)
+    needed = pipe.ancestors(targets)
+    planned: dict[str, list[Unit]] = {}
+    with Planner(engine, through=through) as planner:
+        for stage in pipe.order:
+            if stage.name in needed:
+                planned[stage.name] = planner.plan_stage(stage)
+    return set(targets), planned
+
+
+def _record(engine: Engine, u: Unit, through: ReadThrough | None = None) -> dict[str, Any] | None:
+    rec = engine.records.read(u.key or "")
+    return rec if rec is not None or through is None else through.record(u.key or "")
+
+
+def push(engine: Engine, stages: Sequence[str] = (), *, progress: bool = True,
+         stream: TextIO | None = None) -> SyncReport:
+    """Send the fresh units of ``stages`` (default: all) and of what they need to the remote."""
+    need_remote(engine, "pipeline push")
+    _, planned = _plan(engine, stages, None)
+    recs, not_fresh = [], []
+    for units in planned.values():
+        for u in units:
+            rec = _record(engine, u) if u.state == "FRESH" else None
+            if rec is not None:
+                recs.append(rec)
+            else:
+                not_fresh.append(f"{u.address}: {u.cause or u.state}")
+    return SyncReport(push_records(engine, recs, progress=progress, stream=stream), len(recs), not_fresh)
+
+
+def push_records(engine: Engine, recs: Iterable[dict[str, Any]], *, progress: bool = True,
+                 stream: TextIO | None = None) -> TransferReport:
+    """Send these run records' objects (those that are here), then the records whose objects all made it."""
+    remote = need_remote(engine, "pushing")
+    recs = list(recs)
+    local = {r for rec in recs for r in published_refs(rec) if engine.objects.has(*r)}
+    rep, bad = move("push", local, engine.objects, remote, progress=progress, stream=stream)
+    ready = [rec["key"] for rec in recs
+             if all((r in local and r not in bad) or remote.holds(*r) for r in published_refs(rec))]
+    for rec in recs:
+        if rec["key"] not in ready:
+            rep.failed.append(f"{rec['stage']}@{rec['partition']}: its run record was not sent (some of its "
+                              "objects are neither here nor on the remote)")
+    move_records("push", ready, engine.records, remote, rep)
+    return rep
+
+
+def pull(engine: Engine, stages: Sequence[str] = (), *, progress: bool = True,
+         stream: TextIO | None = None) -> SyncReport:
+    """Fetch the units of ``stages`` (default: all) from the remote, and the records of what they need."""
+    remote = need_remote(engine, "pipeline pull")
+    through = ReadThrough(engine, pull_objects=False)
+    targets, planned = _plan(engine, stages, through)
+    rep = TransferReport("pull", remote.where)
+    rep.failed += through.report.failed
+    want: list[dict[str, Any]] = []
+    ancestors: list[dict[str, Any]] = []
+    not_fresh = []
+    for name, units in planned.items():
+        for u in units:
+            rec = _record(engine, u, through) if u.state == "FRESH" else None
+            if rec is None:
+                not_fresh.append(f"{u.address}: {u.cause or u.state}")
+            else:
+                (want if name in targets else ancestors).append(rec)
+    refs = {r for rec in want for r in published_refs(rec) if not engine.objects.has(*r)}
+    objs, bad = move("pull", refs, engine.objects, remote, progress=progress, stream=stream)
+    rep.add(objs)
+    ready = {rec["key"]: rec for rec in ancestors}
+    for rec in want:
+        if set(published_refs(rec)) & bad:
+            rep.failed.append(f"{rec['stage']}@{rec['partition']}: not pulled (an object of it did not come)")
+        else:
+            ready[rec["key"]] = rec
+
+    def fetch(key: str) -> bool:
+        if engine.records.exists(key):
+            return False
+        engine.records.write(ready[key])
+        return True
+
+    move_records("pull", ready, engine.records, remote, rep, fetch=fetch)
+    return SyncReport(rep, len(want) + len(ancestors), not_fresh)
+
+
+def input_refs(units: Iterable[Unit]) -> set[Ref]:
+    """The objects the tasks of ``units`` read (their chains' inputs too)."""
+    out: set[Ref] = set()
+    for t in units:
+        for u in (*t.upstream, t, *t.siblings, *(x for s in t.siblings for x in s.upstream)):
+            for arg, meta in u.inputs.items():
+                if arg in u.pending:
+                    continue
+                for m in ([meta] if "kind" in meta else meta.values()):
+                    out.update(object_refs(m))
+    return out
+
+
+def on_remote(engine: Engine, u: Unit, through: ReadThrough | None = None) -> bool:
+    """Whether the remote holds ``u``'s current key: its record and every object it published."""
+    remote = engine.remote
+    if remote is None or not u.key or not remote.has_record(u.key):
+        return False
+    rec = _record(engine, u, through)
+    return rec is not None and all(remote.holds(*r) for r in published_refs(rec))

@@ -1,0 +1,105 @@
+"""Reading through a remote cache: a unit whose key's run record the remote holds is taken from it
+instead of computed.
+
+The planner knows a unit's key before it runs it. When this store has no record of that key and
+the remote has one, the record is checked — it must be the record of that key: its stage,
+partition and the key recomputed from its version, params, inputs and sources — and the unit is
+taken when every object it published is here or on the remote. ``pull_objects`` (``pipeline run
+--remote``) then fetches those objects, each hashed before it enters the store, and writes the
+record last; otherwise (``pipeline pull``, ``status --remote``) the records are only held in
+memory here, for the caller to write or to show.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any, TextIO
+
+from vln3d.errors import Vln3dError
+from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.keys import cache_key
+from vln3d.pipeline.transfer import Ref, TransferReport, move
+from vln3d.pipeline.unit import Unit
+from vln3d.store.codecs import object_refs, unstored
+from vln3d.store.remote_cache import RemoteCache
+
+
+def published_refs(rec: dict[str, Any]) -> list[Ref]:
+    """The (digest, ext) of every object a run record's published outputs point at."""
+    skip = unstored(rec)
+    return [r for name, meta in rec["outputs"].items() if name not in skip for r in object_refs(meta)]
+
+
+def record_problem(rec: dict[str, Any], unit: Unit) -> str:
+    """Why a record read from a remote is not the record of ``unit``'s key ("" when it is)."""
+    try:
+        key = cache_key(rec["stage"], rec["version"], rec["partition"], rec["params_digest"], rec["inputs"],
+                        rec["sources"])
+    except (KeyError, TypeError, ValueError, Vln3dError) as e:
+        return f"it lacks what its key is made of ({type(e).__name__}: {e})"
+    if rec["stage"] != unit.stage or rec["partition"] != unit.partition.id:
+        return f"it is the record of {rec['stage']}@{rec['partition']}"
+    if key != unit.key:
+        return f"its content makes the key {key}, not the one it is filed under"
+    return ""
+
+
+class ReadThrough:
+    """The planner's hook: finds units on the remote, takes them (see the module docstring)."""
+
+    def __init__(self, engine: Engine, *, pull_objects: bool, progress: bool = False,
+                 stream: TextIO | None = None) -> None:
+        assert engine.remote is not None
+        self.engine, self.remote = engine, engine.remote
+        self.pull_objects, self.progress, self.stream = pull_objects, progress, stream
+        self.known: dict[str, dict[str, Any]] = {}  # key -> record taken (held in memory without pull_objects)
+        self.taken: Counter[str] = Counter()  # stage -> units taken from the remote
+        self.report = TransferReport("pull", self.remote.where)
+
+    def record(self, key: str) -> dict[str, Any] | None:
+        return self.known.get(key)
+
+    def find(self, units: list[Unit]) -> set[str]:
+        """The addresses of ``units`` (planned, not FRESH) taken from the remote."""
+        remote: RemoteCache = self.remote
+        wanted = [u for u in units if u.key and u.state in ("MISSING", "STALE") and not u.force
+                  and u.key not in self.known and remote.has_record(u.key)]
+        if not wanted:
+            return set()
+        with ThreadPoolExecutor(max_workers=remote.jobs) as pool:
+            recs = list(pool.map(self._read, wanted))
+        found: dict[str, tuple[Unit, dict[str, Any]]] = {}
+        for u, rec in zip(wanted, recs, strict=True):
+            if rec is None:
+                continue
+            refs = published_refs(rec)
+            if all(self.engine.objects.reachable(d, e) for d, e in refs):
+                found[u.address] = (u, rec)
+        if self.pull_objects and found:
+            refs = {r for _, rec in found.values() for r in published_refs(rec)}
+            rep, bad = move("pull", refs, self.engine.objects, remote, progress=self.progress, stream=self.stream)
+            self.report.add(rep)
+            found = {a: (u, rec) for a, (u, rec) in found.items() if not set(published_refs(rec)) & bad}
+        for u, rec in found.values():
+            if self.pull_objects:
+                self.engine.records.write(rec)  # last: after every object it names is here
+                self.report.records_sent += 1
+            self.known[rec["key"]] = rec
+            self.taken[u.stage] += 1
+        return set(found)
+
+    def _read(self, u: Unit) -> dict[str, Any] | None:
+        try:
+            rec = self.remote.read_record(u.key or "")
+        except Vln3dError as e:
+            self.report.failed.append(str(e))
+            return None
+        if rec is None:
+            return None
+        why = record_problem(rec, u)
+        if why:
+            self.report.failed.append(f"remote {self.remote.where}: the run record filed under {u.key} is not "
+                                      f"{u.address}'s: {why}; not used (push it again from a store that has it)")
+            return None
+        return rec

@@ -1,0 +1,174 @@
+"""Moving objects and run records between a store and its remote, many at a time, with progress.
+
+:func:`move` sends (push) or fetches (pull) a set of objects in a thread pool, skipping those
+already at the destination (so an interrupted transfer resumes where it stopped), and counts
+sent / already there / failed with the bytes moved. Records go after the objects they name,
+and only when all of them made it (:func:`move_records`).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+from vln3d.errors import Vln3dError
+from vln3d.progress import QUIET_ENV, _fmt_seconds
+from vln3d.store.objects import ObjectStore
+from vln3d.store.records import RecordStore
+from vln3d.store.remote_cache import RemoteCache
+
+Ref = tuple[str, str]  # (digest, ext)
+
+
+@dataclass
+class TransferReport:
+    """What one push or pull did: objects and records sent (or fetched), already there, failed."""
+
+    direction: str  # "push" | "pull"
+    where: str  # the remote, redacted
+    sent: int = 0
+    there: int = 0
+    bytes: int = 0
+    records_sent: int = 0
+    records_there: int = 0
+    failed: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+    @property
+    def mb_per_s(self) -> float:
+        return self.bytes / 1e6 / self.seconds if self.seconds > 0 else 0.0
+
+    def add(self, other: TransferReport) -> None:
+        for name in ("sent", "there", "bytes", "records_sent", "records_there", "seconds"):
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+        self.failed += other.failed
+
+    def line(self) -> str:
+        verb = "sent" if self.direction == "push" else "fetched"
+        where = "to" if self.direction == "push" else "from"
+        return (f"{self.direction} {where} {self.where}: {self.sent} objects {verb} ({self.bytes / 1e6:.2f} MB, "
+                f"{self.mb_per_s:.1f} MB/s), {self.there} already there, {len(self.failed)} failed; "
+                f"{self.records_sent} run records {verb}, {self.records_there} already there ({self.seconds:.1f} s)")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**self.__dict__, "ok": self.ok, "mb_per_s": round(self.mb_per_s, 3)}
+
+
+class TransferProgress:
+    """One line of objects done / there / failed, MB, MB/s and ETA, like the run's progress."""
+
+    def __init__(self, label: str, total: int, stream: TextIO | None = None, enabled: bool = True) -> None:
+        import os
+
+        self.label, self.total, self.stream = label, total, stream or sys.stderr
+        self.enabled = enabled and os.environ.get(QUIET_ENV) != "1" and total > 0
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.interval = 0.1 if self.tty else 5.0
+        self.done = self.there = self.failed = self.bytes = 0
+        self.t0 = self._last = time.monotonic()
+
+    def update(self, status: str, n: int = 0) -> None:
+        setattr(self, status, getattr(self, status) + 1)
+        self.bytes += n
+        now = time.monotonic()
+        if self.enabled and now - self._last >= self.interval:
+            self._last = now
+            self._draw(False)
+
+    def _draw(self, final: bool) -> None:
+        count = self.done + self.there + self.failed
+        elapsed = time.monotonic() - self.t0
+        rate = self.bytes / 1e6 / elapsed if elapsed > 0 else 0.0
+        per = count / elapsed if elapsed > 0 else 0.0
+        eta = _fmt_seconds((self.total - count) / per) if per > 0 and count < self.total else "-"
+        filled = int(20 * count / self.total) if self.total else 20
+        text = (f"{self.label:<18} [{'#' * filled}{'.' * (20 - filled)}] {count}/{self.total}  done {self.done}  "
+                f"there {self.there}  failed {self.failed}  {self.bytes / 1e6:.1f} MB  {rate:.1f} MB/s  ETA {eta}")
+        self.stream.write(("\r" + text + "\x1b[K" + ("\n" if final else "")) if self.tty else text + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self._draw(True)
+
+
+def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: RemoteCache, *,
+         progress: bool = True, stream: TextIO | None = None) -> tuple[TransferReport, set[Ref]]:
+    """Push or pull objects; returns the report and the refs that did not make it."""
+    todo = sorted(set(refs))
+    rep = TransferReport(direction, remote.where)
+    t0 = time.monotonic()
+    bar = TransferProgress(f"{direction} objects", len(todo), stream, progress)
+    if direction == "push":
+        def there(r: Ref) -> bool:
+            size = remote.size(*r)  # a copy of another size is a truncated one: sent again
+            return size is not None and size == objects.path(*r).stat().st_size
+        one: Callable[[Ref], int] = lambda r: remote.send(objects, *r)  # noqa: E731
+    else:
+        def there(r: Ref) -> bool:
+            return objects.has(*r)
+        one = lambda r: remote.fetch(objects, *r)  # noqa: E731
+    bad: set[Ref] = set()
+    pending = []
+    for r in todo:
+        if there(r):
+            rep.there += 1
+            bar.update("there")
+        else:
+            pending.append(r)
+    with ThreadPoolExecutor(max_workers=remote.jobs) as pool:
+        futures = {pool.submit(one, r): r for r in pending}
+        for fut in as_completed(futures):
+            r = futures[fut]
+            try:
+                n = fut.result()
+            except (Vln3dError, OSError) as e:
+                bad.add(r)
+                rep.failed.append(str(e))
+                bar.update("failed")
+            else:
+                rep.sent += 1
+                rep.bytes += n
+                bar.update("done", n)
+    bar.close()
+    rep.seconds = time.monotonic() - t0
+    return rep, bad
+
+
+def move_records(direction: str, keys: Iterable[str], records: RecordStore, remote: RemoteCache,
+                 rep: TransferReport, fetch: Callable[[str], bool] | None = None) -> None:
+    """Push (or, with ``fetch``, pull) run records into ``rep``'s counts. ``fetch(key)`` writes the
+    remote's record locally and says whether it did (False: it was there already)."""
+    t0 = time.monotonic()
+    keys = sorted(set(keys))
+
+    def one(key: str) -> bool:
+        if direction == "push":
+            if remote.has_record(key):
+                return False
+            remote.send_record(records, key)
+            return True
+        assert fetch is not None
+        return fetch(key)
+
+    with ThreadPoolExecutor(max_workers=remote.jobs) as pool:
+        futures = {pool.submit(one, k): k for k in keys}
+        for fut in as_completed(futures):
+            try:
+                moved = fut.result()
+            except (Vln3dError, OSError) as e:
+                rep.failed.append(f"run record {futures[fut]}: {e}")
+                continue
+            if moved:
+                rep.records_sent += 1
+            else:
+                rep.records_there += 1
+    rep.seconds += time.monotonic() - t0

@@ -1,0 +1,311 @@
+"""Where a remote cache's bytes live: a directory, S3 (or any S3-compatible service), or an fsspec URL.
+
+A backend knows only relative paths (``objects/ab/<hex>.npy``, ``runs/ab/<hex>.json``) and five
+operations: list a prefix, read, download, upload, exists. An upload is atomic — a reader sees
+the whole file or nothing (a directory writes a temporary name and renames it; an S3 PUT is
+atomic) — so an interrupted push leaves nothing that looks complete.
+
+Credentials never travel in a URL: one with a user, a password or a secret-looking query is
+refused, and every message names the remote by :func:`redact`. S3 credentials come from the
+environment (``AWS_ACCESS_KEY_ID`` / ``AWS_SECRET_ACCESS_KEY``, ``AWS_PROFILE``) or the SDK's
+usual files (``~/.aws/credentials``); the endpoint of an S3-compatible service from
+``remote.endpoint_url`` or ``$AWS_ENDPOINT_URL``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import shutil
+import tempfile
+import uuid
+from pathlib import Path
+from typing import Any, Protocol
+from urllib.parse import parse_qsl, urlsplit, urlunsplit
+
+from vln3d.errors import ConfigError, Vln3dError
+
+_SECRET_QUERY = re.compile(r"key|secret|token|signature|password|credential|sig$", re.IGNORECASE)
+_PART = 1 << 20
+
+
+class RemoteError(Vln3dError):
+    """A remote cannot be reached, refuses a request, or holds something unreadable; names it."""
+
+
+def redact(url: str) -> str:
+    """``url`` with any user, password and secret-looking query value written ``***``."""
+    parts = urlsplit(url)
+    netloc = parts.netloc
+    if "@" in netloc:
+        netloc = "***@" + netloc.rsplit("@", 1)[1]
+    query = "&".join(f"{k}={'***' if _SECRET_QUERY.search(k) else v}" for k, v in parse_qsl(parts.query))
+    return urlunsplit((parts.scheme, netloc, parts.path, query, parts.fragment))
+
+
+def check_url(url: str, where: str = "remote.url") -> None:
+    """Refuse a URL that carries credentials (the message shows it redacted)."""
+    parts = urlsplit(url)
+    secret_query = any(_SECRET_QUERY.search(k) for k, _ in parse_qsl(parts.query))
+    if parts.username or parts.password or "@" in parts.netloc or secret_query:
+        raise ConfigError(f"{where} {redact(url)}: credentials in a URL are refused (they would end up in "
+                          "configs, logs and shell history); give them in the environment (AWS_ACCESS_KEY_ID, "
+                          "AWS_SECRET_ACCESS_KEY, AWS_PROFILE) or the SDK's files (~/.aws/credentials)")
+
+
+class Backend(Protocol):
+    """A remote's bytes by relative path."""
+
+    where: str  # the remote, redacted, for messages
+
+    def list(self, prefix: str) -> dict[str, int]: ...  # relative path -> size, of every file under prefix
+
+    def read(self, rel: str) -> bytes | None: ...  # None when absent
+
+    def download(self, rel: str, dest: Path) -> bool: ...  # False when absent
+
+    def upload(self, src: Path, rel: str) -> None: ...  # atomic
+
+    def exists(self, rel: str) -> bool: ...
+
+
+class DirectoryBackend:
+    """A local or mounted folder (NFS, a USB disk): the store's own layout under it."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+        self.where = str(self.root)
+
+    def list(self, prefix: str) -> dict[str, int]:
+        base = self.root / prefix
+        out: dict[str, int] = {}
+        for folder, _, files in os.walk(base):
+            for name in files:
+                if name.startswith("."):
+                    continue  # an upload in progress
+                p = Path(folder) / name
+                with contextlib.suppress(FileNotFoundError):
+                    out[p.relative_to(self.root).as_posix()] = p.stat().st_size
+        return out
+
+    def read(self, rel: str) -> bytes | None:
+        try:
+            return (self.root / rel).read_bytes()
+        except FileNotFoundError:
+            return None
+
+    def download(self, rel: str, dest: Path) -> bool:
+        try:
+            shutil.copyfile(self.root / rel, dest)
+        except FileNotFoundError:
+            return False
+        return True
+
+    def upload(self, src: Path, rel: str) -> None:
+        final = self.root / rel
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = final.parent / f".{final.name}.{uuid.uuid4().hex}.part"
+        try:
+            shutil.copyfile(src, tmp)
+            with open(tmp, "rb+") as f:
+                os.fsync(f.fileno())
+            os.chmod(tmp, 0o444)
+            os.replace(tmp, final)
+        finally:
+            tmp.unlink(missing_ok=True)
+
+    def exists(self, rel: str) -> bool:
+        return (self.root / rel).exists()
+
+
+class S3Backend:
+    """``s3://bucket/prefix`` through boto3 (the ``remote`` extra)."""
+
+    def __init__(self, url: str, endpoint_url: str = "", region: str = "", jobs: int = 8) -> None:
+        try:
+            import boto3
+            import botocore.config
+        except ImportError:
+            raise ConfigError(f"remote {url}: S3 needs boto3: pip install 'vln3d[remote]'") from None
+        parts = urlsplit(url)
+        self.bucket, self.prefix = parts.netloc, parts.path.strip("/")
+        if not self.bucket:
+            raise ConfigError(f"remote.url {url!r}: write s3://BUCKET/PREFIX")
+        self.where = redact(url)
+        endpoint = endpoint_url or os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL")
+        if endpoint:
+            check_url(endpoint, "remote.endpoint_url")
+        region = region or os.environ.get("AWS_DEFAULT_REGION") or os.environ.get("AWS_REGION") or None
+        session = boto3.session.Session()
+        cfg = botocore.config.Config(max_pool_connections=max(10, 2 * jobs),
+                                     retries={"max_attempts": 5, "mode": "standard"})
+        self.client = session.client("s3", endpoint_url=endpoint or None, region_name=region or "us-east-1",
+                                     config=cfg)
+        self._errors = (self.client.exceptions.ClientError, *_botocore_errors())
+
+    def _key(self, rel: str) -> str:
+        return f"{self.prefix}/{rel}" if self.prefix else rel
+
+    def _fail(self, op: str, rel: str, e: Exception) -> RemoteError:
+        return RemoteError(f"remote {self.where}: {op} {rel}: {_describe(e)}")
+
+    def list(self, prefix: str) -> dict[str, int]:
+        out: dict[str, int] = {}
+        strip = len(self._key(""))
+        try:
+            for page in self.client.get_paginator("list_objects_v2").paginate(Bucket=self.bucket,
+                                                                               Prefix=self._key(prefix)):
+                for obj in page.get("Contents", ()):
+                    out[obj["Key"][strip:]] = int(obj["Size"])
+        except self._errors as e:
+            raise self._fail("list", prefix, e) from None
+        return out
+
+    def read(self, rel: str) -> bytes | None:
+        try:
+            return self.client.get_object(Bucket=self.bucket, Key=self._key(rel))["Body"].read()
+        except self._errors as e:
+            if _absent(e):
+                return None
+            raise self._fail("read", rel, e) from None
+
+    def download(self, rel: str, dest: Path) -> bool:
+        try:
+            body = self.client.get_object(Bucket=self.bucket, Key=self._key(rel))["Body"]
+            with open(dest, "wb") as f:
+                while chunk := body.read(_PART):
+                    f.write(chunk)
+        except self._errors as e:
+            if _absent(e):
+                return False
+            raise self._fail("download", rel, e) from None
+        return True
+
+    def upload(self, src: Path, rel: str) -> None:
+        try:
+            if src.stat().st_size < 64 * _PART:
+                with open(src, "rb") as f:
+                    self.client.put_object(Bucket=self.bucket, Key=self._key(rel), Body=f)
+            else:  # multipart: the object appears when the last part is committed
+                self.client.upload_file(str(src), self.bucket, self._key(rel))
+        except self._errors as e:
+            raise self._fail("upload", rel, e) from None
+
+    def exists(self, rel: str) -> bool:
+        try:
+            self.client.head_object(Bucket=self.bucket, Key=self._key(rel))
+        except self._errors as e:
+            if _absent(e):
+                return False
+            raise self._fail("look up", rel, e) from None
+        return True
+
+
+class FsspecBackend:
+    """Any other scheme fsspec knows (gcs://, az://, memory://, ...), where its package is installed."""
+
+    def __init__(self, url: str) -> None:
+        try:
+            import fsspec
+        except ImportError:
+            raise ConfigError(f"remote {redact(url)}: this scheme needs fsspec: pip install 'vln3d[remote]'") from None
+        try:
+            self.fs, root = fsspec.core.url_to_fs(url)
+        except (ImportError, ValueError) as e:
+            raise ConfigError(f"remote.url {redact(url)}: {e}") from None
+        self.root, self.where = root.rstrip("/"), redact(url)
+
+    def _path(self, rel: str) -> str:
+        return f"{self.root}/{rel}"
+
+    def list(self, prefix: str) -> dict[str, int]:
+        root = self.root.lstrip("/") + "/"
+        try:
+            found = self.fs.find(self._path(prefix), detail=True)
+        except FileNotFoundError:
+            return {}
+        out = {}
+        for p, info in found.items():
+            q = p.lstrip("/")
+            if q.startswith(root) and not q.rsplit("/", 1)[-1].startswith("."):
+                out[q[len(root):]] = int(info.get("size") or 0)
+        return out
+
+    def read(self, rel: str) -> bytes | None:
+        try:
+            return self.fs.cat_file(self._path(rel))
+        except FileNotFoundError:
+            return None
+
+    def download(self, rel: str, dest: Path) -> bool:
+        try:
+            self.fs.get_file(self._path(rel), str(dest))
+        except FileNotFoundError:
+            return False
+        return True
+
+    def upload(self, src: Path, rel: str) -> None:
+        final = self._path(rel)
+        tmp = f"{final.rsplit('/', 1)[0]}/.{uuid.uuid4().hex}.part"
+        self.fs.makedirs(final.rsplit("/", 1)[0], exist_ok=True)
+        self.fs.put_file(str(src), tmp)
+        self.fs.mv(tmp, final)
+
+    def exists(self, rel: str) -> bool:
+        return bool(self.fs.exists(self._path(rel)))
+
+
+def open_backend(url: str, endpoint_url: str = "", region: str = "", jobs: int = 8) -> Backend:
+    """The backend of ``url`` (checked for credentials first); ``endpoint_url``, ``region`` and
+    ``jobs`` (connections) are for S3."""
+    check_url(url)
+    if jobs < 1:
+        raise ConfigError(f"remote.jobs must be at least 1, got {jobs}")
+    scheme = urlsplit(url).scheme
+    if scheme in ("", "file") or re.match(r"^[A-Za-z]:[\\/]", url):
+        path = Path(urlsplit(url).path if scheme == "file" else url).expanduser()
+        if path.exists() and not path.is_dir():
+            raise ConfigError(f"remote.url {url}: not a folder")
+        return DirectoryBackend(path)
+    if scheme == "s3":
+        return S3Backend(url, endpoint_url, region, jobs)
+    return FsspecBackend(url)
+
+
+def _botocore_errors() -> tuple[type[Exception], ...]:
+    from botocore import exceptions as bx
+
+    return (bx.BotoCoreError,)
+
+
+def _absent(e: Exception) -> bool:
+    code = str(getattr(e, "response", {}).get("Error", {}).get("Code", ""))
+    return code in ("404", "NoSuchKey", "NotFound")
+
+
+def _describe(e: Exception) -> str:
+    """One line for a boto error, with what to do for the usual ones (never a credential)."""
+    name = type(e).__name__
+    if name in ("NoCredentialsError", "PartialCredentialsError"):
+        return ("no S3 credentials found: set AWS_ACCESS_KEY_ID and AWS_SECRET_ACCESS_KEY (or AWS_PROFILE) in the "
+                "environment, or write ~/.aws/credentials")
+    if name in ("EndpointConnectionError", "ConnectTimeoutError", "ConnectionClosedError"):
+        return f"cannot reach the endpoint ({str(e).split(':', 1)[-1].strip()[:200]}); check remote.endpoint_url"
+    err: dict[str, Any] = getattr(e, "response", {}).get("Error", {})
+    if err:
+        code = err.get("Code", "?")
+        hint = {"NoSuchBucket": " (create the bucket first)", "AccessDenied": " (check the credentials' rights)",
+                "InvalidAccessKeyId": " (the access key is not known to this service)",
+                "SignatureDoesNotMatch": " (the secret key does not match the access key)"}.get(code, "")
+        return f"{code}: {err.get('Message', '')}{hint}"
+    return f"{name}: {str(e)[:300]}"
+
+
+def scratch_root(url: str) -> Path:
+    """A worker's own store on a machine that shares no filesystem with the driver (one per remote;
+    under ``$VLN3D_SCRATCH``, else the temporary folder)."""
+    import hashlib
+
+    tag = hashlib.sha256(url.encode()).hexdigest()[:16]
+    return Path(os.environ.get("VLN3D_SCRATCH", tempfile.gettempdir())) / f"vln3d-worker-{tag}"
