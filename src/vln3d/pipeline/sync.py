@@ -118,7 +118,7 @@ def pull(engine: Engine, stages: Sequence[str] = (), *, progress: bool = True,
                 not_fresh.append(f"{u.address}: {u.cause or u.state}")
             else:
                 (want if name in targets else ancestors).append(rec)
-    refs = {r for rec in want for r in published_refs(rec) if not engine.objects.has(*r)}
+    refs = {r for rec in want for r in published_refs(rec)}
     objs, bad = move("pull", refs, engine.objects, remote, progress=progress, stream=stream)
     rep.add(objs)
     ready = {rec["key"]: rec for rec in ancestors}

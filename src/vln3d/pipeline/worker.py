@@ -23,7 +23,7 @@ from typing import Any
 import vln3d
 from vln3d.config import RemoteOptions
 from vln3d.cpuinfo import cpu_environment
-from vln3d.errors import StageError, StoreError, describe_os_error
+from vln3d.errors import StageError, StoreError, Vln3dError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, cache_key, to_canonical
 from vln3d.pipeline.stage import TRANSIENT_KINDS, Partition, Stage
@@ -127,7 +127,8 @@ def remote_cache(options: RemoteOptions) -> Any:
     if options not in _REMOTES:
         from vln3d.store.remote_cache import RemoteCache
 
-        _REMOTES[options] = RemoteCache.open(options.url, options.endpoint_url, options.region, options.jobs)
+        _REMOTES[options] = RemoteCache.open(options.url, options.endpoint_url, options.region, options.jobs,
+                                             listed=False)
     return _REMOTES[options]
 
 
@@ -236,10 +237,32 @@ class Task:
         if task.force:
             return None
         rec = self.records.read(task.key or "")
+        if rec is None and self.objects.remote is not None:
+            rec = self._from_remote(task)
         if (rec is not None and not missing_objects(self.objects, rec)
                 and not set(unstored(rec)) - set(task.transient)):
             return Result(task.stage, task.partition, task.key or "", "cached", rec["outputs"], rec)
         return None
+
+    def _from_remote(self, task: Unit) -> dict[str, Any] | None:
+        """Read through inside a task: a unit whose key was known only here (its input computed by an
+        earlier unit of the task) is taken from the remote when it holds it — objects hashed on the
+        way in, the record written last. None when it does not (or holds something else)."""
+        from vln3d.pipeline.through import published_refs, record_problem
+
+        remote = self.objects.remote
+        assert remote is not None
+        try:
+            rec = remote.read_record(task.key or "")
+            if rec is None or record_problem(rec, task):
+                return None
+            for digest, ext in published_refs(rec):
+                if not self.objects.has(digest, ext):
+                    remote.fetch(self.objects, digest, ext)
+        except (StoreError, OSError, Vln3dError):
+            return None  # computed here instead (the remote's copy is damaged or out of reach)
+        self.records.write(rec)
+        return rec
 
     def locked_execute(self, task: Unit) -> Result:
         """Find or compute one unit whose lock the caller holds."""

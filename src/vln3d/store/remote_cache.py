@@ -41,16 +41,19 @@ def record_rel(key: str) -> str:
 class RemoteCache:
     """Objects and run records on one remote; thread-safe (transfers run in a pool)."""
 
-    def __init__(self, backend: Backend, jobs: int = 8) -> None:
-        self.backend, self.jobs = backend, jobs
+    def __init__(self, backend: Backend, jobs: int = 8, listed: bool = True) -> None:
+        # listed: what the remote holds is listed once (a command); else asked object by object
+        # (a long-lived worker process, which must see what others pushed since it started)
+        self.backend, self.jobs, self.listed = backend, jobs, listed
         self.where = backend.where
         self._lock = threading.Lock()
         self._index: dict[str, dict[str, int]] = {}
 
     @classmethod
-    def open(cls, url: str, endpoint_url: str = "", region: str = "", jobs: int = 8) -> RemoteCache:
+    def open(cls, url: str, endpoint_url: str = "", region: str = "", jobs: int = 8,
+             listed: bool = True) -> RemoteCache:
         """The remote cache at ``url`` (:func:`vln3d.store.remote.open_backend`)."""
-        return cls(open_backend(url, endpoint_url, region, jobs), jobs)
+        return cls(open_backend(url, endpoint_url, region, jobs), jobs, listed)
 
     def _listed(self, prefix: str) -> dict[str, int]:
         with self._lock:
@@ -71,9 +74,13 @@ class RemoteCache:
         return self._listed("objects/").get(object_rel(digest, ext))
 
     def holds(self, digest: str, ext: str) -> bool:
+        if not self.listed:
+            return self.backend.exists(object_rel(digest, ext))
         return self.size(digest, ext) is not None
 
     def has_record(self, key: str) -> bool:
+        if not self.listed:
+            return self.backend.exists(record_rel(key))
         return record_rel(key) in self._listed("runs/")
 
     def counts(self) -> tuple[int, int, int]:
@@ -84,7 +91,7 @@ class RemoteCache:
     def read_record(self, key: str) -> dict[str, Any] | None:
         """The remote's run record of ``key`` (None when it has none); an unreadable one, or one
         that names another key, is a RemoteError naming it."""
-        if not self.has_record(key):
+        if self.listed and not self.has_record(key):
             return None
         data = self.backend.read(record_rel(key))
         if data is None:
@@ -125,15 +132,15 @@ class RemoteCache:
         """Upload one local object (checked first: a damaged local copy is never sent); its size."""
         path = objects.check(digest, ext)
         n = path.stat().st_size
-        listed = self._listed("objects/")
         self.backend.upload(path, object_rel(digest, ext))
         with self._lock:
-            listed[object_rel(digest, ext)] = n
+            if "objects/" in self._index:
+                self._index["objects/"][object_rel(digest, ext)] = n
         return n
 
     def send_record(self, records: RecordStore, key: str) -> None:
         """Upload one local run record (after the objects it names)."""
-        listed = self._listed("runs/")
         self.backend.upload(records.path(key), record_rel(key))
         with self._lock:
-            listed[record_rel(key)] = records.path(key).stat().st_size
+            if "runs/" in self._index:
+                self._index["runs/"][record_rel(key)] = records.path(key).stat().st_size
