@@ -1,0 +1,117 @@
+"""The remote cache on a real S3-compatible server (moto's standalone server, in a subprocess on a
+free port) through a real boto3 client: push / pull / read-through, damage on the remote, and Ray
+workers that share no store, only the bucket. Skipped with the reason when the extra is missing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from conftest import HELPERS, read_log
+from s3_server import ENV, available, s3_server
+from vln3d.config import Config, RemoteOptions, RunOptions
+from vln3d.errors import ConfigError
+from vln3d.pipeline import Engine, load_pipeline, run, status
+from vln3d.pipeline.sync import pull, push
+from vln3d.store.manifests import iter_manifests
+from vln3d.store.remote import open_backend
+
+pytestmark = pytest.mark.skipif(bool(available()), reason=available() or "")
+BUCKET = "vln3d-cache"
+
+
+@pytest.fixture(scope="module")
+def endpoint() -> str:
+    with s3_server(BUCKET) as url:
+        yield url
+
+
+@pytest.fixture
+def s3(endpoint: str, monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRequest) -> RemoteOptions:
+    for k, v in ENV.items():
+        monkeypatch.setenv(k, v)
+    monkeypatch.setenv("AWS_ENDPOINT_URL", endpoint)  # as a user of an S3-compatible service sets it
+    return RemoteOptions(url=f"s3://{BUCKET}/{request.node.name.replace('[', '-').rstrip(']')}")
+
+
+def engine(tmp: Path, name: str, remote: RemoteOptions | None, ref: str = "engine_stages:PIPELINE") -> Engine:
+    cfg = Config(RunOptions(pipeline=ref), {}, "test", remote or RemoteOptions())
+    return Engine.from_config(cfg, pipeline=load_pipeline(ref), store=str(tmp / f"store-{name}"),
+                              manifests=str(tmp / f"m-{name}"), data_root=str(tmp / "data"))
+
+
+def same_manifests(a: Engine, b: Engine) -> None:
+    found = list(iter_manifests(a.manifests_root))
+    assert found
+    for _, _, p in found:
+        assert (b.manifests_root / p.relative_to(a.manifests_root)).read_bytes() == p.read_bytes()
+
+
+def test_push_and_read_through_an_s3_bucket(tmp_path, s3, test_log):
+    a = engine(tmp_path, "A", s3)
+    assert run(a, progress=False).ok
+    rep = push(a, progress=False).transfer
+    assert rep.ok and rep.sent == 19 and rep.records_sent == 19
+    assert push(engine(tmp_path, "A", s3), progress=False).transfer.there == 19  # listed, not re-sent
+    test_log.unlink()
+    b = engine(tmp_path, "B", s3)
+    got = run(b, progress=False)
+    assert got.ok and read_log(test_log) == [] and sum(s.remote for s in got.stages) == 19
+    same_manifests(a, b)
+    assert {r.state for r in status(engine(tmp_path, "B", None))} == {"FRESH"}
+
+
+def test_pull_one_stage_and_a_corrupt_object_in_the_bucket(tmp_path, s3, test_log):
+    a = engine(tmp_path, "A", s3)
+    assert run(a, progress=False).ok and push(a, progress=False).ok
+    rec = next(r for r in a.records.iter_records() if r["stage"] == "total" and r["partition"] == "s1")
+    digest = rec["outputs"]["sum"]["digest"]
+    backend = open_backend(s3.url)
+    hexd = digest.removeprefix("sha256:")
+    key = f"{backend.prefix}/objects/{hexd[:2]}/{hexd[2:]}.npy"
+    backend.client.put_object(Bucket=BUCKET, Key=key, Body=b"\x93NUMPY truncated")
+    b = engine(tmp_path, "B", s3)
+    rep = pull(b, ["total"], progress=False).transfer
+    assert not rep.ok and rep.sent == 1 and any("corrupt or truncated" in f for f in rep.failed)
+    assert not b.objects.has(digest, "npy") and not b.records.exists(rec["key"])
+    assert not list(b.objects.tmp.iterdir())
+
+
+def test_missing_credentials_and_bucket_are_one_line_errors(tmp_path, s3, monkeypatch):
+    b = engine(tmp_path, "B", RemoteOptions(url=f"s3://no-such-bucket-{tmp_path.name[-8:].lower()}/x"))
+    with pytest.raises(Exception) as e:
+        b.remote.counts()
+    assert "NoSuchBucket" in str(e.value) and "create the bucket" in str(e.value)
+    monkeypatch.delenv("AWS_ACCESS_KEY_ID")
+    monkeypatch.delenv("AWS_SECRET_ACCESS_KEY")
+    monkeypatch.setenv("AWS_SHARED_CREDENTIALS_FILE", str(tmp_path / "none"))
+    monkeypatch.setenv("AWS_CONFIG_FILE", str(tmp_path / "none"))
+    c = engine(tmp_path, "C", s3)
+    with pytest.raises(Exception) as e:
+        c.remote.counts()
+    assert "no S3 credentials found" in str(e.value) and "vln3d-test-secret" not in str(e.value)
+    with pytest.raises(ConfigError):
+        engine(tmp_path, "D", RemoteOptions(url="s3://vln3d-test:vln3d-test-secret@bucket/x"))
+
+
+def test_ray_workers_without_a_shared_store_give_the_manifests_of_a_local_run(tmp_path, s3, test_log, monkeypatch):
+    pytest.importorskip("ray")
+    monkeypatch.setenv("PYTHONPATH", str(HELPERS))  # Ray workers are fresh processes
+    monkeypatch.setenv("VLN3D_SCRATCH", str(tmp_path / "worker-disks"))
+    ref = "engine_stages:TRANSIENT_PIPELINE"
+    local = engine(tmp_path, "local", None, ref)
+    assert run(local, progress=False).ok
+    test_log.unlink()
+    ray = engine(tmp_path, "ray", s3, ref)
+    rep = run(ray, executor="ray", jobs=2, progress=False)
+    assert rep.ok, rep.failures
+    assert sum(s.ran for s in rep.stages) == 26 and len(read_log(test_log)) == 26
+    same_manifests(local, ray)
+    assert not list(ray.objects.iter_objects())  # the driver's store holds records, not the bytes
+    assert {r.state for r in status(engine(tmp_path, "ray", s3, ref))} == {"FRESH"}
+    # the workers' outputs are in the bucket: a third store reads them through
+    test_log.unlink()
+    third = engine(tmp_path, "third", s3, ref)
+    assert run(third, progress=False).ok and read_log(test_log) == []
+    same_manifests(local, third)
