@@ -26,7 +26,6 @@ import statistics
 import subprocess
 import sys
 import time
-from concurrent.futures import wait
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -53,12 +52,32 @@ def engine(store: Path, manifests: Path, url: str = "") -> Engine:
     return Engine.from_config(cfg, store=str(store), manifests=str(manifests))
 
 
-def encode_files(a: Engine) -> tuple[list[dict], list[tuple[Path, str]], int]:
-    """encode's run records, and (local path, remote-relative path) of its objects and records."""
-    recs = [r for r in a.records.iter_records() if r["stage"] == "encode"]
-    files = [(a.objects.path(d, e), object_rel(d, e)) for r in recs for d, e in published_refs(r)]
-    files += [(a.records.path(r["key"]), record_rel(r["key"])) for r in recs]
-    return recs, files, sum(p.stat().st_size for p, _ in files)
+def size(files: list[tuple[Path, str]]) -> int:
+    return sum(p.stat().st_size for p, _ in files)
+
+
+def file_sets(a: Engine) -> dict[str, tuple[list[dict], list[dict], list[tuple[Path, str]], list[tuple[Path, str]]]]:
+    """name -> (records pushed first, untimed; records pushed; files push moves; files pull moves),
+    files as (local path, path on the remote)."""
+    recs = list(a.records.iter_records())
+    encode = [r for r in recs if r["stage"] == "encode"]
+    needs = [r for r in recs if r["stage"] in a.pipeline.ancestors(["encode"])]  # encode's and what it was made from
+
+    def objects(rs: list[dict]) -> list[tuple[Path, str]]:
+        refs = sorted({r for rec in rs for r in published_refs(rec)})
+        return [(a.objects.path(d, e), object_rel(d, e)) for d, e in refs]
+
+    def records(rs: list[dict]) -> list[tuple[Path, str]]:
+        return [(a.records.path(r["key"]), record_rel(r["key"])) for r in rs]
+
+    return {"encode": ([r for r in recs if r["stage"] != "encode"], encode, objects(encode) + records(encode),
+                       objects(encode) + records(needs)),
+            "whole store": ([], recs, objects(recs) + records(recs), objects(recs) + records(recs))}
+
+
+def done(futures: list) -> None:
+    for f in futures:  # s3transfer's futures: result() raises what the transfer raised
+        f.result()
 
 
 def med(xs: list[float]) -> float:
@@ -69,105 +88,139 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--work", type=Path, default=Path("/tmp/vln3d-remote-bench"))
+    ap.add_argument("--reuse", action="store_true", help="keep --work's store A (computed by an earlier run of this "
+                    "script): no recompute baseline, for trying the rest")
     args = ap.parse_args()
     work = args.work
-    shutil.rmtree(work, ignore_errors=True)
-    work.mkdir(parents=True)
     a_store, a_man = work / "A", work / "mA"
-    recompute = cli("run", "--store", str(a_store), "--manifests", str(a_man))
+    if args.reuse and a_store.is_dir():
+        for p in work.iterdir():
+            if p not in (a_store, a_man):
+                shutil.rmtree(p)
+        recompute = float("nan")
+    else:
+        shutil.rmtree(work, ignore_errors=True)
+        work.mkdir(parents=True)
+        recompute = cli("run", "--store", str(a_store), "--manifests", str(a_man))
     print(f"recompute the demo (pipeline run, empty store): {recompute:.1f} s")
     a = engine(a_store, a_man)
-    recs, files, nbytes = encode_files(a)
-    print(f"encode: {len(recs)} units, {len(files)} files, {nbytes / 1e6:.2f} MB")
-    rows = []
+    template = work / "template"  # an empty store with the demo's dataset built and its files hashed
+    t0 = time.perf_counter()
+    cli("status", "--store", str(template), "--manifests", str(work / "m-template"))
+    subprocess.run([sys.executable, "-m", "vln3d", "run", "--dry", "--quiet", "--store", str(template), "--manifests",
+                    str(work / "m-template")], cwd=REPO, check=True, stdout=subprocess.DEVNULL)
+    dataset_s = time.perf_counter() - t0
+    print(f"a new store: the demo's dataset built and its files hashed in {dataset_s:.1f} s")
+    sets = file_sets(a)
+    for name, (setup, recs, push_files, pull_files) in sets.items():
+        print(f"{name}: push {len(recs)} units ({len(push_files)} files, {size(push_files) / 1e6:.2f} MB), pull "
+              f"{len(pull_files)} files ({size(pull_files) / 1e6:.2f} MB; the records of what it was made from too), "
+              f"{len(setup)} records on the remote first")
+    rows: list[tuple[str, str, str, list[float], list[float], str, list[float], int]] = []
+    n = 0
 
-    def rate(seconds: float) -> float:
-        return nbytes / 1e6 / seconds
+    def fresh_store() -> Path:
+        nonlocal n
+        n += 1
+        shutil.copytree(template, work / f"B-{n}")
+        return work / f"B-{n}"
 
-    # -- folder remote against cp -r
-    ours_push, ours_pull, cp = [], [], []
-    for i in range(args.repeats):
-        remote = work / f"dir-remote-{i}"
-        t0 = time.perf_counter()
-        rep = push_records(engine(a_store, a_man, str(remote)), recs, progress=False)
-        ours_push.append(time.perf_counter() - t0)
-        assert rep.ok and rep.sent == len(files) - len(recs), rep.line()
-        b = engine(work / f"dir-B-{i}", work / f"mdir-B-{i}", str(remote))
-        b.root  # noqa: B018  (its synthetic dataset built first: not part of the pull)
-        t0 = time.perf_counter()
-        got = pull(b, ["encode"], progress=False)
-        ours_pull.append(time.perf_counter() - t0)
-        assert got.ok, got.transfer.line()
-        staged = work / f"cp-src-{i}"
-        for p, rel in files:  # the same files, laid out as on the remote, then copied by cp -r
-            (staged / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(p, staged / rel)
-        t0 = time.perf_counter()
-        subprocess.run(["cp", "-r", str(staged), str(work / f"cp-dst-{i}")], check=True)
-        cp.append(time.perf_counter() - t0)
-    rows.append(("folder", "push (encode)", med(ours_push), "cp -r", med(cp)))
-    rows.append(("folder", "pull --stage encode", med(ours_pull), "cp -r", med(cp)))
-
-    # -- S3 server against boto3's TransferManager
-    why = available()
-    if why:
-        print(f"S3: skipped ({why})")
-    else:
-        os.environ.update(ENV)
-        with s3_server("bench") as endpoint:
-            os.environ["AWS_ENDPOINT_URL"] = endpoint
-            import boto3
-            from boto3.s3.transfer import TransferConfig, create_transfer_manager
-
-            client = boto3.client("s3", endpoint_url=endpoint)
-            jobs = RemoteOptions().jobs
-            s3_push, s3_pull, tm_up, tm_down = [], [], [], []
-            for i in range(args.repeats):
-                url = f"s3://bench/ours-{i}"
+    for kind in ("folder", "S3 (moto)"):
+        if kind.startswith("S3"):
+            why = available()
+            if why:
+                print(f"S3: skipped ({why})")
+                continue
+            os.environ.update(ENV)
+            server = s3_server("bench")
+            os.environ["AWS_ENDPOINT_URL"] = server.__enter__()
+        for name, (setup, recs, push_files, pull_files) in sets.items():
+            times: dict[str, list[float]] = {k: [] for k in ("push", "push_t", "pull", "pull_t", "base_up",
+                                                              "base_down")}
+            for _ in range(args.repeats):
+                n += 1
+                url = str(work / f"remote-{n}") if kind == "folder" else f"s3://bench/r{n}"
+                eng = engine(a_store, a_man, url)  # (its client made before the clock starts)
+                if setup:  # what encode was made from, there already (records and objects): not timed
+                    assert push_records(engine(a_store, a_man, url), setup, progress=False).ok
                 t0 = time.perf_counter()
-                rep = push_records(engine(a_store, a_man, url), recs, progress=False)
-                s3_push.append(time.perf_counter() - t0)
-                assert rep.ok, rep.line()
-                b = engine(work / f"s3-B-{i}", work / f"ms3-B-{i}", url)
-                b.root  # noqa: B018
+                rep = push(eng, progress=False).transfer if name == "whole store" else push_records(
+                    eng, recs, progress=False)
+                times["push"].append(time.perf_counter() - t0)
+                times["push_t"].append(rep.seconds)
+                assert rep.ok and rep.sent + rep.records_sent == len(push_files), rep.line()
+                b = engine(fresh_store(), work / f"m-B-{n}", url)
                 t0 = time.perf_counter()
-                got = pull(b, ["encode"], progress=False)
-                s3_pull.append(time.perf_counter() - t0)
-                assert got.ok, got.transfer.line()
-                cfg = TransferConfig(max_concurrency=jobs)
-                t0 = time.perf_counter()
-                with create_transfer_manager(client, cfg) as tm:
-                    wait([tm.upload(str(p), "bench", f"tm-{i}/{rel}") for p, rel in files])
-                tm_up.append(time.perf_counter() - t0)
-                down = work / f"tm-down-{i}"
-                for _, rel in files:
-                    (down / rel).parent.mkdir(parents=True, exist_ok=True)
-                t0 = time.perf_counter()
-                with create_transfer_manager(client, cfg) as tm:
-                    wait([tm.download("bench", f"tm-{i}/{rel}", str(down / rel)) for _, rel in files])
-                tm_down.append(time.perf_counter() - t0)
-            rows.append(("S3 (moto)", "push (encode)", med(s3_push), "boto3 TransferManager upload", med(tm_up)))
-            rows.append(("S3 (moto)", "pull --stage encode", med(s3_pull), "boto3 TransferManager download",
-                         med(tm_down)))
-            noop_s3 = readthrough(work, a, "s3://bench/whole", "s3")
-    print(f"\n{'remote':<10} {'ours':<22} {'s':>7} {'MB/s':>7}   {'baseline':<32} {'s':>7} {'MB/s':>7}  ours/baseline")
-    for where, what, ours, base_name, base in rows:
-        print(f"{where:<10} {what:<22} {ours:>7.3f} {rate(ours):>7.2f}   {base_name:<32} {base:>7.3f} "
-              f"{rate(base):>7.2f}  {ours / base:.2f}x the time")
-    noop_dir = readthrough(work, a, str(work / "dir-whole"), "folder")
-    print(f"\nread-through no-op (a new store, `pipeline run --remote`, to FRESH) against recomputing "
-          f"({recompute:.1f} s):")
-    for where, t in [("folder", noop_dir), *([("S3 (moto)", noop_s3)] if not why else [])]:
-        print(f"  {where:<10} {t:7.1f} s   {recompute / t:.1f}x faster than recomputing")
+                got = pull(b, [] if name == "whole store" else ["encode"], progress=False)
+                times["pull"].append(time.perf_counter() - t0)
+                times["pull_t"].append(got.transfer.seconds)
+                assert got.ok and got.transfer.sent + got.transfer.records_sent == len(pull_files), got.transfer.line()
+                up = baseline(kind, push_files, work / f"base-{n}", n)[0]
+                down = baseline(kind, pull_files, work / f"base-{n}-pull", n)[1]
+                times["base_up"].append(up)
+                times["base_down"].append(down)
+            base = "cp -r" if kind == "folder" else "boto3 TransferManager"
+            rows.append((kind, name, "push", times["push"], times["push_t"], f"{base} (upload)", times["base_up"],
+                         size(push_files)))
+            rows.append((kind, name, "pull", times["pull"], times["pull_t"], f"{base} (download)", times["base_down"],
+                         size(pull_files)))
+        if kind.startswith("S3"):
+            noop_s3 = readthrough(work, a, "s3://bench/whole", "s3", fresh_store())
+            server.__exit__(None, None, None)
+        else:
+            noop_dir = readthrough(work, a, str(work / "dir-whole"), "folder", fresh_store())
+    print(f"\nmedians of {args.repeats}; 'command' = the whole push / pull (planning the stages included), "
+          "'transfer' = its objects and records moving")
+    print(f"{'remote':<10} {'what':<12} {'op':<5} {'command s':>9} {'transfer s':>10} {'MB/s':>7}   "
+          f"{'baseline':<30} {'s':>7} {'MB/s':>7}  transfer / baseline  command / baseline")
+    for kind, name, op, cmd, tr, base_name, base, nbytes in rows:
+        print(f"{kind:<10} {name:<12} {op:<5} {med(cmd):>9.3f} {med(tr):>10.3f} {nbytes / 1e6 / med(tr):>7.1f}   "
+              f"{base_name:<30} {med(base):>7.3f} {nbytes / 1e6 / med(base):>7.1f}  {med(tr) / med(base):>8.2f}x"
+              f"           {med(cmd) / med(base):>8.2f}x")
+    print(f"\nread-through no-op: `pipeline run --remote` in a new store (dataset already built: {dataset_s:.1f} s "
+          f"more on a machine that has to build it), to FRESH, against recomputing the demo ({recompute:.1f} s):")
+    for kind, t in [("folder", noop_dir), *([("S3 (moto)", noop_s3)] if "noop_s3" in locals() else [])]:
+        print(f"  {kind:<10} {t:7.2f} s   {recompute / t:.0f}x less time than recomputing "
+              f"({recompute / (t + dataset_s):.1f}x with the dataset build)")
     return 0
 
 
-def readthrough(work: Path, a: Engine, url: str, name: str) -> float:
+def baseline(kind: str, files: list[tuple[Path, str]], where: Path, n: int) -> tuple[float, float]:
+    """The tools' own bulk copy of the same files: up to a remote and back down (seconds each)."""
+    staged = where / "src"
+    for p, rel in files:  # laid out as on the remote
+        (staged / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(p, staged / rel)
+    if kind == "folder":
+        t0 = time.perf_counter()
+        subprocess.run(["cp", "-r", str(staged), str(where / "remote")], check=True)
+        up = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        subprocess.run(["cp", "-r", str(where / "remote"), str(where / "down")], check=True)
+        return up, time.perf_counter() - t0
+    import boto3
+    from boto3.s3.transfer import TransferConfig, create_transfer_manager
+
+    client = boto3.client("s3")
+    cfg = TransferConfig(max_concurrency=RemoteOptions().jobs)
+    t0 = time.perf_counter()
+    with create_transfer_manager(client, cfg) as tm:
+        done([tm.upload(str(staged / rel), "bench", f"tm-{n}/{rel}") for _, rel in files])
+    up = time.perf_counter() - t0
+    for _, rel in files:
+        (where / "down" / rel).parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with create_transfer_manager(client, cfg) as tm:
+        done([tm.download("bench", f"tm-{n}/{rel}", str(where / "down" / rel)) for _, rel in files])
+    return up, time.perf_counter() - t0
+
+
+def readthrough(work: Path, a: Engine, url: str, name: str, store: Path) -> float:
     """Push the whole store to ``url``, then time `pipeline run --remote` in a new store; check it
     computed nothing, is FRESH, and wrote A's manifests byte for byte."""
     rep = push(engine(a.store_root, a.manifests_root, url), progress=False)
     assert rep.ok and not rep.not_fresh, rep.transfer.line()
-    store, man = work / f"readthrough-{name}", work / f"m-readthrough-{name}"
+    man = work / f"m-readthrough-{name}"
     t0 = time.perf_counter()
     out = subprocess.run([sys.executable, "-m", "vln3d", "run", "--json", "--quiet", "--store", str(store),
                           "--manifests", str(man), "--remote", url], cwd=REPO, check=True, capture_output=True,

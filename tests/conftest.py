@@ -22,6 +22,16 @@ SKIP_NO_SHARED = ("needs the project's real Matterport3D samples (a .conf excerp
                   "not in the public download): set VLN3D_TEST_DATA to a folder laid out like ../shared/data")
 
 
+def same_manifests(a: Engine, b: Engine) -> None:
+    """Every manifest of ``a`` is byte for byte in ``b`` (and there is at least one)."""
+    from vln3d.store.manifests import iter_manifests
+
+    found = list(iter_manifests(a.manifests_root))
+    assert found
+    for _, _, p in found:
+        assert (b.manifests_root / p.relative_to(a.manifests_root)).read_bytes() == p.read_bytes()
+
+
 def read_log(path: Path) -> list[str]:
     return path.read_text().splitlines() if path.exists() else []
 

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import pytest
 
-from conftest import read_log
+from conftest import read_log, same_manifests
 from vln3d.cli import main
 from vln3d.config import Config, RemoteOptions, RunOptions
 from vln3d.errors import ConfigError
 from vln3d.pipeline import Engine, load_pipeline, run, status
 from vln3d.pipeline.sync import pull, push
-from vln3d.store.manifests import iter_manifests
+from vln3d.store.maintenance import verify
 from vln3d.store.objects import digest_file
 from vln3d.store.remote import DirectoryBackend, check_url, redact
 
@@ -28,13 +28,6 @@ def engine(tmp: Path, name: str, remote: str = "", ref: str = REF, sections: dic
     cfg = Config(RunOptions(pipeline=ref), sections or {}, "test", RemoteOptions(url=remote))
     return Engine.from_config(cfg, pipeline=load_pipeline(ref), store=str(tmp / f"store-{name}"),
                               manifests=str(tmp / f"m-{name}"), data_root=str(tmp / "data"))
-
-
-def same_manifests(a: Engine, b: Engine) -> None:
-    found = list(iter_manifests(a.manifests_root))
-    assert found
-    for _, _, p in found:
-        assert (b.manifests_root / p.relative_to(a.manifests_root)).read_bytes() == p.read_bytes()
 
 
 def remote_objects(root: Path) -> dict[str, Path]:
@@ -91,6 +84,8 @@ def test_pull_of_one_stage_fetches_its_objects_and_only_the_records_of_what_it_n
     rows = {r.stage: r for r in status(b, remote=True)}
     assert rows["gen"].state == rows["total"].state == "FRESH" and rows["summary"].remote == 1
     assert rows["summary"].causes and "pipeline pull" in next(iter(rows["summary"].causes))
+    checked = verify(b.store_root, None, b.remote)  # what stayed on the remote is not "missing"
+    assert checked.ok and checked.on_remote == 16 and not verify(b.store_root).ok
     # a consumer computed here reads total's objects (here) and nothing else
     fresh = engine(tmp_path, "B", str(remote), sections={"summary": {"digits": 3}})
     assert run(fresh, progress=False).ok
@@ -103,11 +98,11 @@ def test_an_interrupted_push_resumes_without_resending(tmp_path, test_log, monke
     assert run(a, progress=False).ok
     real, calls = DirectoryBackend.upload, []
 
-    def flaky(self, src, rel):
+    def flaky(self, src, rel, expect=""):
         calls.append(rel)
         if rel.startswith("objects/") and len([c for c in calls if c.startswith("objects/")]) > 7:
             raise OSError(5, "connection reset")
-        return real(self, src, rel)
+        return real(self, src, rel, expect)
 
     monkeypatch.setattr(DirectoryBackend, "upload", flaky)
     rep = push(a, progress=False).transfer
@@ -261,3 +256,18 @@ def test_an_fsspec_filesystem_works_as_a_remote(tmp_path, test_log):
     rep = run(b, progress=False)
     assert rep.ok and read_log(test_log) == [] and sum(s.remote for s in rep.stages) == 19
     same_manifests(a, b)
+
+
+def test_a_damaged_local_object_is_never_sent(tmp_path, test_log):
+    remote = tmp_path / "remote"
+    a = engine(tmp_path, "A", str(remote))
+    assert run(a, progress=False).ok
+    rec = next(r for r in a.records.iter_records() if r["stage"] == "gen" and r["partition"] == "s0/v3")
+    path = a.objects.path(rec["outputs"]["x"]["digest"], "npy")
+    path.chmod(0o644)
+    data = path.read_bytes()
+    path.write_bytes(data[:-1] + bytes([data[-1] ^ 1]))
+    rep = push(a, progress=False).transfer
+    assert not rep.ok and any("is damaged" in f and "not sent" in f for f in rep.failed)
+    assert not (remote / "runs" / rec["key"][7:9] / f"{rec['key'][7:]}.json").exists()  # nor its record
+    assert path.name not in remote_objects(remote)

@@ -8,13 +8,12 @@ from pathlib import Path
 
 import pytest
 
-from conftest import HELPERS, read_log
+from conftest import HELPERS, read_log, same_manifests
 from s3_server import ENV, available, s3_server
 from vln3d.config import Config, RemoteOptions, RunOptions
 from vln3d.errors import ConfigError
 from vln3d.pipeline import Engine, load_pipeline, run, status
 from vln3d.pipeline.sync import pull, push
-from vln3d.store.manifests import iter_manifests
 from vln3d.store.remote import open_backend
 
 pytestmark = pytest.mark.skipif(bool(available()), reason=available() or "")
@@ -39,13 +38,6 @@ def engine(tmp: Path, name: str, remote: RemoteOptions | None, ref: str = "engin
     cfg = Config(RunOptions(pipeline=ref), {}, "test", remote or RemoteOptions())
     return Engine.from_config(cfg, pipeline=load_pipeline(ref), store=str(tmp / f"store-{name}"),
                               manifests=str(tmp / f"m-{name}"), data_root=str(tmp / "data"))
-
-
-def same_manifests(a: Engine, b: Engine) -> None:
-    found = list(iter_manifests(a.manifests_root))
-    assert found
-    for _, _, p in found:
-        assert (b.manifests_root / p.relative_to(a.manifests_root)).read_bytes() == p.read_bytes()
 
 
 def test_push_and_read_through_an_s3_bucket(tmp_path, s3, test_log):

@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stage", action="append", default=[], help="run S and what it needs (repeatable)")
     r.add_argument("--jobs", "-j", type=int, help="worker processes (default 1)")
     r.add_argument("--executor", choices=["local", "ray"], help="scheduler (default local; ray: partitions as "
-                                                                "Ray tasks, the store on a shared filesystem)")
+                                                                "Ray tasks; the store shared, or a --remote)")
     r.add_argument("--address", help="--executor ray: a running cluster's address (default: start a local one "
                                      "with --jobs CPUs)")
     r.add_argument("--keep-going", action="store_true", help="continue past failed partitions")

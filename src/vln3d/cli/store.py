@@ -13,7 +13,7 @@ def cmd_verify(args: argparse.Namespace) -> int:
     engine = engine_of(args, read_only=True)
     if not engine.store_root.is_dir():
         raise Vln3dError(f"store {engine.store_root} does not exist (--store, $VLN3D_STORE): nothing to verify")
-    rep = verify(engine.store_root, engine.manifests_root)
+    rep = verify(engine.store_root, engine.manifests_root, engine.remote)
     if args.json:
         print_json(rep.as_dict())
     else:
@@ -22,6 +22,9 @@ def cmd_verify(args: argparse.Namespace) -> int:
             print(f"CORRUPT {c}")
         for m in rep.missing:
             print(f"MISSING {m}")
+        if rep.on_remote:
+            print(f"note: {rep.on_remote} objects the records name are on the remote cache, not here "
+                  "(`pipeline pull` fetches them)")
         if rep.absent_records:
             print(f"note: {len(rep.absent_records)} manifest entries have no run record in this store")
         print("OK" if rep.ok else "FAILED")

@@ -22,6 +22,7 @@ from vln3d.pipeline.through import ReadThrough, published_refs
 from vln3d.pipeline.transfer import Ref, TransferReport, move, move_records
 from vln3d.pipeline.unit import Unit
 from vln3d.store.codecs import object_refs
+from vln3d.store.lease import run_lease
 from vln3d.store.remote_cache import RemoteCache
 
 
@@ -102,7 +103,14 @@ def push_records(engine: Engine, recs: Iterable[dict[str, Any]], *, progress: bo
 
 def pull(engine: Engine, stages: Sequence[str] = (), *, progress: bool = True,
          stream: TextIO | None = None) -> SyncReport:
-    """Fetch the units of ``stages`` (default: all) from the remote, and the records of what they need."""
+    """Fetch the units of ``stages`` (default: all) from the remote, and the records of what they need
+    (under the store's run lease: `pipeline gc` waits, as for a run, while objects come before records)."""
+    need_remote(engine, "pipeline pull")
+    with run_lease(engine.store_root):
+        return _pull(engine, stages, progress, stream)
+
+
+def _pull(engine: Engine, stages: Sequence[str], progress: bool, stream: TextIO | None) -> SyncReport:
     remote = need_remote(engine, "pipeline pull")
     through = ReadThrough(engine, pull_objects=False)
     targets, planned = _plan(engine, stages, through)

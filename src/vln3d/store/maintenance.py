@@ -7,7 +7,7 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vln3d.store.codecs import object_refs, unstored
 from vln3d.store.lease import exclusive_store, try_remove_lock
@@ -23,6 +23,9 @@ from vln3d.store.manifests import (
 from vln3d.store.objects import ObjectStore, digest_file, is_digest
 from vln3d.store.records import RecordStore
 
+if TYPE_CHECKING:
+    from vln3d.store.remote_cache import RemoteCache
+
 
 @dataclass
 class VerifyReport:
@@ -35,6 +38,7 @@ class VerifyReport:
     missing: list[str] = field(default_factory=list)
     disagree: list[str] = field(default_factory=list)
     absent_records: list[str] = field(default_factory=list)
+    on_remote: int = 0  # objects named by records that are on the remote cache, not here
 
     @property
     def ok(self) -> bool:
@@ -50,11 +54,12 @@ def quarantine_dir(store_root: Path) -> Path:
     return Path(store_root) / "corrupt"
 
 
-def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport:
+def verify(store_root: Path, manifests_root: Path | None = None, remote: RemoteCache | None = None) -> VerifyReport:
     """Re-hash every object, check that every run record's objects exist and that every manifest
     entry is a view of its run record. What is damaged is set aside (corrupt objects to
     ``<store>/corrupt/``, unreadable records to ``<hex>.corrupt``), so the next run recomputes
-    exactly those units instead of trusting them."""
+    exactly those units instead of trusting them. With a ``remote``, an object that is not here but
+    on the remote (left there by ``pipeline pull --stage``) is counted in ``on_remote``, not missing."""
     objects, records = ObjectStore(store_root), RecordStore(store_root)
     rep = VerifyReport()
     present = set()
@@ -74,7 +79,9 @@ def verify(store_root: Path, manifests_root: Path | None = None) -> VerifyReport
         rep.records += 1
         for name, meta in rec["outputs"].items():
             for digest, ext in object_refs(meta) if name not in unstored(rec) else ():
-                if digest not in present:
+                if digest not in present and remote is not None and remote.holds(digest, ext):
+                    rep.on_remote += 1
+                elif digest not in present:
                     rep.missing.append(f"{digest}.{ext}: output {name!r} of "
                                        f"{rec['stage']}@{rec['partition']} (the next run recomputes it)")
     for p in unreadable:  # it holds nothing usable: moved aside, so the next run recomputes its unit

@@ -3,7 +3,11 @@
 A backend knows only relative paths (``objects/ab/<hex>.npy``, ``runs/ab/<hex>.json``) and five
 operations: list a prefix, read, download, upload, exists. An upload is atomic — a reader sees
 the whole file or nothing (a directory writes a temporary name and renames it; an S3 PUT is
-atomic) — so an interrupted push leaves nothing that looks complete.
+atomic) — so an interrupted push leaves nothing that looks complete. Bytes are hashed as they
+pass (one read of each file): a download returns the sha256 of what it wrote, and an upload
+given ``expect`` sends nothing whose bytes do not hash to it (a damaged local copy). A folder
+remote does not fsync what it writes: every copy is hashed when it is read back, so a file a
+power cut damaged is refused then, and sent again by the next push (its size differs).
 
 Credentials never travel in a URL: one with a user, a password or a secret-looking query is
 refused, and every message names the remote by :func:`redact`. S3 credentials come from the
@@ -15,16 +19,17 @@ usual files (``~/.aws/credentials``); the endpoint of an S3-compatible service f
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import re
-import shutil
 import tempfile
 import uuid
 from pathlib import Path
 from typing import Any, Protocol
 from urllib.parse import parse_qsl, urlsplit, urlunsplit
 
-from vln3d.errors import ConfigError, Vln3dError
+from vln3d.errors import ConfigError, CorruptObjectError, Vln3dError
+from vln3d.store.objects import digest_file
 
 _SECRET_QUERY = re.compile(r"key|secret|token|signature|password|credential|sig$", re.IGNORECASE)
 _PART = 1 << 20
@@ -63,9 +68,9 @@ class Backend(Protocol):
 
     def read(self, rel: str) -> bytes | None: ...  # None when absent
 
-    def download(self, rel: str, dest: Path) -> bool: ...  # False when absent
+    def download(self, rel: str, dest: Path) -> str | None: ...  # the sha256 of what it wrote; None when absent
 
-    def upload(self, src: Path, rel: str) -> None: ...  # atomic
+    def upload(self, src: Path, rel: str, expect: str = "") -> None: ...  # atomic; ``expect``: the bytes' sha256
 
     def exists(self, rel: str) -> bool: ...
 
@@ -95,21 +100,23 @@ class DirectoryBackend:
         except FileNotFoundError:
             return None
 
-    def download(self, rel: str, dest: Path) -> bool:
+    def download(self, rel: str, dest: Path) -> str | None:
         try:
-            shutil.copyfile(self.root / rel, dest)
+            with open(self.root / rel, "rb") as src:
+                return _copy_hashing(src, dest)
         except FileNotFoundError:
-            return False
-        return True
+            return None
 
-    def upload(self, src: Path, rel: str) -> None:
+    def upload(self, src: Path, rel: str, expect: str = "") -> None:
         final = self.root / rel
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = final.parent / f".{final.name}.{uuid.uuid4().hex}.part"
         try:
-            shutil.copyfile(src, tmp)
-            with open(tmp, "rb+") as f:
-                os.fsync(f.fileno())
+            with open(src, "rb") as f:
+                got = _copy_hashing(f, tmp, durable=False)  # checked when read back (see the module docstring)
+            if expect and got != expect:
+                raise CorruptObjectError(f"{src} is damaged (its bytes hash to {got}, not {expect}): not sent; "
+                                         "run `pipeline verify`")
             os.chmod(tmp, 0o444)
             os.replace(tmp, final)
         finally:
@@ -170,19 +177,16 @@ class S3Backend:
                 return None
             raise self._fail("read", rel, e) from None
 
-    def download(self, rel: str, dest: Path) -> bool:
+    def download(self, rel: str, dest: Path) -> str | None:
         try:
-            body = self.client.get_object(Bucket=self.bucket, Key=self._key(rel))["Body"]
-            with open(dest, "wb") as f:
-                while chunk := body.read(_PART):
-                    f.write(chunk)
+            return _copy_hashing(self.client.get_object(Bucket=self.bucket, Key=self._key(rel))["Body"], dest)
         except self._errors as e:
             if _absent(e):
-                return False
+                return None
             raise self._fail("download", rel, e) from None
-        return True
 
-    def upload(self, src: Path, rel: str) -> None:
+    def upload(self, src: Path, rel: str, expect: str = "") -> None:
+        _check(src, expect)
         try:
             if src.stat().st_size < 64 * _PART:
                 with open(src, "rb") as f:
@@ -238,14 +242,15 @@ class FsspecBackend:
         except FileNotFoundError:
             return None
 
-    def download(self, rel: str, dest: Path) -> bool:
+    def download(self, rel: str, dest: Path) -> str | None:
         try:
-            self.fs.get_file(self._path(rel), str(dest))
+            with self.fs.open(self._path(rel), "rb") as src:
+                return _copy_hashing(src, dest)
         except FileNotFoundError:
-            return False
-        return True
+            return None
 
-    def upload(self, src: Path, rel: str) -> None:
+    def upload(self, src: Path, rel: str, expect: str = "") -> None:
+        _check(src, expect)
         final = self._path(rel)
         tmp = f"{final.rsplit('/', 1)[0]}/.{uuid.uuid4().hex}.part"
         self.fs.makedirs(final.rsplit("/", 1)[0], exist_ok=True)
@@ -271,6 +276,27 @@ def open_backend(url: str, endpoint_url: str = "", region: str = "", jobs: int =
     if scheme == "s3":
         return S3Backend(url, endpoint_url, region, jobs)
     return FsspecBackend(url)
+
+
+def _copy_hashing(src: Any, dest: Path, durable: bool = True) -> str:
+    """Copy a readable stream into ``dest`` (fsynced when ``durable``), hashing it on the way; its sha256."""
+    h = hashlib.sha256()
+    with open(dest, "wb") as f:
+        while chunk := src.read(_PART):
+            h.update(chunk)
+            f.write(chunk)
+        if durable:
+            f.flush()
+            os.fsync(f.fileno())
+    return "sha256:" + h.hexdigest()
+
+
+def _check(src: Path, expect: str) -> None:
+    if expect:
+        got = digest_file(src)
+        if got != expect:
+            raise CorruptObjectError(f"{src} is damaged (its bytes hash to {got}, not {expect}): not sent; "
+                                     "run `pipeline verify`")
 
 
 def _botocore_errors() -> tuple[type[Exception], ...]:
@@ -305,7 +331,5 @@ def _describe(e: Exception) -> str:
 def scratch_root(url: str) -> Path:
     """A worker's own store on a machine that shares no filesystem with the driver (one per remote;
     under ``$VLN3D_SCRATCH``, else the temporary folder)."""
-    import hashlib
-
     tag = hashlib.sha256(url.encode()).hexdigest()[:16]
     return Path(os.environ.get("VLN3D_SCRATCH", tempfile.gettempdir())) / f"vln3d-worker-{tag}"

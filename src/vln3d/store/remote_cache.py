@@ -23,7 +23,7 @@ from typing import Any
 import orjson
 
 from vln3d.errors import CorruptObjectError
-from vln3d.store.objects import ObjectStore, digest_file
+from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
 from vln3d.store.remote import Backend, RemoteError, open_backend
 
@@ -113,26 +113,26 @@ class RemoteCache:
         os.close(fd)
         tmp = Path(name)
         try:
-            if not self.backend.download(object_rel(digest, ext), tmp):
+            actual = self.backend.download(object_rel(digest, ext), tmp)
+            if actual is None:
                 raise CorruptObjectError(f"object {digest}.{ext} is not on the remote {self.where} "
                                          f"(nor in {objects.root}); push it from a store that has it")
-            actual = digest_file(tmp)
             if actual != digest:
                 raise CorruptObjectError(
                     f"the remote's copy of {digest}.{ext} ({self.where}/{object_rel(digest, ext)}) is corrupt or "
                     f"truncated: its {tmp.stat().st_size} bytes hash to {actual}; it was not taken into "
                     f"{objects.root} (push it again from a store that has it)")
             n = tmp.stat().st_size
-            objects.adopt(tmp, digest, ext)
+            objects.adopt(tmp, digest, ext)  # hashed, and fsynced by the download: durable before any record
             return n
         finally:
             tmp.unlink(missing_ok=True)
 
     def send(self, objects: ObjectStore, digest: str, ext: str) -> int:
-        """Upload one local object (checked first: a damaged local copy is never sent); its size."""
-        path = objects.check(digest, ext)
+        """Upload one local object (hashed as it is read: a damaged local copy is never sent); its size."""
+        path = objects.path(digest, ext)
         n = path.stat().st_size
-        self.backend.upload(path, object_rel(digest, ext))
+        self.backend.upload(path, object_rel(digest, ext), expect=digest)
         with self._lock:
             if "objects/" in self._index:
                 self._index["objects/"][object_rel(digest, ext)] = n
