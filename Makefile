@@ -48,7 +48,7 @@ test-fast: setup  ## the edit loop: lint + unit and engine tests, no training or
 smoke: setup  ## one scan end to end, nothing stale after, manifests unchanged
 	bash tests/smoke/run.sh
 
-bench: setup  ## the benchmarks (about 75 minutes: dvc's populate, 4 scans at 640 x 512); figures -> docs/benchmarks.md
+bench: setup  ## the benchmarks (about 85 minutes: dvc's populate, 4 scans at 640 x 512); figures -> docs/benchmarks.md
 	$(BIN)/python -m pip install -q -e '.[bench]'
 	$(BIN)/python benchmarks/noop_overhead.py
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/voxelize.py
@@ -58,6 +58,7 @@ bench: setup  ## the benchmarks (about 75 minutes: dvc's populate, 4 scans at 64
 	NUMBA_NUM_THREADS=1 $(BIN)/python benchmarks/scaling.py  # about 40 minutes: 4 scans at 640 x 512
 	$(BIN)/python benchmarks/segment.py
 	$(BIN)/python benchmarks/face.py --run
+	$(BIN)/python benchmarks/remote.py  # about 10 minutes: the demo once, push / pull to a folder and to moto's S3
 	@echo "benchmarks/full_resolution.py (one scan at 1280 x 1024, about 25 minutes) is run on its own"
 	$(BIN)/python benchmarks/raycast.py
 	$(BIN)/python benchmarks/image_io.py

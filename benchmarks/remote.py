@@ -118,6 +118,7 @@ def main() -> int:
               f"{len(setup)} records on the remote first")
     rows: list[tuple[str, str, str, list[float], list[float], str, list[float], int]] = []
     n = 0
+    synced: dict[str, list[float]] = {}
 
     def fresh_store() -> Path:
         nonlocal n
@@ -160,6 +161,8 @@ def main() -> int:
                 times["base_up"].append(up)
                 times["base_down"].append(down)
             base = "cp -r" if kind == "folder" else "boto3 TransferManager"
+            if kind == "folder":
+                synced[name] = SYNCED[-args.repeats:]
             rows.append((kind, name, "push", times["push"], times["push_t"], f"{base} (upload)", times["base_up"],
                          size(push_files)))
             rows.append((kind, name, "pull", times["pull"], times["pull_t"], f"{base} (download)", times["base_down"],
@@ -177,12 +180,19 @@ def main() -> int:
         print(f"{kind:<10} {name:<12} {op:<5} {med(cmd):>9.3f} {med(tr):>10.3f} {nbytes / 1e6 / med(tr):>7.1f}   "
               f"{base_name:<30} {med(base):>7.3f} {nbytes / 1e6 / med(base):>7.1f}  {med(tr) / med(base):>8.2f}x"
               f"           {med(cmd) / med(base):>8.2f}x")
+    for name, ts in synced.items():
+        pulled = next(r for r in rows if r[0] == "folder" and r[1] == name and r[2] == "pull")
+        print(f"folder pull of {name}: against `cp -r` then `sync -f` (a durable copy, as the store's objects and "
+              f"records are fsynced): {med(ts):.3f} s, transfer / baseline {med(pulled[4]) / med(ts):.2f}x")
     print(f"\nread-through no-op: `pipeline run --remote` in a new store (dataset already built: {dataset_s:.1f} s "
           f"more on a machine that has to build it), to FRESH, against recomputing the demo ({recompute:.1f} s):")
     for kind, t in [("folder", noop_dir), *([("S3 (moto)", noop_s3)] if "noop_s3" in locals() else [])]:
         print(f"  {kind:<10} {t:7.2f} s   {recompute / t:.0f}x less time than recomputing "
               f"({recompute / (t + dataset_s):.1f}x with the dataset build)")
     return 0
+
+
+SYNCED: list[float] = []  # cp -r then `sync -f` of the folder pull baselines, in order
 
 
 def baseline(kind: str, files: list[tuple[Path, str]], where: Path, n: int) -> tuple[float, float]:
@@ -197,7 +207,12 @@ def baseline(kind: str, files: list[tuple[Path, str]], where: Path, n: int) -> t
         up = time.perf_counter() - t0
         t0 = time.perf_counter()
         subprocess.run(["cp", "-r", str(where / "remote"), str(where / "down")], check=True)
-        return up, time.perf_counter() - t0
+        down = time.perf_counter() - t0
+        t0 = time.perf_counter()  # the same copy made durable, as a store's objects and records are
+        subprocess.run(["cp", "-r", str(where / "remote"), str(where / "down-synced")], check=True)
+        subprocess.run(["sync", "-f", str(where / "down-synced")], check=True)
+        SYNCED.append(time.perf_counter() - t0)
+        return up, down
     import boto3
     from boto3.s3.transfer import TransferConfig, create_transfer_manager
 

@@ -52,6 +52,9 @@ def test_push_and_read_through_an_s3_bucket(tmp_path, s3, test_log):
     assert got.ok and read_log(test_log) == [] and sum(s.remote for s in got.stages) == 19
     same_manifests(a, b)
     assert {r.state for r in status(engine(tmp_path, "B", None))} == {"FRESH"}
+    for f in tmp_path.rglob("*"):  # the credentials are nowhere in the stores, records, manifests or logs
+        if f.is_file() and f.suffix in ("", ".json", ".log", ".txt"):
+            assert ENV["AWS_SECRET_ACCESS_KEY"].encode() not in f.read_bytes(), f
 
 
 def test_pull_one_stage_and_a_corrupt_object_in_the_bucket(tmp_path, s3, test_log):

@@ -8,7 +8,10 @@
 #     without SIMD, torch's default ISA, one thread): the same manifests, byte for byte, and
 #     metrics within tolerance: what another CPU would see;
 #  3. as run 1 again: the store's full lock files (every digest, <store>/manifests/) identical to
-#     run 1's: on one machine even float training is bit-for-bit deterministic.
+#     run 1's: on one machine even float training is bit-for-bit deterministic;
+#  4. another machine with a remote cache (docs/remote.md): run 1's store pushed to a folder
+#     remote, then an empty store reads through it: it computes nothing, is FRESH without the
+#     remote, verifies, and writes the committed manifests byte for byte.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BIN=${BIN:-.venv/bin}
@@ -16,7 +19,7 @@ TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 run() { "$BIN/pipeline" run --config configs/smoke.yaml "$@"; }
 
-echo "smoke 1/3: this machine's code paths"
+echo "smoke 1/4: this machine's code paths"
 run --store "$TMP/a"
 "$BIN/pipeline" status --config configs/smoke.yaml --store "$TMP/a" --strict
 "$BIN/pipeline" verify --config configs/smoke.yaml --store "$TMP/a"
@@ -32,7 +35,7 @@ if [ -n "$untracked" ]; then
 fi
 "$BIN/python" tests/smoke/metrics.py --store "$TMP/a"
 
-echo "smoke 2/3: other CPU code paths forced"
+echo "smoke 2/4: other CPU code paths forced"
 dispatch=$("$BIN/python" -c "from numpy._core._multiarray_umath import __cpu_dispatch__ as d; print(' '.join(d))")
 env NPY_DISABLE_CPU_FEATURES="$dispatch" ATEN_CPU_CAPABILITY=default NUMBA_CPU_NAME=generic NUMBA_NUM_THREADS=1 \
     OMP_NUM_THREADS=1 JSIMD_FORCENONE=1 OPENBLAS_CORETYPE=Prescott \
@@ -43,10 +46,28 @@ if ! diff -r manifests/smoke "$TMP/manifests-b"; then
 fi
 "$BIN/python" tests/smoke/metrics.py --store "$TMP/b"
 
-echo "smoke 3/3: a rerun on this machine is byte-identical"
+echo "smoke 3/4: a rerun on this machine is byte-identical"
 run --store "$TMP/c"
 if ! diff -r "$TMP/a/manifests" "$TMP/c/manifests"; then
   echo "smoke: two fresh stores on this machine differ (above): a stage is not deterministic" >&2
   exit 1
 fi
+echo "smoke 4/4: an empty store reads through a remote cache that run 1 pushed to"
+"$BIN/pipeline" push --config configs/smoke.yaml --store "$TMP/a" --remote "$TMP/remote" --quiet
+"$BIN/pipeline" run --config configs/smoke.yaml --store "$TMP/d" --manifests "$TMP/manifests-d" \
+    --remote "$TMP/remote" --quiet --json > "$TMP/readthrough.json"
+"$BIN/python" - "$TMP/readthrough.json" <<'PY'
+import json, sys
+rep = json.load(open(sys.argv[1]))
+bad = [s for s in rep["stages"] if s["ran"] or s["remote"] != s["partitions"]]
+if not rep["ok"] or bad:
+    sys.exit(f"smoke: reading through the remote computed something, or took less than every unit: {bad}")
+print(f"read through: {sum(s['remote'] for s in rep['stages'])} units from the remote, none computed")
+PY
+if ! diff -r manifests/smoke "$TMP/manifests-d"; then
+  echo "smoke: the store that read through the remote wrote other manifests (above)" >&2
+  exit 1
+fi
+"$BIN/pipeline" status --config configs/smoke.yaml --store "$TMP/d" --manifests "$TMP/manifests-d" --strict
+"$BIN/pipeline" verify --config configs/smoke.yaml --store "$TMP/d" --manifests "$TMP/manifests-d"
 echo "smoke: OK"

@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib.util
 import os
 import re
 import tempfile
+import threading
 import uuid
 from pathlib import Path
 from typing import Any, Protocol
@@ -130,26 +132,39 @@ class S3Backend:
     """``s3://bucket/prefix`` through boto3 (the ``remote`` extra)."""
 
     def __init__(self, url: str, endpoint_url: str = "", region: str = "", jobs: int = 8) -> None:
-        try:
-            import boto3
-            import botocore.config
-        except ImportError:
-            raise ConfigError(f"remote {url}: S3 needs boto3: pip install 'vln3d[remote]'") from None
+        if importlib.util.find_spec("boto3") is None:
+            raise ConfigError(f"remote {redact(url)}: S3 needs boto3: pip install 'vln3d[remote]'")
         parts = urlsplit(url)
         self.bucket, self.prefix = parts.netloc, parts.path.strip("/")
         if not self.bucket:
-            raise ConfigError(f"remote.url {url!r}: write s3://BUCKET/PREFIX")
+            raise ConfigError(f"remote.url {redact(url)!r}: write s3://BUCKET/PREFIX")
         self.where = redact(url)
-        endpoint = endpoint_url or os.environ.get("AWS_ENDPOINT_URL_S3") or os.environ.get("AWS_ENDPOINT_URL")
-        if endpoint:
-            check_url(endpoint, "remote.endpoint_url")
-        region = region or os.environ.get("AWS_DEFAULT_REGION") or os.environ.get("AWS_REGION") or None
-        session = boto3.session.Session()
-        cfg = botocore.config.Config(max_pool_connections=max(10, 2 * jobs),
-                                     retries={"max_attempts": 5, "mode": "standard"})
-        self.client = session.client("s3", endpoint_url=endpoint or None, region_name=region or "us-east-1",
-                                     config=cfg)
-        self._errors = (self.client.exceptions.ClientError, *_botocore_errors())
+        env = os.environ
+        self.endpoint = endpoint_url or env.get("AWS_ENDPOINT_URL_S3") or env.get("AWS_ENDPOINT_URL") or ""
+        if self.endpoint:
+            check_url(self.endpoint, "remote.endpoint_url")
+        self.region = region or os.environ.get("AWS_DEFAULT_REGION") or os.environ.get("AWS_REGION") or "us-east-1"
+        self.jobs = jobs
+        self._lock = threading.Lock()
+        self._client: Any = None
+
+    @property
+    def client(self) -> Any:
+        """The boto3 client, made on first use (a command that never talks to S3 never imports boto3)."""
+        with self._lock:
+            if self._client is None:
+                import boto3
+                import botocore.config
+
+                cfg = botocore.config.Config(max_pool_connections=max(10, 2 * self.jobs),
+                                             retries={"max_attempts": 5, "mode": "standard"})
+                self._client = boto3.session.Session().client("s3", endpoint_url=self.endpoint or None,
+                                                              region_name=self.region, config=cfg)
+            return self._client
+
+    @property
+    def _errors(self) -> tuple[type[Exception], ...]:
+        return (self.client.exceptions.ClientError, *_botocore_errors())
 
     def _key(self, rel: str) -> str:
         return f"{self.prefix}/{rel}" if self.prefix else rel
