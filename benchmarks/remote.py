@@ -141,7 +141,8 @@ def main() -> int:
             for _ in range(args.repeats):
                 n += 1
                 url = str(work / f"remote-{n}") if kind == "folder" else f"s3://bench/r{n}"
-                eng = engine(a_store, a_man, url)  # (its client made before the clock starts)
+                eng = engine(a_store, a_man, url)
+                getattr(eng.remote.backend, "client", None)  # its S3 client made before the clock starts
                 if setup:  # what encode was made from, there already (records and objects): not timed
                     assert push_records(engine(a_store, a_man, url), setup, progress=False).ok
                 t0 = time.perf_counter()
@@ -151,6 +152,7 @@ def main() -> int:
                 times["push_t"].append(rep.seconds)
                 assert rep.ok and rep.sent + rep.records_sent == len(push_files), rep.line()
                 b = engine(fresh_store(), work / f"m-B-{n}", url)
+                getattr(b.remote.backend, "client", None)
                 t0 = time.perf_counter()
                 got = pull(b, [] if name == "whole store" else ["encode"], progress=False)
                 times["pull"].append(time.perf_counter() - t0)

@@ -20,6 +20,7 @@ from vln3d.pipeline.sync import pull, push
 from vln3d.store.maintenance import verify
 from vln3d.store.objects import digest_file
 from vln3d.store.remote import DirectoryBackend, check_url, redact
+from vln3d.store.remote_cache import RemoteCache
 
 REF = "engine_stages:PIPELINE"
 
@@ -92,7 +93,9 @@ def test_pull_of_one_stage_fetches_its_objects_and_only_the_records_of_what_it_n
     assert Counter(line.split()[0] for line in read_log(test_log)) == {"summary": 1}
 
 
-def test_an_interrupted_push_resumes_without_resending(tmp_path, test_log, monkeypatch):
+@pytest.mark.parametrize("few", [256, 0], ids=["asked-one-by-one", "listed"])
+def test_an_interrupted_push_resumes_without_resending(tmp_path, test_log, monkeypatch, few):
+    monkeypatch.setattr(RemoteCache, "FEW", few)  # small pushes ask per name; large ones list the remote
     remote = tmp_path / "remote"
     a = engine(tmp_path, "A", str(remote))
     assert run(a, progress=False).ok
@@ -229,7 +232,8 @@ def test_the_cli_push_pull_run_and_status(tmp_path, capsys, test_log):
     def cli(name: str, *args: str) -> tuple[int, str]:
         code = main([args[0], "--pipeline", REF, "--store", str(tmp_path / f"store-{name}"),
                      "--manifests", str(tmp_path / f"m-{name}"), *args[1:]])
-        return code, capsys.readouterr().out
+        out = capsys.readouterr()
+        return code, out.out + out.err
 
     assert cli("A", "run", "--remote", remote, "--push")[0] == 0
     code, out = cli("A", "push", "--remote", remote, "--json")
@@ -241,9 +245,11 @@ def test_the_cli_push_pull_run_and_status(tmp_path, capsys, test_log):
     code, out = cli("B", "run", "--remote", remote)
     assert code == 0 and "19 of 19 units came from it" in out and read_log(test_log) == []
     code, out = cli("C", "pull", "--stage", "total", "--remote", remote)
-    assert code == 0 and "2 objects fetched" in out and out.strip().endswith("OK")
+    assert code == 0 and "2 objects fetched" in out and "\nOK\n" in out and "pull objects " in out  # progress
     code, out = cli("C", "push")
-    assert code == 2 or "needs a remote" in out
+    assert code == 2 and "error: pipeline push needs a remote: --remote URL, or remote.url in the config" in out
+    code, out = cli("C", "run", "--push")
+    assert code == 2 and "--push needs a remote" in out
 
 
 def test_an_fsspec_filesystem_works_as_a_remote(tmp_path, test_log):

@@ -107,19 +107,24 @@ def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: Remo
     rep = TransferReport(direction, remote.where)
     t0 = time.monotonic()
     bar = TransferProgress(f"{direction} objects", len(todo), stream, progress)
+    few = len(todo) <= remote.FEW  # ask for each name (in the pool) rather than list the whole remote
     if direction == "push":
         def there(r: Ref) -> bool:
-            size = remote.size(*r)  # a copy of another size is a truncated one: sent again
+            size = remote.size(*r, few=few)  # a copy of another size is a truncated one: sent again
             return size is not None and size == objects.path(*r).stat().st_size
-        one: Callable[[Ref], int] = lambda r: remote.send(objects, *r)  # noqa: E731
+
+        def one(r: Ref) -> int:
+            return -1 if few and there(r) else remote.send(objects, *r)
     else:
         def there(r: Ref) -> bool:
             return objects.has(*r)
-        one = lambda r: remote.fetch(objects, *r)  # noqa: E731
+
+        def one(r: Ref) -> int:
+            return remote.fetch(objects, *r)
     bad: set[Ref] = set()
     pending = []
     for r in todo:
-        if there(r):
+        if not (few and direction == "push") and there(r):
             rep.there += 1
             bar.update("there")
         else:
@@ -135,6 +140,10 @@ def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: Remo
                 rep.failed.append(str(e))
                 bar.update("failed")
             else:
+                if n < 0:  # found there when asked
+                    rep.there += 1
+                    bar.update("there")
+                    continue
                 rep.sent += 1
                 rep.bytes += n
                 bar.update("done", n)
@@ -149,10 +158,11 @@ def move_records(direction: str, keys: Iterable[str], records: RecordStore, remo
     remote's record locally and says whether it did (False: it was there already)."""
     t0 = time.monotonic()
     keys = sorted(set(keys))
+    few = len(keys) <= remote.FEW
 
     def one(key: str) -> bool:
         if direction == "push":
-            if remote.has_record(key):
+            if remote.has_record(key, few=few):
                 return False
             remote.send_record(records, key)
             return True

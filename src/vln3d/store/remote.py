@@ -74,6 +74,8 @@ class Backend(Protocol):
 
     def upload(self, src: Path, rel: str, expect: str = "") -> None: ...  # atomic; ``expect``: the bytes' sha256
 
+    def size(self, rel: str) -> int | None: ...  # None when absent (one request: HEAD, stat)
+
     def exists(self, rel: str) -> bool: ...
 
 
@@ -123,6 +125,12 @@ class DirectoryBackend:
             os.replace(tmp, final)
         finally:
             tmp.unlink(missing_ok=True)
+
+    def size(self, rel: str) -> int | None:
+        try:
+            return (self.root / rel).stat().st_size
+        except FileNotFoundError:
+            return None
 
     def exists(self, rel: str) -> bool:
         return (self.root / rel).exists()
@@ -211,14 +219,16 @@ class S3Backend:
         except self._errors as e:
             raise self._fail("upload", rel, e) from None
 
-    def exists(self, rel: str) -> bool:
+    def size(self, rel: str) -> int | None:
         try:
-            self.client.head_object(Bucket=self.bucket, Key=self._key(rel))
+            return int(self.client.head_object(Bucket=self.bucket, Key=self._key(rel))["ContentLength"])
         except self._errors as e:
             if _absent(e):
-                return False
+                return None
             raise self._fail("look up", rel, e) from None
-        return True
+
+    def exists(self, rel: str) -> bool:
+        return self.size(rel) is not None
 
 
 class FsspecBackend:
@@ -271,6 +281,12 @@ class FsspecBackend:
         self.fs.makedirs(final.rsplit("/", 1)[0], exist_ok=True)
         self.fs.put_file(str(src), tmp)
         self.fs.mv(tmp, final)
+
+    def size(self, rel: str) -> int | None:
+        try:
+            return int(self.fs.info(self._path(rel)).get("size") or 0)
+        except FileNotFoundError:
+            return None
 
     def exists(self, rel: str) -> bool:
         return bool(self.fs.exists(self._path(rel)))

@@ -69,17 +69,32 @@ class RemoteCache:
         with self._lock:
             self._index.clear()
 
-    def size(self, digest: str, ext: str) -> int | None:
-        """The size of the remote's copy of an object, or None when it holds none."""
-        return self._listed("objects/").get(object_rel(digest, ext))
+    # Below this many names, asking for each (in parallel) is cheaper than listing the whole remote.
+    FEW = 256
+
+    def size(self, digest: str, ext: str, few: bool = False) -> int | None:
+        """The size of the remote's copy of an object, or None when it holds none: from the listing,
+        or asked for this one name (``few``, or a remote that is not listed) until it is listed."""
+        rel = object_rel(digest, ext)
+        with self._lock:
+            listed = self._index.get("objects/")
+        if listed is not None:
+            return listed.get(rel)
+        if few or not self.listed:
+            return self.backend.size(rel)
+        return self._listed("objects/").get(rel)
 
     def holds(self, digest: str, ext: str) -> bool:
         if not self.listed:
             return self.backend.exists(object_rel(digest, ext))
         return self.size(digest, ext) is not None
 
-    def has_record(self, key: str) -> bool:
-        if not self.listed:
+    def has_record(self, key: str, few: bool = False) -> bool:
+        with self._lock:
+            listed = self._index.get("runs/")
+        if listed is not None:
+            return record_rel(key) in listed
+        if few or not self.listed:
             return self.backend.exists(record_rel(key))
         return record_rel(key) in self._listed("runs/")
 
