@@ -11,7 +11,7 @@ from typing import TextIO
 QUIET_ENV = "VLN3D_QUIET"
 
 
-def _fmt_seconds(s: float) -> str:
+def fmt_seconds(s: float) -> str:
     s = round(s)
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else f"{s // 60}m{s % 60:02d}s"
 
@@ -51,13 +51,13 @@ class Progress:
         elapsed = time.monotonic() - self.t0
         rate = self.done / elapsed if elapsed > 0 else 0.0
         left = self.total - self.count
-        eta = _fmt_seconds(left / rate) if rate > 0 and left else "-"
+        eta = fmt_seconds(left / rate) if rate > 0 and left else "-"
         width = 20
         filled = int(width * self.count / self.total) if self.total else width
         bar = "#" * filled + "." * (width - filled)
         return (f"{self.label:<18} [{bar}] {self.count}/{self.total}  done {self.done}  "
                 f"cached {self.cached}  failed {self.failed}  {rate:.1f}/s  "
-                f"ETA {eta}  ({_fmt_seconds(elapsed)})")
+                f"ETA {eta}  ({fmt_seconds(elapsed)})")
 
     def _draw(self, final: bool) -> None:
         text = self.line()

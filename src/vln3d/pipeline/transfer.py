@@ -8,7 +8,6 @@ and only when all of them made it (:func:`move_records`).
 
 from __future__ import annotations
 
-import sys
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -16,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 from vln3d.errors import Vln3dError
-from vln3d.progress import QUIET_ENV, _fmt_seconds
+from vln3d.progress import Progress, fmt_seconds
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
 from vln3d.store.remote_cache import RemoteCache
@@ -62,42 +61,26 @@ class TransferReport:
         return {**self.__dict__, "ok": self.ok, "mb_per_s": round(self.mb_per_s, 3)}
 
 
-class TransferProgress:
-    """One line of objects done / there / failed, MB, MB/s and ETA, like the run's progress."""
+class TransferProgress(Progress):
+    """The run's progress line for a transfer: objects done / there / failed, MB, MB/s and ETA."""
 
     def __init__(self, label: str, total: int, stream: TextIO | None = None, enabled: bool = True) -> None:
-        import os
+        super().__init__(label, total, stream, enabled=enabled and total > 0)
+        self.bytes = 0
 
-        self.label, self.total, self.stream = label, total, stream or sys.stderr
-        self.enabled = enabled and os.environ.get(QUIET_ENV) != "1" and total > 0
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.interval = 0.1 if self.tty else 5.0
-        self.done = self.there = self.failed = self.bytes = 0
-        self.t0 = self._last = time.monotonic()
-
-    def update(self, status: str, n: int = 0) -> None:
-        setattr(self, status, getattr(self, status) + 1)
+    def moved(self, status: str, n: int = 0) -> None:
+        """One object: ``done`` (``n`` bytes moved), ``there`` or ``failed``."""
         self.bytes += n
-        now = time.monotonic()
-        if self.enabled and now - self._last >= self.interval:
-            self._last = now
-            self._draw(False)
+        self.update({"done": "ok", "there": "cached"}.get(status, "failed"))
 
-    def _draw(self, final: bool) -> None:
-        count = self.done + self.there + self.failed
+    def line(self) -> str:
         elapsed = time.monotonic() - self.t0
-        rate = self.bytes / 1e6 / elapsed if elapsed > 0 else 0.0
-        per = count / elapsed if elapsed > 0 else 0.0
-        eta = _fmt_seconds((self.total - count) / per) if per > 0 and count < self.total else "-"
-        filled = int(20 * count / self.total) if self.total else 20
-        text = (f"{self.label:<18} [{'#' * filled}{'.' * (20 - filled)}] {count}/{self.total}  done {self.done}  "
-                f"there {self.there}  failed {self.failed}  {self.bytes / 1e6:.1f} MB  {rate:.1f} MB/s  ETA {eta}")
-        self.stream.write(("\r" + text + "\x1b[K" + ("\n" if final else "")) if self.tty else text + "\n")
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            self._draw(True)
+        per = self.count / elapsed if elapsed > 0 else 0.0
+        eta = fmt_seconds((self.total - self.count) / per) if per > 0 and self.count < self.total else "-"
+        filled = int(20 * self.count / self.total) if self.total else 20
+        return (f"{self.label:<18} [{'#' * filled}{'.' * (20 - filled)}] {self.count}/{self.total}  done {self.done}  "
+                f"there {self.cached}  failed {self.failed}  {self.bytes / 1e6:.1f} MB  "
+                f"{self.bytes / 1e6 / elapsed if elapsed > 0 else 0.0:.1f} MB/s  ETA {eta}")
 
 
 def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: RemoteCache, *,
@@ -126,7 +109,7 @@ def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: Remo
     for r in todo:
         if not (few and direction == "push") and there(r):
             rep.there += 1
-            bar.update("there")
+            bar.moved("there")
         else:
             pending.append(r)
     with ThreadPoolExecutor(max_workers=remote.jobs) as pool:
@@ -138,15 +121,15 @@ def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: Remo
             except (Vln3dError, OSError) as e:
                 bad.add(r)
                 rep.failed.append(str(e))
-                bar.update("failed")
+                bar.moved("failed")
             else:
                 if n < 0:  # found there when asked
                     rep.there += 1
-                    bar.update("there")
+                    bar.moved("there")
                     continue
                 rep.sent += 1
                 rep.bytes += n
-                bar.update("done", n)
+                bar.moved("done", n)
     bar.close()
     rep.seconds = time.monotonic() - t0
     return rep, bad
