@@ -35,7 +35,7 @@ from s3_server import ENV, available, s3_server  # noqa: E402
 from vln3d.config import RemoteOptions, load_config  # noqa: E402
 from vln3d.pipeline import Engine  # noqa: E402
 from vln3d.pipeline.sync import pull, push, push_records  # noqa: E402
-from vln3d.pipeline.through import published_refs  # noqa: E402
+from vln3d.store.codecs import published_refs  # noqa: E402
 from vln3d.store.remote_cache import object_rel, record_rel  # noqa: E402
 
 

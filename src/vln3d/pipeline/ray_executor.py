@@ -26,7 +26,7 @@ from vln3d.pipeline.cores import share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
 from vln3d.pipeline.unit import Unit
 from vln3d.pipeline.worker import Result, execute, remote_cache
-from vln3d.store.codecs import object_refs, unstored
+from vln3d.store.codecs import published_refs
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
 from vln3d.store.remote import scratch_root
@@ -59,10 +59,8 @@ def publish(objects: ObjectStore, records: RecordStore, remote: RemoteCache, res
         if r.status != "ok" or r.record is None:
             continue
         try:
-            skip = unstored(r.record)
-            for name, meta in r.record["outputs"].items():
-                for digest, ext in object_refs(meta) if name not in skip else ():
-                    remote.send(objects, digest, ext)
+            for digest, ext in published_refs(r.record):
+                remote.send(objects, digest, ext)
             remote.send_record(records, r.key)
         except (Vln3dError, OSError) as e:
             r.status, r.error = "failed", f"computed, but not published to the remote: {e}"

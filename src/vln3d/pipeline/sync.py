@@ -18,10 +18,10 @@ from typing import Any, TextIO
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner
-from vln3d.pipeline.through import ReadThrough, published_refs
+from vln3d.pipeline.through import ReadThrough
 from vln3d.pipeline.transfer import Ref, TransferReport, move, move_records
 from vln3d.pipeline.unit import Unit
-from vln3d.store.codecs import object_refs
+from vln3d.store.codecs import object_refs, published_refs
 from vln3d.store.lease import run_lease
 from vln3d.store.remote_cache import RemoteCache
 

@@ -19,16 +19,10 @@ from typing import Any, TextIO
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key
-from vln3d.pipeline.transfer import Ref, TransferReport, move
+from vln3d.pipeline.transfer import TransferReport, move
 from vln3d.pipeline.unit import Unit
-from vln3d.store.codecs import object_refs, unstored
+from vln3d.store.codecs import published_refs
 from vln3d.store.remote_cache import RemoteCache
-
-
-def published_refs(rec: dict[str, Any]) -> list[Ref]:
-    """The (digest, ext) of every object a run record's published outputs point at."""
-    skip = unstored(rec)
-    return [r for name, meta in rec["outputs"].items() if name not in skip for r in object_refs(meta)]
 
 
 def record_problem(rec: dict[str, Any], unit: Unit) -> str:

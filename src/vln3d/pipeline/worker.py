@@ -28,7 +28,7 @@ from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, cache_key, to_canonical
 from vln3d.pipeline.stage import TRANSIENT_KINDS, Partition, Stage
 from vln3d.pipeline.unit import Unit, address
-from vln3d.store.codecs import load_artifact, materialize, missing_objects, save_output, unstored
+from vln3d.store.codecs import load_artifact, materialize, missing_objects, published_refs, save_output, unstored
 from vln3d.store.objects import DigestOnlyStore, ObjectStore
 from vln3d.store.records import RecordStore
 from vln3d.store.sources import check_unchanged
@@ -248,7 +248,7 @@ class Task:
         """Read through inside a task: a unit whose key was known only here (its input computed by an
         earlier unit of the task) is taken from the remote when it holds it — objects hashed on the
         way in, the record written last. None when it does not (or holds something else)."""
-        from vln3d.pipeline.through import published_refs, record_problem
+        from vln3d.pipeline.through import record_problem
 
         remote = self.objects.remote
         assert remote is not None
@@ -259,7 +259,7 @@ class Task:
             for digest, ext in published_refs(rec):
                 if not self.objects.has(digest, ext):
                     remote.fetch(self.objects, digest, ext)
-        except (StoreError, OSError, Vln3dError):
+        except (OSError, Vln3dError):
             return None  # computed here instead (the remote's copy is damaged or out of reach)
         self.records.write(rec)
         return rec

@@ -232,6 +232,12 @@ def unstored(rec: dict[str, Any]) -> tuple[str, ...]:
     return tuple(rec.get("transient", ()))
 
 
+def published_refs(rec: dict[str, Any]) -> list[tuple[str, str]]:
+    """The (digest, ext) of every object a run record's published outputs point at."""
+    skip = unstored(rec)
+    return [r for name, meta in rec["outputs"].items() if name not in skip for r in object_refs(meta)]
+
+
 def missing_objects(objects: ObjectStore, rec: dict[str, Any]) -> list[str]:
     """The published outputs of a run record whose objects are not in the store nor on its remote
     (by name; empty when whole). Transient outputs were never published, so they are never missing."""
