@@ -277,3 +277,24 @@ def test_a_damaged_local_object_is_never_sent(tmp_path, test_log):
     assert not rep.ok and any("is damaged" in f and "not sent" in f for f in rep.failed)
     assert not (remote / "runs" / rec["key"][7:9] / f"{rec['key'][7:]}.json").exists()  # nor its record
     assert path.name not in remote_objects(remote)
+
+
+def test_ray_workers_that_find_a_unit_on_the_remote_have_the_driver_record_it(tmp_path, test_log, monkeypatch):
+    """A key known only inside a worker's chain (its input recomputed with new params, same bytes)
+    is taken from the remote by the worker: the driver must record it as it does what workers compute."""
+    pytest.importorskip("ray")
+    from conftest import HELPERS
+
+    monkeypatch.setenv("PYTHONPATH", str(HELPERS))
+    monkeypatch.setenv("VLN3D_SCRATCH", str(tmp_path / "worker-disks"))
+    remote = str(tmp_path / "remote")
+    assert run(engine(tmp_path, "A", remote), executor="ray", jobs=2, progress=False).ok
+    test_log.unlink()
+    # gen.label changes gen's key, never its bytes: square's key (computed in the worker) is on the remote
+    b = engine(tmp_path, "B", remote, sections={"gen": {"label": "relabelled"}})
+    rep = run(b, executor="ray", jobs=2, progress=False)
+    assert rep.ok, rep.failures
+    assert Counter(line.split()[0] for line in read_log(test_log)) == {"gen": 8}
+    assert {s.stage: (s.ran, s.cached) for s in rep.stages}["square"] == (0, 8)
+    assert {r.state for r in status(engine(tmp_path, "B", remote, sections={"gen": {"label": "relabelled"}}))} \
+        == {"FRESH"}

@@ -53,10 +53,11 @@ def _run_remote(ref: str, store_root: str, task: Unit, threads: int = 1,
 
 
 def publish(objects: ObjectStore, records: RecordStore, remote: RemoteCache, result: Result) -> None:
-    """Send what a task computed to the remote: each unit's published objects, then its record. A
-    unit that cannot be sent is reported failed (the driver must not record what others cannot read)."""
+    """Send what a task computed to the remote: each unit's published objects, then its record (and a
+    unit found in this worker's own store that the remote lacks). A unit that cannot be sent is
+    reported failed (the driver must not record what others cannot read)."""
     for r in (result, *result.chained, *result.bundled, *(c for b in result.bundled for c in b.chained)):
-        if r.status != "ok" or r.record is None:
+        if r.record is None or r.status not in ("ok", "cached") or (r.status == "cached" and remote.has_record(r.key)):
             continue
         try:
             for digest, ext in published_refs(r.record):

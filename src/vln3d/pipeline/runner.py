@@ -414,8 +414,8 @@ class _Run:
                 assert res.record is not None
                 if res.status == "ok":
                     self.computed.append(res.record)
-                    if self.ex is not None and self.ex.publishes_remotely:  # its objects are on the remote
-                        self.engine.records.write(res.record)
+                if self.ex is not None and self.ex.publishes_remotely:  # computed or found by a worker: on the remote
+                    self.engine.records.write(res.record)
                 self.planner.computed(unit, res.key, res.outputs, unstored(res.record))
                 sr.entries[res.partition.id] = entry_from_record(res.record)
         return failed
