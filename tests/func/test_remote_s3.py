@@ -77,7 +77,7 @@ def test_missing_credentials_and_bucket_are_one_line_errors(tmp_path, s3, monkey
     b = engine(tmp_path, "B", RemoteOptions(url=f"s3://no-such-bucket-{tmp_path.name[-8:].lower()}/x"))
     with pytest.raises(Exception) as e:
         b.remote.counts()
-    assert "NoSuchBucket" in str(e.value) and "create the bucket" in str(e.value)
+    assert "NoSuchBucket" in str(e.value) and "create the bucket" in str(e.value) and "\n" not in str(e.value)
     monkeypatch.delenv("AWS_ACCESS_KEY_ID")
     monkeypatch.delenv("AWS_SECRET_ACCESS_KEY")
     monkeypatch.setenv("AWS_SHARED_CREDENTIALS_FILE", str(tmp_path / "none"))
@@ -86,6 +86,7 @@ def test_missing_credentials_and_bucket_are_one_line_errors(tmp_path, s3, monkey
     with pytest.raises(Exception) as e:
         c.remote.counts()
     assert "no S3 credentials found" in str(e.value) and "vln3d-test-secret" not in str(e.value)
+    assert "\n" not in str(e.value)
     with pytest.raises(ConfigError):
         engine(tmp_path, "D", RemoteOptions(url="s3://vln3d-test:vln3d-test-secret@bucket/x"))
 

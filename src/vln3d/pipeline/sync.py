@@ -105,7 +105,10 @@ def pull(engine: Engine, stages: Sequence[str] = (), *, progress: bool = True,
          stream: TextIO | None = None) -> SyncReport:
     """Fetch the units of ``stages`` (default: all) from the remote, and the records of what they need
     (under the store's run lease: `pipeline gc` waits, as for a run, while objects come before records)."""
-    need_remote(engine, "pipeline pull")
+    remote = need_remote(engine, "pipeline pull")
+    if remote.counts() == (0, 0, 0):  # a mistyped URL, or nothing pushed yet: say so, not "0 fetched"
+        raise Vln3dError(f"remote {remote.where} holds nothing (no objects, no run records): check the URL, "
+                         "or push to it first")
     with run_lease(engine.store_root):
         return _pull(engine, stages, progress, stream)
 
