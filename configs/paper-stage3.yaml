@@ -7,7 +7,7 @@
 # The voxel, query, pretraining and F_sem units are paper.yaml's (same keys: computed once).
 base: paper.yaml
 run:
-  pipeline: vln3d.stages:rgb_tsv_3d_pipeline
+  pipeline: vln3d.stages:paper_stage3_pipeline
   manifests: manifests/paper-stage3
 rgb_features:
   tsv: data/ResNet-152-places365.tsv      # §4.1: ResNet-152 pretrained on Places365 (the R2R release)

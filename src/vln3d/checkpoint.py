@@ -31,8 +31,8 @@ def save_checkpoint(workdir: Path, model: Any, opt: Any, weights: str, state: di
     import torch
     from safetensors.torch import save_file
 
-    with replacing(Path(workdir) / weights) as tmp:
-        save_file(model.state_dict(), str(tmp))
+    with replacing(Path(workdir) / weights) as tmp:  # from the host: a GPU run resumes anywhere
+        save_file({k: v.detach().cpu() for k, v in model.state_dict().items()}, str(tmp))
     with replacing(Path(workdir) / OPTIM) as tmp:
         torch.save(opt.state_dict(), tmp)
     write_bytes(Path(workdir) / STATE, json.dumps(state).encode(), durable=False)

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
+from vln3d.runtime import note, recording
+
 if TYPE_CHECKING:  # torch is imported where it is used: reading DistParams loads no compute
     import torch
     from torch import nn
@@ -60,7 +62,10 @@ def global_sum(x: float) -> float:
         return float(x)
     import torch
 
-    t = torch.tensor([float(x)], dtype=torch.float64)
+    # NCCL reduces only GPU tensors: the rank's own GPU (launch set it), gloo the host
+    nccl = torch.distributed.get_backend() == "nccl"
+    dev = torch.device("cuda", torch.cuda.current_device()) if nccl else torch.device("cpu")
+    t = torch.tensor([float(x)], dtype=torch.float64, device=dev)
     torch.distributed.all_reduce(t)
     return float(t[0])
 
@@ -94,12 +99,16 @@ def wrap(model: nn.Module) -> Callable[[Callable[[], torch.Tensor]], torch.Tenso
         def forward(self, fn: Callable[[], torch.Tensor]) -> torch.Tensor:
             return fn()
 
-    return nn.parallel.DistributedDataParallel(_Closure(model), find_unused_parameters=True)
+    device = next(model.parameters()).device
+    ids = [device] if device.type == "cuda" else None  # a rank's model on its own GPU (NCCL)
+    return nn.parallel.DistributedDataParallel(_Closure(model), device_ids=ids, find_unused_parameters=True)
 
 
-def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any) -> T:
-    """``fn(*args)`` on ``p.world_size`` forked ranks with a process group; rank 0's return value.
-    One rank: a plain call. A rank that raises makes the launch raise (its message included)."""
+def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any, device: str = "auto") -> T:
+    """``fn(*args)`` on ``p.world_size`` forked ranks with a process group; rank 0's return value
+    (and what it noted of how it ran, :mod:`vln3d.runtime`). One rank: a plain call. A rank that
+    raises makes the launch raise (its message included). ``device`` is the stage's: on CUDA each
+    rank gets a GPU of its own (rank r: GPU r mod the GPUs there) and the backend ``auto`` is NCCL."""
     if p.world_size < 1:
         raise ValueError(f"distributed.world_size must be at least 1, got {p.world_size}")
     if p.world_size == 1:
@@ -107,7 +116,8 @@ def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any) -> T:
     import torch
     import torch.multiprocessing
 
-    backend = p.backend if p.backend != "auto" else ("nccl" if torch.cuda.is_available() else "gloo")
+    cuda = torch.cuda.is_available() and (device == "auto" or device.startswith("cuda"))
+    backend = p.backend if p.backend != "auto" else ("nccl" if cuda else "gloo")
     # Rank 0's result is pickled into a private folder of this launch (mode 0700, outside the
     # store), never into ``workdir``: a file planted in the store could otherwise run code when
     # it is unpickled here (issue 16). ``workdir`` stays the ranks' checkpoint folder.
@@ -119,7 +129,9 @@ def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any) -> T:
                                                                 result),
                                               nprocs=p.world_size, start_method="fork")
         with open(result, "rb") as f:
-            return pickle.load(f)  # written by our own rank 0 into the private folder
+            out, notes = pickle.load(f)  # written by our own rank 0 into the private folder
+        note(**notes, world_size=p.world_size, backend=backend)
+        return out
     finally:
         shutil.rmtree(private, ignore_errors=True)
 
@@ -135,11 +147,12 @@ def _rank_main(rank: int, fn, args, world: int, backend: str, threads: int, rend
         torch.cuda.set_device(rank % torch.cuda.device_count())
     torch.distributed.init_process_group(backend, init_method=f"file://{rendezvous}", rank=rank, world_size=world)
     try:
-        out = fn(*args)
+        with recording() as notes:
+            out = fn(*args)
         if rank == 0:
             tmp = result.with_name(result.name + ".tmp")
             with open(tmp, "wb") as f:
-                pickle.dump(out, f)
+                pickle.dump((out, notes), f)
             os.replace(tmp, result)
     finally:
         torch.distributed.destroy_process_group()

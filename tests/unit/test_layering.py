@@ -3,7 +3,8 @@
 Read from the source (ast; function-level and TYPE_CHECKING imports count too). The floors,
 bottom up, and why (docs/architecture.md):
 - leaves: errors, ids, hashing (canonical JSON, digests), formats (what stages declare and
-  return: pure data), progress, cpuinfo, colours, config, devices, checkpoint, distributed;
+  return: pure data), runtime (what a unit ran on), progress, cpuinfo, colours, config, devices,
+  checkpoint, distributed;
 - data: Matterport readers, geometry, the synthetic generator (knows nothing of caching);
 - models, viz: tensors and pictures (see arrays, never files in the store); nav: the navigator;
 - store: bytes on disk (knows nothing of stages, data or models);
@@ -18,12 +19,13 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2] / "src" / "vln3d"
-LEAVES = {"errors", "ids", "hashing", "formats", "progress", "cpuinfo", "colours", "resources", "atomic"}
+LEAVES = {"errors", "ids", "hashing", "formats", "progress", "cpuinfo", "colours", "resources", "atomic", "runtime"}
 ALLOWED: dict[str, set[str]] = {
     "errors": set(), "ids": {"errors"}, "hashing": set(), "formats": set(), "progress": set(), "cpuinfo": set(),
-    "colours": set(), "resources": set(), "atomic": set(), "config": {"errors"}, "devices": {"errors"},
+    "colours": set(), "resources": set(), "atomic": set(), "runtime": set(), "config": {"errors"},
+    "devices": {"errors"},
     "checkpoint": {"errors", "atomic"},
-    "distributed": {"errors", "progress", "devices"},
+    "distributed": {"errors", "progress", "devices", "runtime"},
     "data": LEAVES,
     "viz": LEAVES | {"data"},
     "models": LEAVES | {"data", "devices", "distributed", "checkpoint"},

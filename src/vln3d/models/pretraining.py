@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
+from vln3d.devices import autocast
 from vln3d.distributed import is_main, shard, share_weighted, wrap
 from vln3d.models.augment import AugmentParams, augment
 from vln3d.models.box_head import BoxPoolHead, dense_targets
@@ -155,11 +156,11 @@ class Batch:
 
 
 def evaluate(model: RegionQueryModel, items: Sequence[tuple[Mapping, np.ndarray, np.ndarray]],
-             batch_size: int = 4) -> dict[str, float]:
+             batch_size: int = 4, precision: str = "fp32") -> dict[str, float]:
     """Accuracy and balanced accuracy over (grid, queries, labels) items, no augmentation."""
     model.eval()
     preds, labs = [], []
-    with torch.no_grad():
+    with torch.no_grad(), autocast(model.device, precision):
         for i in range(0, len(items), batch_size):
             chunk = [it for it in items[i:i + batch_size] if len(it[1])]
             if not chunk:
@@ -179,9 +180,10 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
           weight_decay: float, seed: int, workdir: Path, checkpoint_every: int,
           on_eval: Callable[[int], dict[str, Any]] | None = None, eval_every: int = 0,
           log: Callable[[int, float], None] | None = None, progress: Progress | None = None,
-          loss_args: Mapping[str, float] | None = None) -> list[dict[str, Any]]:
+          loss_args: Mapping[str, float] | None = None, precision: str = "fp32") -> list[dict[str, Any]]:
     """Train for ``steps``, resuming from ``workdir`` if a checkpoint is there; returns the curve.
     ``loss_args`` go to :meth:`RegionQueryModel.loss` (dense_weight, dense_pos_weight, fsem_weight).
+    ``precision`` bf16: each step's forward under autocast (vln3d.devices).
     A non-finite loss stops the run with an error naming the step (its last checkpoint stays)."""
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
     state = load_checkpoint(workdir, model, opt, "model.safetensors")
@@ -195,7 +197,8 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
         torch.manual_seed(seed * 1_000_003 + step)
         b = draw(np.random.default_rng([seed, step]))
         b = Batch(shard(b.grids), shard(b.queries), shard(b.labels))  # this rank's share (all of it in one process)
-        loss, value = run(functools.partial(_step_loss, model, b, loss_args or {}))
+        with autocast(model.device, precision):
+            loss, value = run(functools.partial(_step_loss, model, b, loss_args or {}))
         if not torch.isfinite(loss):
             last = start_of(step, checkpoint_every)
             raise FloatingPointError(f"training loss is {float(loss)} at step {step + 1}: lower the learning rate "

@@ -132,17 +132,25 @@ def load_backbone(name: str, weights: str | Path) -> ResNet:
     return model.eval()
 
 
-def view_features(model: ResNet, views: np.ndarray, size: int, batch: int = 12) -> np.ndarray:
+def view_features(model: ResNet, views: np.ndarray, size: int, batch: int = 12, device: torch.device | None = None,
+                  precision: str = "fp32") -> np.ndarray:
     """(V, H, W, 3) uint8 views -> (V, model.dim) float32 pooled features; each view resized to
-    ``size`` x ``size`` (0 = as it is) and ImageNet-normalised."""
-    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
-    std = torch.tensor(STD).view(1, 3, 1, 1)
+    ``size`` x ``size`` (0 = as it is) and ImageNet-normalised; on ``device`` (the model is moved
+    there; the CPU when None), ``precision`` bf16: the network under autocast."""
+    from vln3d.devices import autocast, to_device
+
+    dev = device or torch.device("cpu")
+    model.to(dev)
+    mean = torch.tensor(MEAN, device=dev).view(1, 3, 1, 1)
+    std = torch.tensor(STD, device=dev).view(1, 3, 1, 1)
     out = []
     with torch.inference_mode():
         for i in range(0, len(views), batch):
-            x = torch.from_numpy(np.ascontiguousarray(views[i:i + batch])).permute(0, 3, 1, 2).float() / 255.0
+            x = to_device(np.ascontiguousarray(views[i:i + batch]), dev).permute(0, 3, 1, 2).float() / 255.0
             if size:
                 x = nn.functional.interpolate(x, size=(size, size), mode="bilinear", align_corners=False,
                                               antialias=True)
-            out.append(model((x - mean) / std).numpy())
+            with autocast(dev, precision):
+                f = model((x - mean) / std)
+            out.append(f.float().cpu().numpy())
     return np.concatenate(out).astype(np.float32)

@@ -80,10 +80,13 @@ class HfSegmenter:
         self.batch_size = batch_size
         self._torch = torch
 
-    def __call__(self, images: list[np.ndarray]) -> np.ndarray:
-        """uint8 (n, H, W) labels for RGB uint8 (H, W, 3) images."""
+    def __call__(self, images: list[np.ndarray], precision: str = "fp32") -> np.ndarray:
+        """uint8 (n, H, W) labels for RGB uint8 (H, W, 3) images (``precision`` bf16: the forward
+        pass under autocast, vln3d.devices)."""
+        from vln3d.devices import autocast
+
         out = []
-        with self._torch.inference_mode():
+        with self._torch.inference_mode(), autocast(self.device, precision):
             for i in range(0, len(images), self.batch_size):
                 batch = images[i:i + self.batch_size]
                 inputs = self.processor(images=batch, return_tensors="pt").to(self.device)

@@ -20,6 +20,15 @@ class NavigatorConfig:
     # "grid": F_sem's cells (positions: direction + distance); "views": the 36 RGB views
     # (positions: their angle features relative to the heading), the paper's RGB branch
     tokens: Literal["grid", "views"] = "grid"
+    # the RGB branch's 36 views each with its heading/elevation angle feature relative to the
+    # agent (EnvDrop's 128-d feature, embedded and added to the projected view), whatever
+    # ``positions`` says of F_sem's tokens; false: the views as an unordered set. Before it
+    # existed the views' angles followed ``positions``: keyed only where it differs from it, so
+    # every config whose behaviour it leaves alone keeps its keys
+    view_angles: bool = field(default=True, metadata={"key": ("unless_equal", "positions")})
+    # the critic's hidden layer; 0: hidden // 2 (the earlier default); the paper: the hidden size
+    # ("1024 for all hidden layers", §4.1)
+    critic_hidden: int = field(default=0, metadata={"key": "non_default"})
 
 
 @dataclass(frozen=True)

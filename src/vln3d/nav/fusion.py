@@ -39,11 +39,14 @@ class Fused(nn.Module):
         self.branches = nn.ModuleDict({k: Navigator(c) for k, c in branches.items()})
         self.acting = tuple(acting)
 
-    def start(self, sentence: torch.Tensor, names: Sequence[str]) -> dict[str, tuple[torch.Tensor, ...]]:
-        return {k: self.branches[k].start(sentence) for k in names}
+    def start(self, sentence: Mapping[str, torch.Tensor], names: Sequence[str]) -> dict[str, tuple[torch.Tensor, ...]]:
+        """Each branch's (h0, c0, g0) from its reading of f_L* (``sentence[branch]``)."""
+        return {k: self.branches[k].start(sentence[k]) for k in names}
 
-    def text_keys(self, text: torch.Tensor, names: Sequence[str]) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
-        return {k: self.branches[k].text_keys(text) for k in names}
+    def text_keys(self, text: Mapping[str, torch.Tensor], names: Sequence[str]
+                  ) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+        """Each branch's instruction keys from its reading of f_L (``text[branch]``)."""
+        return {k: self.branches[k].text_keys(text[k]) for k in names}
 
     def step(self, states: dict, text_kv: dict, text_pad: torch.Tensor,
              obs: Mapping[str, tuple[torch.Tensor | None, torch.Tensor | None]], prev_angle: torch.Tensor,
@@ -83,11 +86,12 @@ class Shared(Fused):
     def core(self) -> str:
         return self.acting[0]
 
-    def start(self, sentence: torch.Tensor, names: Sequence[str]) -> dict[str, tuple[torch.Tensor, ...]]:
-        return {self.core: self.branches[self.core].start(sentence)}
+    def start(self, sentence: Mapping[str, torch.Tensor], names: Sequence[str]) -> dict[str, tuple[torch.Tensor, ...]]:
+        return {self.core: self.branches[self.core].start(sentence[self.core])}
 
-    def text_keys(self, text: torch.Tensor, names: Sequence[str]) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
-        return {self.core: self.branches[self.core].text_keys(text)}
+    def text_keys(self, text: Mapping[str, torch.Tensor], names: Sequence[str]
+                  ) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+        return {self.core: self.branches[self.core].text_keys(text[self.core])}
 
     def step(self, states: dict, text_kv: dict, text_pad: torch.Tensor,
              obs: Mapping[str, tuple[torch.Tensor | None, torch.Tensor | None]], prev_angle: torch.Tensor,
@@ -115,8 +119,9 @@ class Shared(Fused):
 
 def distill_terms(student: tuple[torch.Tensor, torch.Tensor], teacher: tuple[torch.Tensor, torch.Tensor],
                   live: torch.Tensor) -> torch.Tensor:
-    """Summed over live agents: KL(teacher's action distribution || the student's) + the mean
-    squared difference of their attended states g (the teacher's outputs are targets, no gradient)."""
+    """Summed over the live agents (``live``: their row indices): KL(teacher's action
+    distribution || the student's) + the mean squared difference of their attended states g (the
+    teacher's outputs are targets, no gradient)."""
     s_logits, s_g = student
     t_logits, t_g = teacher[0].detach(), teacher[1].detach()
     t_logp = torch.log_softmax(t_logits[live], 1)

@@ -45,23 +45,30 @@ def extended_mask(lengths: torch.Tensor, t: int) -> torch.Tensor:
 
 
 @torch.inference_mode()
-def frozen_states(tok: object, model: nn.Module, texts: Sequence[str], max_tokens: int, batch_size: int = 32
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Hidden states entering the last layer, (N, max_tokens, d) float16, and token counts (N,)."""
+def frozen_states(tok: object, model: nn.Module, texts: Sequence[str], max_tokens: int, batch_size: int = 32,
+                  device: torch.device | None = None, precision: str = "fp32") -> tuple[np.ndarray, np.ndarray]:
+    """Hidden states entering the last layer, (N, max_tokens, d) float16, and token counts (N,),
+    computed on ``device`` (the model is moved there; the CPU when None); ``precision`` bf16:
+    the frozen layers under autocast."""
+    from vln3d.devices import autocast
+
+    dev = device or torch.device("cpu")
+    model.to(dev)
     d = model.config.hidden_size
     out = np.zeros((len(texts), max_tokens, d), dtype=np.float16)
     lengths = np.zeros(len(texts), dtype=np.int16)
     for i in range(0, len(texts), batch_size):
         b = tok(list(texts[i:i + batch_size]), padding="max_length", truncation=True, max_length=max_tokens,
-                return_tensors="pt")
-        h = model.embeddings(input_ids=b["input_ids"], token_type_ids=b.get("token_type_ids"))
-        n = b["attention_mask"].sum(1)
-        mask = extended_mask(n, max_tokens)
-        for layer in model.encoder.layer[:-1]:
-            h = layer(h, attention_mask=mask)
-            h = h[0] if isinstance(h, tuple) else h
-        out[i:i + len(b["input_ids"])] = h.numpy().astype(np.float16)
-        lengths[i:i + len(b["input_ids"])] = n.numpy()
+                return_tensors="pt").to(dev)
+        with autocast(dev, precision):
+            h = model.embeddings(input_ids=b["input_ids"], token_type_ids=b.get("token_type_ids"))
+            n = b["attention_mask"].sum(1)
+            mask = extended_mask(n, max_tokens)
+            for layer in model.encoder.layer[:-1]:
+                h = layer(h, attention_mask=mask)
+                h = h[0] if isinstance(h, tuple) else h
+        out[i:i + len(b["input_ids"])] = h.float().cpu().numpy().astype(np.float16)
+        lengths[i:i + len(b["input_ids"])] = n.cpu().numpy()
     return out, lengths
 
 

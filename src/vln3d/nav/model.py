@@ -28,6 +28,7 @@ import torch
 from torch import nn
 
 from vln3d.data.geometry import ANGLE_DIM
+from vln3d.devices import to_device
 from vln3d.nav.configs import NavigatorConfig
 
 
@@ -108,23 +109,26 @@ class Navigator(nn.Module):
         self.lstm = nn.LSTMCell(d + ANGLE_DIM, d)
         self.bilinear = nn.Linear(d, ANGLE_DIM, bias=False)
         self.stop = nn.Parameter(torch.randn(ANGLE_DIM) * 0.1)
-        self.critic = nn.Sequential(nn.Linear(d, d // 2), nn.GELU(), nn.Linear(d // 2, 1))
+        c = cfg.critic_hidden or d // 2
+        self.critic = nn.Sequential(nn.Linear(d, c), nn.GELU(), nn.Linear(c, 1))
         self.drop = nn.Dropout(cfg.dropout)
         # built last, so that the other weights initialise as without it
         pos_dim = 3 if cfg.tokens == "grid" else ANGLE_DIM
         self.vis_pos = nn.Sequential(nn.Linear(pos_dim, d), nn.GELU(), nn.Linear(d, d)) if cfg.positions else None
 
-    def positions(self, headings: np.ndarray, tokens: int) -> torch.Tensor | None:
-        """The ``vis_pos`` this branch needs for agents facing ``headings`` (None without positions)."""
+    def positions(self, headings: np.ndarray, tokens: int, device: torch.device | None = None) -> torch.Tensor | None:
+        """The ``vis_pos`` this branch needs for agents facing ``headings`` (None without
+        positions), on ``device`` (the CPU when None)."""
         if self.vis_pos is None:
             return None
+        dev = device or torch.device("cpu")
         if self.cfg.tokens == "grid":
-            return torch.from_numpy(token_positions(headings, tokens, self.cfg.extent_m))
+            return to_device(token_positions(headings, tokens, self.cfg.extent_m), dev)
         from vln3d.models.views import VIEW_COUNT, view_angle_features
 
         if tokens != VIEW_COUNT:
             raise ValueError(f"the RGB branch expects {VIEW_COUNT} view features per viewpoint, got {tokens}")
-        return torch.from_numpy(view_angle_features(headings))
+        return to_device(view_angle_features(headings), dev)
 
     def start(self, sentence: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(h0, c0, g0) from f_L* (B, text_dim)."""

@@ -22,6 +22,7 @@ from torch import nn
 
 from vln3d.checkpoint import load_checkpoint, save_checkpoint
 from vln3d.data.r2r import Episode
+from vln3d.devices import autocast
 from vln3d.distributed import global_sum, is_main, shard, share_weighted, wrap
 from vln3d.nav.configs import Schedule
 from vln3d.nav.env import NavEnv
@@ -29,7 +30,7 @@ from vln3d.nav.fusion import Fused
 from vln3d.nav.language import LastLayer
 from vln3d.nav.metrics import evaluate as score
 from vln3d.nav.metrics import parse_submission
-from vln3d.nav.rollout import Instructions, RLParams, Visual, encode_text, rollout
+from vln3d.nav.rollout import Instructions, RLParams, Visual, device_of, encode_text, rollout
 from vln3d.progress import Progress
 
 
@@ -46,11 +47,11 @@ def pairs(episodes: Sequence[Episode]) -> list[tuple[Episode, int]]:
 
 
 def run_split(agent: Agent, env: NavEnv, items: Sequence[tuple[Episode, int]], instructions: Instructions,
-              visual: Visual, batch_size: int = 64) -> list[dict]:
-    """Greedy trajectories (submission format) for ``items``."""
+              visual: Visual, batch_size: int = 64, precision: str = "fp32") -> list[dict]:
+    """Greedy trajectories (submission format) for ``items``, on the agent's device."""
     agent.eval()
     out: list[dict] = []
-    with torch.no_grad():
+    with torch.no_grad(), autocast(device_of(agent), precision):
         for i in range(0, len(items), batch_size):
             out += rollout(agent.nav, agent.lang, env, items[i:i + batch_size], instructions, visual,
                            "argmax")["submission"]
@@ -59,14 +60,15 @@ def run_split(agent: Agent, env: NavEnv, items: Sequence[tuple[Episode, int]], i
 
 
 def evaluate_splits(agent: Agent, env: NavEnv, splits: dict[str, Sequence[Episode]], instructions: Instructions,
-                    visual: Visual, limit: int = 0) -> tuple[dict[str, dict], dict[str, list]]:
+                    visual: Visual, limit: int = 0, precision: str = "fp32"
+                    ) -> tuple[dict[str, dict], dict[str, list]]:
     """(metrics per split, trajectories per split); ``limit`` > 0 scores the first pairs only."""
     metrics, trajs = {}, {}
     for name, eps in splits.items():
         items = pairs(eps)
         if limit:
             items = items[:limit]
-        sub = run_split(agent, env, items, instructions, visual)
+        sub = run_split(agent, env, items, instructions, visual, precision=precision)
         m, _ = score(parse_submission(sub, name), eps, env.graph_of, allow_missing=bool(limit))
         metrics[name] = {k: round(v, 4) for k, v in m.items()}
         trajs[name] = sub
@@ -75,14 +77,16 @@ def evaluate_splits(agent: Agent, env: NavEnv, splits: dict[str, Sequence[Episod
 
 def _iteration_loss(agent: Agent, env: NavEnv, batch: list, instructions: Instructions, visual: Visual,
                     s: Schedule, rl: RLParams, seed: int, it: int, distill: tuple[str, str] | None,
-                    point: dict[str, Any]) -> torch.Tensor:
+                    point: dict[str, Any], teacher_lang: LastLayer | None = None) -> torch.Tensor:
     """One iteration's loss on this rank's share of the batch (distillation, or IL + A2C)."""
     ids = [f"{e.path_id}_{k}" for e, k in batch]
     if it < s.distill_iterations:
         agent.nav.branches[distill[0]].eval()  # the teacher's outputs without dropout
         with torch.no_grad():
             text = encode_text(agent.lang, instructions, ids)
-        out = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text, distill=distill)
+            teacher_text = None if teacher_lang is None else encode_text(teacher_lang.eval(), instructions, ids)
+        out = rollout(agent.nav, agent.lang, env, batch, instructions, visual, "teacher", text=text, distill=distill,
+                      teacher_text=teacher_text)
         return _global(out["distill"], out["steps"], point, "distill")
     agent.train()
     text = encode_text(agent.lang, instructions, ids)
@@ -113,9 +117,12 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
           visual: Visual, s: Schedule, rl: RLParams, seed: int, workdir: Path,
           on_eval: Callable[[int], dict[str, Any]] | None = None,
           log: Callable[[int, dict[str, float]], None] | None = None,
-          distill: tuple[str, str] | None = None) -> list[dict[str, Any]]:
-    """Train for ``s.distill_iterations`` (``distill`` = (teacher, student) branches) and then
-    ``s.iterations``, resuming from ``workdir``; returns the curve."""
+          distill: tuple[str, str] | None = None, teacher_lang: LastLayer | None = None,
+          precision: str = "fp32") -> list[dict[str, Any]]:
+    """Train for ``s.distill_iterations`` (``distill`` = (teacher, student) branches; the
+    teacher reads the instruction with ``teacher_lang`` when it has a language layer of its own)
+    and then ``s.iterations``, resuming from ``workdir``; returns the curve. Runs on the agent's
+    device; ``precision`` bf16 runs each iteration's forward under autocast."""
     if s.distill_iterations and distill is None:
         raise ValueError("schedule.distill_iterations > 0 needs a teacher and a student branch (visual: rgb or "
                          "f_sem+rgb, init_weights from a trained 3D run)")
@@ -129,6 +136,7 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
     if start:
         progress.update("cached", start)
     agent.train()
+    device = device_of(agent)
     run = wrap(agent)  # DistributedDataParallel in a process group (vln3d.distributed)
     for it in range(start, total):
         torch.manual_seed(seed * 1_000_003 + it)
@@ -137,8 +145,9 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
                                                           replace=False)])
         point: dict[str, Any] = {"iteration": it + 1}
 
-        loss = run(functools.partial(_iteration_loss, agent, env, batch, instructions, visual, s, rl, seed, it,
-                                     distill, point))
+        with autocast(device, precision):
+            loss = run(functools.partial(_iteration_loss, agent, env, batch, instructions, visual, s, rl, seed, it,
+                                         distill, point, teacher_lang))
         if not torch.isfinite(loss):
             raise FloatingPointError(f"navigator loss is {float(loss)} at iteration {it + 1}: lower the learning rate")
         opt.zero_grad()

@@ -16,6 +16,7 @@ from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.stage import Stage
 from vln3d.pipeline.unit import Unit
 from vln3d.pipeline.worker import Result, Task
+from vln3d.runtime import recording
 
 
 def execute_bundle(pipeline: Pipeline, store_root: Path, tasks: list[Unit],
@@ -73,7 +74,10 @@ def _call(stage: Stage, part: list[tuple[Task, Unit]]) -> dict[str, Result]:
     stage.code_digest  # noqa: B018  (the source that runs, read before it runs)
     started, t0 = time.time(), time.perf_counter()
     try:
-        outs = stage.batch([worker.kwargs(stage, u) for worker, u in part])
+        with recording() as notes:
+            outs = stage.batch([worker.kwargs(stage, u) for worker, u in part])
+        for worker, u in part:
+            worker.runtime[u.address] = notes
         if len(outs) != len(part):
             raise ValueError(f"{stage.name}: batch() returned {len(outs)} results for {len(part)} units")
     except Exception:  # which unit failed is found by computing each alone

@@ -6,8 +6,10 @@ their fields; anything else (numpy scalars, paths, objects) is an error, never p
 A Params field with ``metadata={"key": False}`` (e.g. a local model directory whose files are
 hashed by content as a source) is recorded but left out of the key. ``metadata={"key":
 "non_default"}`` keys a field only when it differs from its default, so adding a field whose
-default reproduces the old behaviour leaves existing keys (and caches) valid. Both hold in nested
-params too (``train_navigator.schedule.il_norm``).
+default reproduces the old behaviour leaves existing keys (and caches) valid. ``{"key":
+("unless_equal", "other")}`` keys a field only when it differs from its sibling field ``other``
+(a setting that used to follow ``other``: ``train_navigator.model.view_angles`` followed
+``positions``). All of them hold in nested params too (``train_navigator.schedule.il_norm``).
 """
 
 from __future__ import annotations
@@ -39,13 +41,25 @@ def _keyed_fields(obj: Any, where: str) -> dict[str, Any]:
         value = getattr(obj, f.name)
         if not _keyed(f, value, where):
             continue
+        if isinstance(f.metadata.get("key"), tuple) and value == _sibling(obj, f, where):
+            continue
         nested = dataclasses.is_dataclass(value) and not isinstance(value, type)
         out[f.name] = _keyed_fields(value, f"{where}.{f.name}") if nested else to_canonical(value, f"{where}.{f.name}")
     return out
 
 
+def _sibling(obj: Any, f: dataclasses.Field, where: str) -> Any:
+    """The value of the field an ``("unless_equal", other)`` field is compared with."""
+    mode = f.metadata["key"]
+    if len(mode) != 2 or mode[0] != "unless_equal" or mode[1] not in {g.name for g in dataclasses.fields(obj)}:
+        raise UnhashableError(f"{where}.{f.name}: key={mode!r}: use ('unless_equal', <a sibling field>)")
+    return getattr(obj, mode[1])
+
+
 def _keyed(f: dataclasses.Field, value: Any, where: str) -> bool:
     mode = f.metadata.get("key", True)
+    if isinstance(mode, tuple):
+        return True  # compared with its sibling by the caller
     if mode == "non_default":
         if f.default is not dataclasses.MISSING:
             return value != f.default

@@ -28,6 +28,7 @@ from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, cache_key, to_canonical
 from vln3d.pipeline.stage import TRANSIENT_KINDS, Partition, Stage
 from vln3d.pipeline.unit import Unit, address
+from vln3d.runtime import recording
 from vln3d.store.codecs import load_artifact, materialize, missing_objects, published_refs, save_output, unstored
 from vln3d.store.objects import DigestOnlyStore, ObjectStore
 from vln3d.store.records import RecordStore
@@ -150,6 +151,7 @@ class Task:
         self.unstored: dict[str, tuple[str, ...]] = {}  # address -> outputs not in the store
         self.values: dict[str, dict[str, Any]] = {}  # address -> outputs held in memory
         self.unavailable: dict[str, str] = {}  # address -> why its outputs are not there
+        self.runtime: dict[str, dict[str, Any]] = {}  # address -> what its stage call noted (vln3d.runtime)
 
     def run(self, task: Unit) -> Result:
         chained = [self.step(u) for u in task.upstream]
@@ -334,8 +336,12 @@ class Task:
         return kwargs
 
     def _call(self, stage: Stage, task: Unit) -> Mapping[str, Any]:
-        """Call the stage function on one unit's arguments."""
-        return stage.fn(**self.kwargs(stage, task))
+        """Call the stage function on one unit's arguments; what it notes of how it ran is kept for
+        its record."""
+        with recording() as notes:
+            out = stage.fn(**self.kwargs(stage, task))
+        self.runtime[task.address] = notes
+        return out
 
     def _record(self, stage: Stage, task: Unit, out: Mapping[str, Any], seconds: float, started: float,
                 batch: int = 1) -> dict[str, Any]:
@@ -353,6 +359,7 @@ class Task:
             "params_digest": task.params_digest, "inputs": task.input_digests,
             "sources": task.source_digests, "outputs": metas, "code": stage.code_digest,
             "env": _environment(),
+            **({"runtime": notes} if (notes := self.runtime.pop(task.address, None)) else {}),
             "timing": {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
                        "seconds": round(seconds, 6), **({"batch": batch} if batch > 1 else {})},
         }

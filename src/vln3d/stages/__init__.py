@@ -39,12 +39,28 @@ def navigation_pipeline() -> Pipeline:
 def paper_pipeline() -> Pipeline:
     """The default pipeline plus ``evaluate_navigator``: the trained weights evaluated as a step of
     their own (other splits, the leaderboard's test split, 30 actions) without retraining
-    (configs/paper.yaml)."""
+    (configs/paper.yaml); the instruction cache stored ragged (each instruction's own tokens:
+    stage 1's ~1M instructions fit on a disk)."""
     from vln3d.stages import evaluate_navigator
 
-    base = default_pipeline()
+    base = _ragged(default_pipeline())
     return Pipeline((*base.stages, evaluate_navigator.STAGE), base.dataset, checks=base.checks,
                     derived={**base.derived, **evaluate_navigator.DERIVED})
+
+
+def paper_stage3_pipeline() -> Pipeline:
+    """:func:`rgb_tsv_3d_pipeline` with the paper pipeline's ragged instruction cache, so stage 3
+    and Table 2 at the paper's scale reuse stage 2's units (configs/paper-stage3.yaml,
+    configs/paper-ablation.yaml)."""
+    return _ragged(rgb_tsv_3d_pipeline())
+
+
+def _ragged(base: Pipeline) -> Pipeline:
+    """``base`` with encode_instructions storing its states ragged."""
+    from vln3d.stages import encode_instructions
+
+    stages = tuple(encode_instructions.RAGGED_STAGE if s.name == "encode_instructions" else s for s in base.stages)
+    return Pipeline(stages, base.dataset, checks=base.checks, derived=base.derived)
 
 
 def rgb_pipeline() -> Pipeline:

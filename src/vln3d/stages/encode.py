@@ -27,6 +27,9 @@ class Params:
     # with threads: 1 (vln3d.models.spconv_backend)
     backend: Literal["auto", "torch", "spconv"] = field(default="auto", metadata={"key": False})
     threads: int = field(default=1, metadata={"key": False})  # 1: bit-reproducible; 0: all cores
+    # bf16 autocast and TF32 matmuls (vln3d.devices): they change F_sem, keyed when set
+    precision: Literal["fp32", "bf16"] = field(default="fp32", metadata={"key": "non_default"})
+    tf32: bool = field(default=False, metadata={"key": "non_default"})
 
 
 def encode(grid: Mapping, weights: Path, config: dict, p: Params) -> dict[str, object]:
@@ -34,10 +37,11 @@ def encode(grid: Mapping, weights: Path, config: dict, p: Params) -> dict[str, o
     import torch
     from safetensors.torch import load_file
 
-    from vln3d.devices import resolve_device, torch_threads
+    from vln3d.devices import autocast, matmul_precision, resolve_device, torch_threads
     from vln3d.models.pretraining import RegionQueryModel
     from vln3d.models.region_query import tokens
     from vln3d.models.voxels import sparse_batch
+    from vln3d.runtime import compute_note
 
     enc_cfg = EncoderConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in config["encoder"].items()})
     head_cfg = HeadConfig(**config["head"])
@@ -48,12 +52,14 @@ def encode(grid: Mapping, weights: Path, config: dict, p: Params) -> dict[str, o
     ids = sorted(grid)
     grids = grids_of(grid, ids, enc_cfg.grid)
     out = []
-    with torch.inference_mode(), torch_threads(p.threads):
-        encoder.use_backend(p.backend, "encode.backend")
+    with torch.inference_mode(), torch_threads(p.threads), matmul_precision(p.tf32):
+        backend = encoder.use_backend(p.backend, "encode.backend")
+        compute_note(device, p.precision, p.tf32, backend=backend)
         for i in range(0, len(ids), p.batch_size):
             chunk = ids[i:i + p.batch_size]
             c, f = sparse_batch([grids[v] for v in chunk], enc_cfg.in_channels)
-            f_sem = encoder(torch.from_numpy(c).to(device), torch.from_numpy(f).to(device), len(chunk))
+            with autocast(device, p.precision):
+                f_sem = encoder(torch.from_numpy(c).to(device), torch.from_numpy(f).to(device), len(chunk))
             out.append(tokens(f_sem).to("cpu", torch.float16).numpy())
     feats = np.concatenate(out) if out else np.zeros((0, enc_cfg.out_xy**2, enc_cfg.out_channels), np.float16)
     return {"features": feats, "index": {"viewpoints": [v.split("/", 1)[1] for v in ids]}}

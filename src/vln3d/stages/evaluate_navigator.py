@@ -33,6 +33,10 @@ class Params:
     sentence: Literal["cls", "mean"] = "cls"
     model: NavigatorConfig = field(default_factory=NavigatorConfig)
     threads: int = field(default=1, metadata={"key": False})
+    # where it decodes (vln3d.devices): not keyed; bf16 / tf32 change results: keyed when set
+    device: str = field(default="auto", metadata={"key": False})
+    precision: Literal["fp32", "bf16"] = field(default="fp32", metadata={"key": "non_default"})
+    tf32: bool = field(default=False, metadata={"key": "non_default"})
 
 
 def _from_training(name: str):
@@ -55,11 +59,12 @@ def evaluate_navigator(states: Mapping, lengths: Mapping, index: Mapping, episod
 
     from vln3d.data.connectivity import parse_graph
     from vln3d.data.r2r import parse_episodes
-    from vln3d.devices import torch_threads
+    from vln3d.devices import matmul_precision, resolve_device, torch_threads
     from vln3d.nav.env import NavEnv
     from vln3d.nav.language import LastLayer
     from vln3d.nav.rollout import Instructions
     from vln3d.nav.training import Agent, evaluate_splits, pairs, run_split
+    from vln3d.runtime import compute_note
 
     scans = sorted(states)
     graphs = {s: parse_graph(graph[s], s, f"encode_instructions@{s}.graph") for s in scans}
@@ -71,25 +76,29 @@ def evaluate_navigator(states: Mapping, lengths: Mapping, index: Mapping, episod
     if missing or unexpected:
         raise ValueError(f"train_navigator.weights do not fit evaluate_navigator's navigator (visual {p.visual}, "
                          f"fusion {p.fusion}): missing {missing[:3]}, unexpected {unexpected[:3]}")
+    device = resolve_device(p.device, "evaluate_navigator.device")
+    agent.to(device)
+    compute_note(device, p.precision, p.tf32)
     stores = {"f_sem": (features, feature_index), "rgb": (rgb, rgb_index)}
     visual = {b: lookup(stores[src], src, p.visual) for b, src in (("3d", "f_sem"), ("rgb", "rgb"))
               if src in p.visual.split("+")}
-    instructions = Instructions(states, lengths, index)
+    instructions = Instructions(states, lengths, index, int(language[scans[0]]["max_tokens"]))
     env = NavEnv(graphs.__getitem__, p.max_steps)
     metrics: dict[str, Any] = {"max_steps": p.max_steps, "splits": {}}
     trajectories: dict[str, list] = {}
-    with torch_threads(p.threads), torch.no_grad():
+    with torch_threads(p.threads), matmul_precision(p.tf32), torch.no_grad():
         for split in p.splits:
             eps = [e for s in scans for e in parse_episodes(episodes[s].get(split, []), f"{s}:{split}")]
             if not eps:  # e.g. val_unseen of a one-scan demo; all of them empty is an error (below)
                 metrics["splits"][split] = {"scored": False, "episodes": 0, "why": "no episodes in the encoded scans"}
                 continue
             if all(len(e.path) == 1 for e in eps):  # no goals (R2R test): the leaderboard scores it
-                trajectories[split] = run_split(agent, env, pairs(eps), instructions, visual, p.batch_size)
+                trajectories[split] = run_split(agent, env, pairs(eps), instructions, visual, p.batch_size,
+                                                p.precision)
                 metrics["splits"][split] = {"scored": False, "episodes": len(eps),
                                             "why": "no goals in this split: score it on the R2R leaderboard"}
                 continue
-            scored, trajs = evaluate_splits(agent, env, {split: eps}, instructions, visual)
+            scored, trajs = evaluate_splits(agent, env, {split: eps}, instructions, visual, precision=p.precision)
             metrics["splits"][split] = {"scored": True, **scored[split]}
             trajectories[split] = trajs[split]
     if not trajectories:

@@ -57,6 +57,9 @@ class Params:
     # convolutions (the same weights either way, equal to float tolerance: not keyed, like threads)
     device: str = field(default="auto", metadata={"key": False})
     backend: Literal["auto", "torch", "spconv"] = field(default="auto", metadata={"key": False})
+    # bf16 autocast and TF32 matmuls (vln3d.devices): they change the weights, keyed when set
+    precision: Literal["fp32", "bf16"] = field(default="fp32", metadata={"key": "non_default"})
+    tf32: bool = field(default=False, metadata={"key": "non_default"})
     # world_size > 1: data-parallel ranks on this machine (vln3d.distributed); keyed only when set
     distributed: DistParams = field(default_factory=DistParams, metadata={"key": "non_default"})
 
@@ -72,11 +75,11 @@ def held_out(pid: str, p: Params) -> bool:
 def pretrain(grid: Mapping, paper: Mapping, paper_labels: Mapping, matched: Mapping, matched_labels: Mapping,
              p: Params, workdir: Path) -> dict[str, object]:
     """Train the encoder and region-query head; evaluate on train and held-out viewpoints."""
-    from vln3d.devices import torch_threads
+    from vln3d.devices import matmul_precision, torch_threads
 
-    with torch_threads(p.threads):
+    with torch_threads(p.threads), matmul_precision(p.tf32):
         return launch(_pretrain, p.distributed, workdir, grid, paper, paper_labels, matched, matched_labels, p,
-                      workdir)
+                      workdir, device=p.device)
 
 
 def _pretrain(grid, paper, paper_labels, matched, matched_labels, p: Params, workdir: Path) -> dict[str, object]:
@@ -86,6 +89,7 @@ def _pretrain(grid, paper, paper_labels, matched, matched_labels, p: Params, wor
     from vln3d.devices import resolve_device
     from vln3d.models.pretraining import Batch, RegionQueryModel, augmented, evaluate, train
     from vln3d.progress import Progress
+    from vln3d.runtime import compute_note
 
     torch.manual_seed(p.seed)
     ids = sorted(grid)
@@ -98,6 +102,7 @@ def _pretrain(grid, paper, paper_labels, matched, matched_labels, p: Params, wor
     device = resolve_device(p.device, "pretrain.device")
     model = RegionQueryModel(p.encoder, p.head).to(device)
     backend = model.encoder.use_backend(p.backend, "pretrain.backend", training=True)
+    compute_note(device, p.precision, p.tf32, backend=backend)
     aug = p.augmentation if p.augment else None
 
     def draw(rng: np.random.Generator) -> Batch:
@@ -119,26 +124,27 @@ def _pretrain(grid, paper, paper_labels, matched, matched_labels, p: Params, wor
         out = {}
         for split, which in (("train", train_ids[:64]), ("val", val_ids)):
             for kind in ("paper", "matched"):
-                out[f"{split}_{kind}"] = evaluate(model, items(which, kind), p.batch_size)
+                out[f"{split}_{kind}"] = evaluate(model, items(which, kind), p.batch_size, p.precision)
         if model.skip_stage >= 0:  # the same held-out queries answered from F_sem alone
             model.use_skip = False
             try:
                 for kind in ("paper", "matched"):
-                    out[f"val_{kind}_fsem"] = evaluate(model, items(val_ids, kind), p.batch_size)
+                    out[f"val_{kind}_fsem"] = evaluate(model, items(val_ids, kind), p.batch_size, p.precision)
             finally:
                 model.use_skip = True
         return out
 
     loss_args = {"dense_weight": p.dense_weight, "dense_pos_weight": p.dense_pos_weight, "fsem_weight": p.fsem_weight}
     if not is_main():  # another rank: train, and leave evaluation and outputs to rank 0
-        train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every, loss_args=loss_args)
+        train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every, loss_args=loss_args,
+              precision=p.precision)
         return {}
     writer = SummaryWriter(str(workdir / "logs" / "tensorboard"))
     progress = Progress("pretrain steps", p.steps)
     try:
         curve = train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every,
                       on_eval, p.eval_every, log=lambda s, v: writer.add_scalar("loss/train", v, s),
-                      progress=progress, loss_args=loss_args)
+                      progress=progress, loss_args=loss_args, precision=p.precision)
         progress.close()
         final = {k: v for k, v in curve[-1].items() if k not in ("step", "loss")}
         for name, m in final.items():

@@ -17,6 +17,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -37,6 +38,10 @@ class ExtractParams:
     vfov: int = 60
     input_size: int = 224  # each view resized to this square for the backbone (0 = as rendered)
     threads: int = field(default=1, metadata={"key": False})
+    # where the backbone runs (vln3d.devices): not keyed; bf16 / tf32 change features: keyed when set
+    device: str = field(default="auto", metadata={"key": False})
+    precision: Literal["fp32", "bf16"] = field(default="fp32", metadata={"key": "non_default"})
+    tf32: bool = field(default=False, metadata={"key": "non_default"})
 
 
 def _weights(part: Partition, p: ExtractParams, ctx: SourceContext) -> dict[str, Path]:
@@ -52,9 +57,10 @@ def rgb_extract(intrinsics: np.ndarray, cam_to_vp: np.ndarray, images: Mapping[s
     """The 36 views' pooled backbone features (36, D) float32 for one viewpoint, and the views'
     size and field of view (``view``)."""
     from vln3d.data.images import read_color
-    from vln3d.devices import torch_threads
+    from vln3d.devices import matmul_precision, resolve_device, torch_threads
     from vln3d.models.resnet import load_backbone, view_features
     from vln3d.models.views import render_views
+    from vln3d.runtime import compute_note
 
     vp = partition.viewpoint
     imgs = [None] * (CAMERAS * YAWS)
@@ -66,9 +72,11 @@ def rgb_extract(intrinsics: np.ndarray, cam_to_vp: np.ndarray, images: Mapping[s
         raise DataError(f"{partition.id}: the 18 colour images differ in size {sorted(shapes)}")
     views = render_views(np.stack(imgs), intrinsics, cam_to_vp, p.view_width, p.view_height, p.vfov)
     (path,) = weights.values()
-    with torch_threads(p.threads):
+    device = resolve_device(p.device, "rgb_extract.device")
+    compute_note(device, p.precision, p.tf32)
+    with torch_threads(p.threads), matmul_precision(p.tf32):
         model = load_backbone(p.backbone, path)
-        feats = view_features(model, views, p.input_size)
+        feats = view_features(model, views, p.input_size, device=device, precision=p.precision)
     return {"features": feats, "view": {"image_w": p.view_width, "image_h": p.view_height, "vfov": p.vfov}}
 
 

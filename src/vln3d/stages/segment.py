@@ -40,6 +40,10 @@ class Params:
     model_dir: str = field(default="", metadata={"key": False})
     batch_size: int = field(default=6, metadata={"key": False})
     device: str = field(default="auto", metadata={"key": False})
+    # the learned model's forward in bf16 (autocast) or with TF32 matmuls (vln3d.devices): they
+    # can change labels, keyed when set; the mesh oracle runs no torch
+    precision: Literal["fp32", "bf16"] = field(default="fp32", metadata={"key": "non_default"})
+    tf32: bool = field(default=False, metadata={"key": "non_default"})
     mcap: bool = True
     mcap_max_width: int = 640
 
@@ -105,7 +109,9 @@ def segment(mesh: Mapping[str, Path], model: Mapping[str, Path], rgb: Mapping[st
 def segment_batch(calls: list[dict]) -> list[dict[str, object]]:
     """Several viewpoints at once: their views through the learned model in shared forward passes
     (``batch_size`` images each, across viewpoints); the mesh oracle one viewpoint at a time."""
+    from vln3d.devices import matmul_precision
     from vln3d.models.segmenters import hf_segmenter
+    from vln3d.runtime import compute_note
 
     p = calls[0]["p"]
     sizes = {tuple(int(v) for v in kw["image_size"]) for kw in calls}
@@ -115,9 +121,12 @@ def segment_batch(calls: list[dict]) -> list[dict[str, object]]:
         return [segment_batch([kw])[0] for kw in calls]
     (w, h), = sizes
     seg = hf_segmenter(Path(p.model_dir), p.device, p.batch_size, _stamp(list(calls[0]["model"].values())))
+    compute_note(seg.device, p.precision, p.tf32)
     names = [[color_name(kw["partition"].viewpoint, c, y) for c in range(CAMERAS) for y in range(YAWS)]
              for kw in calls]
-    labels = seg([read_color(kw["rgb"][n], (w, h)) for kw, ns in zip(calls, names, strict=True) for n in ns])
+    with matmul_precision(p.tf32):
+        labels = seg([read_color(kw["rgb"][n], (w, h)) for kw, ns in zip(calls, names, strict=True) for n in ns],
+                     p.precision)
     return [{"labels": labels[i * VIEWS:(i + 1) * VIEWS],
              "log": _log(labels[i * VIEWS:(i + 1) * VIEWS], kw["rgb"], names[i], kw["intrinsics"], kw["cam_to_vp"], p)
              if p.mcap else McapLog()}

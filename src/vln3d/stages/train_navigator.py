@@ -13,6 +13,7 @@ checkpoints go to the unit's work folder; TensorBoard logs to ``workdir/logs``.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -48,7 +49,18 @@ class Params:
     # `pipeline export navigator`); the file's content is keyed as the source "init", its path
     # is not (moving the file retrains nothing, another file retrains)
     init_weights: str = field(default="", metadata={"key": False})
+    # distillation's teacher (schedule.distill_iterations > 0): a trained 3D navigator's export,
+    # whose 3D branch the RGB branch first mimics, reading the instruction with the teacher's own
+    # language layer (frozen); the student's language layer is init_weights' (or the language
+    # model's when init_weights is empty). Empty: init_weights is the teacher too (and its
+    # language layer the student's). Keyed by content as the source "teacher", like init_weights
+    teacher_weights: str = field(default="", metadata={"key": False})
     threads: int = field(default=1, metadata={"key": False})
+    # where it trains (vln3d.devices): auto = CUDA when available; not keyed (equal to float
+    # tolerance); precision bf16 (autocast) and tf32 (CUDA matmuls) change results: keyed when set
+    device: str = field(default="auto", metadata={"key": False})
+    precision: Literal["fp32", "bf16"] = field(default="fp32", metadata={"key": "non_default"})
+    tf32: bool = field(default=False, metadata={"key": "non_default"})
     # world_size > 1: that many data-parallel ranks on this machine (vln3d.distributed); keyed
     # when set (the float sums differ), absent from the key at its default
     distributed: DistParams = field(default_factory=DistParams, metadata={"key": "non_default"})
@@ -64,19 +76,30 @@ def _init_file(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path
     return {"init.safetensors": path}
 
 
+def _teacher_file(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
+    if not p.teacher_weights:
+        return {}
+    path = Path(p.teacher_weights)
+    if not path.is_file():
+        raise SourceError(f"train_navigator.teacher_weights {p.teacher_weights!r} is not a file: give a trained 3D "
+                          "navigator written by `pipeline export navigator --out FILE`")
+    return {"teacher.safetensors": path}
+
+
 def train_navigator(states: Mapping, lengths: Mapping, index: Mapping, episodes: Mapping, graph: Mapping,
-                    last_layer: Mapping, language: Mapping, init: Mapping, p: Params, workdir: Path,
+                    last_layer: Mapping, language: Mapping, init: Mapping, teacher: Mapping, p: Params, workdir: Path,
                     features: Mapping | None = None, feature_index: Mapping | None = None,
                     rgb: Mapping | None = None, rgb_index: Mapping | None = None) -> dict[str, object]:
-    """Train on ``train_split``, evaluate greedy decoding on ``eval_splits``."""
-    from vln3d.devices import torch_threads
+    """Train on ``train_split``, evaluate greedy decoding on ``eval_splits``, on ``device``."""
+    from vln3d.devices import matmul_precision, torch_threads
 
-    with torch_threads(p.threads):
+    with torch_threads(p.threads), matmul_precision(p.tf32):
         return launch(_train, p.distributed, workdir, states, lengths, index, episodes, graph, last_layer, language,
-                      init, p, workdir, {"f_sem": (features, feature_index), "rgb": (rgb, rgb_index)})
+                      {**init, **teacher}, p, workdir, {"f_sem": (features, feature_index), "rgb": (rgb, rgb_index)},
+                      device=p.device)
 
 
-def _train(states, lengths, index, episodes, graph, last_layer, language, init, p: Params, workdir: Path,
+def _train(states, lengths, index, episodes, graph, last_layer, language, files, p: Params, workdir: Path,
            stores: dict) -> dict[str, object]:
     import torch
     from safetensors.torch import save
@@ -84,10 +107,12 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
 
     from vln3d.data.connectivity import parse_graph
     from vln3d.data.r2r import parse_episodes
+    from vln3d.devices import on_host, resolve_device
     from vln3d.nav.env import NavEnv
     from vln3d.nav.language import LastLayer
     from vln3d.nav.rollout import Instructions
     from vln3d.nav.training import Agent, evaluate_splits, pairs, train
+    from vln3d.runtime import compute_note
 
     torch.manual_seed(p.seed)
     scans = sorted(states)
@@ -105,34 +130,42 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, init, 
     if p.model.text_dim != int(language[scans[0]]["config"]["hidden_size"]):
         raise ValueError(f"model.text_dim {p.model.text_dim} != the language model's hidden_size "
                          f"{language[scans[0]]['config']['hidden_size']}")
+    device = resolve_device(p.device, "train_navigator.device")
     lang = LastLayer.saved(language[scans[0]]["config"], Path(last_layer[scans[0]]), p.sentence)
     nav, distill = _policy(p, stores["rgb"][0])
     agent = Agent(lang, nav)
-    loaded = _load_init(agent, init, p, distill) if init else []
-    instructions = Instructions(states, lengths, index)
+    loaded = _load_init(agent, files, p, distill)
+    teacher_lang = _teacher(agent, files, p, language[scans[0]]["config"]) if distill else None
+    agent.to(device)  # the optimizer's state is made on the device (or mapped there on resume)
+    if teacher_lang is not None:
+        teacher_lang.to(device)
+    compute_note(device, p.precision, p.tf32)
+    instructions = Instructions(states, lengths, index, int(language[scans[0]]["max_tokens"]))
     env = NavEnv(graphs.__getitem__, p.max_steps)
     eval_env = NavEnv(graphs.__getitem__, p.eval_max_steps)
     evals = {s: split_eps[s] for s in p.eval_splits if split_eps[s]}
 
     def on_eval(it: int) -> dict[str, object]:
-        m, _ = evaluate_splits(agent, eval_env, evals, instructions, visual, p.schedule.eval_limit)
+        m, _ = evaluate_splits(agent, eval_env, evals, instructions, visual, p.schedule.eval_limit, p.precision)
         return {f"{s}_{k}": v[k] for s, v in m.items() for k in ("sr", "spl", "ne")}
 
     writer = SummaryWriter(str(workdir / "logs" / "tensorboard")) if is_main() else None
     try:
         curve = train(agent, env, pairs(split_eps[p.train_split]), instructions, visual, p.schedule, p.rl, p.seed,
                       workdir, on_eval, log=lambda it, d: [writer.add_scalar(k, v, it) for k, v in d.items()],
-                      distill=distill)
+                      distill=distill, teacher_lang=teacher_lang, precision=p.precision)
     finally:
         if writer is not None:
             writer.close()
     if not is_main():
         return {}  # rank 0 evaluates and returns the outputs
-    final, trajs = evaluate_splits(agent, eval_env, evals, instructions, visual)
+    final, trajs = evaluate_splits(agent, eval_env, evals, instructions, visual, precision=p.precision)
     metrics = {"final": final, "curve": curve, "train_instructions": len(pairs(split_eps[p.train_split])),
                "visual": p.visual, "branches": list(nav.branches), "acting": list(nav.acting),
                "initialised": loaded, "empty_splits": empty}
-    return {"weights": save(agent.state_dict()), "metrics": metrics, "trajectories": trajs}
+    if teacher_lang is not None:
+        metrics["teacher"] = "teacher_weights (its 3d branch and language layer)"
+    return {"weights": save(on_host(agent.state_dict())), "metrics": metrics, "trajectories": trajs}
 
 
 def _policy(p: Params, rgb: Mapping | None):
@@ -142,9 +175,9 @@ def _policy(p: Params, rgb: Mapping | None):
         if "rgb" not in p.visual.split("+"):
             raise ValueError("schedule.distill_iterations distils the 3D branch into the RGB branch: "
                              f"visual must be rgb or f_sem+rgb, not {p.visual}")
-        if not p.init_weights:
-            raise ValueError("schedule.distill_iterations needs init_weights: a trained 3D navigator "
-                             "(`pipeline export navigator`), the teacher")
+        if not p.init_weights and not p.teacher_weights:
+            raise ValueError("schedule.distill_iterations needs init_weights (or teacher_weights): a trained 3D "
+                             "navigator (`pipeline export navigator`), the teacher")
         distill = ("3d", "rgb")
     return policy(p.visual, p.model, p.fusion, rgb, teacher=distill is not None), distill
 
@@ -163,27 +196,71 @@ def policy(visual: str, model: NavigatorConfig, fusion: str, rgb: Mapping | None
         dims = {int(a.shape[-1]) for a in rgb.values()} if rgb else set()
         if len(dims) != 1:
             raise ValueError(f"visual: {visual} needs rgb_features of one width, got {sorted(dims)}")
-        branches["rgb"] = replace(model, tokens="views", visual_dim=dims.pop())
+        branches["rgb"] = replace(model, tokens="views", visual_dim=dims.pop(), positions=model.view_angles)
     acting = [b for b, src in (("3d", "f_sem"), ("rgb", "rgb"), ("3d", "none")) if src in visual.split("+")]
     kind = Shared if fusion == "attention" and len(acting) > 1 else Fused  # one branch: nothing to fuse
     return kind(branches, acting)
 
 
-def _load_init(agent, init: Mapping, p: Params, distill) -> list[str]:
-    """Load init_weights; whole branches may be absent (a new RGB branch), nothing else. Returns
-    the branches that were initialised."""
+def _load_init(agent, files: Mapping, p: Params, distill) -> list[str]:
+    """Load init_weights (and teacher_weights' teacher branch); whole branches may be absent (a
+    new RGB branch), nothing else. Returns the branches that were initialised."""
     from safetensors.torch import load_file
 
-    state = load_file(str(init["init.safetensors"]))
-    missing, unexpected = agent.load_state_dict(state, strict=False)
-    have = sorted({k.split(".")[2] for k in state if k.startswith("nav.branches.")})
-    partial = [k for k in missing if not k.startswith("nav.branches.") or k.split(".")[2] in have]
-    if unexpected or partial:
-        raise ValueError(f"train_navigator.init_weights {p.init_weights}: does not fit this model "
-                         f"(unexpected {unexpected[:3]}, missing {partial[:3]})")
-    if distill is not None and distill[0] not in have:
+    if p.teacher_weights and not distill:
+        raise ValueError("train_navigator.teacher_weights is a distillation teacher: it needs "
+                         "schedule.distill_iterations > 0")
+    have: list[str] = []
+    if "init.safetensors" in files:
+        state = load_file(str(files["init.safetensors"]))
+        if "teacher.safetensors" in files and any(k.startswith(f"nav.branches.{distill[0]}.") for k in state):
+            raise ValueError(f"train_navigator.init_weights {p.init_weights} has a {distill[0]} branch, and "
+                             f"teacher_weights gives the teacher's: leave one of them out")
+        have = _load(agent, state, "init_weights", p.init_weights)
+    if "teacher.safetensors" in files:
+        state = load_file(str(files["teacher.safetensors"]))
+        branch = {k: v for k, v in state.items() if k.startswith(f"nav.branches.{distill[0]}.")}
+        if not branch:
+            raise ValueError(f"train_navigator.teacher_weights {p.teacher_weights} has no {distill[0]} branch to "
+                             "distil from")
+        _load(agent, branch, "teacher_weights", p.teacher_weights)
+        have = sorted({*have, distill[0]})
+    elif distill is not None and distill[0] not in have:
         raise ValueError(f"train_navigator.init_weights {p.init_weights} has no {distill[0]} branch to distil from")
     return have
+
+
+def _load(agent, state: Mapping, key: str, path: str) -> list[str]:
+    """``state`` into ``agent`` (strict but for whole branches it lacks); the branches it held."""
+    missing, unexpected = agent.load_state_dict(state, strict=False)
+    have = sorted({k.split(".")[2] for k in state if k.startswith("nav.branches.")})
+    partial = [k for k in missing if k.startswith("nav.branches.") and k.split(".")[2] in have]
+    if key == "init_weights":  # the language layer too; a teacher gives only its branch
+        partial += [k for k in missing if not k.startswith("nav.branches.")]
+    if unexpected or partial:
+        raise ValueError(f"train_navigator.{key} {path}: does not fit this model "
+                         f"(unexpected {unexpected[:3]}, missing {partial[:3]})")
+    return have
+
+
+def _teacher(agent, files: Mapping, p: Params, config: dict):
+    """The distillation teacher's own language layer (frozen, in eval mode), or None when the
+    teacher is init_weights and shares the student's."""
+    if "teacher.safetensors" not in files:
+        return None
+    from safetensors.torch import load_file
+
+    from vln3d.nav.language import LastLayer
+
+    state = {k.removeprefix("lang."): v for k, v in load_file(str(files["teacher.safetensors"])).items()
+             if k.startswith("lang.")}
+    lang = copy.deepcopy(agent.lang)
+    missing, unexpected = lang.load_state_dict(state, strict=False)
+    if missing or unexpected:
+        raise ValueError(f"train_navigator.teacher_weights {p.teacher_weights}: its language layer does not fit "
+                         f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
+    assert isinstance(lang, LastLayer)
+    return lang.eval().requires_grad_(False)
 
 
 def lookup(store: tuple[Mapping | None, Mapping | None], name: str, visual: str):
@@ -212,7 +289,8 @@ def _png(outputs: dict, params: Params, path: Path) -> None:
 _COMMON = dict(version="2",  # 2: F_sem tokens with egocentric positions
                per="all", params=Params, resumable=True, views={"png": _png},
                portable=False,  # float training in torch: same-machine deterministic
-               sources={"init": Source(_init_file, "initial weights (init_weights)", shared=True)},
+               sources={"init": Source(_init_file, "initial weights (init_weights)", shared=True),
+                        "teacher": Source(_teacher_file, "distillation teacher (teacher_weights)", shared=True)},
                outputs={"weights": Blob("safetensors"), "metrics": Json(), "trajectories": Json()},
                code=("vln3d.nav.env", "vln3d.nav.model", "vln3d.nav.fusion", "vln3d.nav.rollout", "vln3d.nav.training",
                      "vln3d.distributed",
