@@ -56,7 +56,9 @@ train_navigator:
     hidden: 1024                          # §4.1: "a hidden size of 1024 for all hidden layers"
     text_dim: 768                         # bert-base
     visual_dim: 2048                      # §3.3: K^V, V^V = F_sem's 2048-d tokens
-    positions: false                      # §3.3: the paper adds no token positions
+    positions: false                      # §3.3: the paper adds no token positions (on F_sem)
+    view_angles: true                     # the RGB branch's views keep their angle features (EnvDrop's)
+    critic_hidden: 1024                   # §4.1: "a hidden size of 1024 for all hidden layers"
   schedule:                               # §4.1 stage 2: R2R train
     iterations: 20000                     # not in the paper
     batch_size: 256                       # §4.1: batch size 256

@@ -75,9 +75,10 @@ def matmul_precision(tf32: bool) -> Iterator[None]:
 def to_device(array: np.ndarray, device: torch.device) -> torch.Tensor:
     """A host array as a tensor on ``device``: on CUDA through pinned memory with a non-blocking
     copy (the copy overlaps the work already queued); on the CPU the array's own memory, no copy."""
-    if device.type == "cpu":
-        return torch.from_numpy(array)  # its strides too: torch's CPU kernels sum strided inputs in their own order
-    return torch.from_numpy(np.ascontiguousarray(array)).pin_memory().to(device, non_blocking=True)
+    if device.type == "cpu":  # .to() is the tensor itself, strides too (torch's CPU kernels sum by strides)
+        return torch.from_numpy(array).to(device)
+    host = torch.from_numpy(np.ascontiguousarray(array))
+    return (host.pin_memory() if device.type == "cuda" else host).to(device, non_blocking=True)
 
 
 def on_host(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

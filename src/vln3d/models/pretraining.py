@@ -129,9 +129,10 @@ def balanced_bce(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
 
 def pad_queries(qs: Sequence[np.ndarray], labels: Sequence[np.ndarray]) -> tuple[torch.Tensor, ...]:
     n = max((len(q) for q in qs), default=0)
-    Q = torch.zeros((len(qs), max(n, 1), 7), dtype=torch.long)
-    L = torch.zeros((len(qs), max(n, 1)), dtype=torch.long)
-    M = torch.zeros((len(qs), max(n, 1)), dtype=torch.bool)
+    # host staging buffers: the model moves them to its device
+    Q = torch.zeros((len(qs), max(n, 1), 7), dtype=torch.long, device="cpu")
+    L = torch.zeros((len(qs), max(n, 1)), dtype=torch.long, device="cpu")
+    M = torch.zeros((len(qs), max(n, 1)), dtype=torch.bool, device="cpu")
     for i, (q, lab) in enumerate(zip(qs, labels, strict=True)):
         Q[i, : len(q)] = torch.from_numpy(np.asarray(q).astype(np.int64))
         L[i, : len(q)] = torch.from_numpy(np.asarray(lab).astype(np.int64))

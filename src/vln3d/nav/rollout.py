@@ -137,9 +137,9 @@ def rollout(model: Fused, lang: LastLayer, env: NavEnv, items: Sequence[tuple[Ep
         if feedback == "teacher":
             chosen = teacher_m
         elif feedback == "argmax":
-            chosen = logits.argmax(1).cpu().numpy()  # the step's one device -> host copy
+            chosen = logits.argmax(1).cpu().numpy()  # sync: per step (the batch's decision)
         else:  # sampled on the host with the CPU generator: the same draws on any device
-            probs = torch.softmax(logits.detach(), 1).cpu()  # the step's one device -> host copy
+            probs = torch.softmax(logits.detach(), 1).cpu()  # sync: per step (the batch's decision)
             chosen = torch.multinomial(probs, 1, generator=rng)[:, 0].numpy()
         if rl is not None and feedback == "sample":
             logp = torch.log_softmax(logits, 1)
@@ -211,7 +211,7 @@ def _a2c(logps, ents, values, rewards, alive, agents, rl: RLParams, n_steps: int
     # agents that chose STOP end with return 0; those cut off by the step limit are bootstrapped
     # with ``last``, the critic's value at their last decision or after their final move
     dev = last.device
-    boot = last.detach().cpu().numpy()  # once per rollout, after its steps
+    boot = last.detach().cpu().numpy()  # sync: per rollout (after its steps)
     ret = np.array([0.0 if a.stopped else float(boot[i]) for i, a in enumerate(agents)])
     loss = torch.zeros((), device=dev)
     for t in reversed(range(len(rewards))):
