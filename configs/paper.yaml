@@ -17,6 +17,7 @@ segment:
   model_dir: models/upernet-swin-ade20k   # a local transformers checkpoint: config.json + weights
 project:
   stride: 1                               # §3.1: every pixel is projected (matterport.yaml keeps 1 in 4)
+  far_m: 12.0                             # not in the paper: no in-grid point is cut (corners lie <= 12 m away)
 voxelize:                                 # §3.1: 0.125 m in x/y, 0.25 m in z, +-8 m and +-4 m: 128x128x32
   voxel_xy: 0.125
   voxel_z: 0.25

@@ -130,7 +130,7 @@ def launch(fn: Callable[..., T], p: DistParams, workdir: Path, *args: Any, devic
                                               nprocs=p.world_size, start_method="fork")
         with open(result, "rb") as f:
             out, notes = pickle.load(f)  # written by our own rank 0 into the private folder
-        note(**notes, world_size=p.world_size, backend=backend)
+        note(**notes, distributed={"world_size": p.world_size, "backend": backend})
         return out
     finally:
         shutil.rmtree(private, ignore_errors=True)

@@ -22,8 +22,8 @@ import pytest
 import torch
 from device_audit import DeviceAudit
 from test_navigation_pipeline import TINY_NAV, TINY_PRETRAIN
-from tiny_models import tiny_segmenter
 
+from tiny_models import tiny_segmenter
 from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.models.resnet import ResNet
@@ -53,8 +53,9 @@ def _engine(world: dict[str, Path], store: str, nav: dict) -> Engine:
                 "rgb_extract": {"backbone": "resnet18", "weights": str(world["r18"]), "view_width": 40,
                                 "view_height": 30, "input_size": 32},
                 "train_navigator": {**TINY_NAV, **nav}, "evaluate_navigator": {"splits": ["val_seen"]}}
-    return Engine.from_config(Config(RunOptions(), sections, "t"), pipeline=rgb_pipeline(), store=str(world["root"] / store),
-                              manifests=str(world["root"] / store / "m"), data_root=str(world["data"]))
+    return Engine.from_config(Config(RunOptions(), sections, "t"), pipeline=rgb_pipeline(),
+                              store=str(world["root"] / store), manifests=str(world["root"] / store / "m"),
+                              data_root=str(world["data"]))
 
 
 @pytest.fixture(scope="module")

@@ -132,6 +132,18 @@ def _engine(world: dict[str, Path], config: str, *settings: str) -> Engine:
                               data_root=str(world["data"]))
 
 
+def _places_tsv(world: dict[str, Path]) -> Path:
+    """A tiny stand-in for the R2R release's Places365 TSV: 36 x 16 random features a viewpoint."""
+    tsv = world["root"] / "places365.tsv"
+    if not tsv.is_file():
+        stage2 = _engine(world, "paper.yaml", f"segment.model_dir={world['segmenter']}", *SMALL)
+        graph_ids = outputs(stage2, "encode@synth000000")["index"]["viewpoints"]
+        rng = np.random.default_rng(0)
+        write_tsv([Row("synth000000", vp, 640, 480, 60, rng.standard_normal((36, 16)).astype(np.float32))
+                   for vp in graph_ids], tsv)
+    return tsv
+
+
 def test_stage_3_joins_the_3d_stages_with_an_r2r_feature_tsv(trained: dict[str, Path]) -> None:
     """3D + RGB* from the stage-2 export: the RGB branch reads the TSV, the 3D units are reused."""
     world = trained
@@ -139,11 +151,7 @@ def test_stage_3_joins_the_3d_stages_with_an_r2r_feature_tsv(trained: dict[str, 
     stage2 = _engine(world, "paper.yaml", seg, *SMALL)
     init = world["root"] / "stage2.safetensors"
     assert main(["export", "navigator", "--out", str(init), *_flags(world, "paper.yaml", seg, *SMALL)]) == 0
-    graph_ids = outputs(stage2, "encode@synth000000")["index"]["viewpoints"]
-    rng = np.random.default_rng(0)
-    tsv = world["root"] / "places365.tsv"
-    write_tsv([Row("synth000000", vp, 640, 480, 60, rng.standard_normal((36, 16)).astype(np.float32))
-               for vp in graph_ids], tsv)
+    tsv = _places_tsv(world)
     settings = [seg, *SMALL, f"rgb_features.tsv={tsv}", "rgb_features.dim=16", f"train_navigator.init_weights={init}",
                 "train_navigator.schedule.distill_iterations=2"]
     assert main(["run", *_flags(world, "paper-stage3.yaml", *settings)]) == 0
@@ -159,3 +167,53 @@ def test_stage_3_joins_the_3d_stages_with_an_r2r_feature_tsv(trained: dict[str, 
     assert metrics["branches"] == ["3d", "rgb"] and metrics["acting"] == ["3d", "rgb"]
     # the 3D units are stage 2's: pretrain and encode ran once for both configs
     assert outputs(eng, "encode@synth000000")["index"] == outputs(stage2, "encode@synth000000")["index"]
+
+
+def _flat(obj: object, prefix: str = "") -> dict[str, object]:
+    import dataclasses
+
+    out: dict[str, object] = {}
+    for k, v in (dataclasses.asdict(obj) if dataclasses.is_dataclass(obj) else obj).items():
+        out.update(_flat(v, f"{prefix}{k}.") if isinstance(v, dict) else {f"{prefix}{k}": v})
+    return out
+
+
+def test_table_2_at_the_papers_scale_runs_its_six_rows_each_one_change_from_its_neighbour(
+        trained: dict[str, Path], capsys: pytest.CaptureFixture) -> None:
+    """configs/paper-ablation.yaml through `pipeline ablate` at smoke scale (rows 1-3 from scratch:
+    the stage-1 exports are ''): the paper's fusion, and each row's navigator params differ from
+    its comparison row's in the one thing the paper varies."""
+    from vln3d.experiments.ablate import setting_config, split_config
+
+    world = trained
+    out, manifests = world["root"] / "paper-ablation", world["root"] / "paper-ablation-m"
+    settings = [f"segment.model_dir={world['segmenter']}", *SMALL, f"rgb_features.tsv={_places_tsv(world)}",
+                "rgb_features.dim=16", "ablate.rgb_init=''", "ablate.distill_iterations=2", f"ablate.out={out}",
+                f"run.manifests={manifests}"]
+    flags = ["--config", str(REPO / "configs" / "paper-ablation.yaml"), "--data-root", str(world["data"]),
+             "--store", str(world["root"] / "store"), "--quiet", *[f for s in settings for f in ("--set", s)]]
+    assert main(["ablate", *flags]) == 0
+    rows = json.loads((out / "ablation.json").read_text())["settings"]
+    assert list(rows) == ["3D", "RGB", "RGB*", "3D + RGB", "3D + RGB*", "3D + RGB*†"]
+    assert all(rows[k]["final"]["val_seen"]["episodes"] > 0 for k in rows)
+    assert rows["RGB*"]["initialised"] == ["3d"]  # the teacher only: row 2's start otherwise
+    config = apply_overrides(load_config(REPO / "configs" / "paper-ablation.yaml"), settings)
+    base, params = split_config(config)
+    nav = {k: _flat(Engine.from_config(setting_config(base, k, params, out / "3d.safetensors"),
+                                       store=str(world["root"] / "store"), data_root=str(world["data"])
+                                       ).params["train_navigator"]) for k in rows}
+    assert nav["3D + RGB"]["fusion"] == "attention" == nav["3D + RGB*"]["fusion"]
+
+    def changed(a: str, b: str) -> set[str]:
+        return {k for k in nav[a] if nav[a][k] != nav[b][k]}
+
+    assert changed("3D", "RGB") == {"visual"}
+    assert changed("RGB", "RGB*") == {"schedule.distill_iterations", "teacher_weights"}
+    assert changed("3D", "3D + RGB") == {"visual", "init_weights"}  # row 1's trained weights, continued
+    assert changed("3D + RGB", "3D + RGB*") == {"schedule.distill_iterations"}
+    assert changed("3D + RGB*", "3D + RGB*†") == set()  # row 6: the same weights, evaluated with 30 actions
+    # at the paper's scale row 1 starts from stage 1, so rows 2 and 3 must too (their own stage 1)
+    refused = [*flags, "--set", f"train_navigator.init_weights={out / '3d.safetensors'}"]
+    assert main(["ablate", *refused]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "ablate.rgb_init is empty" in err and "paper-stage1-rgb.yaml" in err

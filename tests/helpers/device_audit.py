@@ -153,8 +153,8 @@ class DeviceAudit(TorchFunctionMode):
         if name not in MOVES and name != "__getitem__" and on_device:
             host = [t for t, k in zip(tensors, kinds, strict=True) if k == HOST and t.dim() > 0]
             if host:
-                self._report("mixed", _frame_in(self.roots, 2), f"{name}() of a device tensor and a host tensor of shape "
-                             f"{tuple(host[0].shape)} (on CUDA: not on the same device)")
+                self._report("mixed", _frame_in(self.roots, 2), f"{name}() of a device tensor and a host tensor "
+                             f"of shape {tuple(host[0].shape)} (on CUDA: not on the same device)")
         if name in FACTORIES and "device" not in kwargs:
             where = _caller_in(self.roots, 2)
             if where is not None and where[2] != "__init__":  # a module's parameters: moved with the module

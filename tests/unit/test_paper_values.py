@@ -38,6 +38,7 @@ PAPER = [
     ("§4.1", "hidden size 1024", "pretrain.head.hidden", 1024),
     ("§4.1", "AdamW, learning rate 4e-5 (pretraining)", "pretrain.lr", 4e-5),
     ("§4.1", "hidden size 1024 for all navigation layers", "train_navigator.model.hidden", 1024),
+    ("§4.1", "... for all hidden layers: the critic's too", "train_navigator.model.critic_hidden", 1024),
     ("§3.2", "BERT: 768-d tokens", "train_navigator.model.text_dim", 768),
     ("§3.2", "f_L*, the sentence-level feature", "train_navigator.sentence", "cls"),
     ("§3.3", "K^V, V^V = the 2048-d 3D semantic tokens", "train_navigator.model.visual_dim", 2048),
@@ -106,3 +107,88 @@ def test_stage_3_is_3d_plus_rgb_star_from_the_stage_2_weights() -> None:
     base = Engine.from_config(load_config(CONFIGS / "paper.yaml"))
     for stage in ("segment", "project", "voxelize", "sample_queries", "pretrain", "encode"):
         assert eng.params_digests[stage] == base.params_digests[stage], stage
+
+
+# docs/paper.md's departures whose last column names a key: paper.yaml (or the paper config that
+# runs that part) sets it, or the row says why paper.yaml keeps ours
+REVERTED = [("1", "paper.yaml", "segment.segmenter", "hf"), ("3", "paper.yaml", "train_navigator.model.hidden", 1024),
+            ("4", "paper.yaml", "pretrain.head.kind", "attention"),
+            ("5", "paper.yaml", "train_navigator.model.positions", False),
+            ("12", "paper.yaml", "project.far_m", 12.0),
+            ("14", "paper.yaml", "train_navigator.schedule.il_norm", "episode"),
+            ("15", "paper.yaml", "train_navigator.rl.bootstrap", "after_move"),
+            ("16", "paper.yaml", "project.stride", 1),
+            ("18", "paper-stage3.yaml", "train_navigator.fusion", "attention"),
+            ("18", "paper-ablation.yaml", "train_navigator.fusion", "attention"),
+            ("22", "paper.yaml", "train_navigator.model.critic_hidden", 1024)]
+KEPT = ("8", "9", "10")
+
+
+def _departures() -> dict[str, str]:
+    doc = (CONFIGS.parent / "docs" / "paper.md").read_text()
+    return {ln.split("|")[1].strip(): ln for ln in doc.splitlines() if ln.startswith("| ") and ln.split("|")[1].strip()
+            .isdigit()}
+
+
+@pytest.mark.parametrize("row, config, key, value", REVERTED, ids=[f"{r[0]}-{r[2]}" for r in REVERTED])
+def test_paper_configs_revert_each_departure_the_doc_says_they_revert(row: str, config: str, key: str,
+                                                                      value: object) -> None:
+    line = _departures()[row]
+    assert "paper.yaml keeps" not in line
+    assert key.split(".")[-1] in line, f"docs/paper.md row {row} names {key}"
+    assert _get(Engine.from_config(load_config(CONFIGS / config)).params, key) == value
+
+
+def test_the_departures_paper_yaml_keeps_say_why_and_are_kept() -> None:
+    rows = _departures()
+    assert [r for r, ln in rows.items() if "**paper.yaml keeps**" in ln] == list(KEPT)
+    paper = Engine.from_config(load_config(CONFIGS / "paper.yaml")).params
+    assert paper["train_navigator"].model.dropout == 0.1 and paper["train_navigator"].schedule.clip == 2.0
+    assert paper["pretrain"].encoder.widths[-1] == 512
+    # and the silent ones found by the last audit are rows now: the order of augmentation and
+    # balance (21), the critic (22)
+    assert "after the balanced draw" in rows["21"] and "critic" in rows["22"]
+
+
+@pytest.mark.parametrize("config", ["paper-stage3.yaml", "paper-ablation.yaml", "paper-stage1-rgb.yaml",
+                                    "ablation.yaml"])
+def test_the_rgb_branch_sees_each_view_with_its_angle_feature(config: str) -> None:
+    """Whatever ``positions`` says of F_sem's tokens, the 36 views keep their heading/elevation
+    (EnvDrop's angle feature): the attention knows which view lies toward which candidate."""
+    import numpy as np
+
+    from vln3d.stages.train_navigator import policy
+
+    nav = Engine.from_config(load_config(CONFIGS / config)).params["train_navigator"]
+    rgb = {"s": np.zeros((1, 36, 16), np.float32)}
+    model = policy("f_sem+rgb", nav.model, nav.fusion, rgb)
+    assert model.branches["rgb"].vis_pos is not None and model.branches["rgb"].cfg.tokens == "views"
+    assert model.branches["3d"].cfg.positions == nav.model.positions  # F_sem's tokens as the config says
+
+
+def test_row_3_starts_from_row_2s_initialisation_and_adds_only_distillation() -> None:
+    """Table 2 at the paper's scale: RGB* (row 3) starts from exactly what RGB (row 2) starts from
+    (stage 1 with RGB features, its language layer included) and adds the distillation from row
+    1's trained weights (their 3D branch, read with their own language layer)."""
+    from pathlib import Path
+
+    from vln3d.experiments.ablate import setting_config, split_config
+
+    base, params = split_config(load_config(CONFIGS / "paper-ablation.yaml"))
+    teacher = Path("out/paper-ablation/3d.safetensors")
+    rows = {k: setting_config(base, k, params, teacher).sections["train_navigator"] for k in ("RGB", "RGB*", "3D")}
+    assert rows["RGB"]["init_weights"] == rows["RGB*"]["init_weights"] == params.rgb_init != ""
+    assert rows["RGB*"]["teacher_weights"] == str(teacher) and "teacher_weights" not in rows["RGB"]
+    assert rows["3D"]["init_weights"] == "models/navigator-stage1.safetensors"
+    assert rows["RGB*"]["schedule"]["distill_iterations"] == params.distill_iterations > 0
+    assert rows["RGB"]["schedule"]["distill_iterations"] == 0 == rows["3D"]["schedule"]["distill_iterations"]
+
+
+def test_stage_1_with_rgb_is_stage_1_but_for_the_visual_feature() -> None:
+    s1 = Engine.from_config(load_config(CONFIGS / "paper-stage1.yaml"))
+    rgb = Engine.from_config(load_config(CONFIGS / "paper-stage1-rgb.yaml"))
+    a, b = s1.params["train_navigator"], rgb.params["train_navigator"]
+    assert b.visual == "rgb" and a.visual == "f_sem"
+    assert (a.train_split, a.schedule, a.model, a.rl, a.init_weights) == (b.train_split, b.schedule, b.model, b.rl,
+                                                                           b.init_weights)
+    assert s1.params["encode_instructions"] == rgb.params["encode_instructions"]

@@ -7,10 +7,19 @@
     5  3D + RGB*     the trained 3D branch and the distilled RGB branch, fine-tuned together (stage 3)
     6† 3D + RGB*†    row 5's weights evaluated with 30 actions instead of 15 (not retrained)
 
-Rows 4 and 5 differ only in the RGB branch's initialisation: both start their 3D branch from the
-3D setting's weights and fine-tune for the same ``schedule.iterations``; row 5 first distils for
-``distill_iterations`` (the RGB branch alone learns). Row 6 is ``evaluate_navigator`` over row 5's
-trained weights with ``max_steps: 30``: evaluation is a step of its own, so it retrains nothing.
+Each row differs from the row it is compared with in the one thing the paper varies:
+
+- rows 1 and 2 only in the visual feature: row 1 starts from the config's
+  ``train_navigator.init_weights`` (at the paper's scale stage 1's 3D weights; empty: from
+  scratch), row 2 from ``ablate.rgb_init`` (the same stage 1 with RGB features; empty: from
+  scratch), each with its language layer from that file, else the language model's own;
+- rows 2 and 3 only in distillation: row 3 starts from row 2's initialisation (language layer
+  included) and first distils for ``distill_iterations`` from row 1's trained 3D branch
+  (``teacher_weights``, read with row 1's own language layer, frozen), then trains as row 2;
+- rows 1, 4 and 5: rows 4 and 5 continue row 1's trained weights (its language layer too) with a
+  new RGB branch for the same ``schedule.iterations``; row 5 first distils it (the paper's stage 3);
+- row 6 is ``evaluate_navigator`` over row 5's trained weights with ``max_steps: 30``:
+  evaluation is a step of its own, so it retrains nothing.
 
 A config for the RGB pipeline (``run.pipeline: vln3d.stages:rgb_pipeline``) plus an ``ablate``
 section (:class:`AblationParams`). Each setting is the config with its ``train_navigator``
@@ -52,6 +61,9 @@ class AblationParams:
     settings: tuple[str, ...] = tuple(SETTINGS)
     distill_iterations: int = 100  # RGB* / 3D + RGB*: iterations of distillation before fine-tuning
     out: str = "out/ablation"  # the table, its JSON, the plot and the 3D teacher's weights
+    # what rows 2 and 3 start from: row 1's train_navigator.init_weights, trained with RGB features
+    # (the paper's stage 1 with RGB: configs/paper-stage1-rgb.yaml); "" = from scratch
+    rgb_init: str = ""
 
 
 def split_config(config: Config) -> tuple[Config, AblationParams]:
@@ -65,13 +77,19 @@ def split_config(config: Config) -> tuple[Config, AblationParams]:
 
 
 def setting_config(config: Config, name: str, params: AblationParams, teacher: Path) -> Config:
-    """``config`` with setting ``name``'s train_navigator overrides and its own manifests."""
+    """``config`` with setting ``name``'s train_navigator overrides and its own manifests (module
+    docstring: what each row starts from)."""
     setting = SETTINGS[name]
     over: dict[str, Any] = {"visual": setting["visual"]}
-    if setting.get("distill") or setting.get("init"):
-        over["init_weights"] = str(teacher)
-    if setting.get("distill"):
-        over["schedule"] = {"distill_iterations": params.distill_iterations}
+    if "f_sem" in setting["visual"].split("+"):
+        if setting.get("distill") or setting.get("init"):  # rows 4-6: row 1's trained weights
+            over["init_weights"] = str(teacher)
+    else:  # rows 2 and 3: the RGB start, and row 3's teacher with its own language layer
+        over["init_weights"] = params.rgb_init
+        if setting.get("distill"):
+            over["teacher_weights"] = str(teacher)
+    # the starred rows distil first; the others never (whatever the base config says)
+    over["schedule"] = {"distill_iterations": params.distill_iterations if setting.get("distill") else 0}
     sections = dict(config.sections)
     sections["train_navigator"] = deep_merge(sections.get("train_navigator", {}), over)
     if "max_steps" in setting:
@@ -87,6 +105,12 @@ def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool =
     from vln3d.pipeline.read import outputs, unit_record
 
     base, params = split_config(config)
+    start = base.sections.get("train_navigator", {}).get("init_weights", "")
+    if start and not params.rgb_init and any(not SETTINGS[s]["visual"].startswith("f_sem") for s in params.settings):
+        raise ConfigError(f"{config.source}: ablate.rgb_init is empty but row 1 starts from "
+                          f"train_navigator.init_weights {start!r}: rows 2 and 3 must start as row 1 does, from "
+                          "the same stage trained with RGB features (configs/paper-stage1-rgb.yaml), or set "
+                          "train_navigator.init_weights to '' for all")
     out = Path(params.out)
     out.mkdir(parents=True, exist_ok=True)
     teacher = out / "3d.safetensors"
