@@ -1,0 +1,152 @@
+"""train_navigator at configs/paper.yaml's sizes: iterations/s and peak memory, this code against
+the code of a named baseline commit, in the same run.
+
+Sizes (paper.yaml): hidden 1024, 8 heads, batch 256, 15 steps, IL + A2C, F_sem 2048 x 16 tokens
+(random float16, read per step from a memmap as from the feature store), BERT-sized text (a
+random bert-base encoder layer over random 80 x 768 float16 cached states with the real R2R
+instructions' token counts), real R2R train episodes and graphs (../shared/data). Each case runs
+in a fresh process (its peak RSS is its own): one warm-up iteration, then ``--iters`` timed
+iterations; the median per-iteration time is reported. The baseline is the same script run
+against ``git archive <baseline> src`` (default ac248c6, the code before issue 27), same
+threads, same data. ``--device cuda`` measures this code alone on a GPU (benchmarks/gpu_check.sh).
+
+    python benchmarks/navigator_paper.py [--threads 1 2] [--iters 2] [--baseline ac248c6] [--device cpu]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared" / "data"
+
+
+def child(args: argparse.Namespace) -> None:
+    """One measurement in this process (PYTHONPATH picks the code): prints a JSON line."""
+    import resource
+
+    import numpy as np
+    import torch
+
+    from vln3d.data.r2r import load_split
+    from vln3d.nav import language
+    from vln3d.nav.env import NavEnv
+    from vln3d.nav.fusion import single
+    from vln3d.nav.metrics import GraphCache
+    from vln3d.nav.model import NavigatorConfig
+    from vln3d.nav.rollout import Instructions, RLParams
+    from vln3d.nav.training import Agent, Schedule, pairs, train
+
+    torch.set_num_threads(args.threads[0])
+    torch.manual_seed(0)
+    device = torch.device(args.device)
+    graphs = GraphCache(SHARED / "matterport" / "connectivity")
+    eps = load_split(SHARED / "r2r", "train")[: args.train // 3 + 1]
+    items = pairs(eps)[: args.train]
+    tok, _ = language.load(language.model_dir(""))  # bert-base-uncased's wordpiece vocabulary: the real lengths
+    lengths = np.array([min(80, len(tok(t)["input_ids"])) for e in eps for t in e.instructions], np.int16)
+    tmp = Path(tempfile.mkdtemp())
+    states = np.lib.format.open_memmap(tmp / "s.npy", "w+", np.float16, (len(lengths), 80, 768))
+    states[:] = np.random.default_rng(0).standard_normal(states.shape).astype(np.float16)
+    ids = [iid for e in eps for iid in e.instr_ids()]
+    instructions = Instructions({"all": states}, {"all": lengths}, {"all": {"instr_ids": ids}})
+    feats = np.lib.format.open_memmap(tmp / "f.npy", "w+", np.float16, (4096, 16, 2048))
+    feats[:] = np.random.default_rng(1).standard_normal(feats.shape).astype(np.float16)
+    slot: dict[tuple[str, str], int] = {}
+
+    def visual(scan: str, vp: str) -> np.ndarray:
+        return feats[slot.setdefault((scan, vp), len(slot) % len(feats))]
+
+    from transformers import BertConfig
+    from transformers.models.bert.modeling_bert import BertLayer
+
+    cfg = NavigatorConfig(hidden=1024, heads=8, visual_dim=2048, text_dim=768, positions=False)
+    agent = Agent(language.LastLayer(BertLayer(BertConfig()), 768), single(cfg))
+    agent.to(device)
+    env = NavEnv(graphs, 15)
+    stamps = [time.perf_counter()]
+
+    def log(it: int, point: dict) -> None:
+        if device.type == "cuda":
+            torch.cuda.synchronize()
+        stamps.append(time.perf_counter())
+
+    s = Schedule(iterations=1 + args.iters, batch_size=256, rl=True, eval_every=0, checkpoint_every=10**9)
+    train(agent, env, items, instructions, {"3d": visual}, s, RLParams(), 0, tmp / "work", None, log)
+    times = [b - a for a, b in itertools.pairwise(stamps)]
+    out = {"s_per_iter": statistics.median(times[1:]), "times": times,
+           "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+    if device.type == "cuda":
+        out["peak_cuda_mib"] = torch.cuda.max_memory_allocated() / 2**20
+    print("RESULT " + json.dumps(out))
+
+
+def _baseline_src(commit: str) -> Path | None:
+    """``src/`` of ``commit`` in a temporary folder, or None without git history."""
+    dest = Path(tempfile.mkdtemp(prefix="vln3d-baseline-"))
+    archive = dest / "src.tar"
+    with open(archive, "wb") as f:
+        done = subprocess.run(["git", "-C", str(REPO), "archive", commit, "src"], stdout=f, stderr=subprocess.PIPE)
+    if done.returncode:
+        print(f"no baseline: git archive {commit} failed ({done.stderr.decode().strip()})")
+        return None
+    with tarfile.open(archive) as t:
+        t.extractall(dest, filter="data")
+    return dest / "src"
+
+
+def _measure(src: Path, threads: int, iters: int, train: int, device: str) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": str(threads)}
+    cmd = [sys.executable, __file__, "--child", "--threads", str(threads), "--iters", str(iters), "--train",
+           str(train), "--device", device]
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    line = next((ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")), None)
+    if line is None:
+        raise SystemExit(f"{src}: the measurement failed:\n{done.stderr[-3000:]}")
+    return json.loads(line.removeprefix("RESULT "))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--iters", type=int, default=2, help="timed iterations per case (after one warm-up)")
+    ap.add_argument("--train", type=int, default=1024, help="training instructions")
+    ap.add_argument("--baseline", default="ac248c6", help="the commit whose code is the baseline ('' = none)")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        return child(args)
+    if not (SHARED / "r2r").is_dir():
+        raise SystemExit(f"needs the real R2R episodes and graphs at {SHARED} (the project's shared data)")
+    ours = REPO / "src"
+    base = _baseline_src(args.baseline) if args.baseline and args.device == "cpu" else None
+    print(f"train_navigator at paper.yaml's sizes (hidden 1024, batch 256, 15 steps, IL + A2C, F_sem 16 x 2048, "
+          f"a bert-base last layer), device {args.device}, median of {args.iters} iterations after one warm-up")
+    print("| code | threads | s / iteration | iterations / s | episodes / s | peak RSS (MiB) | time vs baseline |")
+    print("|---|---|---|---|---|---|---|")
+    for threads in args.threads:
+        rows = [("this code", _measure(ours, threads, args.iters, args.train, args.device))]
+        if base is not None:
+            rows.insert(0, (f"{args.baseline} (baseline)", _measure(base, threads, args.iters, args.train, "cpu")))
+        ref = rows[0][1]["s_per_iter"]
+        for name, r in rows:
+            s = r["s_per_iter"]
+            extra = f" (CUDA peak {r['peak_cuda_mib']:.0f} MiB)" if "peak_cuda_mib" in r else ""
+            print(f"| {name} | {threads} | {s:.1f} | {1 / s:.4f} | {256 / s:.1f} | {r['peak_rss_mib']:.0f}{extra} "
+                  f"| {s / ref:.2f}x |")
+        sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
