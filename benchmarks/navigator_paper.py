@@ -28,7 +28,10 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared" / "data"
+SHARED = Path(os.environ.get("VLN3D_TEST_DATA") or REPO.parent / "shared" / "data")
+# paper.yaml's navigator; "tiny": the same code path in seconds (benchmarks/gpu_check.sh --dry)
+SIZES = {"paper": {"hidden": 1024, "heads": 8, "text": 768, "text_heads": 12, "batch": 256},
+         "tiny": {"hidden": 64, "heads": 2, "text": 64, "text_heads": 2, "batch": 8}}
 
 
 def child(args: argparse.Namespace) -> None:
@@ -48,6 +51,8 @@ def child(args: argparse.Namespace) -> None:
     from vln3d.nav.training import Agent, Schedule, pairs, train
 
     torch.set_num_threads(args.threads[0])
+    if args.tiny:
+        args.train = min(args.train, 64)
     torch.manual_seed(0)
     device = torch.device(args.device)
     graphs = GraphCache(SHARED / "matterport" / "connectivity")
@@ -56,7 +61,8 @@ def child(args: argparse.Namespace) -> None:
     tok, _ = language.load(language.model_dir(""))  # bert-base-uncased's wordpiece vocabulary: the real lengths
     lengths = np.array([min(80, len(tok(t)["input_ids"])) for e in eps for t in e.instructions], np.int16)
     tmp = Path(tempfile.mkdtemp())
-    states = np.lib.format.open_memmap(tmp / "s.npy", "w+", np.float16, (len(lengths), 80, 768))
+    text = SIZES["tiny" if args.tiny else "paper"]["text"]
+    states = np.lib.format.open_memmap(tmp / "s.npy", "w+", np.float16, (len(lengths), 80, text))
     states[:] = np.random.default_rng(0).standard_normal(states.shape).astype(np.float16)
     ids = [iid for e in eps for iid in e.instr_ids()]
     instructions = Instructions({"all": states}, {"all": lengths}, {"all": {"instr_ids": ids}})
@@ -70,8 +76,10 @@ def child(args: argparse.Namespace) -> None:
     from transformers import BertConfig
     from transformers.models.bert.modeling_bert import BertLayer
 
-    cfg = NavigatorConfig(hidden=1024, heads=8, visual_dim=2048, text_dim=768, positions=False)
-    agent = Agent(language.LastLayer(BertLayer(BertConfig()), 768), single(cfg))
+    z = SIZES["tiny" if args.tiny else "paper"]
+    cfg = NavigatorConfig(hidden=z["hidden"], heads=z["heads"], visual_dim=2048, text_dim=z["text"], positions=False)
+    bert = BertConfig(hidden_size=z["text"], num_attention_heads=z["text_heads"], intermediate_size=4 * z["text"])
+    agent = Agent(language.LastLayer(BertLayer(bert), z["text"]), single(cfg))
     agent.to(device)
     env = NavEnv(graphs, 15)
     stamps = [time.perf_counter()]
@@ -81,8 +89,9 @@ def child(args: argparse.Namespace) -> None:
             torch.cuda.synchronize()
         stamps.append(time.perf_counter())
 
-    s = Schedule(iterations=1 + args.iters, batch_size=256, rl=True, eval_every=0, checkpoint_every=10**9)
-    train(agent, env, items, instructions, {"3d": visual}, s, RLParams(), 0, tmp / "work", None, log)
+    s = Schedule(iterations=1 + args.iters, batch_size=z["batch"], rl=True, eval_every=0, checkpoint_every=10**9)
+    extra = {} if args.precision[0] == "fp32" else {"precision": args.precision[0]}  # the baseline has no precision
+    train(agent, env, items, instructions, {"3d": visual}, s, RLParams(), 0, tmp / "work", None, log, **extra)
     times = [b - a for a, b in itertools.pairwise(stamps)]
     out = {"s_per_iter": statistics.median(times[1:]), "times": times,
            "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
@@ -105,10 +114,10 @@ def _baseline_src(commit: str) -> Path | None:
     return dest / "src"
 
 
-def _measure(src: Path, threads: int, iters: int, train: int, device: str) -> dict:
+def _measure(src: Path, threads: int, args: argparse.Namespace, device: str, precision: str = "fp32") -> dict:
     env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": str(threads)}
-    cmd = [sys.executable, __file__, "--child", "--threads", str(threads), "--iters", str(iters), "--train",
-           str(train), "--device", device]
+    cmd = [sys.executable, __file__, "--child", "--threads", str(threads), "--iters", str(args.iters), "--train",
+           str(args.train), "--device", device, "--precision", precision, *(["--tiny"] if args.tiny else [])]
     done = subprocess.run(cmd, env=env, capture_output=True, text=True)
     line = next((ln for ln in done.stdout.splitlines() if ln.startswith("RESULT ")), None)
     if line is None:
@@ -123,6 +132,9 @@ def main() -> None:
     ap.add_argument("--train", type=int, default=1024, help="training instructions")
     ap.add_argument("--baseline", default="ac248c6", help="the commit whose code is the baseline ('' = none)")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--precision", nargs="+", default=["fp32"], choices=["fp32", "bf16"],
+                    help="this code's cases (bf16: the forward under autocast); the baseline is fp32")
+    ap.add_argument("--tiny", action="store_true", help="tiny sizes: the same code path in seconds")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -131,21 +143,42 @@ def main() -> None:
         raise SystemExit(f"needs the real R2R episodes and graphs at {SHARED} (the project's shared data)")
     ours = REPO / "src"
     base = _baseline_src(args.baseline) if args.baseline and args.device == "cpu" else None
-    print(f"train_navigator at paper.yaml's sizes (hidden 1024, batch 256, 15 steps, IL + A2C, F_sem 16 x 2048, "
-          f"a bert-base last layer), device {args.device}, median of {args.iters} iterations after one warm-up")
-    print("| code | threads | s / iteration | iterations / s | episodes / s | peak RSS (MiB) | time vs baseline |")
+    z = SIZES["tiny" if args.tiny else "paper"]
+    print(f"train_navigator at {'tiny' if args.tiny else 'paper.yaml'}'s sizes (hidden {z['hidden']}, batch "
+          f"{z['batch']}, 15 steps, IL + A2C, F_sem 16 x 2048, a {z['text']}-d BERT last layer), device "
+          f"{args.device}, median of {args.iters} iterations after one warm-up")
+    _model_costs(args.tiny)
+    print("| code | precision | threads | s / iteration | episodes / s | peak RSS (MiB) | time vs baseline |")
     print("|---|---|---|---|---|---|---|")
     for threads in args.threads:
-        rows = [("this code", _measure(ours, threads, args.iters, args.train, args.device))]
+        rows = [(f"this code ({args.device})", p, _measure(ours, threads, args, args.device, p))
+                for p in args.precision]
         if base is not None:
-            rows.insert(0, (f"{args.baseline} (baseline)", _measure(base, threads, args.iters, args.train, "cpu")))
-        ref = rows[0][1]["s_per_iter"]
-        for name, r in rows:
+            rows.insert(0, (f"{args.baseline} (baseline, cpu)", "fp32", _measure(base, threads, args, "cpu")))
+        ref = rows[0][2]["s_per_iter"]
+        for name, precision, r in rows:
             s = r["s_per_iter"]
-            extra = f" (CUDA peak {r['peak_cuda_mib']:.0f} MiB)" if "peak_cuda_mib" in r else ""
-            print(f"| {name} | {threads} | {s:.1f} | {1 / s:.4f} | {256 / s:.1f} | {r['peak_rss_mib']:.0f}{extra} "
-                  f"| {s / ref:.2f}x |")
+            extra = f", CUDA peak {r['peak_cuda_mib']:.0f}" if "peak_cuda_mib" in r else ""
+            print(f"| {name} | {precision} | {threads} | {s:.2f} | {z['batch'] / s:.1f} | "
+                  f"{r['peak_rss_mib']:.0f}{extra} | {s / ref:.2f}x |")
         sys.stdout.flush()
+
+
+def _model_costs(tiny: bool) -> None:
+    """The navigator at these sizes on the meta device: parameters, activations kept for backward
+    and the matrix work of one iteration (vln3d.nav.costs)."""
+    from vln3d.nav.configs import NavigatorConfig
+    from vln3d.nav.costs import activation_bytes, iteration_flops, sized_agent
+
+    z = SIZES["tiny" if tiny else "paper"]
+    model = NavigatorConfig(hidden=z["hidden"], heads=z["heads"], visual_dim=2048, text_dim=z["text"],
+                            positions=False)
+    agent = sized_agent(model, "meta", z["text_heads"])
+    params = sum(p.numel() for p in agent.parameters())
+    act = activation_bytes(agent, batch=z["batch"])
+    flops = iteration_flops(agent, batch=z["batch"])
+    print(f"on the meta device: {params / 1e6:.1f} M parameters; one iteration (every agent alive 15 steps, 12 "
+          f"candidates) keeps {act / 1e9:.2f} GB for backward and does {flops / 1e12:.2f} TFLOP of matrix work")
 
 
 if __name__ == "__main__":

@@ -23,10 +23,8 @@ import torch
 from device_audit import DeviceAudit
 from test_navigation_pipeline import TINY_NAV, TINY_PRETRAIN
 
-from tiny_models import tiny_segmenter
+from tiny_models import rgb_world, tiny_segmenter
 from vln3d.config import Config, RunOptions
-from vln3d.data.synthetic.generate import SynthParams, generate
-from vln3d.models.resnet import ResNet
 from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import outputs, unit_record
 from vln3d.stages import rgb_pipeline
@@ -40,11 +38,8 @@ STEP_MODULES = ("nav/rollout.py", "nav/model.py", "nav/fusion.py", "nav/language
 @pytest.fixture(scope="module")
 def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("devices")
-    generate(root / "mp", SynthParams(scans=1, width=48, height=40, episodes_per_scan=8), progress=False)
-    torch.manual_seed(0)
-    torch.save(ResNet("resnet18").state_dict(), root / "r18.pth")
-    tiny_segmenter(root / "segmenter")
-    return {"root": root, "data": root / "mp", "r18": root / "r18.pth", "segmenter": root / "segmenter"}
+    data, r18 = rgb_world(root)
+    return {"root": root, "data": data, "r18": r18, "segmenter": tiny_segmenter(root / "segmenter")}
 
 
 def _engine(world: dict[str, Path], store: str, nav: dict) -> Engine:

@@ -217,3 +217,43 @@ def test_table_2_at_the_papers_scale_runs_its_six_rows_each_one_change_from_its_
     assert main(["ablate", *refused]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "ablate.rgb_init is empty" in err and "paper-stage1-rgb.yaml" in err
+
+
+def test_a_dry_run_of_paper_yaml_without_data_or_checkpoints_shows_the_run_and_its_cost(
+        tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`pipeline run --config configs/paper.yaml --dry` on a machine with nothing: the stages, the
+    units each would run at Matterport3D's size, each missing checkpoint and folder by key, the
+    projected cost from the cost table, exit 0; nothing written."""
+    monkeypatch.chdir(tmp_path)  # models/... are relative: none of them here
+    store = tmp_path / "store"
+    code = main(["run", "--config", str(REPO / "configs" / "paper.yaml"), "--store", str(store), "--dry"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "cannot plan from the data: dataset.source is 'matterport' but no --data-root was given" in out
+    rows = {ln.split()[0]: ln.split() for ln in out.splitlines() if ln and ln.split()[0] in
+            ("cameras", "segment", "project", "voxelize", "sample_queries", "pretrain", "encode",
+             "encode_instructions", "train_navigator", "evaluate_navigator")}
+    assert len(rows) == 10 and rows["cameras"][1:3] == ["viewpoint", "10,567"] and rows["pretrain"][1:3] == ["all", "1"]
+    assert rows["encode_instructions"][1:3] == ["scan", "90"]
+    assert "segment.model_dir 'models/upernet-swin-ade20k'" in out and "models/bert-base-uncased" in out
+    assert "train_navigator.init_weights 'models/navigator-stage1.safetensors'" in out and "--data-root" in out
+    assert "measured: python benchmarks/navigator_paper.py" in out and "assumed: UperNet + Swin-B" in out
+    assert not store.exists()
+    assert main(["run", "--config", str(REPO / "configs" / "paper.yaml"), "--store", str(store), "--dry",
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    by = {s["stage"]: s for s in doc["stages"]}
+    assert doc["preview"] and by["train_navigator"]["cpu_h"] > 24 * 30  # months of CPU: the table's figure
+    assert by["segment"]["gpu_h"] == pytest.approx(7.4 * 10567 / 3600)
+    assert doc["totals"]["disk_gb"] > 1
+
+
+def test_a_dry_run_with_a_data_root_but_no_checkpoints_counts_the_data(world: dict[str, Path],
+                                                                       capsys: pytest.CaptureFixture) -> None:
+    code = main(["run", "--config", str(REPO / "configs" / "paper.yaml"), "--data-root", str(world["data"]),
+                 "--store", str(world["root"] / "dry-store"), "--dry", "--set", "segment.model_dir=/nowhere"])
+    out = capsys.readouterr().out
+    assert code == 0 and "cannot plan from the data: cannot run: segment.model_dir '/nowhere'" in out
+    cams = next(ln.split() for ln in out.splitlines() if ln.startswith("cameras "))
+    assert cams[1] == "viewpoint" and 0 < int(cams[2]) < 100  # the synthetic scan's viewpoints
+    assert "the data root" in out

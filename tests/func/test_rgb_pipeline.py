@@ -8,13 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from test_navigation_pipeline import TINY_NAV, TINY_PRETRAIN, _weight_names
 
+from tiny_models import rgb_world
 from vln3d.cli import main
 from vln3d.config import Config, RunOptions
-from vln3d.data.synthetic.generate import SynthParams, generate
-from vln3d.models.resnet import ResNet
 from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import outputs, unit_record
 from vln3d.stages import rgb_pipeline, rgb_tsv_pipeline
@@ -22,11 +20,7 @@ from vln3d.stages import rgb_pipeline, rgb_tsv_pipeline
 
 @pytest.fixture(scope="module")
 def scan(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    root = tmp_path_factory.mktemp("rgb")
-    generate(root / "mp", SynthParams(scans=1, width=48, height=40, episodes_per_scan=8), progress=False)
-    torch.manual_seed(0)
-    torch.save(ResNet("resnet18").state_dict(), root / "r18.pth")
-    return root / "mp", root / "r18.pth"
+    return rgb_world(tmp_path_factory.mktemp("rgb"))
 
 
 def _engine(tmp: Path, data: Path, weights: Path, nav: dict, pipeline=None, sections: dict | None = None) -> Engine:

@@ -33,3 +33,17 @@ def tiny_segmenter(path, kind="segformer"):
     model.save_pretrained(path)
     tf.SegformerImageProcessor(size={"height": 64, "width": 64}).save_pretrained(path)
     return path
+
+
+def rgb_world(root):
+    """One small synthetic scan (48 x 40 images, 8 episodes) at ``root / "mp"`` and a random
+    ResNet-18 checkpoint at ``root / "r18.pth"``: what the RGB pipeline's tests run on."""
+    import torch
+
+    from vln3d.data.synthetic.generate import SynthParams, generate
+    from vln3d.models.resnet import ResNet
+
+    generate(root / "mp", SynthParams(scans=1, width=48, height=40, episodes_per_scan=8), progress=False)
+    torch.manual_seed(0)
+    torch.save(ResNet("resnet18").state_dict(), root / "r18.pth")
+    return root / "mp", root / "r18.pth"

@@ -116,3 +116,42 @@ def test_key_metadata_holds_in_nested_params():
     assert keyed_params(_Outer(), "p") == keyed_params(_OuterBefore(), "p") == {"seed": 0, "schedule": {"lr": 1e-4}}
     assert params_digest(_Outer(schedule=_Schedule(path="/a")), "p") == params_digest(_OuterBefore(), "p")
     assert keyed_params(_Outer(schedule=_Schedule(norm="episode")), "p")["schedule"] == {"lr": 1e-4, "norm": "episode"}
+
+
+def test_a_field_that_used_to_follow_another_is_keyed_where_it_no_longer_does():
+    """``("unless_equal", "positions")``: before ``view_angles`` existed the views' angles followed
+    ``positions``; configs where they still agree keep their keys, the others get new ones."""
+
+    @dataclass(frozen=True)
+    class Before:
+        positions: bool = True
+
+    @dataclass(frozen=True)
+    class After:
+        positions: bool = True
+        view_angles: bool = field(default=True, metadata={"key": ("unless_equal", "positions")})
+
+    for pos in (True, False):
+        assert keyed_params(After(positions=pos, view_angles=pos), "p") == keyed_params(Before(pos), "p")
+    assert keyed_params(After(positions=False), "p") == {"positions": False, "view_angles": True}
+    assert keyed_params(After(view_angles=False), "p") == {"positions": True, "view_angles": False}
+
+    @dataclass(frozen=True)
+    class Wrong:
+        x: bool = field(default=True, metadata={"key": ("unless_equal", "nothing")})
+
+    with pytest.raises(UnhashableError, match="p.x: key=.*a sibling field"):
+        keyed_params(Wrong(), "p")
+
+
+def test_the_navigators_new_options_leave_every_earlier_key_alone():
+    """view_angles, critic_hidden (NavigatorConfig); device, precision, tf32, teacher_weights
+    (train_navigator): at their defaults the keyed params are the earlier ones."""
+    from vln3d.nav.configs import NavigatorConfig
+    from vln3d.stages.train_navigator import Params
+
+    keyed = keyed_params(Params(), "train_navigator")
+    assert not {"device", "precision", "tf32", "teacher_weights"} & set(keyed)
+    assert not {"view_angles", "critic_hidden"} & set(keyed["model"])
+    assert keyed_params(Params(model=NavigatorConfig(positions=False)), "t")["model"]["view_angles"] is True
+    assert keyed_params(Params(precision="bf16"), "t")["precision"] == "bf16"

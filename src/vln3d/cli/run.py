@@ -8,6 +8,7 @@ import shlex
 
 from vln3d.cli.args import command_flags
 from vln3d.cli.common import config_of, engine_of, print_json
+from vln3d.errors import ConfigError, DataError, SourceError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.runner import RunReport, run
 
@@ -17,14 +18,31 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.keep:
         config = dataclasses.replace(config, run=dataclasses.replace(config.run, keep=tuple(args.keep)))
     engine = engine_of(args, config)
-    report = run(engine, stages=args.stage, force=args.force, dry=args.dry, keep_going=args.keep_going or None,
-                 jobs=args.jobs, executor=args.executor, address=args.address,
-                 progress=not (args.quiet or args.json), push=args.push)  # flags left unset: the config's run options
+    try:
+        report = run(engine, stages=args.stage, force=args.force, dry=args.dry, keep_going=args.keep_going or None,
+                     jobs=args.jobs, executor=args.executor, address=args.address,
+                     progress=not (args.quiet or args.json), push=args.push)  # flags unset: the config's run options
+    except (ConfigError, DataError, SourceError) as e:
+        if not args.dry:
+            raise
+        return _preview(engine, args, e)  # no data root, a checkpoint not there: what the run would be, from the config
     if args.json:
         print_json(report.as_dict())
     else:
         _render_run(report, engine, command_flags(args))
     return 0 if report.ok and (report.pushed is None or report.pushed.ok) else 1
+
+
+def _preview(engine: Engine, args: argparse.Namespace, why: Exception) -> int:
+    from vln3d.experiments.preview import preview, render
+
+    targets = list(args.stage) or [s.name for s in engine.pipeline.stages]
+    p = preview(engine, engine.pipeline.ancestors(targets), str(why))
+    if args.json:
+        print_json(p.as_dict())
+    else:
+        print(render(p))
+    return 0
 
 
 def _render_run(report: RunReport, engine: Engine, flags: str) -> None:

@@ -66,24 +66,19 @@ class Params:
     distributed: DistParams = field(default_factory=DistParams, metadata={"key": "non_default"})
 
 
-def _init_file(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
-    if not p.init_weights:
-        return {}
-    path = Path(p.init_weights)
-    if not path.is_file():
-        raise SourceError(f"train_navigator.init_weights {p.init_weights!r} is not a file: give a safetensors file "
-                          "written by `pipeline export navigator --out FILE`")
-    return {"init.safetensors": path}
+def _weights_file(key: str, name: str, what: str):
+    """The source resolver of a weights file param (``init_weights``, ``teacher_weights``)."""
 
+    def resolve(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
+        given = getattr(p, key)
+        if not given:
+            return {}
+        if not Path(given).is_file():
+            raise SourceError(f"train_navigator.{key} {given!r} is not a file: give {what} written by "
+                              "`pipeline export navigator --out FILE`")
+        return {name: Path(given)}
 
-def _teacher_file(part: Partition, p: Params, ctx: SourceContext) -> dict[str, Path]:
-    if not p.teacher_weights:
-        return {}
-    path = Path(p.teacher_weights)
-    if not path.is_file():
-        raise SourceError(f"train_navigator.teacher_weights {p.teacher_weights!r} is not a file: give a trained 3D "
-                          "navigator written by `pipeline export navigator --out FILE`")
-    return {"teacher.safetensors": path}
+    return resolve
 
 
 def train_navigator(states: Mapping, lengths: Mapping, index: Mapping, episodes: Mapping, graph: Mapping,
@@ -289,8 +284,11 @@ def _png(outputs: dict, params: Params, path: Path) -> None:
 _COMMON = dict(version="2",  # 2: F_sem tokens with egocentric positions
                per="all", params=Params, resumable=True, views={"png": _png},
                portable=False,  # float training in torch: same-machine deterministic
-               sources={"init": Source(_init_file, "initial weights (init_weights)", shared=True),
-                        "teacher": Source(_teacher_file, "distillation teacher (teacher_weights)", shared=True)},
+               sources={"init": Source(_weights_file("init_weights", "init.safetensors", "a safetensors file"),
+                                       "initial weights (init_weights)", shared=True),
+                        "teacher": Source(_weights_file("teacher_weights", "teacher.safetensors",
+                                                        "a trained 3D navigator"),
+                                          "distillation teacher (teacher_weights)", shared=True)},
                outputs={"weights": Blob("safetensors"), "metrics": Json(), "trajectories": Json()},
                code=("vln3d.nav.env", "vln3d.nav.model", "vln3d.nav.fusion", "vln3d.nav.rollout", "vln3d.nav.training",
                      "vln3d.distributed",
