@@ -48,13 +48,15 @@ test-fast: setup  ## the edit loop: lint + unit and engine tests, no training or
 smoke: setup  ## one scan end to end, nothing stale after, manifests unchanged
 	bash tests/smoke/run.sh
 
-bench: setup  ## the benchmarks (about 85 minutes: dvc's populate, 4 scans at 640 x 512); figures -> docs/benchmarks.md
+bench: setup  ## the benchmarks (about 2 hours: dvc's populate, 4 scans at 640 x 512); figures -> docs/benchmarks.md
 	$(BIN)/python -m pip install -q -e '.[bench]'
 	$(BIN)/python benchmarks/noop_overhead.py
 	OMP_NUM_THREADS=1 $(BIN)/python benchmarks/voxelize.py
 	$(BIN)/python benchmarks/encoder.py
 	$(BIN)/python benchmarks/features.py
 	$(BIN)/python benchmarks/navigator.py
+	$(BIN)/python benchmarks/navigator.py --paper  # about 30 minutes: paper.yaml's sizes, against ac248c6's code
+	$(BIN)/python benchmarks/instructions.py
 	NUMBA_NUM_THREADS=1 $(BIN)/python benchmarks/scaling.py  # about 40 minutes: 4 scans at 640 x 512
 	$(BIN)/python benchmarks/segment.py
 	$(BIN)/python benchmarks/face.py --run

@@ -9,12 +9,17 @@ memmap, as from the feature store, with token positions), and the fused 3D + RGB
 Medians of repeats.
 
     python benchmarks/navigator.py [--train 512] [--batch 64] [--iters 5] [--repeats 3] [--threads 1]
+
+At paper.yaml's sizes (hidden 1024, batch 256, BERT-sized text), iterations/s and peak memory on
+CPU threads against the code of a baseline commit: ``python benchmarks/navigator.py --paper
+[--threads 1 2]`` (benchmarks/navigator_paper.py; about 30 minutes here).
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -42,6 +47,11 @@ def encode(eps, tok, bert) -> Instructions:
 
 
 def main() -> None:
+    if "--paper" in sys.argv:  # paper.yaml's sizes, this code against a baseline commit's
+        import navigator_paper
+
+        sys.argv.remove("--paper")
+        return navigator_paper.main()
     ap = argparse.ArgumentParser()
     ap.add_argument("--train", type=int, default=512, help="training instructions")
     ap.add_argument("--batch", type=int, default=64)

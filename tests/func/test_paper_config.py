@@ -229,14 +229,14 @@ def test_a_dry_run_of_paper_yaml_without_data_or_checkpoints_shows_the_run_and_i
     code = main(["run", "--config", str(REPO / "configs" / "paper.yaml"), "--store", str(store), "--dry"])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "cannot plan from the data: dataset.source is 'matterport' but no --data-root was given" in out
+    assert out.startswith("cannot plan the run from the data yet") and "the data: give --data-root" in out
     rows = {ln.split()[0]: ln.split() for ln in out.splitlines() if ln and ln.split()[0] in
             ("cameras", "segment", "project", "voxelize", "sample_queries", "pretrain", "encode",
              "encode_instructions", "train_navigator", "evaluate_navigator")}
     assert len(rows) == 10 and rows["cameras"][1:3] == ["viewpoint", "10,567"] and rows["pretrain"][1:3] == ["all", "1"]
     assert rows["encode_instructions"][1:3] == ["scan", "90"]
     assert "segment.model_dir 'models/upernet-swin-ade20k'" in out and "models/bert-base-uncased" in out
-    assert "train_navigator.init_weights 'models/navigator-stage1.safetensors'" in out and "--data-root" in out
+    assert "train_navigator.init_weights 'models/navigator-stage1.safetensors'" in out
     assert "measured: python benchmarks/navigator_paper.py" in out and "assumed: UperNet + Swin-B" in out
     assert not store.exists()
     assert main(["run", "--config", str(REPO / "configs" / "paper.yaml"), "--store", str(store), "--dry",
@@ -253,7 +253,7 @@ def test_a_dry_run_with_a_data_root_but_no_checkpoints_counts_the_data(world: di
     code = main(["run", "--config", str(REPO / "configs" / "paper.yaml"), "--data-root", str(world["data"]),
                  "--store", str(world["root"] / "dry-store"), "--dry", "--set", "segment.model_dir=/nowhere"])
     out = capsys.readouterr().out
-    assert code == 0 and "cannot plan from the data: cannot run: segment.model_dir '/nowhere'" in out
+    assert code == 0 and "  segment: segment.model_dir '/nowhere'" in out and "the data:" not in out
     cams = next(ln.split() for ln in out.splitlines() if ln.startswith("cameras "))
     assert cams[1] == "viewpoint" and 0 < int(cams[2]) < 100  # the synthetic scan's viewpoints
-    assert "the data root" in out
+    assert "units at the size of the data root" in out

@@ -140,7 +140,7 @@ def test_a_field_that_used_to_follow_another_is_keyed_where_it_no_longer_does():
     class Wrong:
         x: bool = field(default=True, metadata={"key": ("unless_equal", "nothing")})
 
-    with pytest.raises(UnhashableError, match="p.x: key=.*a sibling field"):
+    with pytest.raises(UnhashableError, match=r"p\.x: key=.*a sibling field"):
         keyed_params(Wrong(), "p")
 
 

@@ -47,12 +47,21 @@ class Preview:
     why: str  # why the run could not be planned
     sizes: str  # where the unit counts come from
     stages: list[StagePreview]
+    data: list[str] = field(default_factory=list)  # what is missing of the data itself
 
     def as_dict(self) -> dict[str, Any]:
         return {"ok": True, "dry": True, "preview": True, "why": self.why, "sizes": self.sizes,
-                "stages": [vars(s) for s in self.stages],
+                "missing": self.missing(), "stages": [vars(s) for s in self.stages],
                 "totals": {k: round(sum(getattr(s, k) or 0.0 for s in self.stages), 2)
                            for k in ("cpu_h", "gpu_h", "disk_gb")}}
+
+
+    def missing(self) -> list[str]:
+        """Everything missing before the run can start, each once: the data, then by stage."""
+        out = list(self.data)
+        for s in self.stages:
+            out += [f"{s.stage}: {m}" for m in s.missing if f"{s.stage}: {m}" not in out]
+        return out
 
 
 def preview(engine: Any, stages: set[str], why: str) -> Preview:
@@ -60,6 +69,8 @@ def preview(engine: Any, stages: set[str], why: str) -> Preview:
     not be planned from the data."""
     table = cost_table()
     counts, sizes = _sizes(engine, table)
+    data = [] if sizes == "the data root" else [f"the data: {why}" if "data-root" in why or "v1/scans" in why
+                                                 else "the data: give --data-root (the folder that holds v1/scans/)"]
     out = []
     for stage in engine.pipeline.order:
         if stage.name not in stages:
@@ -68,13 +79,13 @@ def preview(engine: Any, stages: set[str], why: str) -> Preview:
         units = counts["scans"] if per == "scan" else counts["viewpoints"] if per == "viewpoint" else 1
         name = {"scan": "scans", "viewpoint": "viewpoints"}.get(per, "unit")
         sp = StagePreview(stage.name, per, units, name, missing=_missing(engine, stage))
-        _cost(sp, engine.params, table, counts)
+        _cost(sp, engine.params, table, counts, stage.version)
         out.append(sp)
     if any(s.per == "viewpoint" for s in out):  # the engine's own work: planning, hashing, publishing
         eng = table["engine"]
         out.append(StagePreview("(engine)", "viewpoint", counts["viewpoints"], "viewpoints",
                                 cpu_h=eng["cpu_s"] * counts["viewpoints"] / 3600, how=[eng["how"]]))
-    return Preview(why, sizes, out)
+    return Preview(why, sizes, out, data)
 
 
 def _sizes(engine: Any, table: dict[str, Any]) -> tuple[dict[str, int], str]:
@@ -96,9 +107,7 @@ def _missing(engine: Any, stage: Any) -> list[str]:
     problems = []
     ctx = SourceContext(engine.data_root or Path("."), engine.dataset_params)
     for name, src in stage.sources.items():
-        if not src.shared:
-            if engine.data_root is None:
-                problems.append(f"{src.doc or name}: from the data root (--data-root)")
+        if not src.shared:  # a scan's or viewpoint's files: the data root's (listed once, by the preview)
             continue
         try:
             files = src.resolve(Partition(), engine.params[stage.name], ctx)
@@ -125,7 +134,8 @@ def _matches(when: dict[str, Any], params: dict[str, Any]) -> list[str]:
     return off
 
 
-def _cost(sp: StagePreview, params: dict[str, Any], table: dict[str, Any], counts: dict[str, int]) -> None:
+def _cost(sp: StagePreview, params: dict[str, Any], table: dict[str, Any], counts: dict[str, int],
+          version: str) -> None:
     entry = table["stages"].get(sp.stage)
     if entry is None:
         sp.note = "not in the cost table"
@@ -147,8 +157,9 @@ def _cost(sp: StagePreview, params: dict[str, Any], table: dict[str, Any], count
         sp.gpu_h = entry["gpu_s"] * n / 3600
     elif "gpu_s_min" in entry:
         sp.gpu_h, sp.gpu_h_is_bound = entry["gpu_s_min"] * n / 3600, True
-    if "disk_mb" in entry:
-        sp.disk_gb = entry["disk_mb"] * n / 1000
+    if "disk_mb" in entry:  # by the stage's version where its layout depends on it (encode_instructions)
+        disk = entry["disk_mb"][version] if isinstance(entry["disk_mb"], dict) else entry["disk_mb"]
+        sp.disk_gb = disk * n / 1000
     sp.how = [entry["how"]]
     if entry.get("per") not in (None, sp.per) and not sp.note:
         sp.note = f"{n:,.0f} {entry['per']}s"
@@ -158,6 +169,8 @@ def _count(sp: StagePreview, entry: dict[str, Any], params: dict[str, Any], tabl
            counts: dict[str, int]) -> float:
     """How many of the entry's units the stage runs: its partitions, or instructions, steps, iterations."""
     per = entry.get("per", sp.per)
+    if per in ("viewpoint", "scan"):
+        return float(counts[per + "s"])
     if per == "instruction":
         splits = getattr(params[sp.stage], "splits", ())
         return float(sum(table["instructions"].get(s, 0) for s in splits))
@@ -172,10 +185,11 @@ def _count(sp: StagePreview, entry: dict[str, Any], params: dict[str, Any], tabl
 
 def render(p: Preview) -> str:
     """The preview as the table `pipeline run --dry` prints."""
-    lines = [f"cannot plan from the data: {p.why}",
-             f"what the run would be, from the config (units at the size of {p.sizes}):", ""]
+    lines = ["cannot plan the run from the data yet (what is missing: at the end); what it would be, from the "
+             f"config, with units at the size of {p.sizes}:", ""]
     w = max(18, *(len(s.stage) + 1 for s in p.stages))
-    lines.append(f"{'stage':<{w}} {'per':<10} {'units':>8} {'CPU-h':>8} {'GPU-h':>9} {'disk GB':>8}")
+    lines.append(f"{'stage':<{w}} {'per':<10} {'units':>8} {'CPU-h':>8} {'GPU-h':>9} {'disk GB':>8}   (CPU-h: run "
+                 "on the CPU; GPU-h: on one GPU, >= a lower bound)")
     for s in p.stages:
         gpu = "-" if s.gpu_h is None else (">=" if s.gpu_h_is_bound else "") + f"{s.gpu_h:.1f}"
         lines.append(f"{s.stage:<{w}} {s.per:<10} {s.units:>8,} {_f(s.cpu_h):>8} {gpu:>9} {_f(s.disk_gb):>8}"
@@ -186,13 +200,9 @@ def render(p: Preview) -> str:
     for s in p.stages:
         for how in s.how:
             lines.append(f"  {s.stage}: {how}")
-    missing = [(s.stage, m) for s in p.stages for m in s.missing]
-    lines += ["", "missing before it can run:" if missing else "nothing missing."]
-    seen = set()
-    for stage, m in missing:
-        if m not in seen:
-            seen.add(m)
-            lines.append(f"  {stage}: {m}")
+    missing = p.missing()
+    lines += ["", "missing before it can run:" if missing else f"nothing missing ({p.why})"]
+    lines += [f"  {m}" for m in missing]
     return "\n".join(lines)
 
 

@@ -10,7 +10,8 @@ its ``language`` config, so training needs neither the model folder nor the raw 
 :data:`RAGGED_STAGE` (the paper configs' pipelines) stores ``states`` ragged: each instruction's
 own tokens only, (sum of lengths, d) float16 with row offsets, what the trained last layer reads
 (the padded rows' tail is masked wherever it is read). The navigator trains the same on either,
-bit for bit; on R2R it is 2.4x smaller (docs/paper.md, stage 1's cache).
+bit for bit; on R2R's instructions (31.6 tokens on average) it is 2.5x smaller (docs/paper.md,
+stage 1's cache).
 """
 
 from __future__ import annotations
