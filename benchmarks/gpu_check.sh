@@ -27,7 +27,11 @@ export PYTHONPATH="src:tests/helpers${PYTHONPATH:+:$PYTHONPATH}" PYTHONUNBUFFERE
 [ -d .gpu-data ] && export VLN3D_TEST_DATA="$PWD/.gpu-data"
 PY=${PYTHON:-python3}
 DEV=cuda; TINY=""
-if [ "$DRY" = 1 ]; then DEV=cpu; TINY="--tiny"; echo "gpu_check --dry: every step on the CPU at tiny sizes"; fi
+if [ "$DRY" = 1 ]; then
+  DEV=cpu; TINY="--tiny"
+  [ -z "${PYTHON:-}" ] && [ -x .venv/bin/python ] && PY=.venv/bin/python  # here: make's environment
+  echo "gpu_check --dry: every step on the CPU at tiny sizes ($PY)"
+fi
 step() { echo; echo "== $*"; date +%T; }
 SECONDS=0
 
@@ -53,14 +57,14 @@ $PY benchmarks/devices_e2e.py --device "$DEV" | tee "$out/stages-$DEV.md"
 
 step "4. the encoder on $DEV"
 if [ "$DRY" = 0 ]; then
-  $PY benchmarks/encoder.py --device cuda --repeats 5 | tee "$out/encoder-cuda.md"
+  $PY benchmarks/encoder.py --device cuda --repeats 3 | tee "$out/encoder-cuda.md"
 else
   echo "skipped with --dry (benchmarks/encoder.py takes minutes on a CPU)"
 fi
 
 step "5. segmentation on $DEV"
 if [ "$DRY" = 0 ]; then
-  $PY benchmarks/segment.py --device cuda --resolution 1280x1024 --repeats 5 | tee "$out/segment-cuda.md"
+  $PY benchmarks/segment.py --device cuda --resolution 1280x1024 --repeats 3 | tee "$out/segment-cuda.md"
 else
   $PY benchmarks/segment.py --device cpu --resolution 160x128 --repeats 1 | tail -4
 fi
@@ -69,6 +73,6 @@ step "6. encode_instructions on $DEV"
 $PY benchmarks/instructions.py --device "$DEV" --repeats 3 $TINY | tee "$out/instructions-$DEV.md"
 
 step "7. train_navigator at paper.yaml's sizes on $DEV"
-$PY benchmarks/navigator_paper.py --device "$DEV" --threads 1 --iters 3 --baseline "" --precision fp32 bf16 $TINY \
+$PY benchmarks/navigator_paper.py --device "$DEV" --threads 1 --iters 2 --baseline "" --precision fp32 bf16 $TINY \
   | tee "$out/navigator-$DEV.md"
 echo; echo "gpu_check: done in ${SECONDS} s"

@@ -58,7 +58,9 @@ def child(args: argparse.Namespace) -> None:
     graphs = GraphCache(SHARED / "matterport" / "connectivity")
     eps = load_split(SHARED / "r2r", "train")[: args.train // 3 + 1]
     items = pairs(eps)[: args.train]
-    tok, _ = language.load(language.model_dir(""))  # bert-base-uncased's wordpiece vocabulary: the real lengths
+    from instructions import tokenizer  # bert-base-uncased's wordpiece vocabulary: the real token counts
+
+    tok, _ = tokenizer([t for e in eps for t in e.instructions])
     lengths = np.array([min(80, len(tok(t)["input_ids"])) for e in eps for t in e.instructions], np.int16)
     tmp = Path(tempfile.mkdtemp())
     text = SIZES["tiny" if args.tiny else "paper"]["text"]

@@ -14,6 +14,7 @@ only a GPU would show, tests/helpers/device_audit.py):
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -189,3 +190,19 @@ def test_to_device_keeps_a_cpu_array_without_a_copy() -> None:
     a = np.arange(12, dtype=np.float32).reshape(3, 4)[:, :2]
     t = to_device(a, torch.device("cpu"))
     assert t.data_ptr() == a.ctypes.data and t.stride() == (4, 1)  # the same memory and strides
+
+
+def test_bf16_autocast_trains_and_evaluates_under_its_own_key(world: dict[str, Path]) -> None:
+    """``precision: bf16`` (the forward under autocast, here on the CPU): the navigator trains
+    with IL + A2C and evaluates, under another key than fp32's, and its records say bf16."""
+    fp32 = _engine(world, "teacher", {"visual": "f_sem"})
+    bf16 = _engine(world, "teacher", {"visual": "f_sem", "precision": "bf16"})
+    bf16.params["evaluate_navigator"] = dataclasses.replace(bf16.params["evaluate_navigator"], precision="bf16")
+    report = run(bf16, stages=["evaluate_navigator"], progress=False)
+    assert report.ok, report.failures
+    assert {s.stage: s.ran for s in report.stages}["train_navigator"] == 1  # fp32's unit is not taken
+    assert fp32.params_digests["train_navigator"] != bf16.params_digests["train_navigator"]
+    for stage in ("train_navigator", "evaluate_navigator"):
+        _, rec = unit_record(bf16, f"{stage}@*")
+        assert rec["runtime"]["precision"] == "bf16", stage
+    assert outputs(bf16, "evaluate_navigator@*")["metrics"]["splits"]["val_seen"]["episodes"] > 0

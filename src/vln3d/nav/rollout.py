@@ -211,7 +211,7 @@ def _a2c(logps, ents, values, rewards, alive, agents, rl: RLParams, n_steps: int
     # agents that chose STOP end with return 0; those cut off by the step limit are bootstrapped
     # with ``last``, the critic's value at their last decision or after their final move
     dev = last.device
-    boot = last.detach().cpu().numpy()  # sync: per rollout (after its steps)
+    boot = last.detach().float().cpu().numpy()  # sync: per rollout (after its steps)
     ret = np.array([0.0 if a.stopped else float(boot[i]) for i, a in enumerate(agents)])
     loss = torch.zeros((), device=dev)
     for t in reversed(range(len(rewards))):
