@@ -35,3 +35,23 @@ def test_only_the_stages_a_run_needs_are_asked_for_their_files(tmp_path: Path) -
 def test_the_mesh_oracle_needs_no_model(tmp_path: Path) -> None:
     eng = _engine(tmp_path)
     preflight(eng, set(eng.pipeline.by_name))
+
+
+def test_a_device_the_machine_lacks_stops_the_run_before_anything_runs(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """``train_navigator.device: cuda`` on a machine without CUDA: refused by name before the
+    stages before it run; a malformed name too; status is not a run and says nothing of it."""
+    import torch
+
+    from vln3d.pipeline import status
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    eng = _engine(tmp_path, "train_navigator.device=cuda", "pretrain.device=gpu0")
+    with pytest.raises(ConfigError) as e:
+        run(eng, progress=False)
+    msg = str(e.value)
+    assert "train_navigator.device: 'cuda' but CUDA is not available here" in msg
+    assert "pretrain.device: 'gpu0' is not a device" in msg and "\n" not in msg
+    assert not (tmp_path / "store").exists()
+    preflight(eng, eng.pipeline.ancestors(["voxelize"]))  # voxelize's run needs neither
+    assert status(eng)  # status plans without asking for the devices

@@ -53,6 +53,9 @@ class Pipeline:
     # ("pretrain.encoder.grid") -> fn({stage: params built so far}) -> value. The engine fills a
     # derived key a config leaves out; one the config sets is kept (and ``checks`` judge it).
     derived: Mapping[str, Callable[[Mapping[str, Any]], Any]] = field(default_factory=dict, compare=False)
+    # Checks only a run needs, made before anything runs (``pipeline run``, not ``status``): the
+    # machine can do what the params ask (a device there): fn({stage: params}) -> problems
+    run_checks: tuple[Callable[[Mapping[str, Any]], list[str]], ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "stages", tuple(self.stages))

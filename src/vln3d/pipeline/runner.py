@@ -93,10 +93,12 @@ class RunReport:
 
 
 def preflight(engine: Engine, stages: set[str]) -> None:
-    """Resolve the shared sources (models, checkpoints) of ``stages`` before anything runs: one
-    that is missing is a ConfigError naming its key, not a failure after the stages before it."""
+    """Resolve the shared sources (models, checkpoints) of ``stages`` and make the pipeline's run
+    checks (a device the machine has) before anything runs: one that is missing is a ConfigError
+    naming its key, not a failure after the stages before it."""
     ctx = SourceContext(engine.data_root or Path("."), engine.dataset_params)
-    problems = []
+    selected = {name: p for name, p in engine.params.items() if name in stages}
+    problems = [msg for check in engine.pipeline.run_checks for msg in check(selected)]
     for stage in engine.pipeline.order:
         for src in stage.sources.values() if stage.name in stages else ():
             if src.shared:

@@ -19,21 +19,22 @@ def default_pipeline() -> Pipeline:
         train_navigator,
         voxelize,
     )
-    from vln3d.stages.consistency import CHECKS, DERIVED
+    from vln3d.stages.consistency import CHECKS, DERIVED, RUN_CHECKS
     from vln3d.stages.datasets import MATTERPORT
 
     stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
               encode.STAGE, encode_instructions.STAGE, train_navigator.STAGE)
-    return Pipeline(stages, MATTERPORT, checks=CHECKS, derived=DERIVED)
+    return Pipeline(stages, MATTERPORT, checks=CHECKS, derived=DERIVED, run_checks=RUN_CHECKS)
 
 
 def navigation_pipeline() -> Pipeline:
     """Instructions and the navigator only, over the scans of the R2R files (no images needed):
     the no-vision ablation on real R2R. ``--data-root`` holds r2r/ and connectivity/."""
     from vln3d.stages import encode_instructions, train_navigator
+    from vln3d.stages.consistency import RUN_CHECKS
     from vln3d.stages.datasets import R2R_GRAPHS
 
-    return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS)
+    return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS, run_checks=RUN_CHECKS)
 
 
 def paper_pipeline() -> Pipeline:
@@ -45,7 +46,7 @@ def paper_pipeline() -> Pipeline:
 
     base = _ragged(default_pipeline())
     return Pipeline((*base.stages, evaluate_navigator.STAGE), base.dataset, checks=base.checks,
-                    derived={**base.derived, **evaluate_navigator.DERIVED})
+                    derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks)
 
 
 def paper_stage3_pipeline() -> Pipeline:
@@ -60,7 +61,7 @@ def _ragged(base: Pipeline) -> Pipeline:
     from vln3d.stages import encode_instructions
 
     stages = tuple(encode_instructions.RAGGED_STAGE if s.name == "encode_instructions" else s for s in base.stages)
-    return Pipeline(stages, base.dataset, checks=base.checks, derived=base.derived)
+    return Pipeline(stages, base.dataset, checks=base.checks, derived=base.derived, run_checks=base.run_checks)
 
 
 def rgb_pipeline() -> Pipeline:
@@ -73,16 +74,18 @@ def rgb_pipeline() -> Pipeline:
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
     return Pipeline((*stages, rgb.EXTRACT_STAGE, rgb.GATHER_STAGE, train_navigator.RGB_STAGE,
                      evaluate_navigator.RGB_STAGE), base.dataset, checks=base.checks,
-                    derived={**base.derived, **evaluate_navigator.DERIVED})
+                    derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks)
 
 
 def rgb_tsv_pipeline() -> Pipeline:
     """Instructions, RGB features imported from an R2R feature TSV (``rgb_features.tsv``) and the
     navigator (``visual: rgb``), over the scans of the R2R files: the standard RGB agent on real R2R."""
     from vln3d.stages import encode_instructions, rgb, train_navigator
+    from vln3d.stages.consistency import RUN_CHECKS
     from vln3d.stages.datasets import R2R_GRAPHS
 
-    return Pipeline((encode_instructions.STAGE, rgb.TSV_STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS)
+    return Pipeline((encode_instructions.STAGE, rgb.TSV_STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS,
+                    run_checks=RUN_CHECKS)
 
 
 def rgb_tsv_3d_pipeline() -> Pipeline:
@@ -94,4 +97,5 @@ def rgb_tsv_3d_pipeline() -> Pipeline:
     base = default_pipeline()
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
     return Pipeline((*stages, rgb.TSV_STAGE, train_navigator.RGB_STAGE, evaluate_navigator.RGB_STAGE), base.dataset,
-                    checks=base.checks, derived={**base.derived, **evaluate_navigator.DERIVED})
+                    checks=base.checks, derived={**base.derived, **evaluate_navigator.DERIVED},
+                    run_checks=base.run_checks)

@@ -57,4 +57,23 @@ DERIVED = {
     "pretrain.encoder.grid": _grid,
     "pretrain.head.num_classes": _classes,
 }
+def devices(params: Mapping[str, Any]) -> list[str]:
+    """Each stage's ``device`` names one this machine has (torch is imported only when one names
+    CUDA): a run's check, so that a missing GPU stops it before the stages before that one run."""
+    problems = []
+    for name, p in params.items():
+        device = getattr(p, "device", None)
+        if not isinstance(device, str) or device in ("auto", "cpu"):
+            continue
+        from vln3d.devices import resolve_device
+        from vln3d.errors import ConfigError
+
+        try:
+            resolve_device(device, f"{name}.device")
+        except ConfigError as e:
+            problems.append(str(e))
+    return problems
+
+
 CHECKS = (grid_and_classes,)
+RUN_CHECKS = (devices,)
