@@ -5,10 +5,19 @@ from __future__ import annotations
 import os
 import sys
 import time
+from enum import StrEnum
 from typing import TextIO
 
 # Set (to "1") by `pipeline --quiet`; inherited by the workers and training loops a run starts.
 QUIET_ENV = "VLN3D_QUIET"
+
+
+class Tick(StrEnum):
+    """What became of one unit of work, as a progress line counts it."""
+
+    DONE = "ok"
+    CACHED = "cached"
+    FAILED = "failed"
 
 
 def fmt_seconds(s: float) -> str:
@@ -35,10 +44,12 @@ class Progress:
     def count(self) -> int:
         return self.done + self.cached + self.failed
 
-    def update(self, status: str, n: int = 1) -> None:
-        if status == "ok":
+    def update(self, tick: Tick | str, n: int = 1) -> None:
+        """Count ``n`` units done, cached or failed (a word that is none of them is an error)."""
+        tick = Tick(tick)
+        if tick is Tick.DONE:
             self.done += n
-        elif status == "cached":
+        elif tick is Tick.CACHED:
             self.cached += n
         else:
             self.failed += n

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from vln3d.cli.common import engine_of, print_json
+from vln3d.pipeline.states import Direction
 from vln3d.pipeline.sync import SyncReport, pull, push
 
 
@@ -30,7 +31,7 @@ def _render(report: SyncReport, args: argparse.Namespace) -> int:
         if len(report.transfer.failed) > 20:
             print(f"FAILED  ... and {len(report.transfer.failed) - 20} more")
         if report.not_fresh:
-            verb = "here" if report.transfer.direction == "push" else "here or on the remote"
+            verb = "here" if report.transfer.direction is Direction.PUSH else "here or on the remote"
             print(f"{len(report.not_fresh)} units are not fresh {verb} and were left out, e.g. {report.not_fresh[0]}")
         print("OK" if report.ok else "FAILED")
     return 0 if report.ok else 1

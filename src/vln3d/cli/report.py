@@ -8,6 +8,7 @@ from vln3d.cli.common import engine_of, print_json
 from vln3d.cli.render import unit_text, units_text
 from vln3d.pipeline import inspect as insp
 from vln3d.pipeline.engine import DatasetNotBuilt
+from vln3d.pipeline.states import State
 from vln3d.pipeline.status import status
 
 
@@ -34,7 +35,7 @@ def cmd_status(args: argparse.Namespace) -> int:
             print(f"{r.stage:<{w}} {r.scan:<16} {r.state:<8} {r.fresh:>6} {r.stale:>6} {r.missing:>8}{held}  {causes}")
             if args.detail:
                 for u in r.units:
-                    if u["state"] != "FRESH":
+                    if u["state"] != State.FRESH:
                         print(f"    {u['state']:<8} {u['unit']}: {u['cause']}")
         if args.remote is not None and engine.remote is not None:
             n, nbytes, nrec = engine.remote.counts()
@@ -45,7 +46,7 @@ def cmd_status(args: argparse.Namespace) -> int:
         print(f"dataset problems ({len(problems)}):")
         for scan, vp, why in problems[:20]:
             print(f"    dataset@{scan} {vp!r}: {why}")
-    fresh = all(r.state == "FRESH" for r in rows) and not problems
+    fresh = all(r.state is State.FRESH for r in rows) and not problems
     return 1 if args.strict and not fresh else 0
 
 

@@ -21,6 +21,7 @@ from vln3d.config import RemoteOptions
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.cores import per_worker, share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
+from vln3d.pipeline.states import Status
 from vln3d.pipeline.unit import Unit
 from vln3d.pipeline.worker import Result, execute
 
@@ -111,12 +112,12 @@ class ProcessExecutor:
                     try:
                         yield fut.result()
                     except BrokenProcessPool:
-                        yield Result(task.stage, task.partition, task.key, "failed",
+                        yield Result(task.stage, task.partition, task.key, Status.FAILED,
                                      error="the worker process died (killed, or out of memory)")
                         raise
         except BrokenProcessPool:
             for task in [*running.values(), *queue]:
-                yield Result(task.stage, task.partition, task.key, "failed",
+                yield Result(task.stage, task.partition, task.key, Status.FAILED,
                              error="not run: the process pool broke")
         finally:
             for fut in running:

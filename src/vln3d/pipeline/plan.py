@@ -19,6 +19,7 @@ from vln3d.pipeline.dag import relation
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
+from vln3d.pipeline.states import State
 from vln3d.pipeline.unit import Outputs, Unit, address
 from vln3d.store.codecs import missing_objects, unstored
 from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
@@ -118,7 +119,7 @@ class Planner:
 
     def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool,
                    links: list[tuple[str, Stage, str, str]]) -> Unit:
-        unit = Unit(stage.name, part, "MISSING", params=self.engine.params[stage.name], params_digest=pd,
+        unit = Unit(stage.name, part, State.MISSING, params=self.engine.params[stage.name], params_digest=pd,
                     transient=self.engine.transient_outputs(stage))
         needs: list[tuple[str, str, str, str]] = []
         for arg, producer, output, rel in links:
@@ -151,7 +152,7 @@ class Planner:
             try:
                 self._resolve_sources(stage, part, unit)
             except SourceError as e:
-                unit.state, unit.cause = "ERROR", f"{unit.address}: {e}"
+                unit.state, unit.cause = State.ERROR, f"{unit.address}: {e}"
                 return unit
         if unit.pending:
             return self._defer(stage, unit, force)
@@ -165,23 +166,23 @@ class Planner:
             if rec is not None:
                 gone = missing_objects(self.engine.objects, rec)
                 if not gone and set(unstored(rec)) - set(unit.transient):
-                    unit.state = "MISSING"
+                    unit.state = State.MISSING
                     unit.cause = (f"outputs not kept ({', '.join(unstored(rec))}: transient); "
                                   "a run with them kept recomputes and stores them")
                 elif gone:
-                    unit.state = "MISSING"
+                    unit.state = State.MISSING
                     unit.cause = (f"objects of its run record are gone from the store ({', '.join(gone)}): deleted, "
                                   "set aside by `pipeline verify`, or left on a remote cache by `pipeline pull` "
                                   "(give it: --remote); a run recomputes it")
                 else:
-                    unit.state, unit.outputs, unit.entry = "FRESH", rec["outputs"], entry_from_record(rec)
+                    unit.state, unit.outputs, unit.entry = State.FRESH, rec["outputs"], entry_from_record(rec)
                     self.available[(stage.name, part.id)] = rec["outputs"]
                     self.fresh[(stage.name, part.id)] = unit
                     if unstored(rec):
                         self.unstored[(stage.name, part.id)] = unstored(rec)
                     return unit
         unit.force = force
-        if unit.state != "MISSING" or not unit.cause:
+        if unit.state is not State.MISSING or not unit.cause:
             unit.state, unit.cause = self._cause(stage, unit, entry, force)
         for arg, pstage, pid, output in needs:  # unpublished inputs: recomputed in its task first
             _chain(unit, self.fetchable(pstage, pid))
@@ -192,7 +193,7 @@ class Planner:
         """A unit to compute: deferred into a consumer's task when its stage chains, else a task."""
         if unit.pending and unit.key is None:
             has_entry = self.manifests.entry(stage.name, unit.partition) is not None
-            unit.state = "STALE" if has_entry else "MISSING"
+            unit.state = State.STALE if has_entry else State.MISSING
             unit.cause = "inputs: computed first in the same task (" + ", ".join(u.address for u in unit.upstream) + ")"
             unit.force = force
         if stage.name in self.chain:
@@ -208,7 +209,7 @@ class Planner:
         self.deferred.pop(where, None)
         if not unpublished:
             return
-        done = dataclasses.replace(unit, key=key, state="FRESH", upstream=[], pending={}, inputs=dict(unit.inputs),
+        done = dataclasses.replace(unit, key=key, state=State.FRESH, upstream=[], pending={}, inputs=dict(unit.inputs),
                                    input_digests=dict(unit.input_digests))
         needs = []
         for arg, (pstage, output) in unit.pending.items():
@@ -249,7 +250,7 @@ class Planner:
         return unit
 
     def _blocked(self, unit: Unit, upstream: str) -> Unit:
-        unit.state, unit.blocked_by, unit.cause = "BLOCKED", upstream, f"inputs: {upstream} is not available"
+        unit.state, unit.blocked_by, unit.cause = State.BLOCKED, upstream, f"inputs: {upstream} is not available"
         return unit
 
     def _resolve_sources(self, stage: Stage, part: Partition, unit: Unit) -> None:
@@ -268,9 +269,9 @@ class Planner:
 
     def _cause(self, stage: Stage, unit: Unit, entry: dict[str, Any] | None, force: bool) -> tuple[str, str]:
         if force:
-            return "STALE", "forced"
+            return State.STALE, "forced"
         if entry is None:
-            return "MISSING", "never run"
+            return State.MISSING, "never run"
         causes = []
         if entry.get("version") != stage.version:
             causes.append(f"version {entry.get('version')} -> {stage.version}")
@@ -286,8 +287,8 @@ class Planner:
         if changed:
             causes.append("sources: " + ", ".join(changed))
         if not causes:
-            return "MISSING", "not in this store"
-        return "STALE", "; ".join(causes)
+            return State.MISSING, "not in this store"
+        return State.STALE, "; ".join(causes)
 
     def _changed_params(self, stage: Stage, unit: Unit, entry: dict[str, Any]) -> list[str]:
         doc = self.manifests.get(stage.name, manifest_scan(unit.partition)) or {}
@@ -316,7 +317,7 @@ def planned_record(engine: Engine, stage_name: str, part: Partition) -> dict[str
     """The run record of ``stage@part`` for the current config and store, found by planning the
     stage and what it needs (a manifest whose key reads machine-dependent cannot name it)."""
     unit = next((u for u in plan_units(engine, stage_name) if u.partition.id == part.id), None)
-    if unit is None or unit.state != "FRESH" or unit.key is None:
+    if unit is None or unit.state is not State.FRESH or unit.key is None:
         return None
     return engine.records.read(unit.key)
 

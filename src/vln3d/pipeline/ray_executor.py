@@ -24,6 +24,7 @@ from vln3d.config import RemoteOptions, StageResources
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.cores import share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
+from vln3d.pipeline.states import Status
 from vln3d.pipeline.unit import Unit
 from vln3d.pipeline.worker import Result, execute, remote_cache
 from vln3d.store.codecs import published_refs
@@ -57,14 +58,14 @@ def publish(objects: ObjectStore, records: RecordStore, remote: RemoteCache, res
     unit found in this worker's own store that the remote lacks). A unit that cannot be sent is
     reported failed (the driver must not record what others cannot read)."""
     for r in (result, *result.chained, *result.bundled, *(c for b in result.bundled for c in b.chained)):
-        if r.record is None or r.status not in ("ok", "cached") or (r.status == "cached" and remote.has_record(r.key)):
+        if r.record is None or not r.status.done or (r.status is Status.CACHED and remote.has_record(r.key)):
             continue
         try:
             for digest, ext in published_refs(r.record):
                 remote.send(objects, digest, ext)
             remote.send_record(records, r.key)
         except (Vln3dError, OSError) as e:
-            r.status, r.error = "failed", f"computed, but not published to the remote: {e}"
+            r.status, r.error = Status.FAILED, f"computed, but not published to the remote: {e}"
 
 
 class RayExecutor:
@@ -115,7 +116,7 @@ class RayExecutor:
                     try:
                         yield ray.get(ref)
                     except ray.exceptions.RayError as e:
-                        yield Result(task.stage, task.partition, task.key, "failed",
+                        yield Result(task.stage, task.partition, task.key, Status.FAILED,
                                      error=f"the Ray worker failed after {self.retries} retries "
                                            f"({type(e).__name__}: {str(e).splitlines()[0][:300]})")
         finally:

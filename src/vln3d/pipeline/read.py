@@ -18,6 +18,7 @@ from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner, plan_units, planned_record
 from vln3d.pipeline.stage import Partition
+from vln3d.pipeline.states import State
 from vln3d.pipeline.worker import Task
 from vln3d.store.codecs import load_artifact, unstored
 from vln3d.store.manifests import (
@@ -156,7 +157,7 @@ def stage_records(engine: Engine, stage_name: str, hint: str) -> tuple[dict[str,
                          "records (computing what is missing), or pass the --store of that run")
     if not records:
         fresh = stage_name in engine.pipeline.by_name and all(
-            u.state == "FRESH" for u in plan_units(engine, stage_name))
+            u.state is State.FRESH for u in plan_units(engine, stage_name))
         why = ("this store has them for this config, so it computes nothing" if fresh else "it computes them")
         raise Vln3dError(f"no {stage_name} units in the manifests under {engine.manifests_root}: {run_it} ({why})")
     current = engine.params_digests.get(stage_name)

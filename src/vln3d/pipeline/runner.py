@@ -31,11 +31,12 @@ from vln3d.pipeline.plan import ManifestCache, Planner, Unit, group_by_scan
 from vln3d.pipeline.portability import portable_entry
 from vln3d.pipeline.runlog import RunLog
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
+from vln3d.pipeline.states import Direction, State, Status
 from vln3d.pipeline.sync import input_refs, push_records
 from vln3d.pipeline.through import ReadThrough
 from vln3d.pipeline.transfer import TransferReport, move
 from vln3d.pipeline.worker import Result
-from vln3d.progress import Progress
+from vln3d.progress import Progress, Tick
 from vln3d.store.codecs import unstored
 from vln3d.store.lease import folder_lock, run_lease
 from vln3d.store.manifests import (
@@ -201,7 +202,7 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
             report.stages = [s for s in report.stages if s.ran or s.cached or s.failed or s.skipped or s.note]
         if push and ctx is not None:
             if ctx.ex is not None and ctx.ex.publishes_remotely:
-                report.pushed = TransferReport("push", engine.remote.where)  # the workers sent it
+                report.pushed = TransferReport(Direction.PUSH, engine.remote.where)  # the workers sent it
             else:
                 report.pushed = push_records(engine, ctx.computed, progress=progress, stream=out)
             if log is not None:
@@ -249,9 +250,9 @@ def _absorbable(pipe: Pipeline, x: str, later: Sequence[Stage], open_: Sequence[
 
 def _dry_counts(summary: StageSummary, units: list[Unit]) -> None:
     for u in units:
-        if u.state == "FRESH":
+        if u.state is State.FRESH:
             summary.cached += 1
-        elif u.state == "ERROR":
+        elif u.state is State.ERROR:
             summary.failed += 1
         else:
             summary.ran += 1  # would run (BLOCKED ones run after their upstream)
@@ -294,20 +295,20 @@ class _Run:
         self.open.append(stage.name)
         tasks = []
         for u in units:
-            if u.state == "FRESH":
+            if u.state is State.FRESH:
                 summary.cached += 1
-            elif u.state == "BLOCKED":
+            elif u.state is State.BLOCKED:
                 summary.skipped += 1
                 self.report.skipped.append((u.address, u.cause))
-            elif u.state == "ERROR":
+            elif u.state is State.ERROR:
                 summary.failed += 1
                 self.report.failures.append((u.address, u.cause))
                 if self.log is not None:
                     self.log.failure(u.address, u.cause)
             elif (u.stage, u.partition.id) not in self.planner.deferred:
                 tasks.append(u)  # the planned unit is the task: one shape from plan to worker
-        sr.progress.update("cached", summary.cached)
-        sr.progress.update("failed", summary.failed + summary.skipped)
+        sr.progress.update(Tick.CACHED, summary.cached)
+        sr.progress.update(Tick.FAILED, summary.failed + summary.skipped)
         self._execute(tasks)
         if not chained:
             self.settle(stage.name)
@@ -341,7 +342,7 @@ class _Run:
             self._send_inputs(bundles)
         for r in self.ex.map(bundles):
             head = units[r.address]
-            if r.status == "failed" and not r.chained and head.siblings:  # a bundle's worker died
+            if r.status is Status.FAILED and not r.chained and head.siblings:  # a bundle's worker died
                 results = [(dataclasses.replace(r, stage=m.stage, partition=m.partition, key=m.key or ""), m)
                            for m in (head, *head.siblings)]
             else:
@@ -359,7 +360,7 @@ class _Run:
         assert remote is not None
         refs = {r for r in input_refs(tasks) if not remote.holds(*r) and self.engine.objects.has(*r)}
         if refs:
-            rep, _ = move("push", refs, self.engine.objects, remote, progress=self.progress, stream=self.out)
+            rep, _ = move(Direction.PUSH, refs, self.engine.objects, remote, progress=self.progress, stream=self.out)
             if self.log is not None:
                 self.log.write("inputs for the workers: " + rep.line())
 
@@ -383,7 +384,7 @@ class _Run:
 
     def _absorb(self, r: Result, task: Unit) -> bool:
         """Count a task's results (its chained units' too); True when one failed."""
-        if r.status == "failed" and task.upstream and not r.chained:
+        if r.status is Status.FAILED and task.upstream and not r.chained:
             return self._lost(r, task)
         return self._count(r, task)
 
@@ -399,22 +400,22 @@ class _Run:
             s = sr.summary
             if res is not r and res.stage != r.stage:
                 s.note = f"computed in the tasks of {r.stage} (same worker, no stage barrier)"
-            sr.progress.update(res.status)
-            if res.status == "failed":
+            sr.progress.update(res.status.tick)
+            if res.status is Status.FAILED:
                 failed = True
                 s.failed += 1
                 self.report.failures.append((res.address, res.error))
                 if self.log is not None:
                     self.log.failure(res.address, res.error, res.traceback)
-            elif res.status == "skipped":
+            elif res.status is Status.SKIPPED:
                 if self.keep_going:  # without it the run stops at the failure: its dependents are not reached
                     s.skipped += 1
                     self.report.skipped.append((res.address, res.error))
             else:
-                s.ran += res.status == "ok"
-                s.cached += res.status == "cached"
+                s.ran += res.status is Status.OK
+                s.cached += res.status is Status.CACHED
                 assert res.record is not None
-                if res.status == "ok":
+                if res.status is Status.OK:
                     self.computed.append(res.record)
                 if self.ex is not None and self.ex.publishes_remotely:  # computed or found by a worker: on the remote
                     self.engine.records.write(res.record)
@@ -430,14 +431,14 @@ class _Run:
         assert self.ex is not None
         if not self.ex.survives_worker_death:
             for u in chain:
-                self._count(Result(u.stage, u.partition, u.key or "", "failed",
+                self._count(Result(u.stage, u.partition, u.key or "", Status.FAILED,
                                     error=f"{r.error} (computing the task of {task.address})"), u)
             return True
         failed = False
         for unit in chain:
             single = self.planner.replan(unit)
-            if single.state == "BLOCKED":
-                self._absorb(Result(unit.stage, unit.partition, "", "skipped", error=single.cause), unit)
+            if single.state is State.BLOCKED:
+                self._absorb(Result(unit.stage, unit.partition, "", Status.SKIPPED, error=single.cause), unit)
                 continue
             for res in self.ex.map([single]):
                 failed |= self._absorb(res, single)
@@ -481,7 +482,7 @@ def _merge_manifest(engine: Engine, stage: Stage, scan: str, group: list[Unit],
     parts = {k: v for k, v in old.get("partitions", {}).items() if k in valid}
     full_parts = {k: v for k, v in (read_manifest(lock_path) or {}).get("partitions", {}).items() if k in valid}
     for u in group:
-        e = entries.get(u.partition.id) or (u.entry if u.state == "FRESH" else None)
+        e = entries.get(u.partition.id) or (u.entry if u.state is State.FRESH else None)
         if e is not None:  # complete: from the run record
             full_parts[u.partition.id] = e
             parts[u.partition.id] = e if full else portable_entry(e, port)

@@ -14,6 +14,7 @@ from typing import Any
 
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner, Unit, group_by_scan
+from vln3d.pipeline.states import State
 from vln3d.pipeline.sync import need_remote, on_remote
 
 CODE_DRIFT = "code: source changed since it ran, version not bumped (bump it, or run --force)"
@@ -32,11 +33,20 @@ class StatusRow:
     causes: Counter = field(default_factory=Counter)
     units: list[dict[str, str]] = field(default_factory=list)
 
+    def count(self, state: State) -> None:
+        """One more unit in ``state`` (FRESH, STALE or MISSING: what unit_state gives)."""
+        if state is State.FRESH:
+            self.fresh += 1
+        elif state is State.STALE:
+            self.stale += 1
+        else:
+            self.missing += 1
+
     @property
-    def state(self) -> str:
+    def state(self) -> State:
         if self.stale:
-            return "STALE"
-        return "MISSING" if self.missing else "FRESH"
+            return State.STALE
+        return State.MISSING if self.missing else State.FRESH
 
     def as_dict(self, detail: bool = False) -> dict[str, Any]:
         d = {"stage": self.stage, "scan": self.scan, "state": self.state, "fresh": self.fresh,
@@ -51,15 +61,15 @@ class StatusRow:
 def unit_state(engine: Engine, planner: Planner, u: Unit) -> tuple[str, str]:
     """The reported state of one planned unit (code drift and blocked inputs resolved)."""
     stage = engine.pipeline.stage(u.stage)
-    if u.state == "FRESH":
+    if u.state is State.FRESH:
         if u.entry is not None and not stage.code_is_current(u.entry.get("code")):
-            return "STALE", CODE_DRIFT
-        return "FRESH", ""
-    if u.state == "BLOCKED":
+            return State.STALE, CODE_DRIFT
+        return State.FRESH, ""
+    if u.state is State.BLOCKED:
         has_entry = planner.manifests.entry(u.stage, u.partition) is not None
-        return ("STALE" if has_entry else "MISSING"), f"inputs: {u.blocked_by} is not fresh"
-    if u.state == "ERROR":
-        return "MISSING", u.cause
+        return (State.STALE if has_entry else State.MISSING), f"inputs: {u.blocked_by} is not fresh"
+    if u.state is State.ERROR:
+        return State.MISSING, u.cause
     return u.state, u.cause
 
 
@@ -95,9 +105,9 @@ def status(engine: Engine, stages: Sequence[str] = (), remote: bool = False) -> 
                     state, cause = unit_state(engine, planner, u)
                     if through is not None:
                         row.remote += on_remote(engine, u, through)
-                        if state == "FRESH" and not engine.records.exists(u.key or ""):
-                            state, cause = "MISSING", ON_REMOTE
-                    setattr(row, state.lower(), getattr(row, state.lower()) + 1)
+                        if state is State.FRESH and not engine.records.exists(u.key or ""):
+                            state, cause = State.MISSING, ON_REMOTE
+                    row.count(state)
                     if cause:
                         row.causes[cause] += 1
                     row.units.append({"unit": u.address, "state": state, "cause": cause})

@@ -18,6 +18,7 @@ from typing import Any, TextIO
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner
+from vln3d.pipeline.states import Direction, State
 from vln3d.pipeline.through import ReadThrough
 from vln3d.pipeline.transfer import Ref, TransferReport, move, move_records
 from vln3d.pipeline.unit import Unit
@@ -76,7 +77,7 @@ def push(engine: Engine, stages: Sequence[str] = (), *, progress: bool = True,
     recs, not_fresh = [], []
     for units in planned.values():
         for u in units:
-            rec = _record(engine, u) if u.state == "FRESH" else None
+            rec = _record(engine, u) if u.state is State.FRESH else None
             if rec is not None:
                 recs.append(rec)
             else:
@@ -90,14 +91,14 @@ def push_records(engine: Engine, recs: Iterable[dict[str, Any]], *, progress: bo
     remote = need_remote(engine, "pushing")
     recs = list(recs)
     local = {r for rec in recs for r in published_refs(rec) if engine.objects.has(*r)}
-    rep, bad = move("push", local, engine.objects, remote, progress=progress, stream=stream)
+    rep, bad = move(Direction.PUSH, local, engine.objects, remote, progress=progress, stream=stream)
     ready = [rec["key"] for rec in recs
              if all((r in local and r not in bad) or remote.holds(*r) for r in published_refs(rec))]
     for rec in recs:
         if rec["key"] not in ready:
             rep.failed.append(f"{rec['stage']}@{rec['partition']}: its run record was not sent (some of its "
                               "objects are neither here nor on the remote)")
-    move_records("push", ready, engine.records, remote, rep)
+    move_records(Direction.PUSH, ready, engine.records, remote, rep)
     return rep
 
 
@@ -117,20 +118,20 @@ def _pull(engine: Engine, stages: Sequence[str], progress: bool, stream: TextIO 
     remote = need_remote(engine, "pipeline pull")
     through = ReadThrough(engine, pull_objects=False)
     targets, planned = _plan(engine, stages, through)
-    rep = TransferReport("pull", remote.where)
+    rep = TransferReport(Direction.PULL, remote.where)
     rep.failed += through.report.failed
     want: list[dict[str, Any]] = []
     ancestors: list[dict[str, Any]] = []
     not_fresh = []
     for name, units in planned.items():
         for u in units:
-            rec = _record(engine, u, through) if u.state == "FRESH" else None
+            rec = _record(engine, u, through) if u.state is State.FRESH else None
             if rec is None:
                 not_fresh.append(f"{u.address}: {u.cause or u.state}")
             else:
                 (want if name in targets else ancestors).append(rec)
     refs = {r for rec in want for r in published_refs(rec)}
-    objs, bad = move("pull", refs, engine.objects, remote, progress=progress, stream=stream)
+    objs, bad = move(Direction.PULL, refs, engine.objects, remote, progress=progress, stream=stream)
     rep.add(objs)
     ready = {rec["key"]: rec for rec in ancestors}
     for rec in want:
@@ -145,7 +146,7 @@ def _pull(engine: Engine, stages: Sequence[str], progress: bool, stream: TextIO 
         engine.records.write(ready[key])
         return True
 
-    move_records("pull", ready, engine.records, remote, rep, fetch=fetch)
+    move_records(Direction.PULL, ready, engine.records, remote, rep, fetch=fetch)
     return SyncReport(rep, len(want) + len(ancestors), not_fresh)
 
 

@@ -19,6 +19,7 @@ from typing import Any, TextIO
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key
+from vln3d.pipeline.states import Direction, State
 from vln3d.pipeline.transfer import TransferReport, move
 from vln3d.pipeline.unit import Unit
 from vln3d.store.codecs import published_refs
@@ -49,7 +50,7 @@ class ReadThrough:
         self.pull_objects, self.progress, self.stream = pull_objects, progress, stream
         self.known: dict[str, dict[str, Any]] = {}  # key -> record taken (held in memory without pull_objects)
         self.taken: Counter[str] = Counter()  # stage -> units taken from the remote
-        self.report = TransferReport("pull", self.remote.where)
+        self.report = TransferReport(Direction.PULL, self.remote.where)
 
     def record(self, key: str) -> dict[str, Any] | None:
         return self.known.get(key)
@@ -57,7 +58,7 @@ class ReadThrough:
     def find(self, units: list[Unit]) -> set[str]:
         """The addresses of ``units`` (planned, not FRESH) taken from the remote."""
         remote: RemoteCache = self.remote
-        wanted = [u for u in units if u.key and u.state in ("MISSING", "STALE") and not u.force
+        wanted = [u for u in units if u.key and u.state in (State.MISSING, State.STALE) and not u.force
                   and u.key not in self.known and remote.has_record(u.key)]
         if not wanted:
             return set()
@@ -72,7 +73,8 @@ class ReadThrough:
                 found[u.address] = (u, rec)
         if self.pull_objects and found:
             refs = {r for _, rec in found.values() for r in published_refs(rec)}
-            rep, bad = move("pull", refs, self.engine.objects, remote, progress=self.progress, stream=self.stream)
+            rep, bad = move(Direction.PULL, refs, self.engine.objects, remote, progress=self.progress,
+                            stream=self.stream)
             self.report.add(rep)
             found = {a: (u, rec) for a, (u, rec) in found.items() if not set(published_refs(rec)) & bad}
         for u, rec in found.values():

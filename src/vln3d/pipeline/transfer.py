@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 from vln3d.errors import Vln3dError
-from vln3d.progress import Progress, fmt_seconds
+from vln3d.pipeline.states import Direction
+from vln3d.progress import Progress, Tick, fmt_seconds
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
 from vln3d.store.remote_cache import RemoteCache
@@ -27,7 +28,7 @@ Ref = tuple[str, str]  # (digest, ext)
 class TransferReport:
     """What one push or pull did: objects and records sent (or fetched), already there, failed."""
 
-    direction: str  # "push" | "pull"
+    direction: Direction
     where: str  # the remote, redacted
     sent: int = 0
     there: int = 0
@@ -51,8 +52,8 @@ class TransferReport:
         self.failed += other.failed
 
     def line(self) -> str:
-        verb = "sent" if self.direction == "push" else "fetched"
-        where = "to" if self.direction == "push" else "from"
+        verb = "sent" if self.direction is Direction.PUSH else "fetched"
+        where = "to" if self.direction is Direction.PUSH else "from"
         return (f"{self.direction} {where} {self.where}: {self.sent} objects {verb} ({self.bytes / 1e6:.2f} MB, "
                 f"{self.mb_per_s:.1f} MB/s), {self.there} already there, {len(self.failed)} failed; "
                 f"{self.records_sent} run records {verb}, {self.records_there} already there ({self.seconds:.1f} s)")
@@ -68,10 +69,10 @@ class TransferProgress(Progress):
         super().__init__(label, total, stream, enabled=enabled and total > 0)
         self.bytes = 0
 
-    def moved(self, status: str, n: int = 0) -> None:
-        """One object: ``done`` (``n`` bytes moved), ``there`` or ``failed``."""
+    def moved(self, tick: Tick, n: int = 0) -> None:
+        """One object: moved (``Tick.DONE``, ``n`` bytes), already there (``Tick.CACHED``) or failed."""
         self.bytes += n
-        self.update({"done": "ok", "there": "cached"}.get(status, "failed"))
+        self.update(tick)
 
     def line(self) -> str:
         elapsed = time.monotonic() - self.t0
@@ -83,7 +84,7 @@ class TransferProgress(Progress):
                 f"{self.bytes / 1e6 / elapsed if elapsed > 0 else 0.0:.1f} MB/s  ETA {eta}")
 
 
-def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: RemoteCache, *,
+def move(direction: Direction, refs: Iterable[Ref], objects: ObjectStore, remote: RemoteCache, *,
          progress: bool = True, stream: TextIO | None = None) -> tuple[TransferReport, set[Ref]]:
     """Push or pull objects; returns the report and the refs that did not make it."""
     todo = sorted(set(refs))
@@ -91,7 +92,7 @@ def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: Remo
     t0 = time.monotonic()
     bar = TransferProgress(f"{direction} objects", len(todo), stream, progress)
     few = len(todo) <= remote.FEW  # ask for each name (in the pool) rather than list the whole remote
-    if direction == "push":
+    if direction is Direction.PUSH:
         def there(r: Ref) -> bool:
             size = remote.size(*r, few=few)  # a copy of another size is a truncated one: sent again
             return size is not None and size == objects.path(*r).stat().st_size
@@ -107,9 +108,9 @@ def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: Remo
     bad: set[Ref] = set()
     pending = []
     for r in todo:
-        if not (few and direction == "push") and there(r):
+        if not (few and direction is Direction.PUSH) and there(r):
             rep.there += 1
-            bar.moved("there")
+            bar.moved(Tick.CACHED)
         else:
             pending.append(r)
     with ThreadPoolExecutor(max_workers=remote.jobs) as pool:
@@ -121,21 +122,21 @@ def move(direction: str, refs: Iterable[Ref], objects: ObjectStore, remote: Remo
             except (Vln3dError, OSError) as e:
                 bad.add(r)
                 rep.failed.append(str(e))
-                bar.moved("failed")
+                bar.moved(Tick.FAILED)
             else:
                 if n < 0:  # found there when asked
                     rep.there += 1
-                    bar.moved("there")
+                    bar.moved(Tick.CACHED)
                     continue
                 rep.sent += 1
                 rep.bytes += n
-                bar.moved("done", n)
+                bar.moved(Tick.DONE, n)
     bar.close()
     rep.seconds = time.monotonic() - t0
     return rep, bad
 
 
-def move_records(direction: str, keys: Iterable[str], records: RecordStore, remote: RemoteCache,
+def move_records(direction: Direction, keys: Iterable[str], records: RecordStore, remote: RemoteCache,
                  rep: TransferReport, fetch: Callable[[str], bool] | None = None) -> None:
     """Push (or, with ``fetch``, pull) run records into ``rep``'s counts. ``fetch(key)`` writes the
     remote's record locally and says whether it did (False: it was there already)."""
@@ -144,7 +145,7 @@ def move_records(direction: str, keys: Iterable[str], records: RecordStore, remo
     few = len(keys) <= remote.FEW
 
     def one(key: str) -> bool:
-        if direction == "push":
+        if direction is Direction.PUSH:
             if remote.has_record(key, few=few):
                 return False
             remote.send_record(records, key)

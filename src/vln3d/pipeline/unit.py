@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from vln3d.pipeline.stage import Partition
+from vln3d.pipeline.states import State
 from vln3d.store.sources import Stat
 
 Outputs = dict[str, dict[str, Any]]
@@ -24,7 +25,7 @@ class Unit:
 
     stage: str
     partition: Partition
-    state: str  # FRESH | STALE | MISSING | BLOCKED | ERROR
+    state: State
     cause: str = ""
     key: str | None = None
     inputs: dict[str, Any] = field(default_factory=dict)  # arg -> meta | {pid: meta}
@@ -47,6 +48,9 @@ class Unit:
     # Other tasks run side by side with this one in the same worker (a bundle), so a batchable
     # stage's units of several partitions are computed in one call (Stage.batch).
     siblings: list[Unit] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.state = State(self.state)  # a member, whatever spelled it: the engine compares members
 
     @property
     def address(self) -> str:

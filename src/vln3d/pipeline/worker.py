@@ -27,6 +27,7 @@ from vln3d.errors import StageError, StoreError, Vln3dError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, cache_key, to_canonical
 from vln3d.pipeline.stage import TRANSIENT_KINDS, Partition, Stage
+from vln3d.pipeline.states import Status
 from vln3d.pipeline.unit import Unit, address
 from vln3d.runtime import recording
 from vln3d.store.codecs import load_artifact, materialize, missing_objects, published_refs, save_output, unstored
@@ -37,12 +38,12 @@ from vln3d.store.sources import check_unchanged
 
 @dataclass
 class Result:
-    """What came of one task: ok (computed), cached (someone else had it) or failed."""
+    """What came of one task: ok (computed), cached (someone else had it), failed or skipped."""
 
     stage: str
     partition: Partition
     key: str
-    status: str
+    status: Status
     outputs: dict[str, dict[str, Any]] = field(default_factory=dict)
     record: dict[str, Any] | None = None
     error: str = ""
@@ -50,6 +51,9 @@ class Result:
     traceback: str = ""
     chained: list[Result] = field(default_factory=list)  # the units its task computed first
     bundled: list[Result] = field(default_factory=list)  # its siblings' results (a bundle)
+
+    def __post_init__(self) -> None:
+        self.status = Status(self.status)  # a member, whatever spelled it: the engine compares members
 
     @property
     def address(self) -> str:
@@ -175,7 +179,7 @@ class Task:
             src = address(stage, u.partition)
             if src not in self.outputs:
                 why = self.unavailable.get(src, "is not part of this task")
-                return Result(u.stage, u.partition, u.key or "", "skipped", error=f"inputs: {src} {why}")
+                return Result(u.stage, u.partition, u.key or "", Status.SKIPPED, error=f"inputs: {src} {why}")
             meta = self.outputs[src][output]
             u.inputs[arg], u.input_digests[arg] = meta, meta["digest"]
         if u.pending:
@@ -186,11 +190,11 @@ class Task:
 
     def settle(self, u: Unit, r: Result) -> Result:
         """What later units of this task may use of one unit's result."""
-        if r.status in ("ok", "cached"):
+        if r.status.done:
             assert r.record is not None
             self.outputs[u.address], self.unstored[u.address] = r.outputs, unstored(r.record)
         else:
-            self.unavailable[u.address] = "failed" if r.status == "failed" else "was skipped"
+            self.unavailable[u.address] = "failed" if r.status is Status.FAILED else "was skipped"
         return r
 
     def adopt(self, u: Unit) -> None:
@@ -243,7 +247,7 @@ class Task:
             rec = self._from_remote(task)
         if (rec is not None and not missing_objects(self.objects, rec)
                 and not set(unstored(rec)) - set(task.transient)):
-            return Result(task.stage, task.partition, task.key or "", "cached", rec["outputs"], rec)
+            return Result(task.stage, task.partition, task.key or "", Status.CACHED, rec["outputs"], rec)
         return None
 
     def _from_remote(self, task: Unit) -> dict[str, Any] | None:
@@ -295,7 +299,7 @@ class Task:
                 _finish_workdir(self.store_root, task.key or "", unit_log_name(task.address, task.key or ""))
         except Exception as e:
             return self.failure(task, e, t0)
-        return Result(task.stage, task.partition, task.key or "", "ok", record["outputs"], record,
+        return Result(task.stage, task.partition, task.key or "", Status.OK, record["outputs"], record,
                       seconds=seconds + time.perf_counter() - t0)
 
     def failure(self, task: Unit, e: Exception, t0: float) -> Result:
@@ -307,7 +311,7 @@ class Task:
             self.records.write_failure(task.key or "", {
                 "stage": task.stage, "partition": task.partition.id, "key": task.key, "error": msg, "traceback": tb,
             })
-        return Result(task.stage, task.partition, task.key or "", "failed", error=msg,
+        return Result(task.stage, task.partition, task.key or "", Status.FAILED, error=msg,
                       seconds=time.perf_counter() - t0, traceback=tb)
 
     def kwargs(self, stage: Stage, task: Unit) -> dict[str, Any]:

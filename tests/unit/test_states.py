@@ -1,0 +1,71 @@
+"""The engine's states and result statuses are enums (vln3d.pipeline.states, vln3d.progress.Tick):
+no string literal of theirs is compared anywhere else in vln3d's source, and what the CLI prints
+and its JSON holds is the same strings as before the enums."""
+
+from __future__ import annotations
+
+import ast
+import json
+from pathlib import Path
+
+import orjson
+import pytest
+
+from vln3d.pipeline.states import Direction, State, Status
+from vln3d.progress import Progress, Tick
+
+SRC = Path(__file__).resolve().parents[2] / "src" / "vln3d"
+OWNERS = {SRC / "pipeline" / "states.py", SRC / "progress.py"}
+WORDS = {m.value for e in (State, Status, Direction, Tick) for m in e}
+
+
+def _literals(node: ast.AST) -> list[str]:
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [node.value]
+    if isinstance(node, ast.Tuple | ast.List | ast.Set):
+        return [v for elt in node.elts for v in _literals(elt)]
+    return []
+
+
+def compared_words(root: Path = SRC) -> list[str]:
+    """file:line of each comparison with a state / status word as a string literal under ``root``."""
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        if path in OWNERS:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Compare):
+                words = [w for side in (node.left, *node.comparators) for w in _literals(side) if w in WORDS]
+                if words:
+                    found.append(f"{path.relative_to(root)}:{node.lineno} compares {words}")
+    return found
+
+
+def test_no_state_or_status_word_is_compared_as_a_string_outside_its_enum() -> None:
+    assert compared_words() == []
+
+
+def test_the_check_finds_a_comparison_with_a_literal(tmp_path: Path) -> None:
+    (tmp_path / "x.py").write_text('def f(u):\n    return u.state == "FRESH" or u.status in ("ok", "cached")\n')
+    assert compared_words(tmp_path) == ["x.py:2 compares ['FRESH']", "x.py:2 compares ['ok', 'cached']"]
+
+
+def test_the_enums_print_and_serialise_as_the_strings_they_replaced() -> None:
+    assert [str(s) for s in State] == ["FRESH", "STALE", "MISSING", "BLOCKED", "ERROR"]
+    assert [str(s) for s in Status] == ["ok", "cached", "failed", "skipped"]
+    assert orjson.dumps({"state": State.STALE, "status": Status.OK}) == b'{"state":"STALE","status":"ok"}'
+    assert json.dumps([Direction.PUSH]) == '["push"]' and f"{State.FRESH:<8}|" == "FRESH   |"
+    assert State.FRESH == "FRESH" and Status("cached") is Status.CACHED
+
+
+def test_a_result_status_is_counted_as_its_tick_and_an_unknown_word_is_an_error() -> None:
+    assert [s.tick for s in Status] == [Tick.DONE, Tick.CACHED, Tick.FAILED, Tick.FAILED]
+    assert [s.done for s in Status] == [True, True, False, False]
+    bar = Progress("x", 4, enabled=False)
+    for s in Status:
+        bar.update(s.tick)
+    assert (bar.done, bar.cached, bar.failed) == (1, 1, 2)
+    bar.update("ok")  # the floors below the engine (training loops) still name ticks by their strings
+    assert bar.done == 2
+    with pytest.raises(ValueError, match="'skiped' is not a valid Tick"):
+        bar.update("skiped")  # was counted as failed, silently
