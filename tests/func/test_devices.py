@@ -14,7 +14,6 @@ only a GPU would show, tests/helpers/device_audit.py):
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -43,12 +42,15 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     return {"root": root, "data": data, "r18": r18, "segmenter": tiny_segmenter(root / "segmenter")}
 
 
-def _engine(world: dict[str, Path], store: str, nav: dict) -> Engine:
+def _engine(world: dict[str, Path], store: str, nav: dict, **every: object) -> Engine:
+    """The RGB pipeline on the world's scan; ``every``: settings of all seven torch stages."""
     sections = {"segment": {"segmenter": "hf", "model_dir": str(world["segmenter"]), "device": "cpu"},
                 "pretrain": {**TINY_PRETRAIN, "steps": 1, "eval_every": 1, "checkpoint_every": 1},
                 "rgb_extract": {"backbone": "resnet18", "weights": str(world["r18"]), "view_width": 40,
                                 "view_height": 30, "input_size": 32},
                 "train_navigator": {**TINY_NAV, **nav}, "evaluate_navigator": {"splits": ["val_seen"]}}
+    for stage in TORCH_STAGES:
+        sections.setdefault(stage, {}).update(every)
     return Engine.from_config(Config(RunOptions(), sections, "t"), pipeline=rgb_pipeline(),
                               store=str(world["root"] / store), manifests=str(world["root"] / store / "m"),
                               data_root=str(world["data"]))
@@ -88,14 +90,13 @@ def audited(world: dict[str, Path]) -> dict:
     finally:
         env.NavEnv.step, rollout._a2c = step, a2c
     assert report.ok, report.failures
-    return {"engine": eng, "audit": audit, **counts}
+    return {"engine": eng, "audit": audit, "report": report, **counts}
 
 
 def test_every_torch_stage_ran_under_the_audit_without_a_device_mistake(audited: dict) -> None:
-    eng, audit = audited["engine"], audited["audit"]
-    ran = {s.stage: s.ran for s in run(eng, progress=False, dry=True).stages}
-    assert set(TORCH_STAGES) <= set(ran)
-    assert audit.problems == [], "\n".join(audit.problems)
+    ran = {s.stage: s.ran for s in audited["report"].stages}
+    assert all(ran[stage] >= 1 for stage in TORCH_STAGES), ran  # computed under the audit, not found
+    assert audited["audit"].problems == [], "\n".join(audited["audit"].problems)
 
 
 def test_the_step_loop_syncs_only_where_its_decisions_need_it(audited: dict) -> None:
@@ -113,12 +114,17 @@ def test_the_step_loop_syncs_only_where_its_decisions_need_it(audited: dict) -> 
     assert per_rollout <= audited["rollouts"]
 
 
+def _unit(eng: Engine, stage: str) -> str:
+    """One unit of ``stage`` on the world's scan (its first viewpoint's for per-viewpoint stages)."""
+    per = eng.pipeline.stage(stage).per
+    scan = "synth000000"
+    return {"viewpoint": f"{stage}@{scan}/{eng.universe[scan][0]}", "scan": f"{stage}@{scan}"}.get(per, f"{stage}@*")
+
+
 def test_every_torch_stage_records_what_it_ran_on(audited: dict) -> None:
     eng = audited["engine"]
     for stage in TORCH_STAGES:
-        units = {"segment": "segment@synth000000/*", "rgb_extract": "rgb_extract@synth000000/*",
-                 "encode": "encode@synth000000", "encode_instructions": "encode_instructions@synth000000"}
-        _, rec = unit_record(eng, units.get(stage, f"{stage}@*").replace("/*", "/" + eng.universe["synth000000"][0]))
+        _, rec = unit_record(eng, _unit(eng, stage))
         assert rec["runtime"]["device"] == "cpu" and rec["runtime"]["precision"] == "fp32", (stage, rec.get("runtime"))
     assert json.dumps(rec["runtime"])  # plain JSON
 
@@ -192,17 +198,17 @@ def test_to_device_keeps_a_cpu_array_without_a_copy() -> None:
     assert t.data_ptr() == a.ctypes.data and t.stride() == (4, 1)  # the same memory and strides
 
 
-def test_bf16_autocast_trains_and_evaluates_under_its_own_key(world: dict[str, Path]) -> None:
-    """``precision: bf16`` (the forward under autocast, here on the CPU): the navigator trains
-    with IL + A2C and evaluates, under another key than fp32's, and its records say bf16."""
-    fp32 = _engine(world, "teacher", {"visual": "f_sem"})
-    bf16 = _engine(world, "teacher", {"visual": "f_sem", "precision": "bf16"})
-    bf16.params["evaluate_navigator"] = dataclasses.replace(bf16.params["evaluate_navigator"], precision="bf16")
-    report = run(bf16, stages=["evaluate_navigator"], progress=False)
+def test_bf16_runs_every_torch_stage_under_keys_of_its_own(world: dict[str, Path]) -> None:
+    """``precision: bf16`` on all seven stages (autocast, here on the CPU): each runs (the sparse
+    convolutions, the segmenter, the ResNet, BERT's layers, the navigator with IL + A2C and its
+    evaluation), under another key than fp32's, and each record says bf16."""
+    nav = {"visual": "f_sem+rgb", "fusion": "attention"}
+    fp32, bf16 = _engine(world, "bf16", nav), _engine(world, "bf16", nav, precision="bf16")
+    report = run(bf16, progress=False)
     assert report.ok, report.failures
-    assert {s.stage: s.ran for s in report.stages}["train_navigator"] == 1  # fp32's unit is not taken
-    assert fp32.params_digests["train_navigator"] != bf16.params_digests["train_navigator"]
-    for stage in ("train_navigator", "evaluate_navigator"):
-        _, rec = unit_record(bf16, f"{stage}@*")
+    ran = {s.stage: s.ran for s in report.stages}
+    for stage in TORCH_STAGES:
+        assert ran[stage] >= 1 and fp32.params_digests[stage] != bf16.params_digests[stage], stage
+        _, rec = unit_record(bf16, _unit(bf16, stage))
         assert rec["runtime"]["precision"] == "bf16", stage
     assert outputs(bf16, "evaluate_navigator@*")["metrics"]["splits"]["val_seen"]["episodes"] > 0

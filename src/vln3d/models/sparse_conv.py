@@ -137,8 +137,8 @@ class _GatherScatter(torch.autograd.Function):
     def forward(ctx, feats: torch.Tensor, w: torch.Tensor, n_out: int, pairs: list) -> torch.Tensor:
         out = feats.new_zeros((n_out, w.shape[2]))
         for k, (o_rows, i_rows) in enumerate(pairs):
-            if len(o_rows):
-                out.index_add_(0, o_rows, feats[i_rows] @ w[k])
+            if len(o_rows):  # under bf16 autocast the product is bf16: summed in the features' dtype
+                out.index_add_(0, o_rows, (feats[i_rows] @ w[k]).to(out.dtype))
         ctx.save_for_backward(feats, w)
         ctx.pairs = pairs
         return out
