@@ -5,8 +5,6 @@ backward summed (benchmarks/navigator.py, tests/func/test_devices.py, docs/paper
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 import torch
 
@@ -85,7 +83,3 @@ def iteration_flops(agent: Agent, batch: int = 256, steps: int = 15, text_len: i
         _iteration(agent, batch, steps, text_len, candidates, rollouts).backward()
     return int(counter.get_total_flops())
 
-
-def parameter_count(module: torch.nn.Module, where: Callable[[str], bool] = lambda name: True) -> int:
-    """Parameters of ``module`` whose names ``where`` accepts."""
-    return sum(p.numel() for n, p in module.named_parameters() if where(n))

@@ -124,8 +124,8 @@ def rollout(model: Fused, lang: LastLayer, env: NavEnv, items: Sequence[tuple[Ep
         if not live.any():
             break
         cands, k, ang, cmask, obs = _observe(model, env, names, visual, dev)
-        ang_t = to_device(ang, dev)
-        state, logits, value, each = model.step(state, text_kv, pad, obs, prev, ang_t, to_device(cmask, dev), mix)
+        state, logits, value, each = model.step(state, text_kv, pad, obs, prev, to_device(ang, dev),
+                                                to_device(cmask, dev), mix)
         teacher = np.array([env.teacher(i, cands[i]) if live[i] else 0 for i in range(b)])
         teacher_m = np.where(teacher == np.array([len(c) for c in cands]), k, teacher)  # STOP is column k
         rows = to_device(np.flatnonzero(live), dev)  # the live agents (an index: no device sync)

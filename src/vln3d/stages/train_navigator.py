@@ -97,7 +97,7 @@ def train_navigator(states: Mapping, lengths: Mapping, index: Mapping, episodes:
 def _train(states, lengths, index, episodes, graph, last_layer, language, files, p: Params, workdir: Path,
            stores: dict) -> dict[str, object]:
     import torch
-    from safetensors.torch import save
+    from safetensors.torch import load_file, save
     from torch.utils.tensorboard import SummaryWriter
 
     from vln3d.data.connectivity import parse_graph
@@ -129,8 +129,9 @@ def _train(states, lengths, index, episodes, graph, last_layer, language, files,
     lang = LastLayer.saved(language[scans[0]]["config"], Path(last_layer[scans[0]]), p.sentence)
     nav, distill = _policy(p, stores["rgb"][0])
     agent = Agent(lang, nav)
-    loaded = _load_init(agent, files, p, distill)
-    teacher_lang = _teacher(agent, files, p, language[scans[0]]["config"]) if distill else None
+    weights = {name.removesuffix(".safetensors"): load_file(str(path)) for name, path in files.items()}
+    loaded = _load_init(agent, weights, p, distill)
+    teacher_lang = _teacher(agent, weights, p)
     agent.to(device)  # the optimizer's state is made on the device (or mapped there on resume)
     if teacher_lang is not None:
         teacher_lang.to(device)
@@ -197,24 +198,22 @@ def policy(visual: str, model: NavigatorConfig, fusion: str, rgb: Mapping | None
     return kind(branches, acting)
 
 
-def _load_init(agent, files: Mapping, p: Params, distill) -> list[str]:
-    """Load init_weights (and teacher_weights' teacher branch); whole branches may be absent (a
-    new RGB branch), nothing else. Returns the branches that were initialised."""
-    from safetensors.torch import load_file
-
+def _load_init(agent, weights: Mapping[str, Mapping], p: Params, distill) -> list[str]:
+    """Load ``weights["init"]`` (init_weights) and ``weights["teacher"]``'s teacher branch
+    (teacher_weights); whole branches may be absent (a new RGB branch), nothing else. Returns the
+    branches that were initialised."""
     if p.teacher_weights and not distill:
         raise ValueError("train_navigator.teacher_weights is a distillation teacher: it needs "
                          "schedule.distill_iterations > 0")
     have: list[str] = []
-    if "init.safetensors" in files:
-        state = load_file(str(files["init.safetensors"]))
-        if "teacher.safetensors" in files and any(k.startswith(f"nav.branches.{distill[0]}.") for k in state):
+    init, teacher = weights.get("init"), weights.get("teacher")
+    if init is not None:
+        if teacher is not None and any(k.startswith(f"nav.branches.{distill[0]}.") for k in init):
             raise ValueError(f"train_navigator.init_weights {p.init_weights} has a {distill[0]} branch, and "
                              f"teacher_weights gives the teacher's: leave one of them out")
-        have = _load(agent, state, "init_weights", p.init_weights)
-    if "teacher.safetensors" in files:
-        state = load_file(str(files["teacher.safetensors"]))
-        branch = {k: v for k, v in state.items() if k.startswith(f"nav.branches.{distill[0]}.")}
+        have = _load(agent, init, "init_weights", p.init_weights)
+    if teacher is not None:
+        branch = {k: v for k, v in teacher.items() if k.startswith(f"nav.branches.{distill[0]}.")}
         if not branch:
             raise ValueError(f"train_navigator.teacher_weights {p.teacher_weights} has no {distill[0]} branch to "
                              "distil from")
@@ -238,23 +237,17 @@ def _load(agent, state: Mapping, key: str, path: str) -> list[str]:
     return have
 
 
-def _teacher(agent, files: Mapping, p: Params, config: dict):
-    """The distillation teacher's own language layer (frozen, in eval mode), or None when the
-    teacher is init_weights and shares the student's."""
-    if "teacher.safetensors" not in files:
+def _teacher(agent, weights: Mapping[str, Mapping], p: Params):
+    """The distillation teacher's own language layer (frozen, in eval mode) from
+    ``weights["teacher"]``, or None when there is none (init_weights' teacher shares the student's)."""
+    if "teacher" not in weights:
         return None
-    from safetensors.torch import load_file
-
-    from vln3d.nav.language import LastLayer
-
-    state = {k.removeprefix("lang."): v for k, v in load_file(str(files["teacher.safetensors"])).items()
-             if k.startswith("lang.")}
+    state = {k.removeprefix("lang."): v for k, v in weights["teacher"].items() if k.startswith("lang.")}
     lang = copy.deepcopy(agent.lang)
     missing, unexpected = lang.load_state_dict(state, strict=False)
     if missing or unexpected:
         raise ValueError(f"train_navigator.teacher_weights {p.teacher_weights}: its language layer does not fit "
                          f"(missing {missing[:3]}, unexpected {unexpected[:3]})")
-    assert isinstance(lang, LastLayer)
     return lang.eval().requires_grad_(False)
 
 
