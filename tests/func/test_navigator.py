@@ -219,3 +219,93 @@ def test_token_positions_are_relative_to_the_heading() -> None:
     np.testing.assert_allclose(p[2, 0, :2], [math.sin(math.pi / 4), math.cos(math.pi / 4)], atol=1e-6)  # right-front
     with pytest.raises(ValueError, match="square grid"):
         token_positions(np.zeros(1), 12, 8.0)
+
+
+def test_a_ragged_instruction_cache_trains_exactly_as_the_padded_one(tmp_path: Path) -> None:
+    """encode_instructions' ragged layout (each instruction's own tokens) against the padded one
+    whose rows' tails hold other values (BERT's states of the padding): the same weights, bit for bit."""
+    from vln3d.formats import RaggedValue
+
+    g, eps, _, _ = _toy(tmp_path)
+    padded = np.random.default_rng(1).normal(size=(2, 6, 32)).astype(np.float16)
+    lengths = np.array([4, 5], np.int16)  # both shorter than the padded width: the tails differ
+    ragged = RaggedValue.from_rows([padded[i, :n] for i, n in enumerate(lengths)], np.float16, (32,))
+    index = {"toy": {"instr_ids": ["1_0", "2_0"]}}
+    s = Schedule(iterations=4, batch_size=2, lr=1e-3, rl=True, checkpoint_every=10, eval_every=0)
+    weights = []
+    for name, states in (("padded", padded), ("ragged", ragged)):
+        agent = tiny_agent()
+        instr = Instructions({"toy": states}, {"toy": lengths}, index, width=6)
+        train(agent, NavEnv(lambda _: g, 4), pairs(eps), instr, {}, s, RLParams(), 0, tmp_path / name)
+        weights.append(agent.state_dict())
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    assert not torch.equal(weights[0]["lang.layer.output.dense.weight"],
+                           tiny_agent().state_dict()["lang.layer.output.dense.weight"])  # it did train
+
+
+def _rgb_star(tmp_path: Path):
+    """An RGB* agent (3D teacher branch + acting RGB branch) with the toy's language layer, a
+    trained-3D-navigator file of other random weights as its teacher, and its params."""
+    from dataclasses import replace
+
+    from safetensors.torch import load_file, save_file
+
+    from vln3d.nav.configs import NavigatorConfig
+    from vln3d.stages.train_navigator import Params, policy
+
+    cfg = NavigatorConfig(hidden=32, heads=2, visual_dim=8, text_dim=32, dropout=0.0, positions=False)
+    torch.manual_seed(1)
+    teacher = tiny_agent(language_dropout=0.0)
+    for t in teacher.parameters():  # other weights than the student's start
+        torch.nn.init.normal_(t, std=0.2)
+    save_file({k: v.contiguous() for k, v in teacher.state_dict().items()}, tmp_path / "teacher.safetensors")
+    student = tiny_agent(language_dropout=0.0)
+    student.nav = policy("rgb", cfg, "logits", {"s": np.zeros((1, 36, 8), np.float32)}, teacher=True)
+    p = Params(visual="rgb", model=cfg, teacher_weights=str(tmp_path / "teacher.safetensors"),
+               schedule=replace(Schedule(), distill_iterations=1))
+    return student, teacher, p, {"teacher": load_file(str(tmp_path / "teacher.safetensors"))}
+
+
+def test_a_teacher_of_its_own_brings_its_3d_branch_and_language_layer_not_the_students(tmp_path: Path) -> None:
+    """``teacher_weights``: the RGB* student keeps the language layer it starts with (row 2's),
+    the teacher's 3D branch comes from the file and reads the instruction with the file's own
+    language layer; the distillation targets are the teacher's reading."""
+    from vln3d.nav.rollout import encode_text
+    from vln3d.stages.train_navigator import _load_init, _teacher
+
+    student, teacher, p, files = _rgb_star(tmp_path)
+    lang_before = {k: v.clone() for k, v in student.lang.state_dict().items()}
+    assert _load_init(student, files, p, ("3d", "rgb")) == ["3d"]
+    teacher_lang = _teacher(student, files, p)
+    assert all(torch.equal(v, lang_before[k]) for k, v in student.lang.state_dict().items())
+    assert all(torch.equal(v, teacher.lang.state_dict()[k]) for k, v in teacher_lang.state_dict().items())
+    assert all(torch.equal(v, teacher.nav.state_dict()[f"branches.3d.{k}"])
+               for k, v in student.nav.branches["3d"].state_dict().items())
+    assert not any(t.requires_grad for t in teacher_lang.parameters()) and not teacher_lang.training
+    g, eps, instr, _ = _toy(tmp_path)
+    env, visual = NavEnv(lambda _: g, 4), {"rgb": lambda scan, vp: np.zeros((36, 8), np.float32)}
+    student.eval()
+    with torch.no_grad():
+        text = encode_text(student.lang, instr, ["1_0", "2_0"])
+
+        def distill(teacher_text):
+            return float(rollout(student.nav, student.lang, env, pairs(eps), instr, visual, "teacher", text=text,
+                                 distill=("3d", "rgb"), teacher_text=teacher_text)["distill"])
+
+        shared = distill(None)
+        assert distill(text) == shared  # the student's own reading: as without a teacher language layer
+        assert abs(distill(encode_text(teacher_lang, instr, ["1_0", "2_0"])) - shared) > 1e-4
+
+
+def test_a_teacher_file_is_refused_without_distillation_or_without_a_3d_branch(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    from vln3d.stages.train_navigator import _load_init
+
+    student, _, p, weights = _rgb_star(tmp_path)
+    with pytest.raises(ValueError, match=r"teacher_weights is a distillation teacher: it needs "
+                                         r"schedule\.distill_iterations > 0"):
+        _load_init(student, weights, replace(p, schedule=Schedule()), None)
+    lang_only = {k: v for k, v in weights["teacher"].items() if k.startswith("lang.")}
+    with pytest.raises(ValueError, match=r"teacher_weights .*teacher.safetensors has no 3d branch to distil from"):
+        _load_init(student, {"teacher": lang_only}, p, ("3d", "rgb"))
