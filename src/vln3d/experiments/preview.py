@@ -18,6 +18,7 @@ from importlib import resources
 from typing import Any
 
 from vln3d.errors import Vln3dError
+from vln3d.pipeline.runner import shared_source_problems
 
 COSTS = "costs.json"
 
@@ -78,7 +79,7 @@ def preview(engine: Any, stages: set[str], why: str) -> Preview:
         per = str(stage.per)
         units = counts["scans"] if per == "scan" else counts["viewpoints"] if per == "viewpoint" else 1
         name = {"scan": "scans", "viewpoint": "viewpoints"}.get(per, "unit")
-        sp = StagePreview(stage.name, per, units, name, missing=_missing(engine, stage))
+        sp = StagePreview(stage.name, per, units, name, missing=shared_source_problems(engine, stage))
         _cost(sp, engine.params, table, counts, stage.version)
         out.append(sp)
     if any(s.per == "viewpoint" for s in out):  # the engine's own work: planning, hashing, publishing
@@ -96,27 +97,6 @@ def _sizes(engine: Any, table: dict[str, Any]) -> tuple[dict[str, int], str]:
     except (Vln3dError, OSError):
         scale = table["scale"]
         return {"scans": scale["scans"], "viewpoints": scale["viewpoints"]}, f"Matterport3D ({scale['source']})"
-
-
-def _missing(engine: Any, stage: Any) -> list[str]:
-    """Each source of ``stage`` that cannot be resolved, by key; per-partition files need the data root."""
-    from pathlib import Path
-
-    from vln3d.pipeline.stage import Partition, SourceContext
-
-    problems = []
-    ctx = SourceContext(engine.data_root or Path("."), engine.dataset_params)
-    for name, src in stage.sources.items():
-        if not src.shared:  # a scan's or viewpoint's files: the data root's (listed once, by the preview)
-            continue
-        try:
-            files = src.resolve(Partition(), engine.params[stage.name], ctx)
-        except Vln3dError as e:
-            problems.append(str(e))
-            continue
-        problems += [f"{stage.name} {name}: {path} does not exist" for path in files.values()
-                     if not Path(path).exists()]
-    return problems
 
 
 def _matches(when: dict[str, Any], params: dict[str, Any]) -> list[str]:

@@ -93,20 +93,27 @@ class RunReport:
                 "pushed": self.pushed.as_dict() if self.pushed else None}
 
 
+def shared_source_problems(engine: Engine, stage: Stage) -> list[str]:
+    """Why each of ``stage``'s shared sources (a model, a checkpoint) cannot be resolved, by key."""
+    ctx = SourceContext(engine.data_root or Path("."), engine.dataset_params)
+    problems = []
+    for src in stage.sources.values():
+        if src.shared:
+            try:
+                src.resolve(Partition(), engine.params[stage.name], ctx)
+            except SourceError as e:
+                problems.append(str(e))
+    return problems
+
+
 def preflight(engine: Engine, stages: set[str]) -> None:
     """Resolve the shared sources (models, checkpoints) of ``stages`` and make the pipeline's run
     checks (a device the machine has) before anything runs: one that is missing is a ConfigError
     naming its key, not a failure after the stages before it."""
-    ctx = SourceContext(engine.data_root or Path("."), engine.dataset_params)
     selected = {name: p for name, p in engine.params.items() if name in stages}
     problems = [msg for check in engine.pipeline.run_checks for msg in check(selected)]
     for stage in engine.pipeline.order:
-        for src in stage.sources.values() if stage.name in stages else ():
-            if src.shared:
-                try:
-                    src.resolve(Partition(), engine.params[stage.name], ctx)
-                except SourceError as e:
-                    problems.append(str(e))
+        problems += shared_source_problems(engine, stage) if stage.name in stages else []
     if problems:
         raise ConfigError("cannot run: " + "; ".join(problems))
 
