@@ -62,6 +62,8 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=DATA)
     ap.add_argument("--tiny", action="store_true", help="val_seen only and a 2-layer 64-d BERT: seconds")
     args = ap.parse_args()
+    if not (args.data / "r2r").is_dir():
+        raise SystemExit(f"needs R2R's annotations at {args.data / 'r2r'} (the project's shared data, or --data DIR)")
     splits = ("val_seen",) if args.tiny else ("train", "val_seen", "val_unseen")
     texts = [t for split in splits for e in load_split(args.data / "r2r", split) for t in e.instructions]
     tok, which = tokenizer(texts)

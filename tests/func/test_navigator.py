@@ -309,3 +309,14 @@ def test_a_teacher_file_is_refused_without_distillation_or_without_a_3d_branch(t
     lang_only = {k: v for k, v in weights["teacher"].items() if k.startswith("lang.")}
     with pytest.raises(ValueError, match=r"teacher_weights .*teacher.safetensors has no 3d branch to distil from"):
         _load_init(student, {"teacher": lang_only}, p, ("3d", "rgb"))
+
+
+def test_a_teacher_file_that_is_not_there_is_named_by_its_key(tmp_path: Path) -> None:
+    from vln3d.pipeline.stage import Partition, SourceContext
+    from vln3d.stages.train_navigator import STAGE, Params
+
+    p = Params(teacher_weights=str(tmp_path / "gone.safetensors"))
+    with pytest.raises(SourceError, match=r"train_navigator.teacher_weights '.*gone.safetensors' is not a file: "
+                                          r"give a trained 3D navigator"):
+        STAGE.sources["teacher"].resolve(Partition(), p, SourceContext(tmp_path))
+    assert STAGE.sources["teacher"].resolve(Partition(), Params(), SourceContext(tmp_path)) == {}

@@ -217,6 +217,9 @@ def test_table_2_at_the_papers_scale_runs_its_six_rows_each_one_change_from_its_
     assert main(["ablate", *refused]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "ablate.rgb_init is empty" in err and "paper-stage1-rgb.yaml" in err
+    assert main(["ablate", *flags, "--set", f"ablate.rgb_init={out / 'nowhere.safetensors'}"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "ablate.rgb_init" in err and "nowhere.safetensors' is not a file" in err
 
 
 def test_a_dry_run_of_paper_yaml_without_data_or_checkpoints_shows_the_run_and_its_cost(

@@ -105,6 +105,9 @@ def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool =
     from vln3d.pipeline.read import outputs, unit_record
 
     base, params = split_config(config)
+    if params.rgb_init and not Path(params.rgb_init).is_file():
+        raise ConfigError(f"{config.source}: ablate.rgb_init {params.rgb_init!r} is not a file: give the stage-1 "
+                          "export with RGB features (configs/paper-stage1-rgb.yaml, then `pipeline export navigator`)")
     start = base.sections.get("train_navigator", {}).get("init_weights", "")
     if start and not params.rgb_init and any(not SETTINGS[s]["visual"].startswith("f_sem") for s in params.settings):
         raise ConfigError(f"{config.source}: ablate.rgb_init is empty but row 1 starts from "
