@@ -57,6 +57,7 @@ bench: setup  ## the benchmarks (about 2 hours: dvc's populate, 4 scans at 640 x
 	$(BIN)/python benchmarks/navigator.py
 	$(BIN)/python benchmarks/navigator.py --paper  # about 30 minutes: paper.yaml's sizes, against ac248c6's code
 	$(BIN)/python benchmarks/instructions.py
+	$(BIN)/python benchmarks/bit_identity.py  # about 4 minutes: CPU outputs against ac248c6's code
 	NUMBA_NUM_THREADS=1 $(BIN)/python benchmarks/scaling.py  # about 40 minutes: 4 scans at 640 x 512
 	$(BIN)/python benchmarks/segment.py
 	$(BIN)/python benchmarks/face.py --run

@@ -36,7 +36,9 @@ def child(out: Path) -> None:
     smoke store's lock files to ``out``."""
     import torch
 
-    sys.path.insert(0, str(REPO / "tests" / "helpers"))
+    sys.path[:0] = [str(REPO / "tests" / "helpers"), str(REPO / "tests" / "func")]
+    from test_navigation_pipeline import TINY_NAV, TINY_PRETRAIN
+
     from tiny_models import tiny_segmenter
     from vln3d.config import Config, RunOptions, load_config
     from vln3d.data.synthetic.generate import SynthParams, generate
@@ -50,12 +52,7 @@ def child(out: Path) -> None:
     torch.manual_seed(0)
     torch.save(ResNet("resnet18").state_dict(), root / "r18.pth")
     tiny_segmenter(root / "seg")
-    pretrain = {"steps": 2, "eval_every": 2, "checkpoint_every": 2, "batch_size": 2, "queries_per_viewpoint": 8,
-                "encoder": {"widths": [8, 8, 8, 8, 8], "out_channels": 64}, "head": {"dim": 64, "heads": 4,
-                                                                                     "hidden": 32}}
-    nav = {"model": {"hidden": 32, "heads": 2, "visual_dim": 64},
-           "schedule": {"iterations": 3, "batch_size": 4, "eval_every": 2, "checkpoint_every": 2},
-           "eval_splits": ["val_seen"]}
+    pretrain, nav = TINY_PRETRAIN, TINY_NAV  # the tests' tiny sizes
     extract = {"backbone": "resnet18", "weights": str(root / "r18.pth"), "view_width": 40, "view_height": 30,
                "input_size": 32}
     found: dict[str, dict] = {}
