@@ -168,20 +168,27 @@ def main() -> None:
 
 def _model_costs(tiny: bool) -> None:
     """The navigator at these sizes on the meta device: parameters, activations kept for backward
-    and the matrix work of one iteration (vln3d.nav.costs)."""
+    and the matrix work of one iteration (vln3d.nav.costs): the timed one (its critic half the
+    hidden size, as the baseline code builds it) and, at the paper's sizes, paper.yaml's own."""
     from vln3d.nav.configs import NavigatorConfig
     from vln3d.nav.costs import activation_bytes, iteration_flops, sized_agent
 
     z = SIZES["tiny" if tiny else "paper"]
-    model = NavigatorConfig(hidden=z["hidden"], heads=z["heads"], visual_dim=2048, text_dim=z["text"],
-                            positions=False)
-    agent = sized_agent(model, "meta", z["text_heads"])
-    params = sum(p.numel() for p in agent.parameters())
-    act = activation_bytes(agent, batch=z["batch"])
-    flops = iteration_flops(agent, batch=z["batch"])
-    print(f"on the meta device: {params / 1e6:.1f} M parameters; one iteration (every agent alive 15 steps, 12 "
-          f"candidates) keeps {act / 1e9:.2f} GB for backward and does {flops / 1e12:.2f} TFLOP of matrix work")
+    models = {"the timed navigator": NavigatorConfig(hidden=z["hidden"], heads=z["heads"], visual_dim=2048,
+                                                     text_dim=z["text"], positions=False)}
+    if not tiny:
+        from vln3d.config import load_config
+        from vln3d.pipeline import Engine
 
+        paper = Engine.from_config(load_config(REPO / "configs" / "paper.yaml")).params["train_navigator"].model
+        models["paper.yaml's (critic 1024)"] = paper
+    for name, model in models.items():
+        agent = sized_agent(model, "meta", z["text_heads"])
+        params = sum(p.numel() for p in agent.parameters())
+        act = activation_bytes(agent, batch=z["batch"])
+        flops = iteration_flops(agent, batch=z["batch"])
+        print(f"{name} on the meta device: {params:,} parameters; one iteration (every agent alive 15 steps, 12 "
+              f"candidates) keeps {act / 1e9:.2f} GB for backward and does {flops / 1e12:.2f} TFLOP of matrix work")
 
 if __name__ == "__main__":
     main()
