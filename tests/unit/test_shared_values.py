@@ -121,7 +121,7 @@ def test_a_group_delivers_its_members_and_keys_them_as_if_wired_alone(tmp_path: 
     keys = {}
     for eng in (grouped, flat):
         with Planner(eng) as planner:
-            units = [u for s in eng.pipeline.order for u in planner.plan_stage(s)]
+            units = list(planner.plan([s.name for s in eng.pipeline.order]).all())
         assert len(units) == 3 + 3 + 2 and all(u.state == "FRESH" for u in units), [(u.address, u.cause)
                                                                                     for u in units]
         keys[eng is grouped] = [u.key for u in units]

@@ -13,20 +13,21 @@ from pathlib import Path
 
 from vln3d.config import RemoteOptions
 from vln3d.pipeline.dag import Pipeline
+from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.stage import Stage
 from vln3d.pipeline.unit import Unit
-from vln3d.pipeline.worker import Result, Task
+from vln3d.pipeline.worker import Result, TaskRun
 from vln3d.runtime import recording
 
 
-def execute_bundle(pipeline: Pipeline, store_root: Path, tasks: list[Unit],
+def execute_bundle(pipeline: Pipeline, store_root: Path, tasks: list[Task],
                    remote: RemoteOptions | None = None) -> list[Result]:
     """Run the chains of ``tasks`` stage by stage; a batchable stage's units in one call. One
     Result per task, in order, each with its chain's results in ``chained``."""
-    chains = [(Task(pipeline, Path(store_root), remote), t) for t in tasks]
+    chains = [(TaskRun(pipeline, Path(store_root), remote), t) for t in tasks]
     results: dict[str, Result] = {}
     for stage in pipeline.order:
-        group = [(worker, u) for worker, t in chains for u in (*t.upstream, t) if u.stage == stage.name]
+        group = [(worker, u) for worker, t in chains for u in t.steps if u.stage == stage.name]
         if stage.batch is not None and len(group) > 1:
             results.update(_batched(stage, group))
         else:
@@ -35,28 +36,34 @@ def execute_bundle(pipeline: Pipeline, store_root: Path, tasks: list[Unit],
     out = []
     for _, t in chains:
         r = results[t.address]
-        r.chained = [results[u.address] for u in t.upstream]
+        r.chained = [results[u.address] for u in t.steps[:-1]]
         out.append(r)
     return out
 
 
-def _batched(stage: Stage, group: list[tuple[Task, Unit]]) -> dict[str, Result]:
+def _batched(stage: Stage, group: list[tuple[TaskRun, Unit]]) -> dict[str, Result]:
     """One stage's units of several chains: found or computed under their locks, computed in
     calls of ``stage.units_per_call`` units."""
     results: dict[str, Result] = {}
-    ready = _sift(group, Task.prepare, results)  # skipped: an input of its chain is missing
+    ready = []
+    for worker, planned in group:  # keyed; skipped: an input of its chain is missing
+        u, r = worker.prepare(planned)
+        if r is None:
+            ready.append((worker, u))
+        else:
+            results[u.address] = worker.settle(u, r)
     with contextlib.ExitStack() as locks:
         for worker, u in sorted(ready, key=lambda wu: wu[1].key or ""):  # one order: no deadlock between runs
             locks.enter_context(worker.records.lock(u.key or ""))
-        todo = _sift(ready, Task.cached, results)  # found: another run made it meanwhile
+        todo = _sift(ready, TaskRun.cached, results)  # found: another run made it meanwhile
         size = stage.units_per_call(todo[0][1].params) if todo else 1
         for i in range(0, len(todo), size):
             results.update(_call(stage, todo[i:i + size]))
     return results
 
 
-def _sift(pairs: list[tuple[Task, Unit]], check: Callable[[Task, Unit], Result | None],
-          results: dict[str, Result]) -> list[tuple[Task, Unit]]:
+def _sift(pairs: list[tuple[TaskRun, Unit]], check: Callable[[TaskRun, Unit], Result | None],
+          results: dict[str, Result]) -> list[tuple[TaskRun, Unit]]:
     """The pairs ``check`` has no result for; the others' results settled into ``results``."""
     left = []
     for worker, u in pairs:
@@ -68,7 +75,7 @@ def _sift(pairs: list[tuple[Task, Unit]], check: Callable[[Task, Unit], Result |
     return left
 
 
-def _call(stage: Stage, part: list[tuple[Task, Unit]]) -> dict[str, Result]:
+def _call(stage: Stage, part: list[tuple[TaskRun, Unit]]) -> dict[str, Result]:
     """One batch call (its locks held); on an exception each unit is computed alone."""
     assert stage.batch is not None
     stage.code_digest  # noqa: B018  (the source that runs, read before it runs)

@@ -21,8 +21,8 @@ from vln3d.config import RemoteOptions
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.cores import per_worker, share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
+from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.states import Status
-from vln3d.pipeline.unit import Unit
 from vln3d.pipeline.worker import Result, execute
 
 
@@ -33,7 +33,7 @@ class Executor(Protocol):
     survives_worker_death: bool
     publishes_remotely: bool  # outputs go to the remote, not to the driver's store (Ray, no shared disk)
 
-    def map(self, tasks: Sequence[Unit]) -> Iterator[Result]: ...
+    def map(self, tasks: Sequence[Task]) -> Iterator[Result]: ...
 
     def close(self) -> None: ...
 
@@ -47,7 +47,7 @@ class InlineExecutor:
     def __init__(self, pipeline: Pipeline, store_root: Path, remote: RemoteOptions | None = None) -> None:
         self.pipeline, self.store_root, self.remote = pipeline, Path(store_root), remote
 
-    def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
+    def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
         for t in tasks:
             yield execute(self.pipeline, self.store_root, t, self.remote)
 
@@ -78,7 +78,7 @@ def _die_with(parent: int) -> None:
         os._exit(1)
 
 
-def _run_in_worker(store_root: str, task: Unit, remote: RemoteOptions | None) -> Result:
+def _run_in_worker(store_root: str, task: Task, remote: RemoteOptions | None) -> Result:
     assert _WORKER_PIPELINE is not None
     return execute(_WORKER_PIPELINE, Path(store_root), task, remote)
 
@@ -98,9 +98,9 @@ class ProcessExecutor:
                                         initargs=(pipeline.ref, os.getpid(), per_worker(jobs)))
         self.jobs, self.remote = jobs, remote
 
-    def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
+    def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
         queue = list(reversed(tasks))
-        running: dict[Future, Unit] = {}
+        running: dict[Future, Task] = {}
         try:
             while queue or running:
                 while queue and len(running) < 2 * self.jobs:
@@ -112,12 +112,12 @@ class ProcessExecutor:
                     try:
                         yield fut.result()
                     except BrokenProcessPool:
-                        yield Result(task.stage, task.partition, task.key, Status.FAILED,
+                        yield Result(task.head.stage, task.head.partition, task.head.key or "", Status.FAILED,
                                      error="the worker process died (killed, or out of memory)")
                         raise
         except BrokenProcessPool:
             for task in [*running.values(), *queue]:
-                yield Result(task.stage, task.partition, task.key, Status.FAILED,
+                yield Result(task.head.stage, task.head.partition, task.head.key or "", Status.FAILED,
                              error="not run: the process pool broke")
         finally:
             for fut in running:

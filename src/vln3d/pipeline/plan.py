@@ -1,8 +1,11 @@
 """Planning: the cache key and state of every (stage, partition), without running anything.
 
-For each unit, input digests come from upstream units that are available (fresh or just
-computed); the key follows; the unit is FRESH when the store has a run record for that key.
-Otherwise its cause is found by comparing with the manifest's last successful entry.
+One pass over the selected stages in topological order makes a :class:`Plan` (data). A unit's
+input digests come from upstream units that are FRESH; the key follows; the unit is FRESH when
+the store has a run record for that key, else its cause is found by comparing with the
+manifest's last successful entry. A unit that reads what a unit to compute produces is pending:
+it has no key yet (the worker or the driver computes it once that input exists: early cutoff).
+Nothing calls back into the planner afterwards.
 """
 
 from __future__ import annotations
@@ -10,7 +13,8 @@ from __future__ import annotations
 import dataclasses
 import gc
 from collections import defaultdict
-from collections.abc import Collection
+from collections.abc import Collection, Iterator, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -20,7 +24,7 @@ from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
 from vln3d.pipeline.states import State
-from vln3d.pipeline.unit import Outputs, Unit, address
+from vln3d.pipeline.unit import Link, Outputs, Unit
 from vln3d.store.codecs import missing_objects, unstored
 from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
 from vln3d.store.sources import SourceHashCache
@@ -28,7 +32,7 @@ from vln3d.store.sources import SourceHashCache
 if TYPE_CHECKING:
     from vln3d.pipeline.through import ReadThrough
 
-__all__ = ["ManifestCache", "Planner", "Unit", "group_by_scan", "plan_units", "planned_record"]
+__all__ = ["ManifestCache", "Plan", "Planner", "Unit", "group_by_scan", "plan_units", "planned_record"]
 
 
 def manifest_scan(p: Partition) -> str:
@@ -56,24 +60,53 @@ class ManifestCache:
         self._docs.pop((stage, scan), None)
 
 
+@dataclass(frozen=True)
+class Plan:
+    """Every planned unit of a run, a status query or a transfer: data, read (never changed) by
+    the schedule, the tally and the commands. ``taken``: per stage, the units read through from
+    the remote while planning."""
+
+    order: tuple[str, ...]  # the planned stages, in topological order
+    units: Mapping[str, tuple[Unit, ...]]
+    taken: Mapping[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        index = {(u.stage, u.partition.id): u for us in self.units.values() for u in us}
+        object.__setattr__(self, "_index", index)
+
+    def unit(self, stage: str, pid: str) -> Unit | None:
+        """The planned unit ``stage@pid`` (None when it is not planned)."""
+        return self._index.get((stage, pid))  # type: ignore[attr-defined]
+
+    def all(self) -> Iterator[Unit]:
+        for name in self.order:
+            yield from self.units[name]
+
+
+@dataclass
+class _Draft:
+    """What planning has settled so far: the outputs of FRESH units, the units to compute."""
+
+    available: dict[tuple[str, str], Outputs] = field(default_factory=dict)
+    computing: set[tuple[str, str]] = field(default_factory=set)
+
+    def add(self, u: Unit) -> None:
+        if u.state is State.FRESH:
+            assert u.outputs is not None
+            self.available[(u.stage, u.partition.id)] = u.outputs
+        elif u.computes:
+            self.computing.add((u.stage, u.partition.id))
+
+
 class Planner:
-    """Computes units stage by stage; ``available`` holds outputs of units usable downstream."""
+    """Plans the units of the selected stages and what they need, in one pass, running nothing."""
 
     def __init__(self, engine: Engine, manifests: ManifestCache | None = None, *,
-                 chain: Collection[str] = (), through: ReadThrough | None = None) -> None:
+                 through: ReadThrough | None = None) -> None:
         self.engine = engine
         self.through = through  # a remote cache read through: units found there are taken, not computed
         self.manifests = manifests or ManifestCache(engine.manifests_root)
-        self.available: dict[tuple[str, str], Outputs] = {}
         self._sources: SourceHashCache | None = None
-        # Stages whose units that must be computed are deferred: computed in the task of their
-        # consumer of the same partition (a chain), not on their own; (stage, pid) -> unit.
-        self.chain = set(chain)
-        self.deferred: dict[tuple[str, str], Unit] = {}
-        self.fresh: dict[tuple[str, str], Unit] = {}  # planned FRESH units (recomputed for a transient value)
-        self.unstored: dict[tuple[str, str], tuple[str, ...]] = {}  # FRESH units' outputs not published
-        # (stage, pid) -> the inputs it reads from unpublished outputs: (arg, stage, pid, output)
-        self.needs: dict[tuple[str, str], list[tuple[str, str, str, str]]] = {}
 
     def close(self) -> None:
         """Save the source-digest cache and let the collector see what planning froze."""
@@ -88,28 +121,39 @@ class Planner:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def plan_stage(self, stage: Stage, force: bool = False) -> list[Unit]:
-        pd = self.engine.params_digests[stage.name]
+    def plan(self, stages: Collection[str], force: Collection[str] = ()) -> Plan:
+        """The plan of ``stages`` and every stage they need; ``force``: stages recomputed although
+        fresh. A unit whose input is computed in this run is pending: no key yet."""
+        pipe = self.engine.pipeline
+        needed = pipe.ancestors(list(stages))
+        draft, units = _Draft(), {}
         # Planning allocates many small long-lived dicts and no cycles; the cyclic collector
         # would rescan all of them again and again (quadratic in partitions), so pause it.
         enabled = gc.isenabled()
         gc.disable()
         try:
-            links = self._links(stage)
-            parts = self.engine.partitions(stage)
-            units = [self._plan_unit(stage, part, pd, force, links) for part in parts]
-            if self.through is not None and not force:
-                taken = self.through.find(units)
-                for i, u in enumerate(units):
-                    if u.address in taken:  # its record is readable now: planned again, FRESH
-                        self.deferred.pop((stage.name, u.partition.id), None)
-                        self.needs.pop((stage.name, u.partition.id), None)
-                        units[i] = self._plan_unit(stage, parts[i], pd, force, links)
-            return units
+            for stage in pipe.order:
+                if stage.name in needed:
+                    units[stage.name] = tuple(self._plan_stage(stage, stage.name in force, draft))
         finally:
             gc.freeze()  # what planning keeps is long-lived: spare later collections rescanning it
             if enabled:
                 gc.enable()
+        taken = dict(self.through.taken) if self.through is not None else {}
+        return Plan(tuple(units), units, taken)
+
+    def _plan_stage(self, stage: Stage, force: bool, draft: _Draft) -> list[Unit]:
+        pd = self.engine.params_digests[stage.name]
+        links = self._links(stage)
+        parts = self.engine.partitions(stage)
+        units = [self._plan_unit(stage, part, pd, force, links, draft) for part in parts]
+        if self.through is not None and not force:
+            taken = self.through.find(units)
+            units = [self._plan_unit(stage, part, pd, force, links, draft) if u.address in taken else u
+                     for u, part in zip(units, parts, strict=True)]  # its record is readable now: FRESH
+        for u in units:
+            draft.add(u)
+        return units
 
     def _links(self, stage: Stage) -> list[tuple[str, Stage, str, str]]:
         """(argument, producer, output, relation) of each input, resolved once per stage."""
@@ -118,156 +162,85 @@ class Planner:
                 for arg, inp in stage.inputs.items()]
 
     def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool,
-                   links: list[tuple[str, Stage, str, str]]) -> Unit:
-        unit = Unit(stage.name, part, State.MISSING, params=self.engine.params[stage.name], params_digest=pd,
-                    transient=self.engine.transient_outputs(stage))
-        needs: list[tuple[str, str, str, str]] = []
+                   links: list[tuple[str, Stage, str, str]], draft: _Draft) -> Unit:
+        base = Unit(stage.name, part, State.MISSING, params=self.engine.params[stage.name], params_digest=pd,
+                    transient=self.engine.transient_outputs(stage), force=force)
+        linked, inputs, digests, waits = {}, {}, {}, ""
         for arg, producer, output, rel in links:
-            if rel == "finer":
-                metas = {}
-                for child in self.engine.children(part, producer):
-                    got = self.available.get((producer.name, child.id))
-                    if got is None:
-                        return self._blocked(unit, address(producer.name, child))
-                    metas[child.id] = got[output]
-                unit.inputs[arg] = metas
-                unit.input_digests[arg] = tree_digest({k: m["digest"] for k, m in metas.items()})
-                continue
-            up = part if rel == "same" else _coarsen(part, producer.per)
-            got = self.available.get((producer.name, up.id))
-            if got is None:
-                dep = self.deferred.get((producer.name, up.id)) if rel == "same" else None
-                if dep is None:
-                    return self._blocked(unit, address(producer.name, up))
-                _chain(unit, dep)  # computed first in this unit's task; its digest gives our key there
-                unit.pending[arg] = (producer.name, output)
-                continue
-            unit.inputs[arg] = got[output]
-            unit.input_digests[arg] = got[output]["digest"]
-            if output in self.unstored.get((producer.name, up.id), ()):
-                needs.append((arg, producer.name, up.id, output))
-        if needs:
-            self.needs[(stage.name, part.id)] = needs
+            kids = self.engine.children(part, producer) if rel == "finer" else \
+                [part if rel == "same" else _coarsen(part, producer.per)]
+            link = linked[arg] = Link(producer.name, output, tuple(c.id for c in kids), rel == "finer")
+            got = {}
+            for pid in link.partitions:
+                out = draft.available.get((producer.name, pid))
+                if out is not None:
+                    got[pid] = out[output]
+                elif (producer.name, pid) in draft.computing:
+                    waits = waits or f"{producer.name}@{pid}"
+                else:
+                    upstream = f"{producer.name}@{pid}"
+                    return dataclasses.replace(base, state=State.BLOCKED, blocked_by=upstream, waits_on=waits,
+                                               cause=f"inputs: {upstream} is not available")
+            if len(got) == len(link.partitions):
+                inputs[arg] = got if link.finer else got[link.partitions[0]]
+                digests[arg] = tree_digest({k: m["digest"] for k, m in got.items()}) if link.finer \
+                    else got[link.partitions[0]]["digest"]
+        unit = dataclasses.replace(base, links=linked, inputs=inputs, input_digests=digests, waits_on=waits)
         if stage.sources:
             try:
-                self._resolve_sources(stage, part, unit)
+                unit = self._with_sources(stage, part, unit)
             except SourceError as e:
-                unit.state, unit.cause = State.ERROR, f"{unit.address}: {e}"
-                return unit
-        if unit.pending:
-            return self._defer(stage, unit, force)
-        unit.key = cache_key(stage.name, stage.version, part.id, pd, unit.input_digests,
-                             unit.source_digests)
+                return dataclasses.replace(unit, state=State.ERROR, cause=f"{unit.address}: {e}")
         entry = self.manifests.entry(stage.name, part)
-        if not force:  # the run record is the truth; the manifest only explains a change
-            rec = self.engine.records.read(unit.key)
-            if rec is None and self.through is not None:
-                rec = self.through.record(unit.key)
-            if rec is not None:
-                gone = missing_objects(self.engine.objects, rec)
-                if not gone and set(unstored(rec)) - set(unit.transient):
-                    unit.state = State.MISSING
-                    unit.cause = (f"outputs not kept ({', '.join(unstored(rec))}: transient); "
-                                  "a run with them kept recomputes and stores them")
-                elif gone:
-                    unit.state = State.MISSING
-                    unit.cause = (f"objects of its run record are gone from the store ({', '.join(gone)}): deleted, "
-                                  "set aside by `pipeline verify`, or left on a remote cache by `pipeline pull` "
-                                  "(give it: --remote); a run recomputes it")
-                else:
-                    unit.state, unit.outputs, unit.entry = State.FRESH, rec["outputs"], entry_from_record(rec)
-                    self.available[(stage.name, part.id)] = rec["outputs"]
-                    self.fresh[(stage.name, part.id)] = unit
-                    if unstored(rec):
-                        self.unstored[(stage.name, part.id)] = unstored(rec)
-                    return unit
-        unit.force = force
-        if unit.state is not State.MISSING or not unit.cause:
-            unit.state, unit.cause = self._cause(stage, unit, entry, force)
-        for arg, pstage, pid, output in needs:  # unpublished inputs: recomputed in its task first
-            _chain(unit, self.fetchable(pstage, pid))
-            unit.pending[arg] = (pstage, output)
-        return self._defer(stage, unit, force)
+        if unit.pending:  # its key is known once what it reads is computed, in this run
+            return dataclasses.replace(unit, state=State.STALE if entry is not None else State.MISSING,
+                                       cause=f"inputs: {waits} is computed first in this run")
+        unit = dataclasses.replace(unit, key=cache_key(stage.name, stage.version, part.id, pd, digests,
+                                                       unit.source_digests))
+        found = None if force else self._from_record(unit, entry)
+        if found is not None:
+            return found
+        state, cause = self._cause(stage, unit, entry, force)
+        return dataclasses.replace(unit, state=state, cause=cause)
 
-    def _defer(self, stage: Stage, unit: Unit, force: bool) -> Unit:
-        """A unit to compute: deferred into a consumer's task when its stage chains, else a task."""
-        if unit.pending and unit.key is None:
-            has_entry = self.manifests.entry(stage.name, unit.partition) is not None
-            unit.state = State.STALE if has_entry else State.MISSING
-            unit.cause = "inputs: computed first in the same task (" + ", ".join(u.address for u in unit.upstream) + ")"
-            unit.force = force
-        if stage.name in self.chain:
-            self.deferred[(stage.name, unit.partition.id)] = unit
-        return unit
+    def _from_record(self, unit: Unit, entry: dict[str, Any] | None) -> Unit | None:
+        """The unit FRESH from its run record (here, or read through from the remote); MISSING with
+        a cause when the record is there but its outputs are not; None without a record."""
+        rec = self.engine.records.read(unit.key or "")
+        if rec is None and self.through is not None:
+            rec = self.through.record(unit.key or "")
+        if rec is None:
+            return None
+        gone = missing_objects(self.engine.objects, rec)
+        if not gone and set(unstored(rec)) - set(unit.transient):
+            return dataclasses.replace(unit, cause=f"outputs not kept ({', '.join(unstored(rec))}: transient); "
+                                                   "a run with them kept recomputes and stores them")
+        if gone:
+            return dataclasses.replace(unit, cause=(
+                f"objects of its run record are gone from the store ({', '.join(gone)}): deleted, "
+                "set aside by `pipeline verify`, or left on a remote cache by `pipeline pull` "
+                "(give it: --remote); a run recomputes it"))
+        return dataclasses.replace(unit, state=State.FRESH, outputs=rec["outputs"], entry=entry_from_record(rec),
+                                   unpublished=unstored(rec))
 
-    def computed(self, unit: Unit, key: str, outputs: Outputs, unpublished: tuple[str, ...]) -> None:
-        """A unit a task computed (or found): its outputs available downstream; when some were not
-        published, it is kept as a FRESH unit that a consumer's task can recompute. Results come
-        upstream first, so the outputs its pending inputs came from are available already."""
-        where = (unit.stage, unit.partition.id)
-        self.available[where] = outputs
-        self.deferred.pop(where, None)
-        if not unpublished:
-            return
-        done = dataclasses.replace(unit, key=key, state=State.FRESH, upstream=[], pending={}, inputs=dict(unit.inputs),
-                                   input_digests=dict(unit.input_digests))
-        needs = []
-        for arg, (pstage, output) in unit.pending.items():
-            meta = self.available[(pstage, unit.partition.id)][output]
-            done.inputs[arg], done.input_digests[arg] = meta, meta["digest"]
-            if output in self.unstored.get((pstage, unit.partition.id), ()):
-                needs.append((arg, pstage, unit.partition.id, output))
-        self.fresh[where], self.unstored[where], self.needs[where] = done, unpublished, needs
-
-    def replan(self, unit: Unit) -> Unit:
-        """A deferred unit as a task of its own (its chain was lost with its worker): its pending
-        inputs taken from what is available now; BLOCKED when one is not."""
-        stage = self.engine.pipeline.stage(unit.stage)
-        u = dataclasses.replace(unit, upstream=[], pending={}, inputs=dict(unit.inputs),
-                                input_digests=dict(unit.input_digests))
-        for arg, (pstage, output) in unit.pending.items():
-            where = (pstage, unit.partition.id)
-            got = self.available.get(where)
-            if got is None:
-                return self._blocked(u, address(pstage, unit.partition))
-            u.inputs[arg], u.input_digests[arg] = got[output], got[output]["digest"]
-            if output in self.unstored.get(where, ()):
-                _chain(u, self.fetchable(*where))
-                u.pending[arg] = (pstage, output)
-        u.key = cache_key(stage.name, stage.version, u.partition.id, u.params_digest, u.input_digests,
-                          u.source_digests)
-        return u
-
-    def fetchable(self, stage: str, pid: str) -> Unit:
-        """A FRESH unit as a step of a task that needs its unpublished outputs: the worker finds its
-        record and recomputes the values (and, first, those of its own unpublished inputs)."""
-        planned = self.fresh[(stage, pid)]
-        unit = dataclasses.replace(planned, upstream=[], pending={}, inputs=dict(planned.inputs),
-                                   input_digests=dict(planned.input_digests))
-        for arg, pstage, ppid, output in self.needs.get((stage, pid), ()):
-            _chain(unit, self.fetchable(pstage, ppid))
-            unit.pending[arg] = (pstage, output)
-        return unit
-
-    def _blocked(self, unit: Unit, upstream: str) -> Unit:
-        unit.state, unit.blocked_by, unit.cause = State.BLOCKED, upstream, f"inputs: {upstream} is not available"
-        return unit
-
-    def _resolve_sources(self, stage: Stage, part: Partition, unit: Unit) -> None:
+    def _with_sources(self, stage: Stage, part: Partition, unit: Unit) -> Unit:
+        """The unit with its sources resolved: their files, digests and the file status hashed."""
         if self._sources is None:
             self._sources = self.engine.source_cache()
         ctx = SourceContext(self.engine.root, self.engine.dataset_params)
         params = self.engine.params[stage.name]
+        sources, digests, stats = {}, {}, {}
         for name, src in stage.sources.items():
             files = src.resolve(part, params, ctx)
-            unit.sources[name] = {f: str(path) for f, path in files.items()}
+            sources[name] = {f: str(path) for f, path in files.items()}
             if files:  # a source with no files (an option not in use) is not part of the key
-                digests = {}
+                each = {}
                 for f, path in sorted(files.items()):
-                    digests[f], unit.source_stats[str(path)] = self._sources.digest_and_stat(Path(path))
-                unit.source_digests[name] = tree_digest(digests)
+                    each[f], stats[str(path)] = self._sources.digest_and_stat(Path(path))
+                digests[name] = tree_digest(each)
+        return dataclasses.replace(unit, sources=sources, source_digests=digests, source_stats=stats)
 
-    def _cause(self, stage: Stage, unit: Unit, entry: dict[str, Any] | None, force: bool) -> tuple[str, str]:
+    def _cause(self, stage: Stage, unit: Unit, entry: dict[str, Any] | None, force: bool) -> tuple[State, str]:
         if force:
             return State.STALE, "forced"
         if entry is None:
@@ -301,16 +274,8 @@ class Planner:
 
 def plan_units(engine: Engine, stage_name: str) -> list[Unit]:
     """The planned units of one stage for the current config and store (planning what it needs)."""
-    need = engine.pipeline.ancestors([stage_name])
-    planner = Planner(engine)
-    units: list[Unit] = []
-    try:
-        for stage in engine.pipeline.order:
-            if stage.name in need:
-                units = planner.plan_stage(stage)
-    finally:
-        planner.close()
-    return units
+    with Planner(engine) as planner:
+        return list(planner.plan([stage_name]).units[stage_name])
 
 
 def planned_record(engine: Engine, stage_name: str, part: Partition) -> dict[str, Any] | None:
@@ -320,15 +285,6 @@ def planned_record(engine: Engine, stage_name: str, part: Partition) -> dict[str
     if unit is None or unit.state is not State.FRESH or unit.key is None:
         return None
     return engine.records.read(unit.key)
-
-
-def _chain(unit: Unit, dep: Unit) -> None:
-    """Put ``dep`` (and what its own task computes first) before ``unit`` in ``unit``'s task."""
-    have = {u.address for u in unit.upstream}
-    for u in (*dep.upstream, dep):
-        if u.address not in have:
-            unit.upstream.append(u)
-            have.add(u.address)
 
 
 def _coarsen(part: Partition, per: str) -> Partition:

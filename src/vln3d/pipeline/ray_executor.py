@@ -24,8 +24,8 @@ from vln3d.config import RemoteOptions, StageResources
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.cores import share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
+from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.states import Status
-from vln3d.pipeline.unit import Unit
 from vln3d.pipeline.worker import Result, execute, remote_cache
 from vln3d.store.codecs import published_refs
 from vln3d.store.objects import ObjectStore
@@ -36,7 +36,7 @@ from vln3d.store.remote_cache import RemoteCache
 _PIPELINES: dict[str, Pipeline] = {}
 
 
-def _run_remote(ref: str, store_root: str, task: Unit, threads: int = 1,
+def _run_remote(ref: str, store_root: str, task: Task, threads: int = 1,
                 remote: RemoteOptions | None = None) -> Result:
     """Runs inside a Ray worker: the pipeline is imported once per worker process; its kernels
     use the task's CPUs. With a remote, the worker's own store and the remote stand in for a
@@ -57,7 +57,7 @@ def publish(objects: ObjectStore, records: RecordStore, remote: RemoteCache, res
     """Send what a task computed to the remote: each unit's published objects, then its record (and a
     unit found in this worker's own store that the remote lacks). A unit that cannot be sent is
     reported failed (the driver must not record what others cannot read)."""
-    for r in (result, *result.chained, *result.bundled, *(c for b in result.bundled for c in b.chained)):
+    for r in result.tree():
         if r.record is None or not r.status.done or (r.status is Status.CACHED and remote.has_record(r.key)):
             continue
         try:
@@ -95,13 +95,13 @@ class RayExecutor:
             ray.init(**kwargs, include_dashboard=False, log_to_driver=False, configure_logging=False)
         self.remote = ray.remote(_run_remote)
 
-    def _options(self, task: Unit) -> dict[str, Any]:
+    def _options(self, task: Task) -> dict[str, Any]:
         """A task's resources: the most any unit of its chain asks for (segment's GPU, say)."""
-        rs = [self.resources.get(s, StageResources()) for s in {task.stage, *(u.stage for u in task.upstream)}]
+        rs = [self.resources.get(s, StageResources()) for s in {u.stage for u in task.units()}]
         return {"num_cpus": max(r.num_cpus for r in rs), "num_gpus": max(r.num_gpus for r in rs),
                 "max_retries": self.retries, "retry_exceptions": False}
 
-    def map(self, tasks: Sequence[Unit]) -> Iterator[Result]:
+    def map(self, tasks: Sequence[Task]) -> Iterator[Result]:
         ray = self.ray
         pending = {}
         for t in tasks:
@@ -116,7 +116,7 @@ class RayExecutor:
                     try:
                         yield ray.get(ref)
                     except ray.exceptions.RayError as e:
-                        yield Result(task.stage, task.partition, task.key, Status.FAILED,
+                        yield Result(task.head.stage, task.head.partition, task.head.key or "", Status.FAILED,
                                      error=f"the Ray worker failed after {self.retries} retries "
                                            f"({type(e).__name__}: {str(e).splitlines()[0][:300]})")
         finally:

@@ -17,9 +17,10 @@ import numpy as np
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner, plan_units, planned_record
+from vln3d.pipeline.schedule import recompute_task
 from vln3d.pipeline.stage import Partition
 from vln3d.pipeline.states import State
-from vln3d.pipeline.worker import Task
+from vln3d.pipeline.worker import TaskRun
 from vln3d.store.codecs import load_artifact, unstored
 from vln3d.store.manifests import (
     ALL_SCANS,
@@ -90,24 +91,18 @@ def _recompute(engine: Engine, rec: Mapping[str, Any], names: tuple[str, ...]) -
     """Recompute a recorded unit's unpublished outputs (in this process, nothing written): planned
     for the current config, its inputs found (or recomputed the same way) in the store."""
     stage_name, pid = rec["stage"], rec["partition"]
-    planner = Planner(engine)
-    try:
-        need = engine.pipeline.ancestors([stage_name])
-        for s in engine.pipeline.order:
-            if s.name in need:
-                planner.plan_stage(s)
-        unit = planner.fresh.get((stage_name, pid))
-        if unit is None or unit.key != rec["key"]:
-            raise Vln3dError(f"{stage_name}@{pid}: its outputs {', '.join(names)} were not kept (a transient "
-                             "stage) and the current config does not plan that run, so they cannot be recomputed: "
-                             f"`pipeline run --stage {stage_name} --keep {stage_name}` with the config that made it")
-        chain = planner.fetchable(stage_name, pid)
-    finally:
-        planner.close()
-    task = Task(engine.pipeline, engine.store_root)
-    for u in (*chain.upstream, chain):
-        task.adopt(u)
-    return {name: task.value(chain.address, name) for name in names}
+    with Planner(engine) as planner:
+        plan = planner.plan([stage_name])
+    unit = plan.unit(stage_name, pid)
+    if unit is None or unit.state is not State.FRESH or unit.key != rec["key"]:
+        raise Vln3dError(f"{stage_name}@{pid}: its outputs {', '.join(names)} were not kept (a transient "
+                         "stage) and the current config does not plan that run, so they cannot be recomputed: "
+                         f"`pipeline run --stage {stage_name} --keep {stage_name}` with the config that made it")
+    task = recompute_task(plan, unit)
+    run = TaskRun(engine.pipeline, engine.store_root)
+    for u in task.steps:
+        run.adopt(u)
+    return {name: run.value(task.address, name) for name in names}
 
 
 def first_unit(engine: Engine, stage_name: str) -> str:

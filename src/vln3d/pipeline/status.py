@@ -16,6 +16,7 @@ from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner, Unit, group_by_scan
 from vln3d.pipeline.states import State
 from vln3d.pipeline.sync import need_remote, on_remote
+from vln3d.pipeline.through import ReadThrough
 
 CODE_DRIFT = "code: source changed since it ran, version not bumped (bump it, or run --force)"
 
@@ -67,7 +68,9 @@ def unit_state(engine: Engine, planner: Planner, u: Unit) -> tuple[str, str]:
         return State.FRESH, ""
     if u.state is State.BLOCKED:
         has_entry = planner.manifests.entry(u.stage, u.partition) is not None
-        return (State.STALE if has_entry else State.MISSING), f"inputs: {u.blocked_by} is not fresh"
+        return (State.STALE if has_entry else State.MISSING), f"inputs: {u.waits_on or u.blocked_by} is not fresh"
+    if u.pending:  # an input of it is not fresh: the unit is as stale as its entry says
+        return u.state, f"inputs: {u.waits_on} is not fresh"
     if u.state is State.ERROR:
         return State.MISSING, u.cause
     return u.state, u.cause
@@ -83,35 +86,34 @@ def status(engine: Engine, stages: Sequence[str] = (), remote: bool = False) -> 
     for s in stages:
         pipe.stage(s)
     wanted = set(stages) or {s.name for s in pipe.stages}
-    needed = pipe.ancestors(wanted)
     through = None
     if remote:
-        from vln3d.pipeline.through import ReadThrough
-
         need_remote(engine, "pipeline status --remote")
         through = ReadThrough(engine, pull_objects=False)
-    planner = Planner(engine, through=through)
     rows: list[StatusRow] = []
-    try:
-        for stage in pipe.order:
-            if stage.name not in needed:
-                continue
-            units = planner.plan_stage(stage)
-            if stage.name not in wanted:
-                continue
-            for scan, group in sorted(group_by_scan(units).items()):
-                row = StatusRow(stage.name, scan, remote=0 if remote else None)
-                for u in group:
-                    state, cause = unit_state(engine, planner, u)
-                    if through is not None:
-                        row.remote += on_remote(engine, u, through)
-                        if state is State.FRESH and not engine.records.exists(u.key or ""):
-                            state, cause = State.MISSING, ON_REMOTE
-                    row.count(state)
-                    if cause:
-                        row.causes[cause] += 1
-                    row.units.append({"unit": u.address, "state": state, "cause": cause})
-                rows.append(row)
-    finally:
-        planner.close()
+    with Planner(engine, through=through) as planner:
+        plan = planner.plan(list(wanted))
+        for name in plan.order:
+            if name in wanted:
+                rows += _rows(engine, planner, name, plan.units[name], through)
+    return rows
+
+
+def _rows(engine: Engine, planner: Planner, name: str, units: Sequence[Unit],
+          through: ReadThrough | None) -> list[StatusRow]:
+    """One stage's rows, a row per scan."""
+    rows = []
+    for scan, group in sorted(group_by_scan(list(units)).items()):
+        row = StatusRow(name, scan, remote=0 if through is not None else None)
+        for u in group:
+            state, cause = unit_state(engine, planner, u)
+            if through is not None:
+                row.remote += on_remote(engine, u, through)
+                if state is State.FRESH and not engine.records.exists(u.key or ""):
+                    state, cause = State.MISSING, ON_REMOTE
+            row.count(state)
+            if cause:
+                row.causes[cause] += 1
+            row.units.append({"unit": u.address, "state": state, "cause": cause})
+        rows.append(row)
     return rows

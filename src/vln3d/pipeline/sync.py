@@ -18,6 +18,7 @@ from typing import Any, TextIO
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner
+from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.states import Direction, State
 from vln3d.pipeline.through import ReadThrough
 from vln3d.pipeline.transfer import Ref, TransferReport, move, move_records
@@ -55,13 +56,9 @@ def _plan(engine: Engine, stages: Sequence[str], through: ReadThrough | None) ->
     targets = list(stages) or [s.name for s in pipe.stages]
     for t in targets:
         pipe.stage(t)
-    needed = pipe.ancestors(targets)
-    planned: dict[str, list[Unit]] = {}
     with Planner(engine, through=through) as planner:
-        for stage in pipe.order:
-            if stage.name in needed:
-                planned[stage.name] = planner.plan_stage(stage)
-    return set(targets), planned
+        plan = planner.plan(targets)
+    return set(targets), {name: list(plan.units[name]) for name in plan.order}
 
 
 def _record(engine: Engine, u: Unit, through: ReadThrough | None = None) -> dict[str, Any] | None:
@@ -150,16 +147,21 @@ def _pull(engine: Engine, stages: Sequence[str], progress: bool, stream: TextIO 
     return SyncReport(rep, len(want) + len(ancestors), not_fresh)
 
 
-def input_refs(units: Iterable[Unit]) -> set[Ref]:
-    """The objects the tasks of ``units`` read (their chains' inputs too)."""
+def input_refs(tasks: Iterable[Task]) -> set[Ref]:
+    """The objects the ``tasks`` read from the store (their chains' inputs too; not the outputs an
+    earlier step of the same chain holds in memory or recomputes)."""
     out: set[Ref] = set()
-    for t in units:
-        for u in (*t.upstream, t, *t.siblings, *(x for s in t.siblings for x in s.upstream)):
-            for arg, meta in u.inputs.items():
-                if arg in u.pending:
-                    continue
-                for m in ([meta] if "kind" in meta else meta.values()):
-                    out.update(object_refs(m))
+    for t in tasks:
+        for chain in t.chains():
+            steps = {u.address: u for u in chain.steps}
+            for u in chain.steps:
+                for arg, meta in u.inputs.items():
+                    link = u.links.get(arg)
+                    src = steps.get(link.sources()[0]) if link is not None and not link.finer else None
+                    if src is not None and link is not None and link.output in src.unkept():
+                        continue
+                    for m in ([meta] if "kind" in meta else meta.values()):
+                        out.update(object_refs(m))
     return out
 
 

@@ -1,10 +1,17 @@
-"""The one shape of a unit of work through the engine: planned, scheduled, computed."""
+"""The one shape of a unit of work through the engine: planned once, then never changed.
+
+A :class:`Unit` is frozen: the planner makes it, the schedule puts it into tasks, and whoever
+learns more (an input computed earlier in the run, its key) makes a new unit with
+:meth:`Unit.resolved`, never edits the planned one.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from vln3d.pipeline.keys import tree_digest
 from vln3d.pipeline.stage import Partition
 from vln3d.pipeline.states import State
 from vln3d.store.sources import Stat
@@ -17,41 +24,83 @@ def address(stage: str, partition: Partition) -> str:
     return f"{stage}@{partition.id}"
 
 
-@dataclass
+@dataclass(frozen=True)
+class Link:
+    """Where one input of a unit comes from: ``output`` of ``stage`` at ``partitions`` (one, or
+    every finer partition the unit reads: then the input is ``{pid: meta}``)."""
+
+    stage: str
+    output: str
+    partitions: tuple[str, ...]
+    finer: bool = False
+
+    def sources(self) -> list[str]:
+        """The producing units' addresses."""
+        return [f"{self.stage}@{pid}" for pid in self.partitions]
+
+
+@dataclass(frozen=True)
 class Unit:
-    """One stage@partition from planning to the worker: its key (None when an upstream is
-    unavailable), state and cause, and everything a worker needs to compute it (picklable: it
-    travels to pool and Ray workers as it is)."""
+    """One stage@partition from planning to the worker: its key (None while an input is computed
+    earlier in the same run), state and cause, and everything a worker needs to compute it
+    (picklable: it travels to pool and Ray workers as it is).
+
+    ``links`` says where every input comes from; an input whose value is known is in ``inputs``
+    (and its digest in ``input_digests``); the others are :attr:`pending`: produced by a unit
+    computed in this run, filled in (and the key computed) once it is."""
 
     stage: str
     partition: Partition
     state: State
     cause: str = ""
     key: str | None = None
+    links: dict[str, Link] = field(default_factory=dict)  # arg -> where it comes from
     inputs: dict[str, Any] = field(default_factory=dict)  # arg -> meta | {pid: meta}
     input_digests: dict[str, str] = field(default_factory=dict)
     sources: dict[str, dict[str, str]] = field(default_factory=dict)  # name -> {file: path}
     source_digests: dict[str, str] = field(default_factory=dict)
     source_stats: dict[str, Stat] = field(default_factory=dict)  # path -> the file status that was hashed
-    outputs: Outputs | None = None
+    outputs: Outputs | None = None  # FRESH: its record's outputs
     entry: dict[str, Any] | None = None  # manifest entry when FRESH
+    unpublished: tuple[str, ...] = ()  # FRESH: the outputs its record names but the store does not hold
     force: bool = False  # recompute although a record may exist (--force)
-    blocked_by: str = ""  # BLOCKED: the upstream unit that is not available
+    blocked_by: str = ""  # BLOCKED: the upstream unit that is not available (and why, when known)
+    waits_on: str = ""  # pending: the first upstream unit computed earlier in this run
     params: Any = None  # the stage's typed Params
     params_digest: str = ""
-    # Its task (a chain): units computed first in the same worker, in order; and the arguments
-    # whose value and digest come from one of them, arg -> (stage, output) of the same partition.
-    # A unit with pending inputs gets its key in the worker, once they are computed.
-    upstream: list[Unit] = field(default_factory=list)
-    pending: dict[str, tuple[str, str]] = field(default_factory=dict)
     transient: tuple[str, ...] = ()  # outputs recorded (digests) but not published
-    # Other tasks run side by side with this one in the same worker (a bundle), so a batchable
-    # stage's units of several partitions are computed in one call (Stage.batch).
-    siblings: list[Unit] = field(default_factory=list)
 
-    def __post_init__(self) -> None:
-        self.state = State(self.state)  # a member, whatever spelled it: the engine compares members
+    def __post_init__(self) -> None:  # a member, whatever spelled it: the engine compares members
+        object.__setattr__(self, "state", State(self.state))
 
     @property
     def address(self) -> str:
         return address(self.stage, self.partition)
+
+    @property
+    def pending(self) -> tuple[str, ...]:
+        """The arguments whose value is not known yet (computed earlier in this run)."""
+        return tuple(arg for arg in self.links if arg not in self.inputs)
+
+    @property
+    def computes(self) -> bool:
+        """Whether the run computes it (or finds it made meanwhile): not FRESH, not BLOCKED or ERROR."""
+        return self.state in (State.MISSING, State.STALE)
+
+    def unkept(self) -> tuple[str, ...]:
+        """The outputs a consumer cannot read from the store: those a FRESH record left unpublished,
+        or those a unit to compute will not publish (transient)."""
+        return self.unpublished if self.state is State.FRESH else self.transient
+
+    def resolved(self, values: dict[str, Any], key: str | None) -> Unit:
+        """A copy with more inputs known (arg -> meta, or {pid: meta} for a finer link) and, once
+        none is pending, its key."""
+        inputs, digests = {**self.inputs, **values}, dict(self.input_digests)
+        for arg, meta in values.items():
+            digests[arg] = tree_digest({k: m["digest"] for k, m in meta.items()}) if self.links[arg].finer \
+                else meta["digest"]
+        return dataclasses.replace(self, inputs=inputs, input_digests=digests, key=key)
+
+    def blocked(self, upstream: str) -> Unit:
+        """A copy that cannot run: ``upstream`` (an address and why) is not there."""
+        return dataclasses.replace(self, blocked_by=upstream)

@@ -26,6 +26,7 @@ from vln3d.cpuinfo import cpu_environment
 from vln3d.errors import StageError, StoreError, Vln3dError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.keys import KEY_SCHEMA, cache_key, to_canonical
+from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.stage import TRANSIENT_KINDS, Partition, Stage
 from vln3d.pipeline.states import Status
 from vln3d.pipeline.unit import Unit, address
@@ -51,6 +52,7 @@ class Result:
     traceback: str = ""
     chained: list[Result] = field(default_factory=list)  # the units its task computed first
     bundled: list[Result] = field(default_factory=list)  # its siblings' results (a bundle)
+    via_remote: bool = False  # cached: its record was read through from the remote by the worker
 
     def __post_init__(self) -> None:
         self.status = Status(self.status)  # a member, whatever spelled it: the engine compares members
@@ -58,6 +60,12 @@ class Result:
     @property
     def address(self) -> str:
         return address(self.stage, self.partition)
+
+    def tree(self) -> Iterator[Result]:
+        """Every result of its task: its chain's, then its own, then each sibling's chain and its own."""
+        for r in (self, *self.bundled):
+            yield from r.chained
+            yield r
 
 
 class LazyInputs(Mapping[str, Any]):
@@ -109,19 +117,19 @@ def _environment() -> dict[str, str]:
     return env
 
 
-def execute(pipeline: Pipeline, store_root: Path, task: Unit, remote: RemoteOptions | None = None) -> Result:
-    """Compute ``task`` unless its record already exists, after the units its task computes
-    first (``task.upstream``, a chain of the same partition: their results come back in
+def execute(pipeline: Pipeline, store_root: Path, task: Task, remote: RemoteOptions | None = None) -> Result:
+    """Compute ``task``'s head unless its record already exists, after the units its task
+    computes first (its other steps, a chain of the same partition: their results come back in
     ``Result.chained``); never raises for stage failures. A task with ``siblings`` is a bundle
     (:mod:`vln3d.pipeline.bundle`): their results come back in ``Result.bundled``. With a
     ``remote``, inputs missing from the store are fetched from it (hashed on the way in)."""
     if task.siblings:
         from vln3d.pipeline.bundle import execute_bundle
 
-        head, *rest = execute_bundle(pipeline, Path(store_root), [task, *task.siblings], remote)
+        head, *rest = execute_bundle(pipeline, Path(store_root), list(task.chains()), remote)
         head.bundled = rest
         return head
-    return Task(pipeline, Path(store_root), remote).run(task)
+    return TaskRun(pipeline, Path(store_root), remote).run(task)
 
 
 _REMOTES: dict[RemoteOptions, Any] = {}  # one client per remote per worker process
@@ -137,12 +145,13 @@ def remote_cache(options: RemoteOptions) -> Any:
     return _REMOTES[options]
 
 
-class Task:
-    """One worker task: a chain of units of one partition, computed in order in this process.
+class TaskRun:
+    """One worker task run: a chain of units of one partition, computed in order in this process.
 
     A unit's pending inputs are the outputs of earlier units of the task; its key is computed
-    here, once they exist. Values pass in memory; a transient output (never published) that a
-    later unit needs but that was found already recorded is recomputed on demand.
+    here, once they exist (a new unit: the task's is never changed). Values pass in memory; a
+    transient output (never published) that a later unit needs but that was found already
+    recorded is recomputed on demand.
     """
 
     def __init__(self, pipeline: Pipeline, store_root: Path, remote: RemoteOptions | None = None) -> None:
@@ -157,36 +166,38 @@ class Task:
         self.unavailable: dict[str, str] = {}  # address -> why its outputs are not there
         self.runtime: dict[str, dict[str, Any]] = {}  # address -> what its stage call noted (vln3d.runtime)
 
-    def run(self, task: Unit) -> Result:
-        chained = [self.step(u) for u in task.upstream]
-        result = self.step(task)
+    def run(self, task: Task) -> Result:
+        *chained, result = [self.step(u) for u in task.steps]
         result.chained = chained
         return result
 
     def step(self, u: Unit) -> Result:
         """Key (when it waited on this task), then compute or find one unit."""
-        r = self.prepare(u)
+        u, r = self.prepare(u)
         if r is None:
             with self.records.lock(u.key or ""):
                 r = self.locked_execute(u)
         return self.settle(u, r)
 
-    def prepare(self, u: Unit) -> Result | None:
-        """Fill the unit's pending inputs from earlier units of this task and compute its key; a
+    def prepare(self, u: Unit) -> tuple[Unit, Result | None]:
+        """The unit with its pending inputs filled from earlier units of this task and its key; a
         skipped Result when one of them is not there."""
-        self.units[u.address] = u
-        for arg, (stage, output) in u.pending.items():
-            src = address(stage, u.partition)
+        values = {}
+        for arg in u.pending if not u.blocked_by else ():
+            src, output = u.links[arg].sources()[0], u.links[arg].output
             if src not in self.outputs:
-                why = self.unavailable.get(src, "is not part of this task")
-                return Result(u.stage, u.partition, u.key or "", Status.SKIPPED, error=f"inputs: {src} {why}")
-            meta = self.outputs[src][output]
-            u.inputs[arg], u.input_digests[arg] = meta, meta["digest"]
-        if u.pending:
+                u = u.blocked(f"{src} {self.unavailable.get(src, 'is not part of this task')}")
+                break
+            values[arg] = self.outputs[src][output]
+        if values and not u.blocked_by:
             stage = self.pipeline.stage(u.stage)
-            u.key = cache_key(stage.name, stage.version, u.partition.id, u.params_digest, u.input_digests,
-                              u.source_digests)
-        return None
+            u = u.resolved(values, None)
+            u = dataclasses.replace(u, key=cache_key(stage.name, stage.version, u.partition.id, u.params_digest,
+                                                     u.input_digests, u.source_digests))
+        self.units[u.address] = u
+        if u.blocked_by:
+            return u, Result(u.stage, u.partition, u.key or "", Status.SKIPPED, error=f"inputs: {u.blocked_by}")
+        return u, None
 
     def settle(self, u: Unit, r: Result) -> Result:
         """What later units of this task may use of one unit's result."""
@@ -243,11 +254,13 @@ class Task:
         if task.force:
             return None
         rec = self.records.read(task.key or "")
-        if rec is None and self.objects.remote is not None:
+        via_remote = rec is None and self.objects.remote is not None
+        if via_remote:
             rec = self._from_remote(task)
         if (rec is not None and not missing_objects(self.objects, rec)
                 and not set(unstored(rec)) - set(task.transient)):
-            return Result(task.stage, task.partition, task.key or "", Status.CACHED, rec["outputs"], rec)
+            return Result(task.stage, task.partition, task.key or "", Status.CACHED, rec["outputs"], rec,
+                          via_remote=via_remote)
         return None
 
     def _from_remote(self, task: Unit) -> dict[str, Any] | None:
@@ -322,9 +335,10 @@ class Task:
             kwargs["workdir"] = work_dir(self.store_root, task.key or "")
             kwargs["workdir"].mkdir(parents=True, exist_ok=True)
         for arg, meta in task.inputs.items():
-            if arg in task.pending:
-                pstage, output = task.pending[arg]
-                kwargs[arg] = self.value(address(pstage, task.partition), output)
+            link = task.links.get(arg)
+            src = link.sources()[0] if link is not None and not link.finer else ""
+            if src in self.units:  # an earlier unit of this task: in memory, from the store, or recomputed
+                kwargs[arg] = self.value(src, link.output)
             elif "kind" in meta:
                 kwargs[arg] = load_artifact(self.objects, meta)
             else:

@@ -1,0 +1,133 @@
+"""The engine's shape (issue 28): plan, then schedule, then execute, then tally.
+
+- a planned unit is never changed after planning: frozen, and a run (chains, bundles, transient
+  recompute steps, a failure with --keep-going) leaves every unit of its plan as it was planned;
+- the schedule is a pure function of the plan;
+- the modules import downwards (the plan knows no schedule, the schedule no executor or worker,
+  the store no engine);
+- ``run()`` is a composition of at most 50 lines, and no function of the engine or the store is
+  over 60.
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+import dataclasses
+from pathlib import Path
+
+import pytest
+from test_layering import _imports
+
+from vln3d.pipeline import run
+from vln3d.pipeline.plan import Plan, Planner
+from vln3d.pipeline.schedule import Open, Run, Settle, chained_stages, schedule
+
+SRC = Path(__file__).resolve().parents[2] / "src" / "vln3d"
+
+# module -> the engine modules it must never import (the arrows that hold plan/schedule/execute/tally apart)
+NEVER = {
+    "plan": {"schedule", "runner", "tally", "worker", "bundle", "executors", "ray_executor"},
+    "schedule": {"runner", "tally", "worker", "bundle", "executors", "ray_executor"},
+    "unit": {"plan", "schedule", "runner", "tally", "worker", "executors"},
+    "tally": {"runner", "executors", "ray_executor", "bundle"},
+    "worker": {"plan", "runner", "tally", "executors", "ray_executor"},
+    "executors": {"plan", "runner", "tally"},
+    "ray_executor": {"plan", "runner", "tally"},
+}
+
+
+def test_the_engine_modules_import_downwards() -> None:
+    bad = []
+    for mod, never in NEVER.items():
+        for line, name in _imports(SRC / "pipeline" / f"{mod}.py"):
+            if name.startswith("vln3d.pipeline.") and name.split(".")[2] in never:
+                bad.append(f"pipeline/{mod}.py:{line} imports {name}")
+    for path in sorted((SRC / "store").glob("*.py")):
+        bad += [f"store/{path.name}:{line} imports {name}" for line, name in _imports(path)
+                if name.startswith("vln3d.pipeline")]
+    assert not bad, "\n".join(bad)
+
+
+def _functions(folder: str) -> list[tuple[str, str, int]]:
+    out = []
+    for path in sorted((SRC / folder).glob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                out.append((f"{folder}/{path.name}", node.name, (node.end_lineno or node.lineno) - node.lineno + 1))
+    return out
+
+
+def test_run_is_a_composition_and_no_engine_function_is_long() -> None:
+    fns = _functions("pipeline") + _functions("store")
+    long = [f"{f}: {name}() is {n} lines" for f, name, n in fns if n > 60]
+    assert not long, "\n".join(long)
+    tree = ast.parse((SRC / "pipeline" / "runner.py").read_text())
+    (fn,) = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "run"]
+    assert (fn.end_lineno or fn.lineno) - fn.lineno + 1 <= 50
+
+
+def _planned(monkeypatch: pytest.MonkeyPatch) -> list[tuple[Plan, Plan]]:
+    """Every plan a run makes, with a deep copy taken as planning returned it."""
+    seen: list[tuple[Plan, Plan]] = []
+    real = Planner.plan
+
+    def spy(self: Planner, *a: object, **kw: object) -> Plan:
+        plan = real(self, *a, **kw)
+        seen.append((plan, copy.deepcopy(plan)))
+        return plan
+
+    monkeypatch.setattr(Planner, "plan", spy)
+    return seen
+
+
+def _assert_unchanged(seen: list[tuple[Plan, Plan]]) -> None:
+    assert seen
+    for plan, before in seen:
+        for u, was in zip(plan.all(), before.all(), strict=True):
+            assert u == was, f"{u.address} changed after planning"
+
+
+@pytest.mark.parametrize("ref, jobs", [("engine_stages:PIPELINE", 1), ("engine_stages:TRANSIENT_PIPELINE", 1),
+                                       ("engine_stages:TRANSIENT_PIPELINE", 2), ("engine_stages:BATCH_PIPELINE", 1)])
+def test_a_run_never_changes_a_planned_unit(make_engine, monkeypatch, ref, jobs) -> None:
+    seen = _planned(monkeypatch)
+    eng = make_engine(ref=ref)
+    assert run(eng, jobs=jobs, progress=False).ok
+    # gen's new bytes: everything downstream is planned pending (its key known only as it runs)
+    assert run(make_engine({"gen": {"seed": 5}}, ref=ref), jobs=jobs, progress=False).ok
+    _assert_unchanged(seen)
+
+
+def test_a_failed_run_never_changes_a_planned_unit(make_engine, monkeypatch) -> None:
+    seen = _planned(monkeypatch)
+    eng = make_engine({"gen": {"fail": ["s0/v1"]}})
+    rep = run(eng, keep_going=True, progress=False)
+    assert not rep.ok and rep.skipped  # the failure's dependents are skipped, nothing planned is touched
+    _assert_unchanged(seen)
+
+
+def test_a_unit_is_frozen(make_engine) -> None:
+    eng = make_engine()
+    with Planner(eng) as planner:
+        plan = planner.plan(["total"])
+    u = next(plan.all())
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        u.key = "sha256:0"  # type: ignore[misc]
+
+
+def test_the_schedule_is_a_pure_function_of_the_plan(make_engine) -> None:
+    eng = make_engine(ref="engine_stages:TRANSIENT_PIPELINE")
+    with Planner(eng) as planner:
+        plan = planner.plan([s.name for s in eng.pipeline.stages])
+    before = copy.deepcopy(plan)
+    chain = chained_stages(eng.pipeline, set(plan.order))
+    steps = schedule(plan, eng.pipeline, chain)
+    assert steps == schedule(plan, eng.pipeline, chain)
+    assert list(plan.all()) == list(before.all())
+    # every unit to compute is in exactly one task's steps as a unit it computes, every stage settles once
+    owned = [u.address for s in steps if isinstance(s, Run) for t in s.tasks for u in t.units()
+             if u.stage in chain or u is t.head]
+    assert sorted(owned) == sorted(u.address for u in plan.all() if u.computes)
+    assert sorted(s.stage for s in steps if isinstance(s, Settle)) == sorted(plan.order)
+    assert [s.stage for s in steps if isinstance(s, Open)] == list(plan.order)
