@@ -17,10 +17,10 @@ from vln3d.config import Config, RemoteOptions, RunOptions
 from vln3d.errors import ConfigError
 from vln3d.pipeline import Engine, load_pipeline, run, status
 from vln3d.pipeline.sync import pull, push
+from vln3d.store import transfer
 from vln3d.store.maintenance import verify
 from vln3d.store.objects import digest_file
 from vln3d.store.remote import DirectoryBackend, check_url, redact
-from vln3d.store.remote_cache import RemoteCache
 
 REF = "engine_stages:PIPELINE"
 
@@ -95,7 +95,7 @@ def test_pull_of_one_stage_fetches_its_objects_and_only_the_records_of_what_it_n
 
 @pytest.mark.parametrize("few", [256, 0], ids=["asked-one-by-one", "listed"])
 def test_an_interrupted_push_resumes_without_resending(tmp_path, test_log, monkeypatch, few):
-    monkeypatch.setattr(RemoteCache, "FEW", few)  # small pushes ask per name; large ones list the remote
+    monkeypatch.setattr(transfer, "FEW", few)  # small pushes ask per name; large ones list the remote
     remote = tmp_path / "remote"
     a = engine(tmp_path, "A", str(remote))
     assert run(a, progress=False).ok

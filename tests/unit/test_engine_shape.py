@@ -46,6 +46,10 @@ def test_the_engine_modules_import_downwards() -> None:
     for path in sorted((SRC / "store").glob("*.py")):
         bad += [f"store/{path.name}:{line} imports {name}" for line, name in _imports(path)
                 if name.startswith("vln3d.pipeline")]
+    # the local stores know no remote (no cycle objects <-> remote_cache): a remote is composed behind them
+    for mod in ("objects", "records"):
+        bad += [f"store/{mod}.py:{line} imports {name}" for line, name in _imports(SRC / "store" / f"{mod}.py")
+                if name.split(".")[-1] in ("remote", "remote_cache", "tiered", "transfer")]
     assert not bad, "\n".join(bad)
 
 

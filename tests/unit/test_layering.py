@@ -30,7 +30,7 @@ ALLOWED: dict[str, set[str]] = {
     "viz": LEAVES | {"data"},
     "models": LEAVES | {"data", "devices", "distributed", "checkpoint"},
     "nav": LEAVES | {"data", "models", "devices", "distributed", "checkpoint"},
-    "store": {"errors", "formats", "hashing", "atomic"},
+    "store": {"errors", "formats", "hashing", "atomic", "progress"},
     "pipeline": LEAVES | {"store", "config"},
     "stages": LEAVES | {"pipeline", "data", "models", "nav", "viz", "config", "devices", "distributed", "checkpoint"},
     "experiments": LEAVES | {"pipeline", "config", "store"},

@@ -54,12 +54,14 @@ class Engine:
         self.store_root = Path(self.store_root)
         self.manifests_root = Path(self.manifests_root)
         self.data_root = Path(self.data_root) if self.data_root else None
-        self.objects = ObjectStore(self.store_root)
         self.records = RecordStore(self.store_root)
-        if self.remote_options.url:
+        if self.remote_options.url:  # the local store, then the remote behind it (connects on first use)
             from vln3d.store.remote_cache import RemoteCache
+            from vln3d.store.tiered import TieredObjects
 
-            self.objects.remote = RemoteCache.open(**asdict(self.remote_options))  # connects on first use
+            self.objects = TieredObjects(self.store_root, RemoteCache.at(**asdict(self.remote_options)))
+        else:
+            self.objects = ObjectStore(self.store_root)
         load_known(self.code_cache)  # what an earlier run learned of the code (status need not parse it)
         for name, p in self.params.items():
             try:
@@ -112,7 +114,7 @@ class Engine:
     @property
     def remote(self) -> RemoteCache | None:
         """The remote cache behind this engine's store, or None."""
-        return self.objects.remote
+        return getattr(self.objects, "remote", None)
 
     @property
     def kept(self) -> tuple[str, ...]:

@@ -29,9 +29,9 @@ from vln3d.pipeline.states import Status
 from vln3d.pipeline.worker import Result, execute, remote_cache
 from vln3d.store.codecs import published_refs
 from vln3d.store.objects import ObjectStore
-from vln3d.store.records import RecordStore
 from vln3d.store.remote import scratch_root
 from vln3d.store.remote_cache import RemoteCache
+from vln3d.store.transfer import copy
 
 _PIPELINES: dict[str, Pipeline] = {}
 
@@ -49,11 +49,11 @@ def _run_remote(ref: str, store_root: str, task: Task, threads: int = 1,
         return execute(pipe, Path(store_root), task)
     root = scratch_root(remote.url)
     result = execute(pipe, root, task, remote)
-    publish(ObjectStore(root), RecordStore(root), remote_cache(remote), result)
+    publish(ObjectStore(root), remote_cache(remote), result)
     return result
 
 
-def publish(objects: ObjectStore, records: RecordStore, remote: RemoteCache, result: Result) -> None:
+def publish(objects: ObjectStore, remote: RemoteCache, result: Result) -> None:
     """Send what a task computed to the remote: each unit's published objects, then its record (and a
     unit found in this worker's own store that the remote lacks). A unit that cannot be sent is
     reported failed (the driver must not record what others cannot read)."""
@@ -62,8 +62,8 @@ def publish(objects: ObjectStore, records: RecordStore, remote: RemoteCache, res
             continue
         try:
             for digest, ext in published_refs(r.record):
-                remote.send(objects, digest, ext)
-            remote.send_record(records, r.key)
+                copy(objects, remote, digest, ext)
+            remote.put_record(r.record)
         except (Vln3dError, OSError) as e:
             r.status, r.error = Status.FAILED, f"computed, but not published to the remote: {e}"
 

@@ -33,9 +33,9 @@ from vln3d.pipeline.states import Direction, Status
 from vln3d.pipeline.sync import input_refs, push_records
 from vln3d.pipeline.tally import RunReport, StageSummary, Tally, dry_summaries
 from vln3d.pipeline.through import ReadThrough
-from vln3d.pipeline.transfer import TransferReport, move
 from vln3d.pipeline.worker import Result
 from vln3d.store.lease import run_lease
+from vln3d.store.transfer import TransferReport, transfer
 
 __all__ = ["RunReport", "StageSummary", "chained_stages", "preflight", "run", "shared_source_problems"]
 
@@ -286,8 +286,7 @@ class _Driver:
         assert remote is not None
         refs = {r for r in input_refs(tasks) if not remote.holds(*r) and self.engine.objects.has(*r)}
         if refs:
-            rep, _ = move(Direction.PUSH, refs, self.engine.objects, remote, progress=self.tally.progress,
-                          stream=self.tally.out)
+            rep, _ = transfer(self.engine.objects, remote, refs, progress=self.tally.progress, stream=self.tally.out)
             if self.tally.log is not None:
                 self.tally.log.write("inputs for the workers: " + rep.line())
 

@@ -6,7 +6,8 @@ CLI prints and its JSON holds; ``StrEnum`` members are those strings).
   MISSING (never made here, or its objects are gone); while planning also BLOCKED and ERROR.
 - :class:`Status` — a unit's result in a run: ok (computed), cached (found), failed, skipped (an
   input of its was not there); :attr:`Status.tick` is how a progress line counts it.
-- :class:`Direction` — a transfer between the store and a remote: push or pull.
+- :class:`Direction` — a transfer between the store and a remote: push or pull (defined with the
+  transfers, in :mod:`vln3d.store.transfer`; named here with the engine's other words).
 
 Everything else in the engine compares against these members, never against string literals
 (tests/unit/test_states.py reads the source to keep it so).
@@ -17,6 +18,9 @@ from __future__ import annotations
 from enum import StrEnum
 
 from vln3d.progress import Tick
+from vln3d.store.transfer import Direction
+
+__all__ = ["Direction", "State", "Status"]
 
 
 class State(StrEnum):
@@ -42,8 +46,3 @@ class Status(StrEnum):
     def tick(self) -> Tick:
         """How a progress line counts it (a skipped unit with the failed ones)."""
         return {Status.OK: Tick.DONE, Status.CACHED: Tick.CACHED}.get(self, Tick.FAILED)
-
-
-class Direction(StrEnum):
-    PUSH = "push"
-    PULL = "pull"

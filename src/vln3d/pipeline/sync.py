@@ -21,11 +21,11 @@ from vln3d.pipeline.plan import Planner
 from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.states import Direction, State
 from vln3d.pipeline.through import ReadThrough
-from vln3d.pipeline.transfer import Ref, TransferReport, move, move_records
 from vln3d.pipeline.unit import Unit
 from vln3d.store.codecs import object_refs, published_refs
 from vln3d.store.lease import run_lease
 from vln3d.store.remote_cache import RemoteCache
+from vln3d.store.transfer import Ref, TransferReport, transfer, transfer_records
 
 
 @dataclass
@@ -88,14 +88,14 @@ def push_records(engine: Engine, recs: Iterable[dict[str, Any]], *, progress: bo
     remote = need_remote(engine, "pushing")
     recs = list(recs)
     local = {r for rec in recs for r in published_refs(rec) if engine.objects.has(*r)}
-    rep, bad = move(Direction.PUSH, local, engine.objects, remote, progress=progress, stream=stream)
+    rep, bad = transfer(engine.objects, remote, local, progress=progress, stream=stream)
     ready = [rec["key"] for rec in recs
              if all((r in local and r not in bad) or remote.holds(*r) for r in published_refs(rec))]
     for rec in recs:
         if rec["key"] not in ready:
             rep.failed.append(f"{rec['stage']}@{rec['partition']}: its run record was not sent (some of its "
                               "objects are neither here nor on the remote)")
-    move_records(Direction.PUSH, ready, engine.records, remote, rep)
+    transfer_records(engine.records, remote, ready, rep)
     return rep
 
 
@@ -128,7 +128,7 @@ def _pull(engine: Engine, stages: Sequence[str], progress: bool, stream: TextIO 
             else:
                 (want if name in targets else ancestors).append(rec)
     refs = {r for rec in want for r in published_refs(rec)}
-    objs, bad = move(Direction.PULL, refs, engine.objects, remote, progress=progress, stream=stream)
+    objs, bad = transfer(remote, engine.objects, refs, progress=progress, stream=stream)
     rep.add(objs)
     ready = {rec["key"]: rec for rec in ancestors}
     for rec in want:
@@ -137,13 +137,7 @@ def _pull(engine: Engine, stages: Sequence[str], progress: bool, stream: TextIO 
         else:
             ready[rec["key"]] = rec
 
-    def fetch(key: str) -> bool:
-        if engine.records.exists(key):
-            return False
-        engine.records.write(ready[key])
-        return True
-
-    move_records(Direction.PULL, ready, engine.records, remote, rep, fetch=fetch)
+    transfer_records(remote, engine.records, ready, rep, records=ready)  # checked when read: written as read
     return SyncReport(rep, len(want) + len(ancestors), not_fresh)
 
 

@@ -18,7 +18,6 @@ from vln3d.pipeline.runlog import RunLog
 from vln3d.pipeline.schedule import Open
 from vln3d.pipeline.stage import Partition, Stage
 from vln3d.pipeline.states import State, Status
-from vln3d.pipeline.transfer import TransferReport
 from vln3d.pipeline.unit import Outputs
 from vln3d.pipeline.worker import Result
 from vln3d.progress import Progress, Tick
@@ -31,6 +30,7 @@ from vln3d.store.manifests import (
     read_manifest,
     write_manifest,
 )
+from vln3d.store.transfer import TransferReport
 
 
 @dataclass

@@ -20,10 +20,10 @@ from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key
 from vln3d.pipeline.states import Direction, State
-from vln3d.pipeline.transfer import TransferReport, move
 from vln3d.pipeline.unit import Unit
 from vln3d.store.codecs import published_refs
 from vln3d.store.remote_cache import RemoteCache
+from vln3d.store.transfer import TransferReport, transfer
 
 
 def record_problem(rec: dict[str, Any], unit: Unit) -> str:
@@ -73,8 +73,7 @@ class ReadThrough:
                 found[u.address] = (u, rec)
         if self.pull_objects and found:
             refs = {r for _, rec in found.values() for r in published_refs(rec)}
-            rep, bad = move(Direction.PULL, refs, self.engine.objects, remote, progress=self.progress,
-                            stream=self.stream)
+            rep, bad = transfer(remote, self.engine.objects, refs, progress=self.progress, stream=self.stream)
             self.report.add(rep)
             found = {a: (u, rec) for a, (u, rec) in found.items() if not set(published_refs(rec)) & bad}
         for u, rec in found.values():

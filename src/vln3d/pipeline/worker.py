@@ -34,7 +34,10 @@ from vln3d.runtime import recording
 from vln3d.store.codecs import load_artifact, materialize, missing_objects, published_refs, save_output, unstored
 from vln3d.store.objects import DigestOnlyStore, ObjectStore
 from vln3d.store.records import RecordStore
+from vln3d.store.remote_cache import RemoteCache
 from vln3d.store.sources import check_unchanged
+from vln3d.store.tiered import TieredObjects
+from vln3d.store.transfer import copy
 
 
 @dataclass
@@ -132,15 +135,13 @@ def execute(pipeline: Pipeline, store_root: Path, task: Task, remote: RemoteOpti
     return TaskRun(pipeline, Path(store_root), remote).run(task)
 
 
-_REMOTES: dict[RemoteOptions, Any] = {}  # one client per remote per worker process
+_REMOTES: dict[RemoteOptions, RemoteCache] = {}  # one client per remote per worker process
 
 
-def remote_cache(options: RemoteOptions) -> Any:
+def remote_cache(options: RemoteOptions) -> RemoteCache:
     """This process's :class:`~vln3d.store.remote_cache.RemoteCache` of ``options``."""
     if options not in _REMOTES:
-        from vln3d.store.remote_cache import RemoteCache
-
-        _REMOTES[options] = RemoteCache.open(options.url, options.endpoint_url, options.region, options.jobs,
+        _REMOTES[options] = RemoteCache.at(options.url, options.endpoint_url, options.region, options.jobs,
                                              listed=False)
     return _REMOTES[options]
 
@@ -156,9 +157,9 @@ class TaskRun:
 
     def __init__(self, pipeline: Pipeline, store_root: Path, remote: RemoteOptions | None = None) -> None:
         self.pipeline, self.store_root = pipeline, Path(store_root)
-        self.objects, self.records = ObjectStore(store_root), RecordStore(store_root)
-        if remote is not None and remote.url:
-            self.objects.remote = remote_cache(remote)
+        self.remote = remote_cache(remote) if remote is not None and remote.url else None
+        self.objects = TieredObjects(store_root, self.remote) if self.remote is not None else ObjectStore(store_root)
+        self.records = RecordStore(store_root)
         self.units: dict[str, Unit] = {}
         self.outputs: dict[str, dict[str, dict[str, Any]]] = {}  # address -> output metas
         self.unstored: dict[str, tuple[str, ...]] = {}  # address -> outputs not in the store
@@ -254,7 +255,7 @@ class TaskRun:
         if task.force:
             return None
         rec = self.records.read(task.key or "")
-        via_remote = rec is None and self.objects.remote is not None
+        via_remote = rec is None and self.remote is not None
         if via_remote:
             rec = self._from_remote(task)
         if (rec is not None and not missing_objects(self.objects, rec)
@@ -269,7 +270,7 @@ class TaskRun:
         way in, the record written last. None when it does not (or holds something else)."""
         from vln3d.pipeline.through import record_problem
 
-        remote = self.objects.remote
+        remote = self.remote
         assert remote is not None
         try:
             rec = remote.read_record(task.key or "")
@@ -277,7 +278,7 @@ class TaskRun:
                 return None
             for digest, ext in published_refs(rec):
                 if not self.objects.has(digest, ext):
-                    remote.fetch(self.objects, digest, ext)
+                    copy(remote, self.objects, digest, ext)
         except (OSError, Vln3dError):
             return None  # computed here instead (the remote's copy is damaged or out of reach)
         self.records.write(rec)

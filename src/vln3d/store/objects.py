@@ -16,14 +16,11 @@ import tempfile
 import threading
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, BinaryIO
+from typing import BinaryIO
 
 from vln3d.atomic import fsync_dir
 from vln3d.errors import CorruptObjectError
 from vln3d.hashing import sha256_hex
-
-if TYPE_CHECKING:
-    from vln3d.store.remote_cache import RemoteCache
 
 _DIGEST_RE = re.compile(r"^sha256:[0-9a-f]{64}$")
 _CHUNK = 1 << 20
@@ -68,17 +65,19 @@ class HashingWriter:
 
 
 class ObjectStore:
-    """Immutable blobs named by the sha256 of their bytes."""
+    """Immutable blobs named by the sha256 of their bytes. A :class:`~vln3d.store.transfer.Store`
+    (has, size, open, put): a transfer moves objects between it and a remote cache."""
+
+    local = True
+    jobs = 8
 
     def __init__(self, root: Path) -> None:
         self.root = Path(root)
+        self.where = str(self.root)
         self.objects = self.root / "objects"
         self.tmp = self.root / "tmp"
         self._verified: set[str] = set()
         self._lock = threading.Lock()
-        # a remote cache behind this store: objects missing here are fetched from it when read
-        # (hashed before they are published), and count as present for planning
-        self.remote: RemoteCache | None = None
 
     def ensure(self) -> None:
         self.objects.mkdir(parents=True, exist_ok=True)
@@ -95,8 +94,51 @@ class ObjectStore:
         return os.path.exists(f"{self.objects}/{hexd[:2]}/{hexd[2:]}.{ext}")
 
     def reachable(self, digest: str, ext: str) -> bool:
-        """Here, or on the remote behind this store (fetched when read)."""
-        return self.has(digest, ext) or (self.remote is not None and self.remote.holds(digest, ext))
+        """Whether a read can have it: here (a tiered store also counts its remote's)."""
+        return self.has(digest, ext)
+
+    def size(self, digest: str, ext: str, few: bool = False) -> int | None:
+        """The stored copy's size, or None when there is none."""
+        try:
+            return self.path(digest, ext).stat().st_size
+        except FileNotFoundError:
+            return None
+
+    @contextlib.contextmanager
+    def open(self, digest: str, ext: str, scratch: Path | None = None) -> Iterator[Path]:
+        """The object's file, to copy elsewhere (the store it goes to hashes it on the way in)."""
+        p = self.path(digest, ext)
+        if not p.exists():
+            raise CorruptObjectError(f"object {digest} is missing from the store ({p})")
+        yield p
+
+    def put(self, digest: str, ext: str, src: Path) -> int:
+        """Take in a copy of an object made elsewhere (a transfer), hashed before it is published:
+        one that does not hash to ``digest`` is refused (CorruptObjectError) and nothing changes. A
+        file in this store's tmp/ is consumed, any other copied. Its size."""
+        src = Path(src)
+        staged = src if src.parent == self.tmp else self.new_tmp_path(ext)
+        try:
+            if staged is not src:
+                with open(src, "rb") as f, open(staged, "wb") as out:
+                    while chunk := f.read(_CHUNK):
+                        out.write(chunk)
+                    out.flush()
+                    os.fsync(out.fileno())
+            actual = digest_file(staged)
+            if actual != digest:
+                raise CorruptObjectError(f"a copy of {digest}.{ext} offered to {self.root} hashes to {actual}: "
+                                         "not taken")
+            n = staged.stat().st_size
+            self._publish(staged, digest, ext)
+            return n
+        finally:
+            staged.unlink(missing_ok=True)
+
+    def scratch(self) -> Path:
+        """Where a download into this store is written (then published without another copy)."""
+        self.ensure()
+        return self.tmp
 
     def find(self, digest: str) -> Path | None:
         """The path of an object given only its digest (any extension), or None."""
@@ -148,10 +190,6 @@ class ObjectStore:
             src.unlink(missing_ok=True)
         return digest
 
-    def adopt(self, tmp: Path, digest: str, ext: str) -> None:
-        """Publish a file in tmp/ whose content the caller has hashed to ``digest`` (a download)."""
-        self._publish(Path(tmp), digest, ext)
-
     def new_tmp_path(self, ext: str) -> Path:
         """A fresh path in tmp/ for writers that need a filename (MCAP, safetensors)."""
         self.ensure()
@@ -179,9 +217,6 @@ class ObjectStore:
         with self._lock:
             if digest in self._verified and p.exists():
                 return p
-        if not p.exists() and self.remote is not None and self.remote.holds(digest, ext):
-            self.remote.fetch(self, digest, ext)  # hashed on the way in: verified
-            return p
         if not p.exists():
             raise CorruptObjectError(f"object {digest} is missing from the store ({p})")
         actual = digest_file(p)

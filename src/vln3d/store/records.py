@@ -20,6 +20,11 @@ import orjson
 from vln3d.atomic import write_bytes as atomic_write_bytes
 
 
+def record_bytes(record: dict[str, Any]) -> bytes:
+    """A run record as every store writes it (indented JSON)."""
+    return orjson.dumps(record, option=orjson.OPT_INDENT_2)
+
+
 def _split(key: str) -> tuple[str, str]:
     hexd = key.removeprefix("sha256:")
     return hexd[:2], hexd
@@ -34,6 +39,23 @@ class RecordStore:
         self.failed = self.root / "failed"
         self.locks = self.root / "locks"
         self._runs_str = str(self.runs)
+
+    # What a transfer asks of a place that holds run records (vln3d.store.transfer.Records).
+    local = True
+    jobs = 8
+
+    @property
+    def where(self) -> str:
+        return str(self.root)
+
+    def has_record(self, key: str, few: bool = False) -> bool:
+        return self.exists(key)
+
+    def read_record(self, key: str) -> dict[str, Any] | None:
+        return self.read(key)
+
+    def put_record(self, record: dict[str, Any]) -> None:
+        self.write(record)
 
     def path(self, key: str) -> Path:
         a, hexd = _split(key)
@@ -57,7 +79,7 @@ class RecordStore:
 
     def write(self, record: dict[str, Any]) -> None:
         """Commit a record (the last step of publishing a partition)."""
-        atomic_write_bytes(self.path(record["key"]), orjson.dumps(record, option=orjson.OPT_INDENT_2))
+        atomic_write_bytes(self.path(record["key"]), record_bytes(record))
 
     def write_failure(self, key: str, note: dict[str, Any]) -> None:
         a, hexd = _split(key)

@@ -14,17 +14,18 @@ record whose data is not there.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import orjson
 
 from vln3d.errors import CorruptObjectError
-from vln3d.store.objects import ObjectStore
-from vln3d.store.records import RecordStore
+from vln3d.store.records import record_bytes
 from vln3d.store.remote import Backend, RemoteError, open_backend
 
 
@@ -39,7 +40,11 @@ def record_rel(key: str) -> str:
 
 
 class RemoteCache:
-    """Objects and run records on one remote; thread-safe (transfers run in a pool)."""
+    """Objects and run records on one remote; thread-safe (transfers run in a pool). A
+    :class:`~vln3d.store.transfer.Store` and :class:`~vln3d.store.transfer.Records`, as the
+    local stores are: one transfer moves either way."""
+
+    local = False
 
     def __init__(self, backend: Backend, jobs: int = 8, listed: bool = True) -> None:
         # listed: what the remote holds is listed once (a command); else asked object by object
@@ -50,8 +55,8 @@ class RemoteCache:
         self._index: dict[str, dict[str, int]] = {}
 
     @classmethod
-    def open(cls, url: str, endpoint_url: str = "", region: str = "", jobs: int = 8,
-             listed: bool = True) -> RemoteCache:
+    def at(cls, url: str, endpoint_url: str = "", region: str = "", jobs: int = 8,
+           listed: bool = True) -> RemoteCache:
         """The remote cache at ``url`` (:func:`vln3d.store.remote.open_backend`)."""
         return cls(open_backend(url, endpoint_url, region, jobs), jobs, listed)
 
@@ -69,9 +74,6 @@ class RemoteCache:
         with self._lock:
             self._index.clear()
 
-    # Below this many names, asking for each (in parallel) is cheaper than listing the whole remote.
-    FEW = 256
-
     def size(self, digest: str, ext: str, few: bool = False) -> int | None:
         """The size of the remote's copy of an object, or None when it holds none: from the listing,
         or asked for this one name (``few``, or a remote that is not listed) until it is listed."""
@@ -83,6 +85,10 @@ class RemoteCache:
         if few or not self.listed:
             return self.backend.size(rel)
         return self._listed("objects/").get(rel)
+
+    def has(self, digest: str, ext: str) -> bool:
+        """Whether the remote holds the object (listed, or asked)."""
+        return self.holds(digest, ext)
 
     def holds(self, digest: str, ext: str) -> bool:
         if not self.listed:
@@ -120,42 +126,49 @@ class RemoteCache:
                               f"{key}); push it again from a store that has it")
         return rec
 
-    def fetch(self, objects: ObjectStore, digest: str, ext: str) -> int:
-        """Download one object into ``objects``, hashed before it is published; its size. A copy that
-        does not hash to its name is refused (CorruptObjectError), leaving the local store as it was."""
-        objects.ensure()
-        fd, name = tempfile.mkstemp(dir=objects.tmp, suffix=".part")
+    @contextlib.contextmanager
+    def open(self, digest: str, ext: str, scratch: Path | None = None) -> Iterator[Path]:
+        """The remote's copy of an object, downloaded into ``scratch`` (a temporary file, removed
+        after): one that does not hash to its name is refused (CorruptObjectError, naming it)."""
+        fd, name = tempfile.mkstemp(dir=scratch, suffix=".part")
         os.close(fd)
         tmp = Path(name)
         try:
             actual = self.backend.download(object_rel(digest, ext), tmp)
             if actual is None:
-                raise CorruptObjectError(f"object {digest}.{ext} is not on the remote {self.where} "
-                                         f"(nor in {objects.root}); push it from a store that has it")
+                raise CorruptObjectError(f"object {digest}.{ext} is not on the remote {self.where}; "
+                                         "push it from a store that has it")
             if actual != digest:
                 raise CorruptObjectError(
                     f"the remote's copy of {digest}.{ext} ({self.where}/{object_rel(digest, ext)}) is corrupt or "
-                    f"truncated: its {tmp.stat().st_size} bytes hash to {actual}; it was not taken into "
-                    f"{objects.root} (push it again from a store that has it)")
-            n = tmp.stat().st_size
-            objects.adopt(tmp, digest, ext)  # hashed, and fsynced by the download: durable before any record
-            return n
+                    f"truncated: its {tmp.stat().st_size} bytes hash to {actual}; it was not taken "
+                    "(push it again from a store that has it)")
+            yield tmp
         finally:
             tmp.unlink(missing_ok=True)
 
-    def send(self, objects: ObjectStore, digest: str, ext: str) -> int:
-        """Upload one local object (hashed as it is read: a damaged local copy is never sent); its size."""
-        path = objects.path(digest, ext)
-        n = path.stat().st_size
-        self.backend.upload(path, object_rel(digest, ext), expect=digest)
+    def put(self, digest: str, ext: str, src: Path) -> int:
+        """Upload one object's file, hashed as it is read (a damaged copy is never sent); its size."""
+        n = Path(src).stat().st_size
+        self.backend.upload(Path(src), object_rel(digest, ext), expect=digest)
         with self._lock:
             if "objects/" in self._index:
                 self._index["objects/"][object_rel(digest, ext)] = n
         return n
 
-    def send_record(self, records: RecordStore, key: str) -> None:
-        """Upload one local run record (after the objects it names)."""
-        self.backend.upload(records.path(key), record_rel(key))
+    def scratch(self) -> None:
+        return None  # the remote takes uploads from any local file
+
+    def put_record(self, record: dict[str, Any]) -> None:
+        """Upload one run record (after the objects it names), as the local store writes it."""
+        data = record_bytes(record)
+        fd, name = tempfile.mkstemp(suffix=".json")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+            self.backend.upload(Path(name), record_rel(record["key"]))
+        finally:
+            Path(name).unlink(missing_ok=True)
         with self._lock:
             if "runs/" in self._index:
-                self._index["runs/"][record_rel(key)] = records.path(key).stat().st_size
+                self._index["runs/"][record_rel(record["key"])] = len(data)
