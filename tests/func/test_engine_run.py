@@ -9,7 +9,7 @@ import pytest
 from conftest import read_log
 from vln3d.pipeline import run, status
 from vln3d.pipeline.inspect import unit_detail
-from vln3d.store.manifests import iter_manifests
+from vln3d.store.manifests import iter_manifests, read_manifest, write_manifest
 
 
 def computed(log) -> Counter:
@@ -132,6 +132,37 @@ def test_code_drift_is_reported(make_engine, tmp_path, monkeypatch):
     rows = edited("\nTUNED = 2\n")  # code that runs: drift in every stage of the module
     assert all(r.state == "STALE" and "code:" in next(iter(r.causes)) for r in rows)
     assert mod  # the old module object stays valid
+
+
+def _set_code(eng, stage: str, digest: str) -> None:
+    """Make the store's records of ``stage`` look made by other code (as a store of older code is)."""
+    for rec in list(eng.records.iter_records()):
+        if rec["stage"] == stage:
+            eng.records.write({**rec, "code": digest})
+
+
+def test_a_no_op_run_on_a_store_of_older_code_leaves_the_manifests(make_engine, test_log):
+    """The rule for old code digests (no table): a record of other code is current when the
+    manifests vouch for it (the current code made the same key with the same outputs); a no-op run
+    records it again with the current digest, so the committed manifests are never rewritten."""
+    eng = make_engine()
+    assert run(eng, progress=False).ok
+    before = {p: p.read_bytes() for p in sorted(eng.manifests_root.rglob("*.json"))}
+    old = "sha256:" + "1" * 64
+    _set_code(eng, "square", old)  # an older store: same keys and bytes, another code digest
+    assert set(states(make_engine()).values()) == {"FRESH"}  # vouched: no drift reported
+    test_log.unlink()
+    rep = run(make_engine(), progress=False)
+    assert rep.ok and read_log(test_log) == [] and rep.manifests_changed == []
+    assert {p: p.read_bytes() for p in sorted(eng.manifests_root.rglob("*.json"))} == before
+    assert {r["code"] for r in eng.records.iter_records() if r["stage"] == "square"} != {old}  # re-recorded
+    # without the manifests' word (they were made by that other code too) the drift is reported
+    _set_code(eng, "square", old)
+    for path in (eng.manifests_root / "square").glob("*.json"):
+        doc = read_manifest(path)
+        write_manifest(path, {**doc, "partitions": {k: {**e, "code": old} for k, e in doc["partitions"].items()}})
+    rows = {r.stage: r for r in status(make_engine())}
+    assert rows["square"].state == "STALE" and "code:" in next(iter(rows["square"].causes))
 
 
 def test_failures_keep_going_and_skip_only_dependents(make_engine, test_log):

@@ -34,8 +34,9 @@ def test_comments_docstrings_and_blank_lines_do_not_count() -> None:
 def test_helpers_are_found_through_imports() -> None:
     stages = {s.name: s for s in default_pipeline().stages}
     vox = stages["voxelize"]
-    assert "vln3d.models.kernels" in code_modules(vox.fn, ())  # even with nothing declared
-    nav = code_modules(stages["train_navigator"].fn, ())
+    assert "vln3d.models.kernels" in code_modules(vox.fn, (), vox.code_roots)  # even with nothing declared
+    assert code_modules(vox.fn, ()) == ["vln3d.stages.voxelize"]  # no roots: its own module only
+    nav = code_modules(stages["train_navigator"].fn, (), stages["train_navigator"].code_roots)
     assert {"vln3d.nav.rollout", "vln3d.nav.model", "vln3d.nav.metrics"} <= set(nav)
     assert not [m for m in nav if m.startswith(("vln3d.pipeline", "vln3d.store", "vln3d.viz"))]
 

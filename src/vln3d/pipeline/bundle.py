@@ -78,7 +78,7 @@ def _sift(pairs: list[tuple[TaskRun, Unit]], check: Callable[[TaskRun, Unit], Re
 def _call(stage: Stage, part: list[tuple[TaskRun, Unit]]) -> dict[str, Result]:
     """One batch call (its locks held); on an exception each unit is computed alone."""
     assert stage.batch is not None
-    stage.code_digest  # noqa: B018  (the source that runs, read before it runs)
+    code = stage.code_digest  # the source that runs, read before it runs
     started, t0 = time.time(), time.perf_counter()
     try:
         with recording() as notes:
@@ -90,5 +90,5 @@ def _call(stage: Stage, part: list[tuple[TaskRun, Unit]]) -> dict[str, Result]:
     except Exception:  # which unit failed is found by computing each alone
         return {u.address: worker.settle(u, worker.locked_execute(u)) for worker, u in part}
     seconds = (time.perf_counter() - t0) / len(part)
-    return {u.address: worker.settle(u, worker.commit(stage, u, out, seconds, started, batch=len(part)))
+    return {u.address: worker.settle(u, worker.commit(stage, u, out, seconds, started, code, batch=len(part)))
             for (worker, u), out in zip(part, outs, strict=True)}

@@ -1,11 +1,13 @@
 """Code digests that move only with code: recorded in each run record, reported as drift by status.
 
 A stage's code is its function's module, the modules it declares (``Stage.code``) and every
-vln3d module of the computing floors those import, transitively (so a helper missing from
-``code=`` still counts). Each module is hashed as its token stream without comments, docstrings
-or blank lines: a comment or docstring edit leaves the digest, the manifests and ``pipeline
-status`` as they were; any change to what runs moves it. Tokens, not ``ast.unparse``, so the
-digest does not depend on the Python version's unparser.
+module under its code roots that those import, transitively (so a helper missing from
+``code=`` still counts). The roots (``Stage.code_roots``) are the packages that compute what the
+stage returns: the stage, or the pipeline it is in, declares them; the engine names none.
+Each module is hashed as its token stream without comments, docstrings or blank lines: a
+comment or docstring edit leaves the digest, the manifests and ``pipeline status`` as they were;
+any change to what runs moves it. Tokens, not ``ast.unparse``, so the digest does not depend on
+the Python version's unparser.
 """
 
 from __future__ import annotations
@@ -19,14 +21,10 @@ import io
 import json
 import os
 import tokenize
-from collections.abc import Callable, Sequence
-from functools import cache, lru_cache
-from importlib import resources
+from collections.abc import Callable, Mapping, Sequence
+from functools import lru_cache
 from pathlib import Path
-
-# The floors whose modules compute what a stage returns: not the engine, store or CLI around it,
-# not the pictures (viz: for inspect), not other stage modules (resolvers and dataset bindings).
-CODE_FLOORS = ("data", "models", "nav", "formats", "hashing", "devices", "distributed", "checkpoint")
+from typing import Any
 
 
 def _docstring_lines(tree: ast.AST) -> set[int]:
@@ -59,11 +57,6 @@ def stripped(source: str) -> bytes:
     return "\x00".join(out).encode()
 
 
-def _floor(module: str) -> str:
-    parts = module.split(".")
-    return parts[1] if len(parts) > 1 and parts[0] == "vln3d" else ""
-
-
 def _module_of(name: str) -> str | None:
     """``name`` if it is a module. Only a package's spec is asked for its submodules, so that
     finding ``vln3d.devices.torch_threads`` never runs ``vln3d.devices`` (nor the torch it imports)."""
@@ -94,109 +87,156 @@ def source(module: str) -> str | None:
         return None
 
 
-# What parsing found, by the sha256 of a module's text: its vln3d imports, and each stage's digest
-# by the texts of its modules. Kept in the store (``cache/code.json``) by `pipeline run`, read by
-# every command, so `pipeline status` does not parse 50 modules to learn the code is unchanged.
-_KNOWN: dict[str, dict[str, object]] = {"imports": {}, "digests": {}}
-_ADDED = [False]
-
-
-def load_known(path: Path) -> None:
-    """Take what an earlier run found (a missing or unreadable file: nothing; it is only a cache)."""
-    try:
-        doc = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return
-    if isinstance(doc, dict) and doc.get("schema") == 1:
-        for part in ("imports", "digests"):
-            if isinstance(doc.get(part), dict):
-                _KNOWN[part].update(doc[part])
-
-
-def save_known(path: Path) -> None:
-    """Keep what this process found for the next command (written only when something is new)."""
-    if not _ADDED[0]:
-        return
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(json.dumps({"schema": 1, **_KNOWN}, sort_keys=True))
-        os.replace(tmp, path)
-        _ADDED[0] = False
-    except OSError:  # a read-only or full store: the cache is optional
-        tmp.unlink(missing_ok=True)
-
-
 def _text_key(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-@cache
-def _imports(module: str) -> tuple[str, ...]:
-    """The vln3d modules ``module`` imports (module level and inside functions)."""
-    text = source(module)
-    if text is None:
-        return ()
-    key = _text_key(text)
-    known = _KNOWN["imports"].get(key)
-    if isinstance(known, list):
-        return tuple(known)
-    found = _parsed_imports(text)
-    _KNOWN["imports"][key], _ADDED[0] = list(found), True
-    return found
+def _under(module: str, roots: Sequence[str]) -> bool:
+    return any(module == r or module.startswith(r + ".") for r in roots)
 
 
-def _parsed_imports(text: str) -> tuple[str, ...]:
+@lru_cache(maxsize=1024)
+def _parsed_imports(text: str, roots: tuple[str, ...]) -> tuple[str, ...]:
+    """The modules under ``roots`` that a module's text imports (module level and inside
+    functions); memoised by the text itself, as :func:`stripped` is."""
     tree = ast.parse(text)
     found = set()
     for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and node.module.startswith("vln3d"):
-            for a in node.names:  # `from vln3d.data import layout` imports a module
+        if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module and _under(node.module, roots):
+            for a in node.names:  # `from pkg import mod` imports a module
                 sub = _module_of(f"{node.module}.{a.name}")
                 found.add(sub or node.module)
         elif isinstance(node, ast.Import):
-            found.update(a.name for a in node.names if a.name.startswith("vln3d."))
-    return tuple(sorted(m for m in found if _floor(m) in CODE_FLOORS))
+            found.update(a.name for a in node.names if _under(a.name, roots))
+    return tuple(sorted(m for m in found if _under(m, roots)))
 
 
-def code_modules(fn: Callable[..., object], declared: Sequence[str]) -> list[str]:
-    """fn's module, then every declared module and the computing modules they import, transitively."""
-    first = inspect.getmodule(fn)
-    start = first.__name__ if first is not None else ""
-    seen, todo = [start], [*declared, *_imports(start)]
-    while todo:
-        m = todo.pop(0)
-        if m not in seen:
-            seen.append(m)
-            todo.extend(_imports(m))
-    return [seen[0], *sorted(seen[1:])]
+class CodeDigests:
+    """One engine's code digests, and what parsing found to make them, by the sha256 of each
+    module's text (its imports under the stage's code roots) and of each stage's module texts
+    (its digest). Kept in the store (``cache/code.json``) by `pipeline run`, read by every
+    command, so `pipeline status` does not parse 50 modules to learn the code is unchanged; an
+    edited module is a new text, so it is parsed again. Without a ``path``, nothing is kept."""
+
+    SCHEMA = 2
+
+    def __init__(self, path: Path | None = None) -> None:
+        self.path = Path(path) if path is not None else None
+        self.imports: dict[str, list[str]] = {}
+        self.digests: dict[str, str] = {}
+        self._added = False
+        if self.path is not None:
+            self._load(self.path)
+
+    def _load(self, path: Path) -> None:
+        """Take what an earlier run found (a missing or unreadable file: nothing; it is only a cache)."""
+        try:
+            doc = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return
+        if isinstance(doc, dict) and doc.get("schema") == self.SCHEMA:
+            for part, into in (("imports", self.imports), ("digests", self.digests)):
+                if isinstance(doc.get(part), dict):
+                    into.update(doc[part])
+
+    def save(self, stages: Sequence[Any] = ()) -> None:
+        """Digest ``stages`` (what status will ask about) and keep what this engine found for the
+        next command (written only when something is new)."""
+        for stage in stages:
+            self.of(stage)
+        if not self._added or self.path is None:
+            return
+        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp.write_text(json.dumps({"schema": self.SCHEMA, "imports": self.imports, "digests": self.digests},
+                                      sort_keys=True))
+            os.replace(tmp, self.path)
+            self._added = False
+        except OSError:  # a read-only or full store: the cache is optional
+            tmp.unlink(missing_ok=True)
+
+    def _imports(self, module: str, roots: tuple[str, ...]) -> tuple[str, ...]:
+        text = source(module)
+        if text is None:
+            return ()
+        key = f"{_text_key(text)}:{','.join(roots)}"
+        known = self.imports.get(key)
+        if isinstance(known, list):
+            return tuple(known)
+        found = _parsed_imports(text, roots)
+        self.imports[key], self._added = list(found), True
+        return found
+
+    def modules(self, fn: Callable[..., object], declared: Sequence[str], roots: Sequence[str] = ()) -> list[str]:
+        """fn's module, then every declared module and the modules under ``roots`` they import,
+        transitively."""
+        first = inspect.getmodule(fn)
+        start = first.__name__ if first is not None else ""
+        roots = tuple(roots)
+        seen, todo = [start], [*declared, *self._imports(start, roots)]
+        while todo:
+            m = todo.pop(0)
+            if m not in seen:
+                seen.append(m)
+                todo.extend(self._imports(m, roots))
+        return [seen[0], *sorted(seen[1:])]
+
+    def digest(self, fn: Callable[..., object], declared: Sequence[str], roots: Sequence[str] = ()) -> str:
+        """sha256 over the stripped tokens of :meth:`modules` (their names included)."""
+        names = self.modules(fn, declared, roots)
+        texts = [source(name) for name in names]
+        key = _text_key(json.dumps([[n, _text_key(t) if t is not None else None]
+                                    for n, t in zip(names, texts, strict=True)] + [getattr(fn, "__qualname__", "?")]))
+        known = self.digests.get(key)
+        if isinstance(known, str):
+            return known
+        h = hashlib.sha256()
+        for name, text in zip(names, texts, strict=True):
+            h.update(name.encode() + b"\x01")
+            h.update(stripped(text) if text is not None else getattr(fn, "__qualname__", "?").encode())
+        digest = "sha256:" + h.hexdigest()
+        self.digests[key], self._added = digest, True
+        return digest
+
+    def of(self, stage: Any) -> str:
+        """The digest of the code that computes ``stage`` now (its fn, ``code`` and ``code_roots``)."""
+        return self.digest(stage.fn, stage.code, stage.code_roots)
+
+    def is_current(self, stage: Any, recorded: str | None) -> bool:
+        """Whether a run record's code digest names the code of ``stage`` as it is now (either way
+        of digesting)."""
+        # in order of cost: the legacy digest (only old stores carry it) is computed last
+        return recorded == self.of(stage) or recorded == stage.legacy_code_digest
 
 
-def code_digest(fn: Callable[..., object], declared: Sequence[str]) -> str:
-    """sha256 over the stripped tokens of :func:`code_modules` (their names included)."""
-    names = code_modules(fn, declared)
-    texts = [source(name) for name in names]
-    key = _text_key(json.dumps([[n, _text_key(t) if t is not None else None] for n, t in zip(names, texts, strict=True)]
-                               + [getattr(fn, "__qualname__", "?")]))
-    known = _KNOWN["digests"].get(key)
-    if isinstance(known, str):
-        return known
-    h = hashlib.sha256()
-    for name, text in zip(names, texts, strict=True):
-        h.update(name.encode() + b"\x01")
-        h.update(stripped(text) if text is not None else getattr(fn, "__qualname__", "?").encode())
-    digest = "sha256:" + h.hexdigest()
-    _KNOWN["digests"][key], _ADDED[0] = digest, True
-    return digest
+def code_modules(fn: Callable[..., object], declared: Sequence[str], roots: Sequence[str] = ()) -> list[str]:
+    """:meth:`CodeDigests.modules`, parsed afresh (nothing kept)."""
+    return CodeDigests().modules(fn, declared, roots)
 
 
-@cache
-def equivalent_digests(stage: str) -> frozenset[str]:
-    """Older digests of code that computes what this release's code computes (a migration table,
-    ``vln3d/resources/code_equivalents.json``), so a digest change does not strand cached units."""
-    doc = json.loads(resources.files("vln3d.resources").joinpath("code_equivalents.json").read_text())
-    return frozenset(doc["stages"].get(stage, ()))
+def code_digest(fn: Callable[..., object], declared: Sequence[str], roots: Sequence[str] = ()) -> str:
+    """:meth:`CodeDigests.digest`, parsed afresh (nothing kept)."""
+    return CodeDigests().digest(fn, declared, roots)
+
+
+def vouched(recorded: Mapping[str, Any], committed: Mapping[str, Any] | None, current: str) -> bool:
+    """Whether a record made by other code is vouched for as the current code's: the manifests
+    (``committed``: their entry of the same unit) say the current code made the same key with the
+    same outputs, every output digest a real one (a machine-dependent one vouches for nothing).
+    This is the rule for old code digests: a reader checks it by opening the manifest."""
+    if committed is None or committed.get("code") != current or committed.get("key") != recorded.get("key"):
+        return False
+    if not is_real(committed.get("key")):
+        return False
+    ours, theirs = recorded.get("outputs", {}), committed.get("outputs", {})
+    return set(ours) == set(theirs) and all(
+        is_real(theirs[n].get("digest")) and theirs[n].get("digest") == ours[n].get("digest") for n in ours)
+
+
+def is_real(digest: object) -> bool:
+    """A ``sha256:<64 hex>`` digest (not a placeholder such as ``machine-dependent``)."""
+    return isinstance(digest, str) and digest.startswith("sha256:") and len(digest) == 71
 
 
 def legacy_code_digest(fn: Callable[..., object], declared: Sequence[str]) -> str:

@@ -56,9 +56,14 @@ class Pipeline:
     # Checks only a run needs, made before anything runs (``pipeline run``, not ``status``): the
     # machine can do what the params ask (a device there): fn({stage: params}) -> problems
     run_checks: tuple[Callable[[Mapping[str, Any]], list[str]], ...] = field(default=(), compare=False)
+    # The code roots of its stages that declare none (Stage.code_roots): the packages that compute
+    # what they return, so the engine names no package of the project it runs.
+    code_roots: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "stages", tuple(self.stages))
+        stages = tuple(dataclasses.replace(s, code_roots=self.code_roots) if self.code_roots and not s.code_roots
+                       else s for s in self.stages)
+        object.__setattr__(self, "stages", stages)
         validate(self.stages)
 
     @cached_property

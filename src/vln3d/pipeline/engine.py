@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from vln3d.config import COMMAND_SECTIONS, Config, RemoteOptions, RunOptions, build, plain
 from vln3d.errors import ConfigError, Vln3dError
-from vln3d.pipeline.code import load_known
+from vln3d.pipeline.code import CodeDigests
 from vln3d.pipeline.dag import Partitions, Pipeline, load_pipeline
 from vln3d.pipeline.keys import UnhashableError, keyed_params, params_digest
 from vln3d.pipeline.portability import Portability, portability
@@ -49,6 +49,7 @@ class Engine:
     remote_options: RemoteOptions = field(default_factory=RemoteOptions)
     objects: ObjectStore = field(init=False)
     records: RecordStore = field(init=False)
+    code: CodeDigests = field(init=False)  # this engine's code digests (cached in the store)
 
     def __post_init__(self) -> None:
         self.store_root = Path(self.store_root)
@@ -62,7 +63,7 @@ class Engine:
             self.objects = TieredObjects(self.store_root, RemoteCache.at(**asdict(self.remote_options)))
         else:
             self.objects = ObjectStore(self.store_root)
-        load_known(self.code_cache)  # what an earlier run learned of the code (status need not parse it)
+        self.code = CodeDigests(self.code_cache)  # what an earlier run learned of the code (status need not parse it)
         for name, p in self.params.items():
             try:
                 keyed_params(p, f"params of stage {name!r}")
@@ -139,15 +140,19 @@ class Engine:
             return Path(ds.prepare(self.dataset_params, self.data_root, self.store_root))
         return self.data_root or Path(".")
 
-    @cached_property
+    @property
     def problems(self) -> list[tuple[str, str, str]]:
         """Dataset entries rejected while listing partitions: (scan, raw id, reason)."""
-        self.universe  # noqa: B018  (listing fills it)
-        return self._problems
+        return self._listing[1]
 
-    @cached_property
+    @property
     def universe(self) -> dict[str, tuple[str, ...]]:
         """scan -> its viewpoints, after the --scan filter (never after --viewpoint)."""
+        return self._listing[0]
+
+    @cached_property
+    def _listing(self) -> tuple[dict[str, tuple[str, ...]], list[tuple[str, str, str]]]:
+        """The dataset listed once: (scan -> viewpoints, rejected entries)."""
         raw = self.pipeline.dataset.fn(self.dataset_params, self.root)
         problems: list[tuple[str, str, str]] = []
         if isinstance(raw, Partitions):
@@ -164,13 +169,12 @@ class Engine:
                 raise Vln3dError(f"unknown scan(s) {unknown}; the dataset has {len(out)} scans")
             out = {s: out[s] for s in self.scans}
             problems = [pr for pr in problems if pr[0] in out]
-        self._problems = problems
         if self.viewpoints:
             known = {vp for vps in out.values() for vp in vps}
             unknown = [v for v in self.viewpoints if v not in known]
             if unknown:
                 raise Vln3dError(f"unknown viewpoint(s) {unknown} in the selected scans")
-        return out
+        return out, problems
 
     def partitions(self, stage: Stage) -> list[Partition]:
         """The partitions of ``stage`` selected by --scan / --viewpoint."""

@@ -79,7 +79,7 @@ def unit_detail(engine: Engine, address: str) -> dict[str, Any]:
         outputs[name] = {"kind": meta["kind"], "digest": meta["digest"], "bytes": meta["bytes"],
                          **({"stored": False} if name in unstored(rec) else {}), **output_stats(meta, values[name])}
     return {"unit": address, "key": rec["key"], "stage": stage.name, "version": rec["version"],
-            "code": rec["code"], "code_current": stage.code_is_current(rec["code"]),
+            "code": rec["code"], "code_current": engine.code.is_current(stage, rec["code"]),
             "params": rec["params"], "inputs": rec["inputs"], "sources": rec["sources"],
             "env": rec["env"], "timing": rec["timing"], "outputs": outputs}
 

@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import TextIO
 
 from vln3d.errors import ConfigError, SourceError
-from vln3d.pipeline.code import save_known
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.executors import Executor, make_executor
 from vln3d.pipeline.plan import Plan, Planner
@@ -192,9 +191,7 @@ def _push(engine: Engine, driver: _Driver, tally: Tally, progress: bool, out: Te
 
 def _save_code_digests(engine: Engine, plan: Plan) -> None:
     """What status reads to tell drift without parsing (cheap once cached)."""
-    for stage in engine.pipeline.order:
-        stage.code_digest if stage.name in plan.order else None  # noqa: B018
-    save_known(engine.code_cache)
+    engine.code.save([engine.pipeline.by_name[name] for name in plan.order])
 
 
 class _Driver:

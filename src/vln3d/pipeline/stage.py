@@ -20,7 +20,7 @@ from typing import Any, Literal
 from vln3d.errors import DagError
 from vln3d.formats import OutputSpec
 from vln3d.ids import check_id  # noqa: F401  (re-exported)
-from vln3d.pipeline.code import code_digest, equivalent_digests, legacy_code_digest
+from vln3d.pipeline.code import CodeDigests, code_digest, legacy_code_digest
 
 Per = Literal["viewpoint", "scan", "all"]
 GRANULARITY = {"all": 0, "scan": 1, "viewpoint": 2}
@@ -129,6 +129,10 @@ class Stage:
     views: Mapping[str, Callable[..., None]] = field(default_factory=dict)
     # Modules (besides fn's own) whose source makes up the stage's code digest, e.g. its kernels.
     code: tuple[str, ...] = ()
+    # Packages whose modules count in the code digest when fn's module or a declared one imports
+    # them, transitively (the project's compute floors; empty: fn's module and ``code`` only).
+    # A pipeline's ``code_roots`` fill a stage that declares none.
+    code_roots: tuple[str, ...] = ()
     # Long stages (training): fn gets ``workdir``, a folder kept across kills for its key, to
     # checkpoint into and resume from; removed once the unit's record is committed.
     resumable: bool = False
@@ -212,7 +216,7 @@ class Stage:
         """The digest of the code that computes this stage (:mod:`vln3d.pipeline.code`: comments
         and docstrings left out, helpers found through imports): recorded, not keyed; status
         reports drift."""
-        return code_digest(self.fn, self.code)
+        return code_digest(self.fn, self.code, self.code_roots)
 
     @functools.cached_property
     def legacy_code_digest(self) -> str:
@@ -220,10 +224,9 @@ class Stage:
         return legacy_code_digest(self.fn, self.code)
 
     def code_is_current(self, recorded: str | None) -> bool:
-        """Whether a run record's code digest names the code as it is now (either way of digesting)."""
-        # in order of cost: the legacy digest (only old stores carry it) is computed last
-        return (recorded == self.code_digest or recorded in equivalent_digests(self.name)
-                or recorded == self.legacy_code_digest)
+        """Whether a run record's code digest names the code as it is now (either way of digesting);
+        an engine asks its own :class:`~vln3d.pipeline.code.CodeDigests` instead (cached in the store)."""
+        return CodeDigests().is_current(self, recorded)
 
     @property
     def doc(self) -> str:

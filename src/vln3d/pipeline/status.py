@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from vln3d.pipeline.code import vouched
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner, Unit, group_by_scan
 from vln3d.pipeline.states import State
@@ -63,7 +64,8 @@ def unit_state(engine: Engine, planner: Planner, u: Unit) -> tuple[str, str]:
     """The reported state of one planned unit (code drift and blocked inputs resolved)."""
     stage = engine.pipeline.stage(u.stage)
     if u.state is State.FRESH:
-        if u.entry is not None and not stage.code_is_current(u.entry.get("code")):
+        if u.entry is not None and not engine.code.is_current(stage, u.entry.get("code")) and not vouched(
+                u.entry, planner.manifests.entry(u.stage, u.partition), engine.code.of(stage)):
             return State.STALE, CODE_DRIFT
         return State.FRESH, ""
     if u.state is State.BLOCKED:

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from vln3d.pipeline.code import vouched
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import keyed_params
 from vln3d.pipeline.plan import ManifestCache, Plan, Unit, group_by_scan
@@ -216,10 +217,28 @@ class Tally:
         self.open_.remove(name)
         sr.progress.close()
         s = sr.summary
+        self._rerecord(sr)
         self.report.manifests_changed += write_manifests(self.engine, sr.stage, sr.units, sr.entries, self.manifests)
         if self.log is not None:
             self.log.write(f"{name}: ran {s.ran}, cached {s.cached}, failed {s.failed}, skipped {s.skipped} "
                            f"in {time.monotonic() - sr.t0:.1f} s")
+
+    def _rerecord(self, sr: _StageRun) -> None:
+        """Fresh units whose records name older code that the manifests vouch for (the current code
+        made the same key with the same outputs: :func:`vln3d.pipeline.code.vouched`) are recorded
+        again with the current code's digest, so a no-op run leaves the manifests as they are."""
+        current = None
+        for u in sr.units:
+            if u.state is not State.FRESH or u.entry is None or u.partition.id in sr.entries:
+                continue
+            current = current or self.engine.code.of(sr.stage)
+            if u.entry.get("code") == current or not vouched(u.entry, self.manifests.entry(u.stage, u.partition),
+                                                             current):
+                continue
+            rec = self.engine.records.read(u.key or "")
+            if rec is not None:
+                self.engine.records.write({**rec, "code": current})
+                sr.entries[u.partition.id] = entry_from_record({**rec, "code": current})
 
     def settle_all(self) -> None:
         for name in list(self.open_):

@@ -291,22 +291,22 @@ class TaskRun:
         if found is not None:
             return found
         stage = self.pipeline.stage(task.stage)
-        stage.code_digest  # noqa: B018  (the source that runs, read before it runs: not after an edit mid-run)
+        code = stage.code_digest  # the source that runs, read before it runs: not after an edit mid-run
         started = time.time()
         try:
             out = self._call(stage, task)
         except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
             return self.failure(task, e, t0)
-        return self.commit(stage, task, out, time.perf_counter() - t0, started)
+        return self.commit(stage, task, out, time.perf_counter() - t0, started, code)
 
     def commit(self, stage: Stage, task: Unit, out: Mapping[str, Any], seconds: float, started: float,
-               batch: int = 1) -> Result:
+               code: str, batch: int = 1) -> Result:
         """Check and publish one unit's outputs, then write its record (the commit marker)."""
         t0 = time.perf_counter()
         try:
             check_unchanged(task.source_stats)  # what the stage read is what the key names
             _validate(stage, task, out)
-            record = self._record(stage, task, out, seconds, started, batch)
+            record = self._record(stage, task, out, seconds, started, code, batch)
             self.records.write(record)
             self.records.clear_failure(task.key or "")
             if stage.resumable:
@@ -363,7 +363,7 @@ class TaskRun:
         return out
 
     def _record(self, stage: Stage, task: Unit, out: Mapping[str, Any], seconds: float, started: float,
-                batch: int = 1) -> dict[str, Any]:
+                code: str, batch: int = 1) -> dict[str, Any]:
         """Publish the outputs (a transient one only named) and make the unit's run record."""
         provenance = _provenance(stage, task)
         sink = DigestOnlyStore() if task.transient else None
@@ -376,7 +376,7 @@ class TaskRun:
             "partition": task.partition.id,
             "params": to_canonical(dataclasses.asdict(task.params), stage.name),
             "params_digest": task.params_digest, "inputs": task.input_digests,
-            "sources": task.source_digests, "outputs": metas, "code": stage.code_digest,
+            "sources": task.source_digests, "outputs": metas, "code": code,
             "env": _environment(),
             **({"runtime": notes} if (notes := self.runtime.pop(task.address, None)) else {}),
             "timing": {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),

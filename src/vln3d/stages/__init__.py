@@ -4,6 +4,12 @@ from __future__ import annotations
 
 from vln3d.pipeline.dag import Pipeline
 
+# The packages whose modules compute what these stages return: a stage's code digest counts every
+# module of theirs its own module imports, transitively. Not the engine, store or CLI around them,
+# not the pictures (viz: for inspect), not other stage modules (resolvers and dataset bindings).
+CODE_ROOTS = ("vln3d.data", "vln3d.models", "vln3d.nav", "vln3d.formats", "vln3d.hashing", "vln3d.devices",
+              "vln3d.distributed", "vln3d.checkpoint")
+
 
 def default_pipeline() -> Pipeline:
     """The pipeline `pipeline run` uses when the config names none: the Matterport3D stages
@@ -24,7 +30,7 @@ def default_pipeline() -> Pipeline:
 
     stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
               encode.STAGE, encode_instructions.STAGE, train_navigator.STAGE)
-    return Pipeline(stages, MATTERPORT, checks=CHECKS, derived=DERIVED, run_checks=RUN_CHECKS)
+    return Pipeline(stages, MATTERPORT, checks=CHECKS, derived=DERIVED, run_checks=RUN_CHECKS, code_roots=CODE_ROOTS)
 
 
 def navigation_pipeline() -> Pipeline:
@@ -34,7 +40,8 @@ def navigation_pipeline() -> Pipeline:
     from vln3d.stages.consistency import RUN_CHECKS
     from vln3d.stages.datasets import R2R_GRAPHS
 
-    return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS, run_checks=RUN_CHECKS)
+    return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS, run_checks=RUN_CHECKS,
+                    code_roots=CODE_ROOTS)
 
 
 def paper_pipeline() -> Pipeline:
@@ -46,7 +53,8 @@ def paper_pipeline() -> Pipeline:
 
     base = _ragged(default_pipeline())
     return Pipeline((*base.stages, evaluate_navigator.STAGE), base.dataset, checks=base.checks,
-                    derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks)
+                    derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks,
+                    code_roots=CODE_ROOTS)
 
 
 def paper_stage3_pipeline() -> Pipeline:
@@ -61,7 +69,8 @@ def _ragged(base: Pipeline) -> Pipeline:
     from vln3d.stages import encode_instructions
 
     stages = tuple(encode_instructions.RAGGED_STAGE if s.name == "encode_instructions" else s for s in base.stages)
-    return Pipeline(stages, base.dataset, checks=base.checks, derived=base.derived, run_checks=base.run_checks)
+    return Pipeline(stages, base.dataset, checks=base.checks, derived=base.derived, run_checks=base.run_checks,
+                    code_roots=CODE_ROOTS)
 
 
 def rgb_pipeline() -> Pipeline:
@@ -74,7 +83,8 @@ def rgb_pipeline() -> Pipeline:
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
     return Pipeline((*stages, rgb.EXTRACT_STAGE, rgb.GATHER_STAGE, train_navigator.RGB_STAGE,
                      evaluate_navigator.RGB_STAGE), base.dataset, checks=base.checks,
-                    derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks)
+                    derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks,
+                    code_roots=CODE_ROOTS)
 
 
 def rgb_tsv_pipeline() -> Pipeline:
@@ -85,7 +95,7 @@ def rgb_tsv_pipeline() -> Pipeline:
     from vln3d.stages.datasets import R2R_GRAPHS
 
     return Pipeline((encode_instructions.STAGE, rgb.TSV_STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS,
-                    run_checks=RUN_CHECKS)
+                    run_checks=RUN_CHECKS, code_roots=CODE_ROOTS)
 
 
 def rgb_tsv_3d_pipeline() -> Pipeline:
@@ -98,4 +108,4 @@ def rgb_tsv_3d_pipeline() -> Pipeline:
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
     return Pipeline((*stages, rgb.TSV_STAGE, train_navigator.RGB_STAGE, evaluate_navigator.RGB_STAGE), base.dataset,
                     checks=base.checks, derived={**base.derived, **evaluate_navigator.DERIVED},
-                    run_checks=base.run_checks)
+                    run_checks=base.run_checks, code_roots=CODE_ROOTS)
