@@ -1,6 +1,6 @@
 # The engine's own four-stage example pipeline on synthetic partitions (no data needed).
 run:
-  pipeline: vln3d.stages.engine_demo:engine_demo
+  pipeline: vln3d.examples.engine_demo:engine_demo
   manifests: manifests/engine-demo
 dataset:
   scans: 2

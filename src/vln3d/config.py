@@ -24,9 +24,6 @@ import yaml
 from vln3d.errors import ConfigError
 
 DEFAULT_PIPELINE = "vln3d.stages:default_pipeline"
-# sections a command reads (and validates) besides the pipeline's: `pipeline ablate`'s settings;
-# `pipeline run` on such a config leaves them alone
-COMMAND_SECTIONS = frozenset({"ablate"})
 
 
 @dataclass(frozen=True)

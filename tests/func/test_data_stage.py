@@ -17,7 +17,7 @@ from vln3d.data.layout import ScanLayout, view_index
 from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.errors import DataError
 from vln3d.pipeline import Engine, run
-from vln3d.pipeline.inspect import unit_detail
+from vln3d.pipeline.describe import unit_detail
 from vln3d.stages import default_pipeline
 
 TINY = SynthParams(scans=2, width=48, height=40, episodes_per_scan=6)

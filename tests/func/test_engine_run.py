@@ -8,7 +8,7 @@ import pytest
 
 from conftest import read_log
 from vln3d.pipeline import run, status
-from vln3d.pipeline.inspect import unit_detail
+from vln3d.pipeline.describe import unit_detail
 from vln3d.store.manifests import iter_manifests, read_manifest, write_manifest
 
 

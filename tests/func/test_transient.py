@@ -12,7 +12,7 @@ from conftest import read_log
 from vln3d.config import Config, RunOptions
 from vln3d.errors import ConfigError, DagError
 from vln3d.pipeline import Array, Dataset, Engine, Json, Pipeline, Stage, load_pipeline, run, status
-from vln3d.pipeline.inspect import unit_detail
+from vln3d.pipeline.describe import unit_detail
 from vln3d.pipeline.read import outputs, unit_record
 from vln3d.store.maintenance import gc, verify
 

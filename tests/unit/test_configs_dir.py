@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from vln3d.cli.common import COMMAND_SECTIONS
 from vln3d.config import load_config
 from vln3d.pipeline import Engine, run
 
@@ -19,7 +20,7 @@ def test_default_yaml_equals_the_builtin_defaults():
 
 @pytest.mark.parametrize("path", sorted(CONFIGS.glob("**/*.yaml")), ids=lambda p: str(p.relative_to(CONFIGS)))
 def test_every_config_loads(path):
-    Engine.from_config(load_config(path))
+    Engine.from_config(load_config(path), ignore=COMMAND_SECTIONS)  # as every command but ablate reads it
 
 
 def test_engine_demo_runs(tmp_path):
@@ -37,6 +38,6 @@ def test_the_five_setting_configs_are_the_settings_ablate_runs():
     base, params = split_config(load_config(CONFIGS / "ablation.yaml"))
     for name in SETTINGS:
         via_ablate = Engine.from_config(setting_config(base, name, params, Path("out/ablation/3d.safetensors")))
-        alone = Engine.from_config(load_config(CONFIGS / "settings" / f"{SLUGS[name]}.yaml"))
+        alone = Engine.from_config(load_config(CONFIGS / "settings" / f"{SLUGS[name]}.yaml"), ignore=COMMAND_SECTIONS)
         assert alone.params == via_ablate.params, name
         assert alone.manifests_root == via_ablate.manifests_root, name

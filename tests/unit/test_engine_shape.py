@@ -135,3 +135,46 @@ def test_the_schedule_is_a_pure_function_of_the_plan(make_engine) -> None:
     assert sorted(owned) == sorted(u.address for u in plan.all() if u.computes)
     assert sorted(s.stage for s in steps if isinstance(s, Settle)) == sorted(plan.order)
     assert [s.stage for s in steps if isinstance(s, Open)] == list(plan.order)
+
+
+def test_one_digest_helper_writes_and_reads_sha256_names() -> None:
+    """The engine, the store and the CLI write and read ``sha256:<hex>`` through vln3d.digests only."""
+    from vln3d import digests
+
+    bad = []
+    for folder in ("pipeline", "store", "cli"):
+        for path in sorted((SRC / folder).glob("*.py")):
+            text = path.read_text()
+            bad += [f"{folder}/{path.name}: {pat}" for pat in ('"sha256:" +', 'removeprefix("sha256:")', '[7:]')
+                    if pat in text]
+    assert not bad, "\n".join(bad)
+    d = digests.name("ab" * 32)
+    assert digests.is_digest(d) and digests.hex_of(d) == "ab" * 32 and digests.short(d) == "sha256:" + "ab" * 6 + "..."
+    assert not digests.is_digest("machine-dependent") and digests.short("machine-dependent") == "machine-dependent"
+
+
+def test_one_way_to_add_a_cli_command() -> None:
+    """Every command comes from a CLI module's add_parsers, with its handler; build_parser is short."""
+    from vln3d.cli import COMMAND_MODULES
+    from vln3d.cli.args import build_parser
+
+    tree = ast.parse((SRC / "cli" / "args.py").read_text())
+    (fn,) = [n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "build_parser"]
+    assert (fn.end_lineno or fn.lineno) - fn.lineno + 1 < 40
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    assert len(sub.choices) >= 15 and all(callable(p.get_default("handler")) for p in sub.choices.values())
+    assert all(hasattr(m, "add_parsers") for m in COMMAND_MODULES)
+
+
+def test_the_engine_knows_no_command_section() -> None:
+    """`ablate` is the CLI's and the experiments' word: the engine refuses it unless told to leave it."""
+    from vln3d.config import Config, RunOptions
+    from vln3d.errors import ConfigError
+    from vln3d.pipeline import Engine
+
+    for path in (SRC / "pipeline").glob("*.py"):
+        assert "ablate" not in path.read_text().replace("ablate, the studies", ""), path.name
+    cfg = Config(RunOptions(), {"ablate": {"settings": ["3d"]}}, "t")
+    with pytest.raises(ConfigError, match="unknown section 'ablate'"):
+        Engine.from_config(cfg)
+    Engine.from_config(cfg, ignore={"ablate"})

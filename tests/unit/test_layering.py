@@ -2,15 +2,16 @@
 
 Read from the source (ast; function-level and TYPE_CHECKING imports count too). The floors,
 bottom up, and why (docs/architecture.md):
-- leaves: errors, ids, hashing (canonical JSON, digests), formats (what stages declare and
-  return: pure data), runtime (what a unit ran on), progress, cpuinfo, colours, config, devices,
-  checkpoint, distributed;
+- leaves: errors, ids, hashing (canonical JSON, digests), digests (how a digest is written),
+  formats (what stages declare and return: pure data), runtime (what a unit ran on), progress,
+  cpuinfo, colours, config, devices, checkpoint, distributed;
 - data: Matterport readers, geometry, the synthetic generator (knows nothing of caching);
 - models, viz: tensors and pictures (see arrays, never files in the store); nav: the navigator;
 - store: bytes on disk (knows nothing of stages, data or models);
 - pipeline: the engine (loads stages by reference: never imports them);
 - stages: the pure functions and their records (declare outputs, never touch the store);
-- experiments: orchestrators of several runs; the face: the CLI modules.
+- experiments: orchestrators of several runs; examples: pipelines built on the engine alone (its
+  demo); the face: the CLI modules.
 """
 
 from __future__ import annotations
@@ -19,9 +20,11 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2] / "src" / "vln3d"
-LEAVES = {"errors", "ids", "hashing", "formats", "progress", "cpuinfo", "colours", "resources", "atomic", "runtime"}
+LEAVES = {"errors", "ids", "hashing", "digests", "formats", "progress", "cpuinfo", "colours", "resources", "atomic",
+          "runtime"}
 ALLOWED: dict[str, set[str]] = {
-    "errors": set(), "ids": {"errors"}, "hashing": set(), "formats": set(), "progress": set(), "cpuinfo": set(),
+    "errors": set(), "ids": {"errors"}, "hashing": set(), "digests": set(), "formats": set(), "progress": set(),
+    "cpuinfo": set(),
     "colours": set(), "resources": set(), "atomic": set(), "runtime": set(), "config": {"errors"},
     "devices": {"errors"},
     "checkpoint": {"errors", "atomic"},
@@ -30,10 +33,11 @@ ALLOWED: dict[str, set[str]] = {
     "viz": LEAVES | {"data"},
     "models": LEAVES | {"data", "devices", "distributed", "checkpoint"},
     "nav": LEAVES | {"data", "models", "devices", "distributed", "checkpoint"},
-    "store": {"errors", "formats", "hashing", "atomic", "progress"},
+    "store": {"errors", "formats", "hashing", "digests", "atomic", "progress"},
     "pipeline": LEAVES | {"store", "config"},
     "stages": LEAVES | {"pipeline", "data", "models", "nav", "viz", "config", "devices", "distributed", "checkpoint"},
     "experiments": LEAVES | {"pipeline", "config", "store"},
+    "examples": LEAVES | {"pipeline"},
 }
 FACE = {"cli", "__main__", "__init__"}
 

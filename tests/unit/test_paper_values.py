@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from vln3d.cli.common import COMMAND_SECTIONS
 from vln3d.config import load_config
 from vln3d.pipeline import Engine
 
@@ -62,6 +63,11 @@ FOLLOWED = [
 ]
 
 
+def _load(name: str) -> Engine:
+    """A config of configs/ as every command but `pipeline ablate` reads it (its section left alone)."""
+    return Engine.from_config(load_config(CONFIGS / name), ignore=COMMAND_SECTIONS)
+
+
 def _get(params: dict, dotted: str):
     stage, *path = dotted.split(".")
     value = params[stage]
@@ -72,7 +78,7 @@ def _get(params: dict, dotted: str):
 
 @pytest.fixture(scope="module")
 def paper() -> Engine:
-    return Engine.from_config(load_config(CONFIGS / "paper.yaml"))
+    return _load("paper.yaml")
 
 
 @pytest.mark.parametrize("section, says, key, value", PAPER + FOLLOWED, ids=[r[2] for r in PAPER + FOLLOWED])
@@ -87,24 +93,24 @@ def test_pretraining_holds_out_every_scan_of_val_unseen_and_test(paper: Engine) 
 
 def test_the_segmenter_is_a_local_checkpoint_and_never_the_mesh_oracle() -> None:
     for name in ("paper.yaml", "paper-stage1.yaml", "paper-stage3.yaml", "paper-positions.yaml"):
-        eng = Engine.from_config(load_config(CONFIGS / name))
+        eng = _load(name)
         assert eng.params["segment"].segmenter == "hf" and eng.params["segment"].model_dir, name
 
 
 def test_token_positions_are_a_named_extension_in_their_own_config() -> None:
-    ext = Engine.from_config(load_config(CONFIGS / "paper-positions.yaml"))
+    ext = _load("paper-positions.yaml")
     assert ext.params["train_navigator"].model.positions is True
-    assert ext.manifests_root != Engine.from_config(load_config(CONFIGS / "paper.yaml")).manifests_root
+    assert ext.manifests_root != _load("paper.yaml").manifests_root
 
 
 def test_stage_3_is_3d_plus_rgb_star_from_the_stage_2_weights() -> None:
-    eng = Engine.from_config(load_config(CONFIGS / "paper-stage3.yaml"))
+    eng = _load("paper-stage3.yaml")
     nav = eng.params["train_navigator"]
     assert nav.visual == "f_sem+rgb" and nav.schedule.distill_iterations > 0 and nav.init_weights
     assert nav.fusion == "attention"  # §3.4: one navigator, the same attention on both, averaged
     assert "places365" in eng.params["rgb_features"].tsv.lower() and eng.params["rgb_features"].dim == 2048
     # the 3D units are paper.yaml's: the same params, so the same keys
-    base = Engine.from_config(load_config(CONFIGS / "paper.yaml"))
+    base = _load("paper.yaml")
     for stage in ("segment", "project", "voxelize", "sample_queries", "pretrain", "encode"):
         assert eng.params_digests[stage] == base.params_digests[stage], stage
 
@@ -136,13 +142,13 @@ def test_paper_configs_revert_each_departure_the_doc_says_they_revert(row: str, 
     line = _departures()[row]
     assert "paper.yaml keeps" not in line
     assert key.split(".")[-1] in line, f"docs/paper.md row {row} names {key}"
-    assert _get(Engine.from_config(load_config(CONFIGS / config)).params, key) == value
+    assert _get(_load(config).params, key) == value
 
 
 def test_the_departures_paper_yaml_keeps_say_why_and_are_kept() -> None:
     rows = _departures()
     assert [r for r, ln in rows.items() if "**paper.yaml keeps**" in ln] == list(KEPT)
-    paper = Engine.from_config(load_config(CONFIGS / "paper.yaml")).params
+    paper = _load("paper.yaml").params
     assert paper["train_navigator"].model.dropout == 0.1 and paper["train_navigator"].schedule.clip == 2.0
     assert paper["pretrain"].encoder.widths[-1] == 512
     # and the silent ones found by the last audit are rows now: the order of augmentation and
@@ -159,7 +165,7 @@ def test_the_rgb_branch_sees_each_view_with_its_angle_feature(config: str) -> No
 
     from vln3d.stages.train_navigator import policy
 
-    nav = Engine.from_config(load_config(CONFIGS / config)).params["train_navigator"]
+    nav = _load(config).params["train_navigator"]
     rgb = {"s": np.zeros((1, 36, 16), np.float32)}
     model = policy("f_sem+rgb", nav.model, nav.fusion, rgb)
     assert model.branches["rgb"].vis_pos is not None and model.branches["rgb"].cfg.tokens == "views"
@@ -185,8 +191,8 @@ def test_row_3_starts_from_row_2s_initialisation_and_adds_only_distillation() ->
 
 
 def test_stage_1_with_rgb_is_stage_1_but_for_the_visual_feature() -> None:
-    s1 = Engine.from_config(load_config(CONFIGS / "paper-stage1.yaml"))
-    rgb = Engine.from_config(load_config(CONFIGS / "paper-stage1-rgb.yaml"))
+    s1 = _load("paper-stage1.yaml")
+    rgb = _load("paper-stage1-rgb.yaml")
     a, b = s1.params["train_navigator"], rgb.params["train_navigator"]
     assert b.visual == "rgb" and a.visual == "f_sem"
     assert (a.train_split, a.schedule, a.model, a.rl, a.init_weights) == (b.train_split, b.schedule, b.model, b.rl,

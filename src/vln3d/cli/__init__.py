@@ -16,16 +16,14 @@ from vln3d.cli.args import build_parser, merge_top_level
 from vln3d.errors import Vln3dError, describe_os_error
 from vln3d.progress import QUIET_ENV
 
-COMMANDS = {"run": run.cmd_run, "status": report.cmd_status, "dag": report.cmd_dag, "inspect": report.cmd_inspect,
-            "push": remote.cmd_push, "pull": remote.cmd_pull,
-            "verify": store.cmd_verify, "gc": store.cmd_gc, "export": export.cmd_export, "synth": data.cmd_synth,
-            "check-data": data.cmd_check_data, "init-backbone": data.cmd_init_backbone, **nav.COMMANDS,
-            **download.COMMANDS}
+# The command modules, in the order of `pipeline --help`: each adds its commands and their handlers
+# (``add_parsers(sub)``, through :func:`vln3d.cli.args.command`). A new command is a function in one.
+COMMAND_MODULES = (run, report, remote, store, export, data, nav, download)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `pipeline` console script."""
-    args = merge_top_level(build_parser().parse_args(argv))
+    args = merge_top_level(build_parser(COMMAND_MODULES).parse_args(argv))
     quiet_before = os.environ.get(QUIET_ENV)
     if args.quiet:  # every progress line, in this process and in the workers and training it starts
         os.environ[QUIET_ENV] = "1"
@@ -40,7 +38,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _dispatch(args: argparse.Namespace) -> int:
     try:
-        return COMMANDS[args.command](args)
+        return args.handler(args)
     except Vln3dError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

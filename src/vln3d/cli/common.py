@@ -20,12 +20,17 @@ def config_of(args: argparse.Namespace) -> Config:
     return config
 
 
+# Sections a command reads (and validates) besides the pipeline's: `pipeline ablate`'s settings
+# (vln3d.experiments.ablate); every other command on such a config leaves them alone.
+COMMAND_SECTIONS = frozenset({"ablate"})
+
+
 def engine_of(args: argparse.Namespace, config: Config | None = None, read_only: bool = False) -> Engine:
     """The engine the flags name; ``read_only`` (status, inspect, ...): it never builds a dataset."""
     return Engine.from_config(config or config_of(args), store=args.store, manifests=args.manifests,
                               data_root=args.data_root, scans=getattr(args, "scan", ()),
                               viewpoints=getattr(args, "viewpoint", ()), read_only=read_only,
-                              remote=getattr(args, "remote", None))
+                              remote=getattr(args, "remote", None), ignore=COMMAND_SECTIONS)
 
 
 def print_json(obj: object) -> None:

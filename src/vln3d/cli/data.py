@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from vln3d.cli.args import command, json_flag, quiet_flag
 from vln3d.cli.common import print_json
 from vln3d.errors import Vln3dError
 
@@ -63,3 +64,28 @@ def cmd_init_backbone(args: argparse.Namespace) -> int:
         raise Vln3dError(f"--name: {e}") from None
     print(f"wrote a randomly initialised {args.name} (seed {args.seed}, {dim}-d features) to {args.out}")
     return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """This module's commands, each with its handler."""
+    b = command(sub, "init-backbone", "write a randomly initialised ResNet checkpoint (tests, smoke runs; real runs "
+                             "use torchvision's ImageNet checkpoint)", cmd_init_backbone)
+    b.add_argument("--name", default="resnet18", help="resnet18 / 34 / 50 / 101 / 152")
+    b.add_argument("--seed", type=int, default=0, help="torch seed of the initialisation (default 0)")
+    b.add_argument("--out", required=True, type=Path, help="the .safetensors file to write")
+    y = command(sub, "synth", "write synthetic scans in the Matterport3D layout (RGB-D, cameras, graphs, R2R)",
+                    cmd_synth)
+    y.add_argument("--out", required=True, help="new folder to create")
+    y.add_argument("--scans", type=int, default=1, help="how many scans (default 1)")
+    y.add_argument("--seed", type=int, default=0, help="seed of the houses, viewpoints and episodes (default 0)")
+    y.add_argument("--resolution", default="320x256", help="WIDTHxHEIGHT (real data: 1280x1024)")
+    y.add_argument("--realism", action="store_true", help="depth noise and holes, RGB noise, exposure changes")
+    y.add_argument("--episodes", type=int, default=24, help="R2R episodes per scan")
+    quiet_flag(y)
+    c = command(sub, "check-data", "report missing or broken files of Matterport3D scans", cmd_check_data)
+    c.add_argument("--data-root", required=True, help="the folder holding v1/scans")
+    c.add_argument("--scan", action="append", default=[], help="only this scan (repeatable)")
+    c.add_argument("--connectivity-dir", help="graphs (default: <data-root>/connectivity)")
+    c.add_argument("--headers-only", action="store_true", help="do not decode images (faster)")
+    quiet_flag(c)
+    json_flag(c, "the report")

@@ -6,12 +6,13 @@ import argparse
 import sys
 from pathlib import Path
 
+from vln3d.cli.args import command
 from vln3d.data.download import by_hand, check, download, pinned_files
 from vln3d.errors import Vln3dError
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    d = sub.add_parser("download", help="fetch the public R2R annotations and connectivity graphs (checksummed)")
+    d = command(sub, "download", "fetch the public R2R annotations and connectivity graphs (checksummed)", cmd_download)
     d.add_argument("what", choices=["r2r"], help="r2r: R2R_{train,val_seen,val_unseen,test}.json + the 90 graphs")
     d.add_argument("--out", type=Path, required=True, help="folder to fill: <out>/r2r/, <out>/connectivity/")
     d.add_argument("--check", action="store_true", help="only check the files already there (no network)")
@@ -42,5 +43,3 @@ def cmd_download(args: argparse.Namespace) -> int:
           f"--set dataset.connectivity_dir={args.out}/connectivity")
     return 0
 
-
-COMMANDS = {"download": cmd_download}

@@ -17,7 +17,7 @@ import numpy as np
 import orjson
 
 from vln3d.atomic import replacing, write_bytes
-from vln3d.cli.args import command_flags
+from vln3d.cli.args import command, command_flags, common
 from vln3d.cli.common import engine_of
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
@@ -162,3 +162,18 @@ def export_hdf5(store: FeatureStore, out: Path, stage: str = "encode",
 def cmd_export(args: argparse.Namespace) -> int:
     """`pipeline export`."""
     return export(args, engine_of(args, read_only=True))
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """This module's commands, each with its handler."""
+    e = command(sub, "export", "write artifacts in formats other codebases read", cmd_export)
+    common(e, partitions=False)
+    e.add_argument("what", choices=["features", "trajectories", "navigator", "rgb"],
+                   help="features: F_sem of every encoded viewpoint (HDF5); trajectories: the trained "
+                        "navigator's greedy trajectories of one split (leaderboard JSON); navigator: its "
+                        "weights (safetensors, for train_navigator.init_weights); rgb: the rgb_features "
+                        "(36 views per viewpoint) as an R2R feature TSV or HDF5")
+    e.add_argument("--format", choices=["hdf5", "json", "tsv", "safetensors"],
+                   help="features: hdf5; rgb: tsv (default) or hdf5; trajectories: json; navigator: safetensors")
+    e.add_argument("--split", help="trajectories only: the evaluation split (e.g. val_unseen)")
+    e.add_argument("--out", required=True, type=Path, help="the file to write (replaced atomically)")

@@ -7,6 +7,7 @@ import os
 import sys
 from pathlib import Path
 
+from vln3d.cli.args import command
 from vln3d.errors import Vln3dError
 
 R2R_ENV, CONNECTIVITY_ENV = "VLN3D_R2R_DIR", "VLN3D_CONNECTIVITY_DIR"
@@ -15,7 +16,7 @@ EVAL_PY = {"tl": "length", "ne": "nav_error", "osr": "oracle success_rate", "sr"
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
-    e = sub.add_parser("evaluate", help="score trajectories (R2R submission format) on a split")
+    e = command(sub, "evaluate", "score trajectories (R2R submission format) on a split", cmd_evaluate)
     e.add_argument("--split", required=True, help="train | val_seen | val_unseen | any R2R_<split>.json")
     e.add_argument("--trajectories", required=True, type=Path, help="submission JSON")
     e.add_argument("--r2r-dir", type=Path, help=f"folder with R2R_<split>.json (default: ${R2R_ENV})")
@@ -23,8 +24,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--allow-missing", action="store_true", help="score a subset of the split's instructions "
                    "(default: every instruction of the split needs a trajectory)")
     e.add_argument("--json", action="store_true", help="print the metrics as JSON (vln3d's and eval.py's names)")
-    a = sub.add_parser("ablate", help="the paper's Table 2: train and evaluate its six rows (3D, RGB, RGB*, "
-                                      "3D + RGB, 3D + RGB*, 3D + RGB* with 30 actions) and write the table")
+    a = command(sub, "ablate", "the paper's Table 2: train and evaluate its six rows (3D, RGB, RGB*, "
+                               "3D + RGB, 3D + RGB*, 3D + RGB* with 30 actions) and write the table", cmd_ablate)
     a.add_argument("--config", required=True, help="an RGB-pipeline config with an ablate section")
     a.add_argument("--store", help="artifact store (default: $VLN3D_STORE, else ./store)")
     a.add_argument("--data-root", help="dataset root (Matterport3D layout)")
@@ -80,5 +81,3 @@ def format_metrics(split: str, m: dict[str, float]) -> str:
     return (f"{split}: {int(m['episodes'])} instructions  NE {m['ne']:.2f} m  SR {m['sr']:.3f}  OSR {m['osr']:.3f}  "
             f"SPL {m['spl']:.3f}  TL {m['tl']:.2f} m  nDTW {m['ndtw']:.3f}  SDTW {m['sdtw']:.3f}")
 
-
-COMMANDS = {"evaluate": cmd_evaluate, "ablate": cmd_ablate}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from vln3d.cli.args import command, common, json_flag, remote_flag
 from vln3d.cli.common import engine_of, print_json
 from vln3d.pipeline.states import Direction
 from vln3d.pipeline.sync import SyncReport, pull, push
@@ -35,3 +36,16 @@ def _render(report: SyncReport, args: argparse.Namespace) -> int:
             print(f"{len(report.not_fresh)} units are not fresh {verb} and were left out, e.g. {report.not_fresh[0]}")
         print("OK" if report.ok else "FAILED")
     return 0 if report.ok else 1
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """This module's commands, each with its handler."""
+    for name, text, handler in (
+            ("push", "send the fresh units of the --stage stages and what they need to the remote cache", cmd_push),
+            ("pull", "fetch the --stage stages' units from the remote cache (and the records of what "
+                     "they need: not their objects)", cmd_pull)):
+        x = command(sub, name, text, handler)
+        common(x)
+        x.add_argument("--stage", action="append", default=[], help="only S and what it needs (repeatable)")
+        remote_flag(x, "the remote cache")
+        json_flag(x, "the report")

@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+from vln3d import digests
+
 # Display names and units of the metrics the stages write (R2R navigation, region queries).
 COLUMNS = {"episodes": "episodes", "ne": "NE (m)", "sr": "SR", "osr": "OSR", "spl": "SPL", "tl": "TL (m)",
            "ndtw": "nDTW", "sdtw": "SDTW", "steps": "steps", "n": "queries", "acc": "acc", "bacc": "bacc"}
@@ -53,7 +55,7 @@ def _metrics(name: str, content: Mapping[str, Any]) -> list[str]:
 
 
 def _short(digest: str) -> str:
-    return digest[:19] + "..." if isinstance(digest, str) and digest.startswith("sha256:") else str(digest)
+    return digests.short(digest)
 
 
 def unit_text(detail: Mapping[str, Any]) -> str:

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
+from vln3d.cli.args import command, common, json_flag, remote_flag
 from vln3d.cli.common import engine_of, print_json
 from vln3d.cli.render import unit_text, units_text
-from vln3d.pipeline import inspect as insp
+from vln3d.pipeline import describe as insp
 from vln3d.pipeline.engine import DatasetNotBuilt
 from vln3d.pipeline.states import State
 from vln3d.pipeline.status import status
@@ -97,3 +99,25 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     else:
         print(unit_text(detail))
     return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """This module's commands, each with its handler."""
+    s = command(sub, "status", "FRESH / STALE (with the cause) / MISSING per stage and scan", cmd_status)
+    common(s)
+    s.add_argument("--stage", action="append", default=[], help="only stage S (repeatable)")
+    json_flag(s, "the rows")
+    s.add_argument("--strict", action="store_true", help="exit 1 unless everything is FRESH")
+    remote_flag(s, "add a column of what it holds (units it could give this store)")
+    s.add_argument("--detail", action="store_true", help="one line per unit that is not FRESH")
+    d = command(sub, "dag", "the stages, their inputs and outputs, in order", cmd_dag)
+    common(d, partitions=False)
+    json_flag(d, "the stages")
+    i = command(sub, "inspect", "what is stored: every stage, one stage's units, or one unit or object in detail",
+                    cmd_inspect)
+    common(i, partitions=False)
+    i.add_argument("target", nargs="?", help="a stage (its units), stage@scan (that scan's units), "
+                   "stage@scan/viewpoint or stage@* (one unit), or sha256:... (an object or run record)")
+    json_flag(i, "everything (a JSON output's full content included)")
+    i.add_argument("--png", type=Path, help="write the unit's picture (e.g. voxelize: bird's-eye + 3D view)")
+    i.add_argument("--ply", type=Path, help="export the unit's points (project) or voxel centres (voxelize)")

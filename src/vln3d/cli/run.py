@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 import shlex
 
-from vln3d.cli.args import command_flags
+from vln3d.cli.args import command, command_flags, common, json_flag, remote_flag
 from vln3d.cli.common import config_of, engine_of, print_json
 from vln3d.errors import ConfigError, DataError, SourceError
 from vln3d.pipeline.engine import Engine
@@ -105,3 +105,24 @@ def _grouped(failures: list[tuple[str, str]]) -> list[tuple[str, str, int]]:
         key = stage + "\0" + cause.replace(unit, "<unit>").replace(unit.split("@", 1)[-1], "<partition>")
         groups.setdefault(key, []).append((unit, cause))
     return [(units[0][0], units[0][1], len(units) - 1) for units in groups.values()]
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """This module's commands, each with its handler."""
+    r = command(sub, "run", "bring stages up to date: compute what is not fresh, reuse what is, write manifests",
+                    cmd_run)
+    common(r)
+    r.add_argument("--stage", action="append", default=[], help="run S and what it needs (repeatable)")
+    r.add_argument("--jobs", "-j", type=int, help="worker processes (default 1)")
+    r.add_argument("--executor", choices=["local", "ray"], help="scheduler (default local; ray: partitions as "
+                                                                "Ray tasks; the store shared, or a --remote)")
+    r.add_argument("--address", help="--executor ray: a running cluster's address (default: start a local one "
+                                     "with --jobs CPUs)")
+    r.add_argument("--keep-going", action="store_true", help="continue past failed partitions")
+    r.add_argument("--keep", action="append", metavar="STAGE", help="store a transient stage's outputs "
+                   "(project's point clouds; default: recorded, handed on, not stored; repeatable)")
+    remote_flag(r, "read through it: a unit whose key it holds is fetched, not computed")
+    r.add_argument("--push", action="store_true", help="send what this run computed to the remote")
+    r.add_argument("--force", action="store_true", help="recompute the --stage stages (or all)")
+    r.add_argument("--dry", action="store_true", help="show what would run, run nothing")
+    json_flag(r, "the report")

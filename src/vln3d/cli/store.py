@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from vln3d.cli.args import command, common, json_flag
 from vln3d.cli.common import engine_of, print_json
 from vln3d.errors import Vln3dError
 from vln3d.store.maintenance import gc, verify
@@ -40,3 +41,16 @@ def cmd_gc(args: argparse.Namespace) -> int:
         verb = "would remove" if args.dry else "removed"
         print(f"{verb} {len(rep.removed)} objects ({rep.bytes / 1e6:.2f} MB), {rep.tmp_removed} stale temp files")
     return 0
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    """This module's commands, each with its handler."""
+    v = command(sub, "verify", "re-hash every object, check records and manifests; exit 1 on damage (set aside)",
+                    cmd_verify)
+    common(v, partitions=False)
+    json_flag(v, "the report")
+    g = command(sub, "gc", "remove objects no run record or manifest references (never during a run)", cmd_gc)
+    common(g, partitions=False)
+    g.add_argument("--dry", action="store_true", help="list what would be removed, remove nothing")
+    g.add_argument("--wait", action="store_true", help="wait for running `pipeline run`s to end (default: refuse)")
+    json_flag(g, "the report")

@@ -26,6 +26,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
+from vln3d import digests
+
 
 def _docstring_lines(tree: ast.AST) -> set[int]:
     lines: set[int] = set()
@@ -195,7 +197,7 @@ class CodeDigests:
         for name, text in zip(names, texts, strict=True):
             h.update(name.encode() + b"\x01")
             h.update(stripped(text) if text is not None else getattr(fn, "__qualname__", "?").encode())
-        digest = "sha256:" + h.hexdigest()
+        digest = digests.name(h)
         self.digests[key], self._added = digest, True
         return digest
 
@@ -227,16 +229,11 @@ def vouched(recorded: Mapping[str, Any], committed: Mapping[str, Any] | None, cu
     This is the rule for old code digests: a reader checks it by opening the manifest."""
     if committed is None or committed.get("code") != current or committed.get("key") != recorded.get("key"):
         return False
-    if not is_real(committed.get("key")):
+    if not digests.is_digest(committed.get("key")):
         return False
     ours, theirs = recorded.get("outputs", {}), committed.get("outputs", {})
     return set(ours) == set(theirs) and all(
-        is_real(theirs[n].get("digest")) and theirs[n].get("digest") == ours[n].get("digest") for n in ours)
-
-
-def is_real(digest: object) -> bool:
-    """A ``sha256:<64 hex>`` digest (not a placeholder such as ``machine-dependent``)."""
-    return isinstance(digest, str) and digest.startswith("sha256:") and len(digest) == 71
+        digests.is_digest(theirs[n].get("digest")) and theirs[n].get("digest") == ours[n].get("digest") for n in ours)
 
 
 def legacy_code_digest(fn: Callable[..., object], declared: Sequence[str]) -> str:
@@ -248,4 +245,4 @@ def legacy_code_digest(fn: Callable[..., object], declared: Sequence[str]) -> st
     for name in [first.__name__ if first is not None else "", *declared]:
         text = source(name) if name else None
         h.update(text.encode() if text is not None else getattr(fn, "__qualname__", "?").encode())
-    return "sha256:" + h.hexdigest()
+    return digests.name(h)

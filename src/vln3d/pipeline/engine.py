@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from vln3d.config import COMMAND_SECTIONS, Config, RemoteOptions, RunOptions, build, plain
+from vln3d.config import Config, RemoteOptions, RunOptions, build, plain
 from vln3d.errors import ConfigError, Vln3dError
 from vln3d.pipeline.code import CodeDigests
 from vln3d.pipeline.dag import Partitions, Pipeline, load_pipeline
@@ -83,12 +83,13 @@ class Engine:
     def from_config(cls, config: Config, *, pipeline: Pipeline | None = None, store: str | None = None,
                     manifests: str | None = None, data_root: str | None = None,
                     scans: Sequence[str] = (), viewpoints: Sequence[str] = (), read_only: bool = False,
-                    remote: str | None = None) -> Engine:
-        """Resolve a config (plus CLI overrides) into an engine; unknown sections are errors."""
+                    remote: str | None = None, ignore: Collection[str] = ()) -> Engine:
+        """Resolve a config (plus CLI overrides) into an engine; unknown sections are errors, but
+        for ``ignore``: sections another command reads (the caller names them; the engine knows none)."""
         pipe = pipeline or load_pipeline(config.run.pipeline)
         known = {"dataset", *pipe.by_name}
         for section in config.sections:
-            if section in COMMAND_SECTIONS:
+            if section in ignore:
                 continue
             if section not in known:
                 raise ConfigError(

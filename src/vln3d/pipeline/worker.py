@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import vln3d
+from vln3d import digests
 from vln3d.config import RemoteOptions
 from vln3d.cpuinfo import cpu_environment
 from vln3d.errors import StageError, StoreError, Vln3dError, describe_os_error
@@ -403,7 +404,7 @@ def _freeze(value: Any) -> None:
 
 def work_dir(store_root: Path, key: str) -> Path:
     """The resumable scratch folder of one key (kept across kills until the record commits)."""
-    return store_root / "work" / key.removeprefix("sha256:")
+    return store_root / "work" / digests.hex_of(key)
 
 
 def unit_log_name(address: str, key: str) -> str:

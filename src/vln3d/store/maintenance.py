@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from vln3d import digests
+from vln3d.digests import is_digest
 from vln3d.store.codecs import object_refs, unstored
 from vln3d.store.lease import exclusive_store, try_remove_lock
 from vln3d.store.manifests import (
@@ -20,7 +22,7 @@ from vln3d.store.manifests import (
     names_objects,
     read_manifest,
 )
-from vln3d.store.objects import ObjectStore, digest_file, is_digest
+from vln3d.store.objects import ObjectStore, digest_file
 from vln3d.store.records import RecordStore
 
 if TYPE_CHECKING:
@@ -70,7 +72,7 @@ def verify(store_root: Path, manifests_root: Path | None = None, remote: RemoteC
             present.add(digest)
             continue
         aside.mkdir(parents=True, exist_ok=True)
-        dest = aside / (digest.removeprefix("sha256:") + "." + path.name.split(".", 1)[1])
+        dest = aside / (digests.hex_of(digest) + "." + path.name.split(".", 1)[1])
         os.replace(path, dest)
         rep.corrupt.append(f"{digest} ({path}): its bytes hash to something else; moved to {dest}, "
                            "the next run recomputes the units that made it")
@@ -166,12 +168,12 @@ def _gc(store_root: Path, manifests_root: Path | None, dry: bool, tmp_age_s: flo
     work = Path(store_root) / "work"
     if work.is_dir():  # scratch of finished keys (a crash between commit and cleanup)
         for d in work.iterdir():
-            if records.exists("sha256:" + d.name):
+            if records.exists(digests.name(d.name)):
                 rep.tmp_removed += 1
                 if not dry:
                     shutil.rmtree(d, ignore_errors=True)
     if not dry and (Path(store_root) / "failed").is_dir():
         for p in (Path(store_root) / "failed").rglob("*.json"):
-            if records.exists("sha256:" + p.stem):
+            if records.exists(digests.name(p.stem)):
                 os.unlink(p)
     return rep

@@ -11,24 +11,21 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
-import re
 import tempfile
 import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import BinaryIO
 
+from vln3d import digests
 from vln3d.atomic import fsync_dir
+from vln3d.digests import is_digest  # re-exported
 from vln3d.errors import CorruptObjectError
 from vln3d.hashing import sha256_hex
 
-_DIGEST_RE = re.compile(r"^sha256:[0-9a-f]{64}$")
 _CHUNK = 1 << 20
 
-
-def is_digest(text: str) -> bool:
-    """True when ``text`` is written ``sha256:<64 hex>``."""
-    return bool(_DIGEST_RE.match(text))
+_PREFIX_LEN = len(digests.PREFIX)  # sliced off on the hot paths (a method call per unit costs)
 
 
 digest_bytes = sha256_hex  # ``sha256:<hex>`` of a byte string (vln3d.hashing)
@@ -40,7 +37,7 @@ def digest_file(path: Path) -> str:
     with open(path, "rb") as f:
         while chunk := f.read(_CHUNK):
             h.update(chunk)
-    return "sha256:" + h.hexdigest()
+    return digests.name(h)
 
 
 class HashingWriter:
@@ -61,7 +58,7 @@ class HashingWriter:
 
     @property
     def digest(self) -> str:
-        return "sha256:" + self._h.hexdigest()
+        return digests.name(self._h)
 
 
 class ObjectStore:
@@ -85,12 +82,12 @@ class ObjectStore:
 
     def path(self, digest: str, ext: str) -> Path:
         """Where an object with this digest and extension lives (it may not exist)."""
-        hexd = digest.removeprefix("sha256:")
+        hexd = digests.hex_of(digest)
         return self.objects / hexd[:2] / f"{hexd[2:]}.{ext}"
 
     def has(self, digest: str, ext: str) -> bool:
         """Whether the object is in the store (not whether it is intact: :meth:`check`)."""
-        hexd = digest[7:]
+        hexd = digest[_PREFIX_LEN:]
         return os.path.exists(f"{self.objects}/{hexd[:2]}/{hexd[2:]}.{ext}")
 
     def reachable(self, digest: str, ext: str) -> bool:
@@ -144,7 +141,7 @@ class ObjectStore:
         """The path of an object given only its digest (any extension), or None."""
         if not is_digest(digest):
             raise ValueError(f"not a digest: {digest!r} (expected sha256:<64 hex>)")
-        hexd = digest.removeprefix("sha256:")
+        hexd = digests.hex_of(digest)
         folder = self.objects / hexd[:2]
         if not folder.is_dir():
             return None
@@ -238,7 +235,7 @@ class ObjectStore:
                 continue
             for p in sorted(folder.iterdir()):
                 stem = p.name.split(".", 1)[0]  # extensions may have dots (npy.zst)
-                yield "sha256:" + folder.name + stem, p
+                yield digests.name(folder.name + stem), p
 
 
 class _Discard:

@@ -17,7 +17,10 @@ from typing import Any
 
 import orjson
 
+from vln3d import digests
 from vln3d.atomic import write_bytes as atomic_write_bytes
+
+_PREFIX_LEN = len(digests.PREFIX)  # sliced off on the hot paths (a method call per unit costs)
 
 
 def record_bytes(record: dict[str, Any]) -> bytes:
@@ -26,7 +29,7 @@ def record_bytes(record: dict[str, Any]) -> bytes:
 
 
 def _split(key: str) -> tuple[str, str]:
-    hexd = key.removeprefix("sha256:")
+    hexd = digests.hex_of(key)
     return hexd[:2], hexd
 
 
@@ -62,7 +65,7 @@ class RecordStore:
         return self.runs / a / f"{hexd}.json"
 
     def exists(self, key: str) -> bool:
-        hexd = key[7:]  # string paths: this runs once per unit in every no-op plan
+        hexd = key[_PREFIX_LEN:]  # string paths: this runs once per unit in every no-op plan
         return os.path.exists(f"{self._runs_str}/{hexd[:2]}/{hexd}.json")
 
     def read(self, key: str) -> dict[str, Any] | None:

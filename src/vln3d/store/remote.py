@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any, Protocol
 from urllib.parse import parse_qsl, urlsplit, urlunsplit
 
+from vln3d import digests
 from vln3d.errors import ConfigError, CorruptObjectError, Vln3dError
 from vln3d.store.objects import digest_file
 
@@ -319,7 +320,7 @@ def _copy_hashing(src: Any, dest: Path, durable: bool = True) -> str:
         if durable:
             f.flush()
             os.fsync(f.fileno())
-    return "sha256:" + h.hexdigest()
+    return digests.name(h)
 
 
 def _check(src: Path, expect: str) -> None:

@@ -24,18 +24,19 @@ from typing import Any
 
 import orjson
 
+from vln3d import digests
 from vln3d.errors import CorruptObjectError
 from vln3d.store.records import record_bytes
 from vln3d.store.remote import Backend, RemoteError, open_backend
 
 
 def object_rel(digest: str, ext: str) -> str:
-    hexd = digest.removeprefix("sha256:")
+    hexd = digests.hex_of(digest)
     return f"objects/{hexd[:2]}/{hexd[2:]}.{ext}"
 
 
 def record_rel(key: str) -> str:
-    hexd = key.removeprefix("sha256:")
+    hexd = digests.hex_of(key)
     return f"runs/{hexd[:2]}/{hexd}.json"
 
 

@@ -1,8 +1,8 @@
 """The engine's own demo: four small stages over synthetic partitions.
 
 It exercises every engine feature — per-viewpoint, per-scan and per-all stages, ragged and
-dense arrays, JSON and MCAP outputs, seeded randomness — in a few seconds, and stands in for
-the real perception stages until they exist. Frame: metres, z up, origin at the viewpoint.
+dense arrays, JSON and MCAP outputs, seeded randomness — in a few seconds (configs/engine-demo.yaml).
+Frame: metres, z up, origin at the viewpoint.
 """
 
 from __future__ import annotations

@@ -6,13 +6,13 @@ from pathlib import Path
 from typing import Any
 
 from vln3d.config import build
+from vln3d.digests import is_digest
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.read import first_unit, unit_record, unit_values
 from vln3d.pipeline.status import status
 from vln3d.store.codecs import describe_object, output_stats, unstored
 from vln3d.store.manifests import iter_manifests, read_manifest
-from vln3d.store.objects import is_digest
 
 
 def listing(engine: Engine, target: str) -> list[dict[str, str]] | None:
