@@ -56,7 +56,7 @@ for make in (default_pipeline, navigation_pipeline, paper_pipeline, rgb_pipeline
     for s in make().stages:
         s.code_digest, s.legacy_code_digest, s.code_is_current("sha256:0")
 for c in ("default", "paper", "paper-stage3", "ablation"):
-    Engine.from_config(load_config(f"configs/{c}.yaml")).params_digests
+    Engine.from_config(load_config(f"configs/{c}.yaml"), ignore={"ablate"}).params_digests
 print([m for m in sys.argv[1].split(",") if m in sys.modules])
 """
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}

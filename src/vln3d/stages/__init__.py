@@ -77,11 +77,11 @@ def rgb_pipeline() -> Pipeline:
     """The default pipeline plus the RGB branch's features, extracted from the colour images
     (``rgb_extract`` per viewpoint, ``rgb_features`` per scan), and ``evaluate_navigator``: the
     paper's Table 2 (``pipeline ablate``)."""
-    from vln3d.stages import evaluate_navigator, rgb, train_navigator
+    from vln3d.stages import evaluate_navigator, rgb_extract, rgb_gather, train_navigator
 
     base = default_pipeline()
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
-    return Pipeline((*stages, rgb.EXTRACT_STAGE, rgb.GATHER_STAGE, train_navigator.RGB_STAGE,
+    return Pipeline((*stages, rgb_extract.STAGE, rgb_gather.STAGE, train_navigator.RGB_STAGE,
                      evaluate_navigator.RGB_STAGE), base.dataset, checks=base.checks,
                     derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks,
                     code_roots=CODE_ROOTS)
@@ -90,11 +90,11 @@ def rgb_pipeline() -> Pipeline:
 def rgb_tsv_pipeline() -> Pipeline:
     """Instructions, RGB features imported from an R2R feature TSV (``rgb_features.tsv``) and the
     navigator (``visual: rgb``), over the scans of the R2R files: the standard RGB agent on real R2R."""
-    from vln3d.stages import encode_instructions, rgb, train_navigator
+    from vln3d.stages import encode_instructions, rgb_tsv, train_navigator
     from vln3d.stages.consistency import RUN_CHECKS
     from vln3d.stages.datasets import R2R_GRAPHS
 
-    return Pipeline((encode_instructions.STAGE, rgb.TSV_STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS,
+    return Pipeline((encode_instructions.STAGE, rgb_tsv.STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS,
                     run_checks=RUN_CHECKS, code_roots=CODE_ROOTS)
 
 
@@ -102,10 +102,10 @@ def rgb_tsv_3d_pipeline() -> Pipeline:
     """The default pipeline plus RGB features imported from an R2R feature TSV (``rgb_features``,
     e.g. the release's ResNet-152-places365.tsv, as in the paper) and the navigator over both:
     the paper's stage 3, 3D + RGB(*) (configs/paper-stage3.yaml)."""
-    from vln3d.stages import evaluate_navigator, rgb, train_navigator
+    from vln3d.stages import evaluate_navigator, rgb_tsv, train_navigator
 
     base = default_pipeline()
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
-    return Pipeline((*stages, rgb.TSV_STAGE, train_navigator.RGB_STAGE, evaluate_navigator.RGB_STAGE), base.dataset,
+    return Pipeline((*stages, rgb_tsv.STAGE, train_navigator.RGB_STAGE, evaluate_navigator.RGB_STAGE), base.dataset,
                     checks=base.checks, derived={**base.derived, **evaluate_navigator.DERIVED},
                     run_checks=base.run_checks, code_roots=CODE_ROOTS)
