@@ -41,9 +41,9 @@ test: setup  ## lint + the whole test suite
 	$(BIN)/ruff check src tests benchmarks studies docs/examples
 	$(BIN)/python -m pytest -q
 
-test-fast: setup  ## the edit loop: lint + unit and engine tests, no training or subprocess runs (under a minute)
+test-fast: setup  ## the edit loop: lint + the tests marked fast (unit, the engine on its helper stages), no slow ones
 	$(BIN)/ruff check src tests benchmarks studies docs/examples
-	$(BIN)/python -m pytest -q -m "not slow" tests/unit tests/func/test_engine_run.py tests/func/test_cli.py
+	$(BIN)/python -m pytest -q -m "fast and not slow"
 
 smoke: setup  ## one scan end to end, nothing stale after, manifests unchanged
 	bash tests/smoke/run.sh

@@ -13,8 +13,8 @@ HELPERS = Path(__file__).parent / "helpers"
 sys.path.insert(0, str(HELPERS))
 
 from realdata import FULL_ROOT  # noqa: E402
-from vln3d.config import Config, RunOptions  # noqa: E402
-from vln3d.pipeline import Engine, load_pipeline  # noqa: E402
+from vln3d.config import Config, RemoteOptions, RunOptions  # noqa: E402
+from vln3d.pipeline import Engine, Pipeline, load_pipeline  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = FULL_ROOT  # $VLN3D_TEST_DATA, else ../shared/data (may not exist: tests skip, saying HOW)
@@ -43,16 +43,49 @@ def test_log(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     return path
 
 
+_TOY_DATA = object()  # data_root not given: the helper stages' folder under root
+
+
+def new_engine(root: Path, name: str = "", remote: str | RemoteOptions | None = None,
+               ref: str = "engine_stages:PIPELINE", sections: dict[str, Any] | None = None,
+               run_options: dict[str, Any] | None = None, *, pipeline: Pipeline | None = None,
+               config: Config | None = None, data_root: Any = _TOY_DATA, **kwargs: Any) -> Engine:
+    """The one engine factory of the tests. By default the helper stages (``ref``) over ``root``;
+    ``pipeline`` (an object: the project's pipelines) or ``config`` (a loaded config, its own
+    pipeline) instead. A store and manifests of their own when ``name`` is given (``store-<name>``,
+    ``m-<name>``), else ``store`` and ``manifests``; a remote cache (a URL or RemoteOptions);
+    ``run_options`` for the config's ``run:``; ``data_root`` (None: the built-in synthetic demo);
+    any other Engine.from_config keyword (store=, manifests=, scans=, ignore=, ...)."""
+    if config is None:
+        remote_options = remote if isinstance(remote, RemoteOptions) else RemoteOptions(url=remote or "")
+        run = RunOptions(pipeline=ref, **(run_options or {})) if pipeline is None else RunOptions(**(run_options or {}))
+        config = Config(run=run, sections=sections or {}, source="test", remote=remote_options)
+    kwargs.setdefault("store", str(root / (f"store-{name}" if name else "store")))
+    kwargs.setdefault("manifests", str(root / (f"m-{name}" if name else "manifests")))
+    if data_root is _TOY_DATA:
+        data_root = root / "data" if pipeline is None and config.run.pipeline == ref else None
+    if pipeline is None and config.run.pipeline == ref:
+        pipeline = load_pipeline(ref)
+    return Engine.from_config(config, pipeline=pipeline, data_root=None if data_root is None else str(data_root),
+                              **kwargs)
+
+
+
+
 @pytest.fixture
 def make_engine(tmp_path: Path) -> Callable[..., Engine]:
-    """make_engine(sections={...}, ref="engine_stages:PIPELINE", **engine kwargs)."""
+    """make_engine(sections={...}, ref="engine_stages:PIPELINE", **toy_engine kwargs) on this test's tmp_path."""
 
     def factory(sections: dict[str, Any] | None = None, ref: str = "engine_stages:PIPELINE",
                 **kwargs: Any) -> Engine:
-        config = Config(run=RunOptions(pipeline=ref), sections=sections or {}, source="test")
-        kwargs.setdefault("store", str(tmp_path / "store"))
-        kwargs.setdefault("manifests", str(tmp_path / "manifests"))
-        kwargs.setdefault("data_root", str(tmp_path / "data"))
-        return Engine.from_config(config, pipeline=load_pipeline(ref), **kwargs)
+        return new_engine(tmp_path, ref=ref, sections=sections, **kwargs)
 
     return factory
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Every unit test is in the edit loop (the ``fast`` marker); func modules mark themselves."""
+    unit = Path(__file__).parent / "unit"
+    for item in items:
+        if Path(str(item.fspath)).is_relative_to(unit):
+            item.add_marker(pytest.mark.fast)

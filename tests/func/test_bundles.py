@@ -9,6 +9,8 @@ from conftest import read_log
 from vln3d.pipeline import run
 from vln3d.pipeline.read import unit_record
 
+pytestmark = pytest.mark.fast  # in the edit loop (make test-fast)
+
 REF = "engine_stages:BATCH_PIPELINE"
 
 

@@ -9,6 +9,8 @@ import pytest
 
 from vln3d.cli import main
 
+pytestmark = pytest.mark.fast  # in the edit loop (make test-fast)
+
 
 @pytest.fixture
 def cli(tmp_path, capsys):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from conftest import new_engine
 from vln3d.cli import main
 from vln3d.config import Config, RunOptions, apply_overrides
 from vln3d.data.conf import read_conf
@@ -16,7 +17,7 @@ from vln3d.data.connectivity import load_graph
 from vln3d.data.layout import ScanLayout, view_index
 from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.errors import DataError
-from vln3d.pipeline import Engine, run
+from vln3d.pipeline import run
 from vln3d.pipeline.describe import unit_detail
 from vln3d.stages import default_pipeline
 
@@ -38,9 +39,7 @@ def data(pristine, tmp_path):
 
 
 def engine(tmp_path, data_root=None, sections=None, **kw):
-    cfg = Config(RunOptions(), sections or {}, "test")
-    return Engine.from_config(cfg, pipeline=default_pipeline(), store=str(tmp_path / "store"),
-                              manifests=str(tmp_path / "manifests"), data_root=data_root and str(data_root), **kw)
+    return new_engine(tmp_path, sections=sections, pipeline=default_pipeline(), data_root=data_root, **kw)
 
 
 def first_vp(root, scan="synth000000"):

@@ -23,8 +23,8 @@ import torch
 from device_audit import DeviceAudit
 from test_navigation_pipeline import TINY_NAV, TINY_PRETRAIN
 
+from conftest import new_engine
 from tiny_models import rgb_world, tiny_segmenter
-from vln3d.config import Config, RunOptions
 from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import outputs, unit_record
 from vln3d.stages import rgb_pipeline
@@ -51,9 +51,8 @@ def _engine(world: dict[str, Path], store: str, nav: dict, **every: object) -> E
                 "train_navigator": {**TINY_NAV, **nav}, "evaluate_navigator": {"splits": ["val_seen"]}}
     for stage in TORCH_STAGES:
         sections.setdefault(stage, {}).update(every)
-    return Engine.from_config(Config(RunOptions(), sections, "t"), pipeline=rgb_pipeline(),
-                              store=str(world["root"] / store), manifests=str(world["root"] / store / "m"),
-                              data_root=str(world["data"]))
+    return new_engine(world["root"], sections=sections, pipeline=rgb_pipeline(), store=str(world["root"] / store),
+                      manifests=str(world["root"] / store / "m"), data_root=world["data"])
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,10 @@ import pytest
 from conftest import read_log
 from vln3d.pipeline import run, status
 from vln3d.pipeline.describe import unit_detail
+from vln3d.store.maintenance import verify
 from vln3d.store.manifests import iter_manifests, read_manifest, write_manifest
+
+pytestmark = pytest.mark.fast  # in the edit loop (make test-fast)
 
 
 def computed(log) -> Counter:
@@ -163,6 +166,26 @@ def test_a_no_op_run_on_a_store_of_older_code_leaves_the_manifests(make_engine, 
         write_manifest(path, {**doc, "partitions": {k: {**e, "code": old} for k, e in doc["partitions"].items()}})
     rows = {r.stage: r for r in status(make_engine())}
     assert rows["square"].state == "STALE" and "code:" in next(iter(rows["square"].causes))
+
+
+def test_a_no_op_run_leaves_a_machine_dependent_entry_made_by_other_code(make_engine, test_log):
+    """Nothing vouches for a machine-dependent output made by older code: status reports the drift,
+    but a no-op run (which made nothing) keeps the committed entry's code line; the store's own
+    lock records the truth, and the read API still finds the unit."""
+    ref = "engine_stages:MACHINE_PIPELINE"
+    eng = make_engine(ref=ref)
+    assert run(eng, progress=False).ok
+    before = {p: p.read_bytes() for p in sorted(eng.manifests_root.rglob("*.json"))}
+    old = "sha256:" + "2" * 64
+    _set_code(eng, "square", old)
+    rows = {r.stage: r for r in status(make_engine(ref=ref))}
+    assert rows["square"].state == "STALE" and "code:" in next(iter(rows["square"].causes))
+    test_log.unlink()
+    rep = run(make_engine(ref=ref), progress=False)
+    assert rep.ok and read_log(test_log) == [] and rep.manifests_changed == []
+    assert {p: p.read_bytes() for p in sorted(eng.manifests_root.rglob("*.json"))} == before
+    assert unit_detail(make_engine(ref=ref), "square@s0/v0")["code"] == old  # the record says what made it
+    assert verify(eng.store_root, eng.manifests_root).ok
 
 
 def test_failures_keep_going_and_skip_only_dependents(make_engine, test_log):

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import new_engine
 from tiny_models import tiny_segmenter
 from vln3d.cli import main
 from vln3d.config import apply_overrides, load_config
@@ -128,8 +129,7 @@ def test_30_actions_re_evaluate_the_same_weights_without_retraining(trained: dic
 
 def _engine(world: dict[str, Path], config: str, *settings: str) -> Engine:
     cfg = apply_overrides(load_config(REPO / "configs" / config), list(settings))
-    return Engine.from_config(cfg, store=str(world["root"] / "store"), manifests=str(world["root"] / "m"),
-                              data_root=str(world["data"]))
+    return new_engine(world["root"], config=cfg, manifests=str(world["root"] / "m"), data_root=world["data"])
 
 
 def _places_tsv(world: dict[str, Path]) -> Path:

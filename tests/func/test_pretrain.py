@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import new_engine
 from vln3d.config import Config, RunOptions
 from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.models import spconv_backend
@@ -29,8 +30,8 @@ def data(tmp_path_factory):
 
 
 def engine(tmp, data):
-    return Engine.from_config(Config(RunOptions(), {"pretrain": TINY}, "t"), pipeline=default_pipeline(),
-                              store=str(tmp / "store"), manifests=str(tmp / "m"), data_root=str(data))
+    return new_engine(tmp, sections={"pretrain": TINY}, pipeline=default_pipeline(), manifests=str(tmp / "m"),
+                      data_root=data)
 
 
 @pytest.fixture(scope="module")

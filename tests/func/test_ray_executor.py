@@ -7,10 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from conftest import HELPERS, read_log
-from vln3d.config import Config, RunOptions, StageResources
+from conftest import HELPERS, new_engine, read_log
+from vln3d.config import StageResources
 from vln3d.errors import Vln3dError
-from vln3d.pipeline import Engine, load_pipeline, run
+from vln3d.pipeline import Engine, run
 from vln3d.store.manifests import iter_manifests
 
 pytest.importorskip("ray")
@@ -24,10 +24,7 @@ def ray_env(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _engine(tmp: Path, name: str, sections: dict | None = None, **run_opts) -> Engine:
-    ref = "engine_stages:PIPELINE"
-    cfg = Config(RunOptions(pipeline=ref, **run_opts), sections or {}, "test")
-    return Engine.from_config(cfg, pipeline=load_pipeline(ref), store=str(tmp / f"store-{name}"),
-                              manifests=str(tmp / f"m-{name}"), data_root=str(tmp / "data"))
+    return new_engine(tmp, name, sections=sections, run_options=run_opts)
 
 
 def test_ray_gives_the_same_results_and_manifests(tmp_path: Path, ray_env: None, test_log: Path) -> None:

@@ -11,24 +11,22 @@ from pathlib import Path
 
 import pytest
 
-from conftest import read_log, same_manifests
+from conftest import new_engine, read_log, same_manifests
 from vln3d.cli import main
-from vln3d.config import Config, RemoteOptions, RunOptions
 from vln3d.errors import ConfigError
-from vln3d.pipeline import Engine, load_pipeline, run, status
+from vln3d.pipeline import Engine, run, status
 from vln3d.pipeline.sync import pull, push
 from vln3d.store import transfer
 from vln3d.store.maintenance import verify
 from vln3d.store.objects import digest_file
 from vln3d.store.remote import DirectoryBackend, check_url, redact
 
+pytestmark = pytest.mark.fast  # in the edit loop (make test-fast)
+
 REF = "engine_stages:PIPELINE"
 
 
-def engine(tmp: Path, name: str, remote: str = "", ref: str = REF, sections: dict | None = None) -> Engine:
-    cfg = Config(RunOptions(pipeline=ref), sections or {}, "test", RemoteOptions(url=remote))
-    return Engine.from_config(cfg, pipeline=load_pipeline(ref), store=str(tmp / f"store-{name}"),
-                              manifests=str(tmp / f"m-{name}"), data_root=str(tmp / "data"))
+engine = new_engine  # engine(tmp_path, "A", remote_url, sections=...)
 
 
 def remote_objects(root: Path) -> dict[str, Path]:

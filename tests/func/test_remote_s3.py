@@ -4,15 +4,13 @@ workers that share no store, only the bucket. Skipped with the reason when the e
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
-from conftest import HELPERS, read_log, same_manifests
+from conftest import HELPERS, new_engine, read_log, same_manifests
 from s3_server import ENV, available, s3_server
-from vln3d.config import Config, RemoteOptions, RunOptions
+from vln3d.config import RemoteOptions
 from vln3d.errors import ConfigError
-from vln3d.pipeline import Engine, load_pipeline, run, status
+from vln3d.pipeline import run, status
 from vln3d.pipeline.sync import pull, push
 from vln3d.store.remote import open_backend
 
@@ -34,10 +32,7 @@ def s3(endpoint: str, monkeypatch: pytest.MonkeyPatch, request: pytest.FixtureRe
     return RemoteOptions(url=f"s3://{BUCKET}/{request.node.name.replace('[', '-').rstrip(']')}")
 
 
-def engine(tmp: Path, name: str, remote: RemoteOptions | None, ref: str = "engine_stages:PIPELINE") -> Engine:
-    cfg = Config(RunOptions(pipeline=ref), {}, "test", remote or RemoteOptions())
-    return Engine.from_config(cfg, pipeline=load_pipeline(ref), store=str(tmp / f"store-{name}"),
-                              manifests=str(tmp / f"m-{name}"), data_root=str(tmp / "data"))
+engine = new_engine  # engine(tmp_path, "A", RemoteOptions(...))
 
 
 def test_push_and_read_through_an_s3_bucket(tmp_path, s3, test_log):

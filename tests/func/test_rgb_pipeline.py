@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from test_navigation_pipeline import TINY_NAV, TINY_PRETRAIN, _weight_names
 
+from conftest import new_engine
 from tiny_models import rgb_world
 from vln3d.cli import main
 from vln3d.config import Config, RunOptions
@@ -28,8 +29,7 @@ def _engine(tmp: Path, data: Path, weights: Path, nav: dict, pipeline=None, sect
                "input_size": 32}
     sec = {"pretrain": TINY_PRETRAIN, "rgb_extract": extract, "train_navigator": {**TINY_NAV, **nav},
            **(sections or {})}
-    return Engine.from_config(Config(RunOptions(), sec, "t"), pipeline=pipeline or rgb_pipeline(),
-                              store=str(tmp / "store"), manifests=str(tmp / "m"), data_root=str(data))
+    return new_engine(tmp, sections=sec, pipeline=pipeline or rgb_pipeline(), manifests=str(tmp / "m"), data_root=data)
 
 
 def _metrics(eng: Engine) -> dict:

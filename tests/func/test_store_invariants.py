@@ -24,6 +24,8 @@ from vln3d.store.lease import run_lease
 from vln3d.store.maintenance import gc, verify
 from vln3d.store.manifests import manifest_path
 
+pytestmark = pytest.mark.fast  # in the edit loop (make test-fast)
+
 
 def _computed(log: Path, stage: str) -> list[str]:
     return sorted(line.split()[1] for line in read_log(log) if line.startswith(stage + " "))

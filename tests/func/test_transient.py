@@ -16,6 +16,8 @@ from vln3d.pipeline.describe import unit_detail
 from vln3d.pipeline.read import outputs, unit_record
 from vln3d.store.maintenance import gc, verify
 
+pytestmark = pytest.mark.fast  # in the edit loop (make test-fast)
+
 REF = "engine_stages:TRANSIENT_PIPELINE"
 
 

@@ -178,3 +178,13 @@ def test_the_engine_knows_no_command_section() -> None:
     with pytest.raises(ConfigError, match="unknown section 'ablate'"):
         Engine.from_config(cfg)
     Engine.from_config(cfg, ignore={"ablate"})
+
+
+def test_the_edit_loop_holds_the_engine_safety_tests() -> None:
+    """`make test-fast` selects by marker; the engine's own fast tests (transient outputs, bundles,
+    the remote, the store invariants) carry it."""
+    funcs = Path(__file__).resolve().parents[1] / "func"
+    for name in ("test_engine_run", "test_transient", "test_bundles", "test_remote", "test_store_invariants"):
+        assert "pytestmark = pytest.mark.fast" in (funcs / f"{name}.py").read_text(), name
+    make = (Path(__file__).resolve().parents[2] / "Makefile").read_text()
+    assert '-m "fast and not slow"' in make.split("test-fast:")[1].split("\n\n")[0]

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import new_engine
 from vln3d.config import apply_overrides, load_config
 from vln3d.errors import ConfigError
 from vln3d.pipeline import Engine, run
@@ -13,8 +14,8 @@ from vln3d.pipeline.runner import preflight
 
 
 def _engine(tmp_path: Path, *settings: str) -> Engine:
-    return Engine.from_config(apply_overrides(load_config(None), list(settings)), store=str(tmp_path / "store"),
-                              manifests=str(tmp_path / "m"))
+    config = apply_overrides(load_config(None), list(settings))
+    return new_engine(tmp_path, config=config, manifests=str(tmp_path / "m"))
 
 
 def test_a_missing_checkpoint_stops_the_run_before_anything_runs(tmp_path: Path) -> None:

@@ -29,8 +29,8 @@ from vln3d.store.manifests import (
     full_entry,
     iter_manifests,
     manifest_path,
-    masks,
     read_manifest,
+    same_run,
 )
 from vln3d.store.objects import ObjectStore
 from vln3d.store.records import RecordStore
@@ -131,7 +131,7 @@ def manifest_records(store_root: Path, manifests_root: Path, stage_name: str
             rec = records_.read(full["key"]) if full is not None else None
             if rec is None:
                 problems.append(f"{stage}@{pid}: its run record is not in store {store_root}")
-            elif rec.get("partition") != pid or not masks(entry, entry_from_record(rec)):
+            elif rec.get("partition") != pid or not same_run(entry, entry_from_record(rec)):
                 problems.append(f"{stage}@{pid}: the manifest entry disagrees with its run record")
             else:
                 records[pid] = rec

@@ -29,6 +29,7 @@ from vln3d.store.manifests import (
     full_locks_root,
     manifest_path,
     read_manifest,
+    same_run,
     write_manifest,
 )
 from vln3d.store.transfer import TransferReport
@@ -279,9 +280,13 @@ def _merge_manifest(engine: Engine, stage: Stage, scan: str, group: list[Unit],
     full_parts = {k: v for k, v in (read_manifest(lock_path) or {}).get("partitions", {}).items() if k in valid}
     for u in group:
         e = entries.get(u.partition.id) or (u.entry if u.state is State.FRESH else None)
-        if e is not None:  # complete: from the run record
-            full_parts[u.partition.id] = e
-            parts[u.partition.id] = e if full else portable_entry(e, port)
+        if e is None:
+            continue
+        full_parts[u.partition.id] = e  # complete: from the run record (this store's truth)
+        new, was = (e if full else portable_entry(e, port)), parts.get(u.partition.id)
+        computed = u.partition.id in entries and u.state is not State.FRESH
+        if computed or was is None or not same_run(was, new):
+            parts[u.partition.id] = new  # a unit found, not made, keeps its entry's code line
     if not parts:
         return False
     pd = engine.params_digests[stage.name]

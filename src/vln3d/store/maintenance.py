@@ -107,7 +107,7 @@ def _check_manifests(store_root: Path, manifests_root: Path, records: RecordStor
             if rec is None:
                 rep.absent_records.append(f"{stage}@{pid} ({scan})")
                 continue
-            wrong = [f for f, v in entry_from_record(rec).items() if not masks(entry.get(f), v)]
+            wrong = [f for f, v in entry_from_record(rec).items() if f != "code" and not masks(entry.get(f), v)]
             if rec.get("stage") != stage or rec.get("partition") != pid:
                 wrong.insert(0, f"record of {rec.get('stage')}@{rec.get('partition')}")
             if wrong:

@@ -48,6 +48,13 @@ def masks(portable: Any, full: Any) -> bool:
     return portable == full
 
 
+def same_run(entry: dict[str, Any], full: dict[str, Any]) -> bool:
+    """Whether a manifest entry and a full one (a run record's) name the same run: :func:`masks`, the
+    ``code`` line aside. It is provenance (the code that made the entry): the key and the outputs
+    are the run; status reports a store's code drift from its own records."""
+    return masks({k: v for k, v in entry.items() if k != "code"}, {k: v for k, v in full.items() if k != "code"})
+
+
 def full_entry(store_root: Path, manifests_root: Path, stage: str, scan: str, pid: str,
                entry: dict[str, Any]) -> dict[str, Any] | None:
     """The manifest ``entry`` with every digest: itself when it names them all, else this store's
@@ -56,7 +63,7 @@ def full_entry(store_root: Path, manifests_root: Path, stage: str, scan: str, pi
         return entry
     lock = read_manifest(manifest_path(full_locks_root(store_root, manifests_root), stage, scan)) or {}
     full = lock.get("partitions", {}).get(pid)
-    return full if full is not None and masks(entry, full) else None
+    return full if full is not None and same_run(entry, full) else None
 
 
 def entry_from_record(rec: dict[str, Any]) -> dict[str, Any]:
