@@ -12,18 +12,19 @@ made it (:func:`transfer_records`).
 from __future__ import annotations
 
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
-from typing import Any, Protocol, TextIO, runtime_checkable
+from typing import Any, Protocol, TextIO, TypeVar, runtime_checkable
 
 from vln3d.errors import Vln3dError
 from vln3d.progress import Progress, Tick, fmt_seconds
 
 Ref = tuple[str, str]  # (digest, ext)
+T, R = TypeVar("T"), TypeVar("R")
 FEW = 256  # below this many names, asking for each (in parallel) is cheaper than listing the whole remote
 
 
@@ -164,23 +165,18 @@ def transfer(src: Store, dst: Store, refs: Iterable[Ref], *, progress: bool = Tr
             bar.moved(Tick.CACHED)
         else:
             pending.append(r)
-    with ThreadPoolExecutor(max_workers=remote.jobs) as pool:
-        futures = {pool.submit(one, r): r for r in pending}
-        for fut in as_completed(futures):
-            try:
-                n = fut.result()
-            except (Vln3dError, OSError) as e:
-                bad.add(futures[fut])
-                rep.failed.append(str(e))
-                bar.moved(Tick.FAILED)
-                continue
-            if n < 0:  # found there when asked
-                rep.there += 1
-                bar.moved(Tick.CACHED)
-            else:
-                rep.sent += 1
-                rep.bytes += n
-                bar.moved(Tick.DONE, n)
+    for r, n in _pooled(one, pending, remote.jobs):
+        if isinstance(n, Exception):
+            bad.add(r)
+            rep.failed.append(str(n))
+            bar.moved(Tick.FAILED)
+        elif n < 0:  # found there when asked
+            rep.there += 1
+            bar.moved(Tick.CACHED)
+        else:
+            rep.sent += 1
+            rep.bytes += n
+            bar.moved(Tick.DONE, n)
     bar.close()
     rep.seconds = time.monotonic() - t0
     return rep, bad
@@ -205,16 +201,23 @@ def transfer_records(src: Records, dst: Records, keys: Iterable[str], rep: Trans
         dst.put_record(rec)
         return True
 
-    with ThreadPoolExecutor(max_workers=remote.jobs) as pool:
-        futures = {pool.submit(one, k): k for k in keys}
+    for key, moved in _pooled(one, keys, remote.jobs):
+        if isinstance(moved, Exception):
+            rep.failed.append(f"run record {key}: {moved}")
+        elif moved:
+            rep.records_sent += 1
+        else:
+            rep.records_there += 1
+    rep.seconds += time.monotonic() - t0
+
+
+def _pooled(fn: Callable[[T], R], items: Iterable[T], jobs: int) -> Iterator[tuple[T, R | Exception]]:
+    """``(item, fn(item))`` in a pool of ``jobs`` threads, as each finishes; a store's error (a
+    Vln3dError, an OSError) comes back in place of its result, anything else is raised."""
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = {pool.submit(fn, x): x for x in items}
         for fut in as_completed(futures):
             try:
-                moved = fut.result()
+                yield futures[fut], fut.result()
             except (Vln3dError, OSError) as e:
-                rep.failed.append(f"run record {futures[fut]}: {e}")
-                continue
-            if moved:
-                rep.records_sent += 1
-            else:
-                rep.records_there += 1
-    rep.seconds += time.monotonic() - t0
+                yield futures[fut], e
