@@ -24,7 +24,7 @@ from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key, keyed_params, tree_digest
 from vln3d.pipeline.stage import Partition, SourceContext, Stage
 from vln3d.pipeline.states import State
-from vln3d.pipeline.unit import Link, Outputs, Unit
+from vln3d.pipeline.unit import Link, Outputs, Unit, address
 from vln3d.store.codecs import missing_objects, unstored
 from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
 from vln3d.store.sources import SourceHashCache
@@ -163,8 +163,10 @@ class Planner:
 
     def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool,
                    links: list[tuple[str, Stage, str, str]], draft: _Draft) -> Unit:
-        base = Unit(stage.name, part, State.MISSING, params=self.engine.params[stage.name], params_digest=pd,
-                    transient=self.engine.transient_outputs(stage), force=force)
+        # the fields are gathered first and the unit made once (a no-op plan makes one per unit)
+        f: dict[str, Any] = {"stage": stage.name, "partition": part, "state": State.MISSING,
+                             "params": self.engine.params[stage.name], "params_digest": pd,
+                             "transient": self.engine.transient_outputs(stage), "force": force}
         linked, inputs, digests, waits = {}, {}, {}, ""
         for arg, producer, output, rel in links:
             kids = self.engine.children(part, producer) if rel == "finer" else \
@@ -179,52 +181,52 @@ class Planner:
                     waits = waits or f"{producer.name}@{pid}"
                 else:
                     upstream = f"{producer.name}@{pid}"
-                    return dataclasses.replace(base, state=State.BLOCKED, blocked_by=upstream, waits_on=waits,
-                                               cause=f"inputs: {upstream} is not available")
+                    return Unit(**{**f, "state": State.BLOCKED, "blocked_by": upstream, "waits_on": waits,
+                                   "cause": f"inputs: {upstream} is not available"})
             if len(got) == len(link.partitions):
                 inputs[arg] = got if link.finer else got[link.partitions[0]]
                 digests[arg] = tree_digest({k: m["digest"] for k, m in got.items()}) if link.finer \
                     else got[link.partitions[0]]["digest"]
-        unit = dataclasses.replace(base, links=linked, inputs=inputs, input_digests=digests, waits_on=waits)
+        f.update(links=linked, inputs=inputs, input_digests=digests, waits_on=waits)
         if stage.sources:
             try:
-                unit = self._with_sources(stage, part, unit)
+                f.update(self._sources_of(stage, part))
             except SourceError as e:
-                return dataclasses.replace(unit, state=State.ERROR, cause=f"{unit.address}: {e}")
+                return Unit(**{**f, "state": State.ERROR, "cause": f"{address(stage.name, part)}: {e}"})
         entry = self.manifests.entry(stage.name, part)
-        if unit.pending:  # its key is known once what it reads is computed, in this run
-            return dataclasses.replace(unit, state=State.STALE if entry is not None else State.MISSING,
-                                       cause=f"inputs: {waits} is computed first in this run")
-        unit = dataclasses.replace(unit, key=cache_key(stage.name, stage.version, part.id, pd, digests,
-                                                       unit.source_digests))
-        found = None if force else self._from_record(unit, entry)
+        if len(inputs) < len(linked):  # pending: its key is known once what it reads is computed, in this run
+            return Unit(**{**f, "state": State.STALE if entry is not None else State.MISSING,
+                           "cause": f"inputs: {waits} is computed first in this run"})
+        f["key"] = cache_key(stage.name, stage.version, part.id, pd, digests, f.get("source_digests", {}))
+        found = None if force else self._from_record(f["key"], f["transient"], entry)
         if found is not None:
-            return found
+            return Unit(**{**f, **found})
+        unit = Unit(**f)
         state, cause = self._cause(stage, unit, entry, force)
         return dataclasses.replace(unit, state=state, cause=cause)
 
-    def _from_record(self, unit: Unit, entry: dict[str, Any] | None) -> Unit | None:
-        """The unit FRESH from its run record (here, or read through from the remote); MISSING with
-        a cause when the record is there but its outputs are not; None without a record."""
-        rec = self.engine.records.read(unit.key or "")
+    def _from_record(self, key: str, transient: tuple[str, ...], entry: dict[str, Any] | None
+                     ) -> dict[str, Any] | None:
+        """The fields of a unit FRESH from its run record (here, or read through from the remote);
+        MISSING with a cause when the record is there but its outputs are not; None without one."""
+        rec = self.engine.records.read(key)
         if rec is None and self.through is not None:
-            rec = self.through.record(unit.key or "")
+            rec = self.through.record(key)
         if rec is None:
             return None
         gone = missing_objects(self.engine.objects, rec)
-        if not gone and set(unstored(rec)) - set(unit.transient):
-            return dataclasses.replace(unit, cause=f"outputs not kept ({', '.join(unstored(rec))}: transient); "
-                                                   "a run with them kept recomputes and stores them")
+        if not gone and set(unstored(rec)) - set(transient):
+            return {"cause": f"outputs not kept ({', '.join(unstored(rec))}: transient); "
+                             "a run with them kept recomputes and stores them"}
         if gone:
-            return dataclasses.replace(unit, cause=(
-                f"objects of its run record are gone from the store ({', '.join(gone)}): deleted, "
-                "set aside by `pipeline verify`, or left on a remote cache by `pipeline pull` "
-                "(give it: --remote); a run recomputes it"))
-        return dataclasses.replace(unit, state=State.FRESH, outputs=rec["outputs"], entry=entry_from_record(rec),
-                                   unpublished=unstored(rec))
+            return {"cause": (f"objects of its run record are gone from the store ({', '.join(gone)}): deleted, "
+                              "set aside by `pipeline verify`, or left on a remote cache by `pipeline pull` "
+                              "(give it: --remote); a run recomputes it")}
+        return {"state": State.FRESH, "outputs": rec["outputs"], "entry": entry_from_record(rec),
+                "unpublished": unstored(rec)}
 
-    def _with_sources(self, stage: Stage, part: Partition, unit: Unit) -> Unit:
-        """The unit with its sources resolved: their files, digests and the file status hashed."""
+    def _sources_of(self, stage: Stage, part: Partition) -> dict[str, Any]:
+        """A unit's sources resolved: their files, digests and the file status hashed (its fields)."""
         if self._sources is None:
             self._sources = self.engine.source_cache()
         ctx = SourceContext(self.engine.root, self.engine.dataset_params)
@@ -238,7 +240,7 @@ class Planner:
                 for f, path in sorted(files.items()):
                     each[f], stats[str(path)] = self._sources.digest_and_stat(Path(path))
                 digests[name] = tree_digest(each)
-        return dataclasses.replace(unit, sources=sources, source_digests=digests, source_stats=stats)
+        return {"sources": sources, "source_digests": digests, "source_stats": stats}
 
     def _cause(self, stage: Stage, unit: Unit, entry: dict[str, Any] | None, force: bool) -> tuple[State, str]:
         if force:

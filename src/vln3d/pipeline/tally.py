@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -95,6 +96,34 @@ def dry_summaries(plan: Plan) -> list[StageSummary]:
     return out
 
 
+class _Known(Mapping[str, Outputs]):
+    """address -> outputs of every unit the run has so far: those planned FRESH (read from the plan
+    when asked), then those its tasks computed or found."""
+
+    def __init__(self, plan: Plan) -> None:
+        self.plan, self.got = plan, {}
+
+    def __setitem__(self, address: str, outputs: Outputs) -> None:
+        self.got[address] = outputs
+
+    def __getitem__(self, address: str) -> Outputs:
+        got = self.got.get(address)
+        if got is not None:
+            return got
+        stage, _, pid = address.partition("@")
+        u = self.plan.unit(stage, pid)
+        if u is None or u.state is not State.FRESH or u.outputs is None:
+            raise KeyError(address)
+        return u.outputs
+
+    def __iter__(self) -> Iterator[str]:
+        yield from self.got
+        yield from (u.address for u in self.plan.all() if u.state is State.FRESH and u.address not in self.got)
+
+    def __len__(self) -> int:
+        return sum(1 for _ in self)
+
+
 @dataclass
 class _StageRun:
     stage: Stage
@@ -113,8 +142,7 @@ class Tally:
                  log: RunLog | None, out: TextIO, progress: bool, keep_going: bool) -> None:
         self.engine, self.plan, self.manifests, self.report, self.log = engine, plan, manifests, report, log
         self.out, self.progress, self.keep_going = out, progress, keep_going
-        self.known: dict[str, Outputs] = {u.address: u.outputs for u in plan.all()
-                                          if u.state is State.FRESH and u.outputs is not None}
+        self.known = _Known(plan)  # what the run has: planned FRESH, then computed or found
         self.why: dict[str, str] = {}  # address -> why its outputs are not there (failed, was skipped)
         self.counted: set[str] = set()
         self.runs: dict[str, _StageRun] = {}
@@ -285,7 +313,7 @@ def _merge_manifest(engine: Engine, stage: Stage, scan: str, group: list[Unit],
         full_parts[u.partition.id] = e  # complete: from the run record (this store's truth)
         new, was = (e if full else portable_entry(e, port)), parts.get(u.partition.id)
         computed = u.partition.id in entries and u.state is not State.FRESH
-        if computed or was is None or not same_run(was, new):
+        if computed or was is None or (was != new and not same_run(was, new)):
             parts[u.partition.id] = new  # a unit found, not made, keeps its entry's code line
     if not parts:
         return False

@@ -71,7 +71,8 @@ class Unit:
     transient: tuple[str, ...] = ()  # outputs recorded (digests) but not published
 
     def __post_init__(self) -> None:  # a member, whatever spelled it: the engine compares members
-        object.__setattr__(self, "state", State(self.state))
+        if type(self.state) is not State:
+            object.__setattr__(self, "state", State(self.state))
 
     @property
     def address(self) -> str:
