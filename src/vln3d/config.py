@@ -84,9 +84,12 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
         raise ConfigError(f"{chain[-1]}: 'base' makes a cycle: "
                           + " -> ".join(str(p) for p in (*chain, path.resolve())))
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as e:
         raise ConfigError(f"cannot read config {path}: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"config {path} is not a UTF-8 text file (byte {e.start} is {e.object[e.start]:#04x}): "
+                          "give a YAML or TOML file") from None
     try:
         data = tomllib.loads(text) if path.suffix == ".toml" else yaml.safe_load(text)
     except (yaml.YAMLError, tomllib.TOMLDecodeError) as e:

@@ -40,6 +40,9 @@ def cmd_gc(args: argparse.Namespace) -> int:
     else:
         verb = "would remove" if args.dry else "removed"
         print(f"{verb} {len(rep.removed)} objects ({rep.bytes / 1e6:.2f} MB), {rep.tmp_removed} stale temp files")
+        if rep.strays:
+            print(f"left {len(rep.strays)} things under objects/ that are no objects (first: {rep.strays[0]}): "
+                  "`pipeline verify` sets them aside")
     return 0
 
 

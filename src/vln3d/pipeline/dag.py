@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib
+import importlib.machinery
+import importlib.util
+import inspect
+import os
+import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from vln3d.errors import DagError
@@ -167,16 +174,70 @@ def relation(consumer: Stage, producer: Stage) -> str:
     return "same" if c == p else ("coarser" if p < c else "finer")
 
 
-def load_pipeline(ref: str) -> Pipeline:
-    """Import ``module:attr`` (a Pipeline or a zero-argument function returning one)."""
+def load_pipeline(ref: str, base: Path | None = None) -> Pipeline:
+    """Load ``module:attr`` from an installed module (or one on an explicit PYTHONPATH), or
+    ``path/to/file.py:attr`` (resolved against ``base``, the config's folder): a Pipeline, or a
+    function annotated ``-> Pipeline`` (only that is called). A config naming a pipeline names
+    code, as a dvc.yaml ``cmd`` does; never code found only because it sits in the working folder."""
     if ":" not in ref:
-        raise DagError(f"pipeline reference {ref!r} must be written 'module:attribute'")
-    mod_name, attr = ref.split(":", 1)
-    try:
-        obj = getattr(importlib.import_module(mod_name), attr)
-    except (ImportError, AttributeError) as e:
-        raise DagError(f"cannot load pipeline {ref!r}: {e}") from None
-    pipe = obj() if callable(obj) and not isinstance(obj, Pipeline) else obj
+        raise DagError(f"pipeline reference {ref!r} must be written 'module:attribute' (or 'file.py:attribute')")
+    mod_name, attr = ref.rsplit(":", 1)
+    if mod_name.endswith(".py"):
+        path = (Path(base or ".") / mod_name).resolve()
+        module, ref = _module_from_file(path, ref), f"{path}:{attr}"
+    else:
+        _refuse_working_folder(mod_name, ref)
+        try:
+            module = importlib.import_module(mod_name)
+        except ImportError as e:
+            raise DagError(f"cannot load pipeline {ref!r}: {e}") from None
+    if not hasattr(module, attr):
+        raise DagError(f"cannot load pipeline {ref!r}: module {module.__name__!r} has no attribute {attr!r}")
+    obj = getattr(module, attr)
+    if isinstance(obj, Pipeline):
+        return dataclasses.replace(obj, ref=ref)
+    returns = getattr(obj, "__annotations__", {}).get("return") if inspect.isfunction(obj) else None
+    if returns is not Pipeline and getattr(returns, "__name__", returns) != "Pipeline":
+        what = f"{type(obj).__name__} {getattr(obj, '__qualname__', '')}".strip()
+        raise DagError(f"{ref!r} names {what}, not a Pipeline nor a function annotated `-> Pipeline` "
+                       "(nothing was called)")
+    pipe = obj()
     if not isinstance(pipe, Pipeline):
         raise DagError(f"{ref!r} is not a Pipeline (got {type(pipe).__name__})")
     return dataclasses.replace(pipe, ref=ref)
+
+
+def _refuse_working_folder(mod_name: str, ref: str) -> None:
+    """A DagError when ``mod_name`` would be imported from the working folder only because the
+    interpreter put it on sys.path (``python -m``, ``python -c``), before anything of it runs."""
+    top = mod_name.split(".", 1)[0]
+    if top in sys.modules:
+        return
+    cwd = os.path.realpath(os.getcwd())
+    explicit = {os.path.realpath(p) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p}
+    implicit = {p for p in sys.path if p in ("", ".") or (os.path.realpath(p) == cwd and cwd not in explicit)}
+    spec = importlib.machinery.PathFinder.find_spec(top, [p for p in sys.path if p not in implicit])
+    if spec is None and importlib.machinery.PathFinder.find_spec(top, [cwd]) is not None:
+        raise DagError(f"pipeline {ref!r}: {top!r} is found only in the working folder {cwd}, which is not "
+                       "an installed package: install it, put its folder on PYTHONPATH, or name the file "
+                       f"('path/{top}.py:attr', resolved against the config's folder)")
+
+
+def _module_from_file(path: Path, ref: str) -> ModuleType:
+    """The module of a pipeline file a config names (loaded once per process, under a name of its path)."""
+    if not path.is_file():
+        raise DagError(f"pipeline {ref!r}: no file {path}")
+    name = "vln3d_pipeline_" + hashlib.sha256(str(path).encode()).hexdigest()[:12]
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise DagError(f"pipeline {ref!r}: {path} is not a Python file")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except Exception as e:
+        del sys.modules[name]
+        raise DagError(f"pipeline {ref!r}: importing {path} failed ({type(e).__name__}: {e})") from None
+    return module

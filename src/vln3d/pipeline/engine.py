@@ -10,7 +10,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from vln3d.config import Config, RemoteOptions, RunOptions, build, plain
-from vln3d.errors import ConfigError, Vln3dError
+from vln3d.errors import ConfigError, DataError, Vln3dError
+from vln3d.ids import IdError
 from vln3d.pipeline.code import CodeDigests
 from vln3d.pipeline.dag import Partitions, Pipeline, load_pipeline
 from vln3d.pipeline.keys import UnhashableError, keyed_params, params_digest
@@ -54,6 +55,10 @@ class Engine:
     def __post_init__(self) -> None:
         self.store_root = Path(self.store_root)
         self.manifests_root = Path(self.manifests_root)
+        for what, path in (("store (--store, $VLN3D_STORE)", self.store_root),
+                           ("manifests folder (--manifests, run.manifests)", self.manifests_root)):
+            if path.exists() and not path.is_dir():
+                raise ConfigError(f"the {what} {path} is a file, not a folder")
         self.data_root = Path(self.data_root) if self.data_root else None
         self.records = RecordStore(self.store_root)
         if self.remote_options.url:  # the local store, then the remote behind it (connects on first use)
@@ -86,7 +91,8 @@ class Engine:
                     remote: str | None = None, ignore: Collection[str] = ()) -> Engine:
         """Resolve a config (plus CLI overrides) into an engine; unknown sections are errors, but
         for ``ignore``: sections another command reads (the caller names them; the engine knows none)."""
-        pipe = pipeline or load_pipeline(config.run.pipeline)
+        where = Path(config.source.split(" + ")[0])  # a pipeline file a config names is found next to it
+        pipe = pipeline or load_pipeline(config.run.pipeline, where.parent if where.is_file() else None)
         known = {"dataset", *pipe.by_name}
         for section in config.sections:
             if section in ignore:
@@ -160,9 +166,12 @@ class Engine:
             raw, problems = raw.scans, list(raw.problems)
         out: dict[str, tuple[str, ...]] = {}
         for scan, vps in raw.items():
-            check_id("scan", scan)
-            for vp in vps:
-                check_id("viewpoint", vp)
+            try:
+                check_id("scan", scan)
+                for vp in vps:
+                    check_id("viewpoint", vp)
+            except IdError as e:
+                raise DataError(f"the dataset under {self.root}: {e} (scan {scan!r})") from None
             out[scan] = tuple(vps)
         if self.scans:
             unknown = [s for s in self.scans if s not in out]

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -62,6 +63,9 @@ def preflight(engine: Engine, stages: set[str]) -> None:
         problems += shared_source_problems(engine, stage) if stage.name in stages else []
     if problems:
         raise ConfigError("cannot run: " + "; ".join(problems))
+
+
+MAX_JOBS_PER_CORE = 8  # more worker processes than this per core is no plan, a typo
 
 
 @dataclass(frozen=True)
@@ -135,7 +139,12 @@ def _options(engine: Engine, keep_going: bool | None, jobs: int | None, executor
              address: str | None) -> _Options:
     """The run's options: those given, else the engine's ``run`` options (the config's ``run:``)."""
     opts = engine.run_options
-    return _Options(opts.keep_going if keep_going is None else keep_going, opts.jobs if jobs is None else jobs,
+    jobs = opts.jobs if jobs is None else jobs
+    cores = os.cpu_count() or 1
+    if not isinstance(jobs, int) or jobs < 1 or jobs > MAX_JOBS_PER_CORE * cores:
+        raise ConfigError(f"--jobs (run.jobs) {jobs!r}: give 1 to {MAX_JOBS_PER_CORE * cores} worker processes "
+                          f"(this machine has {cores} cores)")
+    return _Options(opts.keep_going if keep_going is None else keep_going, jobs,
                     opts.executor if executor is None else executor,
                     opts.ray_address if address is None else address, opts.chain)
 

@@ -12,12 +12,14 @@ from __future__ import annotations
 import io
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
 import orjson
 
+from vln3d.errors import CorruptObjectError
 from vln3d.formats.outputs import OutputSpec, RaggedValue
 from vln3d.store.mcap_io import summarize_mcap, write_mcap
 from vln3d.store.objects import ObjectStore, digest_bytes
@@ -36,8 +38,18 @@ def _load_npy(store: ObjectStore, digest: str) -> np.ndarray:
     path = store.check(digest, "npy")
     try:
         return np.load(path, mmap_mode="r", allow_pickle=False)
-    except ValueError:  # zero-size arrays cannot be memory-mapped
-        return np.load(path, allow_pickle=False)
+    except ValueError:  # zero-size arrays cannot be memory-mapped (and objects cannot be read unpickled)
+        return _plain_npy(path, lambda: np.load(path, allow_pickle=False))
+
+
+def _plain_npy(where: object, load: Callable[[], np.ndarray]) -> np.ndarray:
+    """``load()``, or a CorruptObjectError naming ``where`` when it holds no plain array (a
+    pickled object array is never unpickled)."""
+    try:
+        return load()
+    except ValueError as e:
+        raise CorruptObjectError(f"object {where} is not a plain .npy array ({e}); it is never unpickled: "
+                                 "`pipeline verify`, then rerun the stage that made it with --force") from None
 
 
 def array_stats(arr: np.ndarray) -> dict[str, Any]:
@@ -105,7 +117,7 @@ class CompressedCodec(Codec):
         import zstandard
 
         raw = zstandard.ZstdDecompressor().decompress(store.check(meta["digest"], self.ext).read_bytes())
-        return np.load(io.BytesIO(raw), allow_pickle=False)
+        return _plain_npy(meta["digest"], lambda: np.load(io.BytesIO(raw), allow_pickle=False))
 
     def stats(self, value: Any) -> dict[str, Any]:
         return array_stats(value)
@@ -250,7 +262,8 @@ def describe_object(store: ObjectStore, path: Path) -> dict[str, Any]:
     """A short description of one stored object file for ``pipeline inspect sha256:...``."""
     info: dict[str, Any] = {"path": str(path), "bytes": path.stat().st_size}
     if path.suffix == ".npy":
-        arr = np.load(path, mmap_mode="r", allow_pickle=False) if path.stat().st_size else None
+        arr = _plain_npy(path, lambda: np.load(path, mmap_mode="r", allow_pickle=False)) if path.stat().st_size \
+            else None
         if arr is not None:
             info.update(dtype=arr.dtype.name, shape=list(arr.shape))
     elif path.suffix == ".mcap":

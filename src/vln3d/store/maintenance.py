@@ -66,7 +66,8 @@ def verify(store_root: Path, manifests_root: Path | None = None, remote: RemoteC
     rep = VerifyReport()
     present = set()
     aside = quarantine_dir(store_root)
-    for digest, path in objects.iter_objects():
+    strays: list[Path] = []
+    for digest, path in objects.iter_objects(strays):
         rep.objects += 1
         if digest_file(path) == digest:
             present.add(digest)
@@ -76,6 +77,12 @@ def verify(store_root: Path, manifests_root: Path | None = None, remote: RemoteC
         os.replace(path, dest)
         rep.corrupt.append(f"{digest} ({path}): its bytes hash to something else; moved to {dest}, "
                            "the next run recomputes the units that made it")
+    for p in strays:  # not an object: set aside, so the store holds only what it names
+        aside.mkdir(parents=True, exist_ok=True)
+        dest = aside / f"stray-{p.parent.name}-{p.name}"
+        os.replace(p, dest)
+        rep.corrupt.append(f"{p}: not an object of this store (objects/ holds only ab/<62 hex>.<ext> files); "
+                           f"moved to {dest}")
     unreadable: list[str] = []
     for rec in records.iter_records(unreadable):
         rep.records += 1
@@ -121,6 +128,7 @@ class GcReport:
     bytes: int = 0
     tmp_removed: int = 0
     dry: bool = False
+    strays: list[str] = field(default_factory=list)  # under objects/ but no object: left, for verify
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -148,12 +156,14 @@ def _gc(store_root: Path, manifests_root: Path | None, dry: bool, tmp_age_s: flo
                     if names_objects(meta):
                         referenced.update(d for d, _ in object_refs(meta))
     rep = GcReport(dry=dry)
-    for digest, path in objects.iter_objects():
+    strays: list[Path] = []
+    for digest, path in objects.iter_objects(strays):
         if digest not in referenced:
             rep.removed.append(digest)
             rep.bytes += path.stat().st_size
             if not dry:
                 path.unlink()
+    rep.strays = [str(p) for p in strays]
     now = time.time()
     if objects.tmp.is_dir():
         for p in objects.tmp.rglob("*"):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import re
 import tempfile
 import threading
 from collections.abc import Iterator
@@ -26,6 +27,8 @@ from vln3d.hashing import sha256_hex
 _CHUNK = 1 << 20
 
 _PREFIX_LEN = len(digests.PREFIX)  # sliced off on the hot paths (a method call per unit costs)
+_FOLDER_RE = re.compile(r"^[0-9a-f]{2}$")
+_NAME_RE = re.compile(r"^[0-9a-f]{62}\.[A-Za-z0-9][A-Za-z0-9.]*$")
 
 
 digest_bytes = sha256_hex  # ``sha256:<hex>`` of a byte string (vln3d.hashing)
@@ -226,14 +229,21 @@ class ObjectStore:
             self._verified.add(digest)
         return p
 
-    def iter_objects(self) -> Iterator[tuple[str, Path]]:
-        """Every stored object as (digest, path)."""
+    def iter_objects(self, strays: list[Path] | None = None) -> Iterator[tuple[str, Path]]:
+        """Every stored object as (digest, path). Anything else under objects/ (a file or folder not
+        named ``ab/<62 hex>.<ext>``) is no object: skipped, and listed in ``strays`` when given."""
         if not self.objects.is_dir():
             return
         for folder in sorted(self.objects.iterdir()):
-            if not folder.is_dir():
+            if not (folder.is_dir() and _FOLDER_RE.match(folder.name)):
+                if strays is not None:
+                    strays.append(folder)
                 continue
             for p in sorted(folder.iterdir()):
+                if not (_NAME_RE.match(p.name) and p.is_file()):
+                    if strays is not None:
+                        strays.append(p)
+                    continue
                 stem = p.name.split(".", 1)[0]  # extensions may have dots (npy.zst)
                 yield digests.name(folder.name + stem), p
 
