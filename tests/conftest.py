@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -11,6 +13,8 @@ import pytest
 
 HELPERS = Path(__file__).parent / "helpers"
 sys.path.insert(0, str(HELPERS))
+# the code-digest cache is per user (~/.cache/vln3d): the tests keep theirs apart (workers inherit it)
+os.environ.setdefault("VLN3D_CACHE_DIR", tempfile.mkdtemp(prefix="vln3d-test-cache-"))
 
 from realdata import FULL_ROOT  # noqa: E402
 from vln3d.config import Config, RemoteOptions, RunOptions  # noqa: E402

@@ -58,3 +58,24 @@ def test_the_engine_names_no_package_of_the_project() -> None:
     src = (Path(code.__file__)).read_text()
     assert "vln3d.data" not in src and "CODE_FLOORS" not in src
     assert all(s.code_roots == CODE_ROOTS for s in default_pipeline().stages)
+
+
+def test_the_cache_is_a_hint_never_what_a_run_records(make_engine, tmp_path: Path, monkeypatch) -> None:
+    """A planted cache (here, the user's own: another user's store cannot hold it) may mislead
+    status, but a run records the digest of the code it imports, and re-records only with that."""
+    import json
+
+    from vln3d.pipeline import run
+
+    monkeypatch.setenv("VLN3D_CACHE_DIR", str(tmp_path / "cache"))
+    eng = make_engine()
+    assert eng.code_cache.parent == tmp_path / "cache" and eng.store_root not in eng.code_cache.parents
+    assert run(eng, progress=False).ok
+    true = {s.name: s.code_digest for s in eng.pipeline.stages}
+    doc = json.loads(eng.code_cache.read_text())
+    fake = "sha256:" + "9" * 64
+    eng.code_cache.write_text(json.dumps({**doc, "digests": {k: fake for k in doc["digests"]}}))
+    poisoned = make_engine()
+    assert poisoned.code.of(poisoned.pipeline.stages[0]) == fake  # status would believe it
+    assert run(poisoned, force=True, progress=False).ok
+    assert {r["stage"]: r["code"] for r in poisoned.records.iter_records()} == true  # the run does not

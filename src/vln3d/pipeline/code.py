@@ -116,7 +116,7 @@ def _parsed_imports(text: str, roots: tuple[str, ...]) -> tuple[str, ...]:
 class CodeDigests:
     """One engine's code digests, and what parsing found to make them, by the sha256 of each
     module's text (its imports under the stage's code roots) and of each stage's module texts
-    (its digest). Kept in the store (``cache/code.json``) by `pipeline run`, read by every
+    (its digest). Kept in the user's cache folder (``engine.code_cache``) by `pipeline run`, read by every
     command, so `pipeline status` does not parse 50 modules to learn the code is unchanged; an
     edited module is a new text, so it is parsed again. Without a ``path``, nothing is kept."""
 

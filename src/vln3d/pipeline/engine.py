@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -216,11 +217,25 @@ class Engine:
 
     @property
     def code_cache(self) -> Path:
-        """Where `pipeline run` keeps what parsing the stages' code found (vln3d.pipeline.code)."""
-        return self.store_root / "cache" / "code.json"
+        """Where `pipeline run` keeps what parsing the stages' code found (vln3d.pipeline.code): in
+        this user's own cache folder, never in the store, so another user of a shared store cannot
+        make this one's `status` call changed code unchanged (a hint only: runs record the digest
+        of the code they import, whatever the cache says)."""
+        return user_cache_dir() / "code.json"
 
     def source_cache(self) -> SourceHashCache:
         return SourceHashCache(self.store_root / "cache" / "sources.sqlite")
+
+
+def user_cache_dir() -> Path:
+    """This user's cache folder for vln3d (``$VLN3D_CACHE_DIR``, else ``$XDG_CACHE_HOME/vln3d``, else
+    ``~/.cache/vln3d``), made private to them (0700) when it is made."""
+    env = os.environ.get("VLN3D_CACHE_DIR")
+    root = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "vln3d"
+    if not root.is_dir():
+        with contextlib.suppress(OSError):  # a read-only home: the cache is optional
+            root.mkdir(parents=True, mode=0o700)
+    return root
 
 
 def _with_derived(pipe: Pipeline, stage: str, section: Mapping[str, Any], built: Mapping[str, Any]) -> dict[str, Any]:

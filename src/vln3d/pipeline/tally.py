@@ -260,7 +260,7 @@ class Tally:
         for u in sr.units:
             if u.state is not State.FRESH or u.entry is None or u.partition.id in sr.entries:
                 continue
-            current = current or self.engine.code.of(sr.stage)
+            current = current or sr.stage.code_digest  # parsed from the code: never the cache's word
             if u.entry.get("code") == current or not vouched(u.entry, self.manifests.entry(u.stage, u.partition),
                                                              current):
                 continue
