@@ -9,6 +9,7 @@ keys and wrong types are errors naming the file and the key.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import tomllib
@@ -106,6 +107,13 @@ def _read(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
         if Path(base).is_absolute():  # a config names files it travels with; a machine's paths go on the CLI
             raise ConfigError(f"{path}: 'base' {base!r} is an absolute path; name the file relative to "
                               f"{path.parent} (or give an absolute one on the command line: --config FILE)")
+        target = (path.parent / base).resolve()
+        top = (chain[0] if chain else path.resolve()).parent
+        if target.suffix not in (".yaml", ".yml", ".toml"):
+            raise ConfigError(f"{path}: 'base' {base!r} is not a config file (.yaml, .yml or .toml)")
+        if not any(target.is_relative_to(r) for r in (top.parent, Path.cwd().resolve())):
+            raise ConfigError(f"{path}: 'base' {base!r} leaves the tree of the config given (its folder {top} and the "
+                              "one above) and the working folder; give another file on the command line: --config FILE")
         merged = _read(path.parent / base, (*chain, path.resolve()))
     for name, section in data.items():
         if not isinstance(section, dict):
@@ -219,6 +227,9 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
             raise ConfigError(f"{where}: expected an integer, got {type(value).__name__} {value!r}")
         return value
     if tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads `1e300` (no dot) as text: it is a number all the same
+            with contextlib.suppress(ValueError):
+                value = float(value)
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
         if not math.isfinite(value):

@@ -121,3 +121,38 @@ def test_a_pipeline_file_is_found_next_to_its_config(tmp_path) -> None:
                              manifests=str(tmp_path / "m"), data_root=str(tmp_path / "d"))
     assert eng.pipeline.ref == f"{(folder / 'mine.py').resolve()}:make"  # what a worker loads again
     assert [s.name for s in load_pipeline(eng.pipeline.ref).stages] == [s.name for s in eng.pipeline.stages]
+
+
+def test_a_number_yaml_reads_as_text_is_a_number(tmp_path) -> None:
+    from vln3d.config import apply_overrides, load_config
+    from vln3d.pipeline import Engine
+
+    eng = Engine.from_config(apply_overrides(load_config(None), ["voxelize.voxel_xy=1e-1"]),
+                             store=str(tmp_path / "s"), manifests=str(tmp_path / "m"))
+    assert eng.params["voxelize"].voxel_xy == 0.1
+
+
+def test_a_base_that_leaves_the_config_tree_is_refused(tmp_path, monkeypatch, capsys) -> None:
+    inner = tmp_path / "a" / "b"
+    inner.mkdir(parents=True)
+    (inner / "c.yaml").write_text("base: ../../../../../../../etc/passwd\n")
+    monkeypatch.chdir(inner)
+    assert main(["--config", str(inner / "c.yaml"), "status"]) == 2
+    err = _one_line(capsys, "is not a config file")
+    assert "root:" not in err  # nothing of the file is echoed
+    (tmp_path / "far.yaml").write_text("gen: {seed: 1}\n")
+    (inner / "c.yaml").write_text("base: ../../far.yaml\n")  # two folders up: outside its tree
+    assert main(["--config", str(inner / "c.yaml"), "status"]) == 2
+    _one_line(capsys, "leaves the tree of the config given")
+
+
+def test_evaluate_on_no_trajectories_is_an_error(tmp_path, capsys) -> None:
+    from conftest import SHARED_DATA
+
+    if not (SHARED_DATA / "r2r").is_dir():
+        pytest.skip("needs the R2R files of ../shared/data")
+    (tmp_path / "t.json").write_text("[]")
+    code = main(["evaluate", "--split", "val_seen", "--trajectories", str(tmp_path / "t.json"), "--allow-missing",
+                 "--r2r-dir", str(SHARED_DATA / "r2r"), "--connectivity-dir", str(SHARED_DATA / "connectivity")])
+    assert code == 2
+    _one_line(capsys, "no trajectory of split val_seen to score")

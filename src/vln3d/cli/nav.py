@@ -52,6 +52,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     episodes = load_split(r2r, args.split)
     sub = load_submission(args.trajectories)
     means, _ = evaluate(sub, episodes, GraphCache(conn), allow_missing=args.allow_missing)
+    if not means.get("episodes"):
+        raise Vln3dError(f"{args.trajectories}: no trajectory of split {args.split} to score "
+                         f"({len(sub)} given): nothing to report")
     if args.json:
         import orjson
 
