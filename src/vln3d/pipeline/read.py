@@ -17,7 +17,7 @@ import numpy as np
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner, plan_units, planned_record
-from vln3d.pipeline.schedule import recompute_task
+from vln3d.pipeline.schedule import alone
 from vln3d.pipeline.stage import Partition
 from vln3d.pipeline.states import State
 from vln3d.pipeline.worker import TaskRun
@@ -98,7 +98,7 @@ def _recompute(engine: Engine, rec: Mapping[str, Any], names: tuple[str, ...]) -
         raise Vln3dError(f"{stage_name}@{pid}: its outputs {', '.join(names)} were not kept (a transient "
                          "stage) and the current config does not plan that run, so they cannot be recomputed: "
                          f"`pipeline run --stage {stage_name} --keep {stage_name}` with the config that made it")
-    task = recompute_task(plan, unit)
+    task = alone(plan, unit)  # its recorded producers first wherever they did not publish what it reads
     run = TaskRun(engine.pipeline, engine.store_root)
     for u in task.steps:
         run.adopt(u)

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from typing import Any
 
 from vln3d.pipeline.dag import Pipeline, relation
-from vln3d.pipeline.keys import cache_key
 from vln3d.pipeline.plan import Plan
 from vln3d.pipeline.stage import Stage
 from vln3d.pipeline.unit import Outputs, Unit
@@ -212,17 +211,4 @@ def _resolve_unit(u: Unit, pipe: Pipeline, known: Mapping[str, Outputs], why: Ma
             return u.blocked(f"{gone} {why.get(gone, 'is not available')}")
         metas = {pid: known[s][link.output] for pid, s in zip(link.partitions, srcs, strict=True)}
         values[arg] = metas if link.finer else metas[link.partitions[0]]
-    if not values:
-        return u
-    ready = len(values) == len(u.pending)
-    stage = pipe.stage(u.stage)
-    r = u.resolved(values, None)
-    key = cache_key(stage.name, stage.version, u.partition.id, u.params_digest, r.input_digests,
-                    u.source_digests) if ready else None
-    return dataclasses.replace(r, key=key)
-
-
-def recompute_task(plan: Plan, unit: Unit) -> Task:
-    """The task that recomputes a FRESH unit's unpublished outputs (the read API): its recorded
-    producers first wherever they did not publish what it reads."""
-    return alone(plan, unit)
+    return u.resolved(values, pipe.stage(u.stage).version) if values else u

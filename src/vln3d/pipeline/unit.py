@@ -11,7 +11,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from vln3d.pipeline.keys import tree_digest
+from vln3d.pipeline.keys import cache_key, tree_digest
 from vln3d.pipeline.stage import Partition
 from vln3d.pipeline.states import State
 from vln3d.store.sources import Stat
@@ -93,13 +93,16 @@ class Unit:
         or those a unit to compute will not publish (transient)."""
         return self.unpublished if self.state is State.FRESH else self.transient
 
-    def resolved(self, values: dict[str, Any], key: str | None) -> Unit:
+    def resolved(self, values: dict[str, Any], version: str) -> Unit:
         """A copy with more inputs known (arg -> meta, or {pid: meta} for a finer link) and, once
-        none is pending, its key."""
+        none is pending, its key (``version``: its stage's)."""
         inputs, digests = {**self.inputs, **values}, dict(self.input_digests)
         for arg, meta in values.items():
             digests[arg] = tree_digest({k: m["digest"] for k, m in meta.items()}) if self.links[arg].finer \
                 else meta["digest"]
+        ready = all(arg in inputs for arg in self.links)
+        key = cache_key(self.stage, version, self.partition.id, self.params_digest, digests,
+                        self.source_digests) if ready else None
         return dataclasses.replace(self, inputs=inputs, input_digests=digests, key=key)
 
     def blocked(self, upstream: str) -> Unit:

@@ -26,7 +26,7 @@ from vln3d.config import RemoteOptions
 from vln3d.cpuinfo import cpu_environment
 from vln3d.errors import StageError, StoreError, Vln3dError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
-from vln3d.pipeline.keys import KEY_SCHEMA, cache_key, to_canonical
+from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
 from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.stage import TRANSIENT_KINDS, Partition, Stage
 from vln3d.pipeline.states import Status
@@ -192,10 +192,7 @@ class TaskRun:
                 break
             values[arg] = self.outputs[src][output]
         if values and not u.blocked_by:
-            stage = self.pipeline.stage(u.stage)
-            u = u.resolved(values, None)
-            u = dataclasses.replace(u, key=cache_key(stage.name, stage.version, u.partition.id, u.params_digest,
-                                                     u.input_digests, u.source_digests))
+            u = u.resolved(values, self.pipeline.stage(u.stage).version)
         self.units[u.address] = u
         if u.blocked_by:
             return u, Result(u.stage, u.partition, u.key or "", Status.SKIPPED, error=f"inputs: {u.blocked_by}")

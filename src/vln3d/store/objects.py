@@ -12,6 +12,7 @@ import contextlib
 import hashlib
 import os
 import re
+import shutil
 import tempfile
 import threading
 from collections.abc import Iterator
@@ -120,11 +121,9 @@ class ObjectStore:
         staged = src if src.parent == self.tmp else self.new_tmp_path(ext)
         try:
             if staged is not src:
-                with open(src, "rb") as f, open(staged, "wb") as out:
-                    while chunk := f.read(_CHUNK):
-                        out.write(chunk)
-                    out.flush()
-                    os.fsync(out.fileno())
+                shutil.copyfile(src, staged)
+                with open(staged, "rb") as f:
+                    os.fsync(f.fileno())
             actual = digest_file(staged)
             if actual != digest:
                 raise CorruptObjectError(f"a copy of {digest}.{ext} offered to {self.root} hashes to {actual}: "
