@@ -68,6 +68,10 @@ class RemoteOptions:
     endpoint_url: str = ""  # an S3-compatible service (MinIO, Ceph, R2, ...); "" = $AWS_ENDPOINT_URL, else AWS
     region: str = ""  # "" = $AWS_DEFAULT_REGION, else us-east-1
     jobs: int = 8  # concurrent transfers
+    # run --remote: recompute this share of the units taken from it (0..1) before trusting them
+    check: float = 0.0
+    # refuse records on it that are not signed with the team key ($VLN3D_TEAM_KEY; docs/remote.md)
+    require_signed: bool = False
 
 
 @dataclass(frozen=True)

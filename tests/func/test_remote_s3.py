@@ -68,6 +68,25 @@ def test_pull_one_stage_and_a_corrupt_object_in_the_bucket(tmp_path, s3, test_lo
     assert not list(b.objects.tmp.iterdir())
 
 
+def test_push_compares_s3_checksums_and_replaces_a_damaged_copy_of_the_same_size(tmp_path, s3, test_log):
+    a = engine(tmp_path, "A", s3)
+    assert run(a, progress=False).ok and push(a, progress=False).ok
+    rec = next(r for r in a.records.iter_records() if r["stage"] == "square" and r["partition"] == "s0/v2")
+    digest = rec["outputs"]["y"]["digest"]
+    backend = open_backend(s3.url)
+    hexd = digest.removeprefix("sha256:")
+    rel = f"objects/{hexd[:2]}/{hexd[2:]}.npy"
+    assert backend.checksum(rel) == digest  # S3 keeps the SHA-256 of what was put
+    good = backend.read(rel)
+    flipped = good[:-1] + bytes([good[-1] ^ 1])
+    backend.client.put_object(Bucket=BUCKET, Key=f"{backend.prefix}/{rel}", Body=flipped, ChecksumAlgorithm="SHA256")
+    again = push(engine(tmp_path, "A", s3), progress=False).transfer
+    assert again.ok and again.repaired == 1 and again.sent == 1
+    assert backend.read(rel) == good
+    test_log.unlink()
+    assert run(engine(tmp_path, "B", s3), progress=False).ok and read_log(test_log) == []
+
+
 def test_missing_credentials_and_bucket_are_one_line_errors(tmp_path, s3, monkeypatch):
     b = engine(tmp_path, "B", RemoteOptions(url=f"s3://no-such-bucket-{tmp_path.name[-8:].lower()}/x"))
     with pytest.raises(Exception) as e:

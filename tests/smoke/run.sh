@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One scan end to end, three times, each on a fresh store (docs/engine.md, "Portability"):
-#  1. as this machine runs it: everything FRESH after, the store verifies, the committed
+#  1. as this machine runs it: everything FRESH after, the store verifies (every unit recomputed
+#     and compared with its record: byte for byte on one machine), the committed
 #     manifests (manifests/smoke/) unchanged and the training metrics within tolerance of
 #     tests/smoke/metrics.json. The manifests hold every bit-portable digest and write
 #     "machine-dependent" for float training's, so they are the same on any x86-64 CPU;
@@ -10,8 +11,9 @@
 #  3. as run 1 again: the store's full lock files (every digest, <store>/manifests/) identical to
 #     run 1's: on one machine even float training is bit-for-bit deterministic;
 #  4. another machine with a remote cache (docs/remote.md): run 1's store pushed to a folder
-#     remote, then an empty store reads through it: it computes nothing, is FRESH without the
-#     remote, verifies, and writes the committed manifests byte for byte.
+#     remote, then an empty store reads through it, recomputing a quarter of what it takes before
+#     trusting it (--check): it computes nothing else, is FRESH without the remote, verifies, and
+#     writes the committed manifests byte for byte.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BIN=${BIN:-.venv/bin}
@@ -22,7 +24,7 @@ run() { "$BIN/pipeline" run --config configs/smoke.yaml "$@"; }
 echo "smoke 1/4: this machine's code paths"
 run --store "$TMP/a"
 "$BIN/pipeline" status --config configs/smoke.yaml --store "$TMP/a" --strict
-"$BIN/pipeline" verify --config configs/smoke.yaml --store "$TMP/a"
+"$BIN/pipeline" verify --config configs/smoke.yaml --store "$TMP/a" --recompute 1.0 --seed 0 --quiet
 if ! git diff --exit-code -- manifests/smoke; then
   echo "smoke: the manifests changed; rerun 'make smoke' and commit manifests/smoke if intended" >&2
   exit 1
@@ -55,14 +57,17 @@ fi
 echo "smoke 4/4: an empty store reads through a remote cache that run 1 pushed to"
 "$BIN/pipeline" push --config configs/smoke.yaml --store "$TMP/a" --remote "$TMP/remote" --quiet
 "$BIN/pipeline" run --config configs/smoke.yaml --store "$TMP/d" --manifests "$TMP/manifests-d" \
-    --remote "$TMP/remote" --quiet --json > "$TMP/readthrough.json"
+    --remote "$TMP/remote" --check 0.25 --quiet --json > "$TMP/readthrough.json"
 "$BIN/python" - "$TMP/readthrough.json" <<'PY'
 import json, sys
 rep = json.load(open(sys.argv[1]))
 bad = [s for s in rep["stages"] if s["ran"] or s["remote"] != s["partitions"]]
-if not rep["ok"] or bad:
-    sys.exit(f"smoke: reading through the remote computed something, or took less than every unit: {bad}")
-print(f"read through: {sum(s['remote'] for s in rep['stages'])} units from the remote, none computed")
+wrong = [c for c in rep["checked"] if not c.startswith("match")]
+if not rep["ok"] or bad or wrong or not rep["checked"]:
+    sys.exit(f"smoke: reading through the remote computed something, took less than every unit, or a unit "
+             f"checked by recomputing it differs: {bad} {wrong}")
+print(f"read through: {sum(s['remote'] for s in rep['stages'])} units from the remote, none computed; "
+      f"{len(rep['checked'])} of them recomputed (--check 0.25), each as recorded")
 PY
 if ! diff -r manifests/smoke "$TMP/manifests-d"; then
   echo "smoke: the store that read through the remote wrote other manifests (above)" >&2

@@ -10,6 +10,7 @@ from vln3d.cli.args import command, command_flags, common, json_flag, remote_fla
 from vln3d.cli.common import config_of, engine_of, print_json
 from vln3d.errors import ConfigError, DataError, SourceError
 from vln3d.pipeline.engine import Engine
+from vln3d.pipeline.recheck import parse_amount
 from vln3d.pipeline.runner import RunReport, run
 
 
@@ -17,6 +18,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     config = config_of(args)
     if args.keep:
         config = dataclasses.replace(config, run=dataclasses.replace(config.run, keep=tuple(args.keep)))
+    if args.check is not None:
+        if args.remote is None and not config.remote.url:
+            raise ConfigError("--check: it checks what a run takes from a remote; give --remote URL too")
+        share = parse_amount(args.check, "--check")
+        if not isinstance(share, float):
+            raise ConfigError(f"--check {args.check!r}: give the share of the units taken to recompute, 0.1 to 1.0")
+        config = dataclasses.replace(config, remote=dataclasses.replace(config.remote, check=share))
     engine = engine_of(args, config)
     try:
         report = run(engine, stages=args.stage, force=args.force, dry=args.dry, keep_going=args.keep_going or None,
@@ -62,6 +70,10 @@ def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
               "counted in 'cached')")
         if report.pulled is not None and (report.pulled.sent or report.pulled.failed):
             print(report.pulled.line())
+        if report.checked:
+            good = sum(line.startswith("match") for line in report.checked)
+            print(f"checked {len(report.checked)} units taken from it by recomputing them: {good} as recorded, "
+                  f"{len(report.checked) - good} not used (computed here)")
         for f in (report.pulled.failed if report.pulled else [])[:10]:
             print(f"NOTE    {f}")
     if report.pushed is not None:
@@ -122,6 +134,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--keep", action="append", metavar="STAGE", help="store a transient stage's outputs "
                    "(project's point clouds; default: recorded, handed on, not stored; repeatable)")
     remote_flag(r, "read through it: a unit whose key it holds is fetched, not computed")
+    r.add_argument("--check", metavar="FRACTION", help="--remote: recompute this share of the units taken from "
+                   "it (0.1, 1.0) before trusting them; one whose outputs differ is not used but computed here "
+                   "(default: the config's remote.check, 0)")
     r.add_argument("--push", action="store_true", help="send what this run computed to the remote")
     r.add_argument("--force", action="store_true", help="recompute the --stage stages (or all)")
     r.add_argument("--dry", action="store_true", help="show what would run, run nothing")

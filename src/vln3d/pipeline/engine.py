@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 from collections.abc import Collection, Mapping, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -66,7 +66,9 @@ class Engine:
             from vln3d.store.remote_cache import RemoteCache
             from vln3d.store.tiered import TieredObjects
 
-            self.objects = TieredObjects(self.store_root, RemoteCache.at(**asdict(self.remote_options)))
+            self.objects = TieredObjects(self.store_root, RemoteCache.at(
+                self.remote_options.url, self.remote_options.endpoint_url, self.remote_options.region,
+                self.remote_options.jobs, require_signed=self.remote_options.require_signed))
         else:
             self.objects = ObjectStore(self.store_root)
         self.code = CodeDigests(self.code_cache)  # what an earlier run learned of the code (status need not parse it)
@@ -75,6 +77,9 @@ class Engine:
                 keyed_params(p, f"params of stage {name!r}")
             except UnhashableError as e:
                 raise ConfigError(str(e)) from None
+        if not 0.0 <= self.remote_options.check <= 1.0:
+            raise ConfigError(f"remote.check {self.remote_options.check!r}: give the share of units taken from the "
+                              "remote to recompute before trusting them, 0 to 1")
         for name in self.kept:
             stage = self.pipeline.by_name.get(name)
             if stage is None or not stage.transient:

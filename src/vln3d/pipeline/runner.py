@@ -103,7 +103,10 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
     with contextlib.ExitStack() as held, Planner(engine, through=through) as planner:
         if not dry:  # gc waits while any run may hold objects it has published but not yet recorded
             held.enter_context(run_lease(engine.store_root))
-        plan = planner.plan(targets, force=set(targets) if force else set())
+        forced = set(targets) if force else set()
+        plan = planner.plan(targets, force=forced)
+        if through is not None and through.share:  # run --remote --check: recomputed before trusted
+            plan = through.check(plan, lambda: planner.plan(targets, force=forced))
         if dry:
             report.stages = dry_summaries(plan)
             return report
@@ -168,8 +171,10 @@ def _read_through(engine: Engine, report: RunReport, *, dry: bool, push: bool, p
         return None
     if push and dry:
         raise ConfigError("--push and --dry: a dry run computes nothing to push")
+    if dry and engine.remote_options.check:
+        raise ConfigError("--check and --dry: a dry run fetches nothing to check")
     through = ReadThrough(engine, pull_objects=not dry, progress=progress, stream=stream)
-    report.remote, report.pulled = engine.remote.where, through.report
+    report.remote, report.pulled, report.checked = engine.remote.where, through.report, through.checked
     return through
 
 

@@ -25,6 +25,7 @@ from vln3d.pipeline.unit import Unit
 from vln3d.store.codecs import object_refs, published_refs
 from vln3d.store.lease import run_lease
 from vln3d.store.remote_cache import RemoteCache
+from vln3d.store.remote_lease import remote_lease
 from vln3d.store.transfer import Ref, TransferReport, transfer, transfer_records
 
 
@@ -88,14 +89,15 @@ def push_records(engine: Engine, recs: Iterable[dict[str, Any]], *, progress: bo
     remote = need_remote(engine, "pushing")
     recs = list(recs)
     local = {r for rec in recs for r in published_refs(rec) if engine.objects.has(*r)}
-    rep, bad = transfer(engine.objects, remote, local, progress=progress, stream=stream)
-    ready = [rec["key"] for rec in recs
-             if all((r in local and r not in bad) or remote.holds(*r) for r in published_refs(rec))]
-    for rec in recs:
-        if rec["key"] not in ready:
-            rep.failed.append(f"{rec['stage']}@{rec['partition']}: its run record was not sent (some of its "
-                              "objects are neither here nor on the remote)")
-    transfer_records(engine.records, remote, ready, rep)
+    with remote_lease(remote, "push", against="gc"):  # `pipeline gc --remote` waits for it
+        rep, bad = transfer(engine.objects, remote, local, progress=progress, stream=stream)
+        ready = [rec["key"] for rec in recs
+                 if all((r in local and r not in bad) or remote.holds(*r) for r in published_refs(rec))]
+        for rec in recs:
+            if rec["key"] not in ready:
+                rep.failed.append(f"{rec['stage']}@{rec['partition']}: its run record was not sent (some of its "
+                                  "objects are neither here nor on the remote)")
+        transfer_records(engine.records, remote, ready, rep)
     return rep
 
 

@@ -67,6 +67,7 @@ class RunReport:
     remote: str = ""  # the remote cache read through (redacted), "" for none
     pulled: TransferReport | None = None  # what reading through fetched
     pushed: TransferReport | None = None  # what --push sent
+    checked: list[str] = field(default_factory=list)  # run --check: "<verdict>: <unit> ..." per unit recomputed
 
     @property
     def ok(self) -> bool:
@@ -78,7 +79,7 @@ class RunReport:
                 "skipped": [{"unit": a, "cause": c} for a, c in self.skipped],
                 "manifests_changed": self.manifests_changed, "log": self.log, "remote": self.remote,
                 "pulled": self.pulled.as_dict() if self.pulled else None,
-                "pushed": self.pushed.as_dict() if self.pushed else None}
+                "pushed": self.pushed.as_dict() if self.pushed else None, "checked": self.checked}
 
 
 def dry_summaries(plan: Plan) -> list[StageSummary]:

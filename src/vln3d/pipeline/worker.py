@@ -36,6 +36,7 @@ from vln3d.store.codecs import load_artifact, materialize, missing_objects, publ
 from vln3d.store.objects import DigestOnlyStore, ObjectStore
 from vln3d.store.records import RecordStore
 from vln3d.store.remote_cache import RemoteCache
+from vln3d.store.signing import team_key
 from vln3d.store.sources import check_unchanged
 from vln3d.store.tiered import TieredObjects
 from vln3d.store.transfer import copy
@@ -136,15 +137,17 @@ def execute(pipeline: Pipeline, store_root: Path, task: Task, remote: RemoteOpti
     return TaskRun(pipeline, Path(store_root), remote).run(task)
 
 
-_REMOTES: dict[RemoteOptions, RemoteCache] = {}  # one client per remote per worker process
+_REMOTES: dict[tuple[RemoteOptions, bytes | None], RemoteCache] = {}  # one client per remote and key per process
 
 
 def remote_cache(options: RemoteOptions) -> RemoteCache:
-    """This process's :class:`~vln3d.store.remote_cache.RemoteCache` of ``options``."""
-    if options not in _REMOTES:
-        _REMOTES[options] = RemoteCache.at(options.url, options.endpoint_url, options.region, options.jobs,
-                                             listed=False)
-    return _REMOTES[options]
+    """This process's :class:`~vln3d.store.remote_cache.RemoteCache` of ``options`` (and of the
+    team key now in the environment: a record is checked with the key of the moment)."""
+    which = (options, team_key())
+    if which not in _REMOTES:
+        _REMOTES[which] = RemoteCache.at(options.url, options.endpoint_url, options.region, options.jobs,
+                                         listed=False, require_signed=options.require_signed)
+    return _REMOTES[which]
 
 
 class TaskRun:
@@ -156,8 +159,13 @@ class TaskRun:
     recorded is recomputed on demand.
     """
 
-    def __init__(self, pipeline: Pipeline, store_root: Path, remote: RemoteOptions | None = None) -> None:
+    def __init__(self, pipeline: Pipeline, store_root: Path, remote: RemoteOptions | None = None,
+                 work_root: Path | None = None) -> None:
         self.pipeline, self.store_root = pipeline, Path(store_root)
+        # where resumable stages keep their scratch: the store's work/ (resumed after a kill), or a
+        # folder of the caller's (a check recomputes from scratch, never from a checkpoint)
+        self.work_root = work_root
+        self.read_through = remote is not None and remote.check == 0  # a checked run takes no unchecked record
         self.remote = remote_cache(remote) if remote is not None and remote.url else None
         self.objects = TieredObjects(store_root, self.remote) if self.remote is not None else ObjectStore(store_root)
         self.records = RecordStore(store_root)
@@ -207,10 +215,11 @@ class TaskRun:
             self.unavailable[u.address] = "failed" if r.status is Status.FAILED else "was skipped"
         return r
 
-    def adopt(self, u: Unit) -> None:
+    def adopt(self, u: Unit, rec: Mapping[str, Any] | None = None) -> None:
         """Take a recorded unit as done in this task, without computing or locking anything (its
-        unpublished values are recomputed only when :meth:`value` asks for them)."""
-        rec = self.records.read(u.key or "")
+        unpublished values are recomputed only when :meth:`value` asks for them); its record from
+        the store unless given."""
+        rec = rec if rec is not None else self.records.read(u.key or "")
         if rec is None:
             raise StoreError(f"{u.address}: its run record {u.key} is not in store {self.store_root}")
         self.units[u.address], self.outputs[u.address], self.unstored[u.address] = u, rec["outputs"], unstored(rec)
@@ -253,7 +262,7 @@ class TaskRun:
         if task.force:
             return None
         rec = self.records.read(task.key or "")
-        via_remote = rec is None and self.remote is not None
+        via_remote = rec is None and self.remote is not None and self.read_through
         if via_remote:
             rec = self._from_remote(task)
         if (rec is not None and not missing_objects(self.objects, rec)
@@ -331,7 +340,8 @@ class TaskRun:
         sources as paths, params, and ``partition`` / ``workdir`` when it takes them."""
         kwargs: dict[str, Any] = {"p": task.params}
         if stage.resumable:
-            kwargs["workdir"] = work_dir(self.store_root, task.key or "")
+            kwargs["workdir"] = (work_dir(self.store_root, task.key or "") if self.work_root is None
+                                 else self.work_root / digests.hex_of(task.key or ""))
             kwargs["workdir"].mkdir(parents=True, exist_ok=True)
         for arg, meta in task.inputs.items():
             link = task.links.get(arg)
@@ -351,6 +361,14 @@ class TaskRun:
         if stage.wants_partition:
             kwargs["partition"] = task.partition
         return kwargs
+
+    def compute(self, task: Unit) -> Mapping[str, Any]:
+        """One unit's outputs, computed here and checked against its stage's declaration; nothing
+        published, nothing recorded (``pipeline verify --recompute``, ``run --check``)."""
+        stage = self.pipeline.stage(task.stage)
+        out = self._call(stage, task)
+        _validate(stage, task, out)
+        return out
 
     def _call(self, stage: Stage, task: Unit) -> Mapping[str, Any]:
         """Call the stage function on one unit's arguments; what it notes of how it ran is kept for

@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import orjson
+
 from vln3d import digests
 from vln3d.digests import is_digest
 from vln3d.store.codecs import object_refs, unstored
@@ -41,10 +43,18 @@ class VerifyReport:
     disagree: list[str] = field(default_factory=list)
     absent_records: list[str] = field(default_factory=list)
     on_remote: int = 0  # objects named by records that are on the remote cache, not here
+    bad_records: list[str] = field(default_factory=list)  # a record whose outputs cannot be what it says
+    suspect: list[str] = field(default_factory=list)  # one object claimed by two units whose inputs differ
+    suspect_units: list[str] = field(default_factory=list)  # their addresses (verify --recompute takes them)
+    recomputed: list[str] = field(default_factory=list)  # verify --recompute: records checked and right
+    differ: list[str] = field(default_factory=list)  # ... whose outputs are not what the unit computes
+    unchecked: list[str] = field(default_factory=list)  # ... that could not be decided
+    seed: int | None = None  # --recompute: the sample's seed
 
     @property
     def ok(self) -> bool:
-        return not self.corrupt and not self.missing and not self.disagree
+        return not (self.corrupt or self.missing or self.disagree or self.bad_records or self.differ
+                    or set(self.suspect_units) - {line.split(" ", 1)[0] for line in self.recomputed})
 
     def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__, ok=self.ok)
@@ -54,6 +64,17 @@ def quarantine_dir(store_root: Path) -> Path:
     """Where ``verify`` moves corrupt objects and unreadable records: out of the store's sight, so
     the units that made them are MISSING and the next plain run recomputes them."""
     return Path(store_root) / "corrupt"
+
+
+def quarantine_record(store_root: Path, key: str, why: str) -> Path:
+    """Set a run record aside (``<store>/corrupt/runs/<hex>.json``, with ``<hex>.why`` saying
+    why): its unit is MISSING for every command, and the next run recomputes it."""
+    src = RecordStore(store_root).path(key)
+    dest = quarantine_dir(store_root) / "runs" / src.name
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    dest.with_suffix(".why").write_text(why + "\n", encoding="utf-8")
+    os.replace(src, dest)
+    return dest
 
 
 def verify(store_root: Path, manifests_root: Path | None = None, remote: RemoteCache | None = None) -> VerifyReport:
@@ -84,15 +105,11 @@ def verify(store_root: Path, manifests_root: Path | None = None, remote: RemoteC
         rep.corrupt.append(f"{p}: not an object of this store (objects/ holds only ab/<62 hex>.<ext> files); "
                            f"moved to {dest}")
     unreadable: list[str] = []
+    claims: dict[tuple[str, bytes], dict[str, bytes]] = {}  # (stage, objects claimed) -> partition -> what it read
     for rec in records.iter_records(unreadable):
         rep.records += 1
-        for name, meta in rec["outputs"].items():
-            for digest, ext in object_refs(meta) if name not in unstored(rec) else ():
-                if digest not in present and remote is not None and remote.holds(digest, ext):
-                    rep.on_remote += 1
-                elif digest not in present:
-                    rep.missing.append(f"{digest}.{ext}: output {name!r} of "
-                                       f"{rec['stage']}@{rec['partition']} (the next run recomputes it)")
+        _check_record(store_root, objects, rec, present, remote, claims, rep)
+    _suspects(claims, rep)
     for p in unreadable:  # it holds nothing usable: moved aside, so the next run recomputes its unit
         moved = Path(p).with_suffix(".corrupt")
         os.replace(p, moved)
@@ -100,6 +117,70 @@ def verify(store_root: Path, manifests_root: Path | None = None, remote: RemoteC
     if manifests_root is not None:
         _check_manifests(Path(store_root), Path(manifests_root), records, rep)
     return rep
+
+
+def _check_record(store_root: Path, objects: ObjectStore, rec: dict[str, Any], present: set[str],
+                  remote: RemoteCache | None, claims: dict[tuple[str, bytes], dict[str, bytes]],
+                  rep: VerifyReport) -> None:
+    """One record against the objects: each it names is here (or on the remote), a JSON one
+    parses (else the record is set aside), and what the unit claims as a whole is noted for
+    :func:`_suspects`."""
+    where = f"{rec.get('stage')}@{rec.get('partition')}"
+    claimed = []
+    for name, meta in rec["outputs"].items():
+        for digest, ext in object_refs(meta) if name not in unstored(rec) else ():
+            claimed.append((name, digest))
+            if digest not in present and remote is not None and remote.holds(digest, ext):
+                rep.on_remote += 1
+            elif digest not in present:
+                rep.missing.append(f"{digest}.{ext}: output {name!r} of {where} (the next run recomputes it)")
+            elif ext == "json" and not _parses(objects, digest):
+                _set_aside(store_root, rec, f"output {name!r} ({digest}.json) is not JSON", rep)
+                return
+    if claimed:
+        note_claim(claims, rec, claimed)
+
+
+def note_claim(claims: dict[tuple[str, bytes], dict[str, bytes]], rec: dict[str, Any],
+               claimed: list[tuple[str, str]]) -> None:
+    """Note what one record claims as a whole (its published (output, object) pairs), and what its
+    unit read, for :func:`suspects`."""
+    # two units that read the same may well make the same bytes; one that reads nothing (no
+    # inputs, no sources) makes what its partition alone decides
+    read = {"inputs": rec.get("inputs", {}), "sources": rec.get("sources", {})}
+    what = orjson.dumps(read if any(read.values()) else rec.get("partition"), option=orjson.OPT_SORT_KEYS)
+    claims.setdefault((str(rec.get("stage")), orjson.dumps(sorted(claimed))), {})[str(rec.get("partition"))] = what
+
+
+def _parses(objects: ObjectStore, digest: str) -> bool:
+    try:
+        orjson.loads(objects.path(digest, "json").read_bytes())
+    except (OSError, ValueError):
+        return False
+    return True
+
+
+def _set_aside(store_root: Path, rec: dict[str, Any], why: str, rep: VerifyReport) -> None:
+    where = f"{rec.get('stage')}@{rec.get('partition')}"
+    dest = quarantine_record(store_root, str(rec["key"]), why)
+    rep.bad_records.append(f"{where}: run record {rec['key']}: {why}; set aside ({dest}), the next run recomputes it")
+
+
+def suspects(claims: dict[tuple[str, bytes], dict[str, bytes]]) -> list[tuple[str, list[str]]]:
+    """(stage, units) of the partitions of one stage whose records claim the very same objects,
+    every output, although they read different inputs: one record is likely wrong (copied,
+    swapped or forged outputs); recomputing them decides. (One output alike, an image size, a
+    shape, is common and not named.)"""
+    return [(stage, [f"{stage}@{pid}" for pid in sorted(parts)]) for (stage, _), parts in sorted(claims.items())
+            if len(parts) > 1 and len(set(parts.values())) > 1]
+
+
+def _suspects(claims: dict[tuple[str, bytes], dict[str, bytes]], rep: VerifyReport) -> None:
+    for stage, units in suspects(claims):
+        rep.suspect_units += [u for u in units if u not in rep.suspect_units]
+        rep.suspect.append(f"{', '.join(units)} claim the same objects for every output although they read "
+                           "different inputs: copied, swapped or forged outputs? "
+                           f"`pipeline verify --recompute 1 --stage {stage}` recomputes them and sets aside the wrong")
 
 
 def _check_manifests(store_root: Path, manifests_root: Path, records: RecordStore, rep: VerifyReport) -> None:

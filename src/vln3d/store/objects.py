@@ -94,6 +94,13 @@ class ObjectStore:
         hexd = digest[_PREFIX_LEN:]
         return os.path.exists(f"{self.objects}/{hexd[:2]}/{hexd[2:]}.{ext}")
 
+    def intact(self, digest: str, ext: str) -> bool | None:
+        """Whether the stored copy hashes to its name (None when there is none)."""
+        try:
+            return digest_file(self.path(digest, ext)) == digest
+        except FileNotFoundError:
+            return None
+
     def reachable(self, digest: str, ext: str) -> bool:
         """Whether a read can have it: here (a tiered store also counts its remote's)."""
         return self.has(digest, ext)

@@ -19,6 +19,7 @@ import orjson
 
 from vln3d import digests
 from vln3d.atomic import write_bytes as atomic_write_bytes
+from vln3d.store.signing import unsigned
 
 _PREFIX_LEN = len(digests.PREFIX)  # sliced off on the hot paths (a method call per unit costs)
 
@@ -59,6 +60,10 @@ class RecordStore:
 
     def put_record(self, record: dict[str, Any]) -> None:
         self.write(record)
+
+    def same_record(self, record: dict[str, Any]) -> bool:
+        mine = self.read(record["key"])
+        return mine is not None and unsigned(mine) == unsigned(record)
 
     def path(self, key: str) -> Path:
         a, hexd = _split(key)

@@ -18,6 +18,7 @@ usual files (``~/.aws/credentials``); the endpoint of an S3-compatible service f
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import hashlib
 import importlib.util
@@ -25,6 +26,7 @@ import os
 import re
 import tempfile
 import threading
+import time
 import uuid
 from pathlib import Path
 from typing import Any, Protocol
@@ -78,6 +80,12 @@ class Backend(Protocol):
     def size(self, rel: str) -> int | None: ...  # None when absent (one request: HEAD, stat)
 
     def exists(self, rel: str) -> bool: ...
+
+    def checksum(self, rel: str) -> str | None: ...  # "sha256:<hex>" of its bytes where cheap, else None
+
+    def delete(self, rel: str) -> None: ...
+
+    def ages(self, prefix: str) -> dict[str, float]: ...  # relative path -> seconds since written, partial uploads too
 
 
 class DirectoryBackend:
@@ -135,6 +143,24 @@ class DirectoryBackend:
 
     def exists(self, rel: str) -> bool:
         return (self.root / rel).exists()
+
+    def checksum(self, rel: str) -> str | None:
+        try:
+            return digest_file(self.root / rel)  # a local or mounted disk: hashing is the cheap way
+        except FileNotFoundError:
+            return None
+
+    def delete(self, rel: str) -> None:
+        (self.root / rel).unlink(missing_ok=True)
+
+    def ages(self, prefix: str) -> dict[str, float]:
+        now, out = time.time(), {}
+        for folder, _, files in os.walk(self.root / prefix):
+            for name in files:
+                p = Path(folder) / name
+                with contextlib.suppress(FileNotFoundError):
+                    out[p.relative_to(self.root).as_posix()] = now - p.stat().st_mtime
+        return out
 
 
 class S3Backend:
@@ -212,9 +238,9 @@ class S3Backend:
     def upload(self, src: Path, rel: str, expect: str = "") -> None:
         _check(src, expect)
         try:
-            if src.stat().st_size < 64 * _PART:
+            if src.stat().st_size < 64 * _PART:  # with its SHA-256, which S3 checks and keeps (checksum())
                 with open(src, "rb") as f:
-                    self.client.put_object(Bucket=self.bucket, Key=self._key(rel), Body=f)
+                    self.client.put_object(Bucket=self.bucket, Key=self._key(rel), Body=f, ChecksumAlgorithm="SHA256")
             else:  # multipart: the object appears when the last part is committed
                 self.client.upload_file(str(src), self.bucket, self._key(rel))
         except self._errors as e:
@@ -230,6 +256,37 @@ class S3Backend:
 
     def exists(self, rel: str) -> bool:
         return self.size(rel) is not None
+
+    def checksum(self, rel: str) -> str | None:
+        """The SHA-256 S3 keeps of a single-part upload (one HEAD); None for a multipart one."""
+        try:
+            head = self.client.head_object(Bucket=self.bucket, Key=self._key(rel), ChecksumMode="ENABLED")
+        except self._errors as e:
+            if _absent(e):
+                return None
+            raise self._fail("look up", rel, e) from None
+        value = head.get("ChecksumSHA256") or ""
+        if not value or "-" in value:  # absent, or a checksum of parts
+            return None
+        return digests.name(base64.b64decode(value).hex())
+
+    def delete(self, rel: str) -> None:
+        try:
+            self.client.delete_object(Bucket=self.bucket, Key=self._key(rel))
+        except self._errors as e:
+            raise self._fail("delete", rel, e) from None
+
+    def ages(self, prefix: str) -> dict[str, float]:
+        out: dict[str, float] = {}
+        strip, now = len(self._key("")), time.time()
+        try:
+            for page in self.client.get_paginator("list_objects_v2").paginate(Bucket=self.bucket,
+                                                                               Prefix=self._key(prefix)):
+                for obj in page.get("Contents", ()):
+                    out[obj["Key"][strip:]] = now - obj["LastModified"].timestamp()
+        except self._errors as e:
+            raise self._fail("list", prefix, e) from None
+        return out
 
 
 class FsspecBackend:
@@ -291,6 +348,27 @@ class FsspecBackend:
 
     def exists(self, rel: str) -> bool:
         return bool(self.fs.exists(self._path(rel)))
+
+    def checksum(self, rel: str) -> str | None:
+        return None  # no cheap content hash in general: compared by reading (records) or by size (objects)
+
+    def delete(self, rel: str) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            self.fs.rm_file(self._path(rel))
+
+    def ages(self, prefix: str) -> dict[str, float]:
+        root, now, out = self.root.lstrip("/") + "/", time.time(), {}
+        try:
+            found = self.fs.find(self._path(prefix), detail=True)
+        except FileNotFoundError:
+            return {}
+        for p, info in found.items():
+            q = p.lstrip("/")
+            when = info.get("mtime") or info.get("created") or info.get("LastModified")
+            stamp = when.timestamp() if hasattr(when, "timestamp") else float(when or now)
+            if q.startswith(root):
+                out[q[len(root):]] = now - stamp
+        return out
 
 
 def open_backend(url: str, endpoint_url: str = "", region: str = "", jobs: int = 8) -> Backend:

@@ -15,6 +15,7 @@ record whose data is not there.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import tempfile
 import threading
@@ -25,9 +26,10 @@ from typing import Any
 import orjson
 
 from vln3d import digests
-from vln3d.errors import CorruptObjectError
+from vln3d.errors import ConfigError, CorruptObjectError
 from vln3d.store.records import record_bytes
 from vln3d.store.remote import Backend, RemoteError, open_backend
+from vln3d.store.signing import TEAM_KEY_ENV, signature_problem, signed, team_key, unsigned
 
 
 def object_rel(digest: str, ext: str) -> str:
@@ -47,19 +49,27 @@ class RemoteCache:
 
     local = False
 
-    def __init__(self, backend: Backend, jobs: int = 8, listed: bool = True) -> None:
+    def __init__(self, backend: Backend, jobs: int = 8, listed: bool = True, *, require_signed: bool = False,
+                 key: bytes | None = None) -> None:
         # listed: what the remote holds is listed once (a command); else asked object by object
         # (a long-lived worker process, which must see what others pushed since it started)
         self.backend, self.jobs, self.listed = backend, jobs, listed
+        # the team key ($VLN3D_TEAM_KEY): records sent are signed with it; with require_signed a
+        # record read that is not signed with it is refused (vln3d.store.signing)
+        self.key = key if key is not None else team_key()
+        self.require_signed = require_signed
+        if require_signed and self.key is None:
+            raise ConfigError(f"remote.require_signed: records on {backend.where} must be signed with the team key, "
+                              f"and ${TEAM_KEY_ENV} is not set: set it to the team's key")
         self.where = backend.where
         self._lock = threading.Lock()
         self._index: dict[str, dict[str, int]] = {}
 
     @classmethod
     def at(cls, url: str, endpoint_url: str = "", region: str = "", jobs: int = 8,
-           listed: bool = True) -> RemoteCache:
+           listed: bool = True, require_signed: bool = False) -> RemoteCache:
         """The remote cache at ``url`` (:func:`vln3d.store.remote.open_backend`)."""
-        return cls(open_backend(url, endpoint_url, region, jobs), jobs, listed)
+        return cls(open_backend(url, endpoint_url, region, jobs), jobs, listed, require_signed=require_signed)
 
     def _listed(self, prefix: str) -> dict[str, int]:
         with self._lock:
@@ -111,8 +121,9 @@ class RemoteCache:
         return len(objs), sum(objs.values()), len(self._listed("runs/"))
 
     def read_record(self, key: str) -> dict[str, Any] | None:
-        """The remote's run record of ``key`` (None when it has none); an unreadable one, or one
-        that names another key, is a RemoteError naming it."""
+        """The remote's run record of ``key`` (None when it has none); an unreadable one, one that
+        names another key, or (``require_signed``) one not signed with the team key is a
+        RemoteError naming it."""
         if self.listed and not self.has_record(key):
             return None
         data = self.backend.read(record_rel(key))
@@ -124,7 +135,14 @@ class RemoteCache:
             rec = None
         if not isinstance(rec, dict) or rec.get("key") != key or not isinstance(rec.get("outputs"), dict):
             raise RemoteError(f"remote {self.where}: run record {record_rel(key)} is corrupt (not the record of "
-                              f"{key}); push it again from a store that has it")
+                              f"{key}); `pipeline push` or `verify --remote --repair` from a store that has it "
+                              "replaces it")
+        if self.require_signed:
+            assert self.key is not None
+            why = signature_problem(rec, self.key)
+            if why:
+                raise RemoteError(f"remote {self.where}: run record {record_rel(key)} ({rec.get('stage')}@"
+                                  f"{rec.get('partition')}) is refused: {why} (remote.require_signed)")
         return rec
 
     @contextlib.contextmanager
@@ -143,7 +161,7 @@ class RemoteCache:
                 raise CorruptObjectError(
                     f"the remote's copy of {digest}.{ext} ({self.where}/{object_rel(digest, ext)}) is corrupt or "
                     f"truncated: its {tmp.stat().st_size} bytes hash to {actual}; it was not taken "
-                    "(push it again from a store that has it)")
+                    "(`pipeline push` or `verify --remote --repair` from a store that has it replaces it)")
             yield tmp
         finally:
             tmp.unlink(missing_ok=True)
@@ -160,9 +178,39 @@ class RemoteCache:
     def scratch(self) -> None:
         return None  # the remote takes uploads from any local file
 
+    def intact(self, digest: str, ext: str) -> bool | None:
+        """Whether the remote's copy hashes to its name, where the backend says so cheaply (S3's
+        SHA-256 of a single-part upload, hashing a folder's file); None when it cannot."""
+        got = self.backend.checksum(object_rel(digest, ext))
+        return None if got is None else got == digest
+
+    def _bytes(self, record: dict[str, Any]) -> bytes:
+        return record_bytes(signed(record, self.key) if self.key is not None else record)
+
+    def same_record(self, record: dict[str, Any]) -> bool:
+        """Whether the remote's record of ``record``'s key is this one (as this process would send
+        it): compared by checksum where the backend gives one, else read and compared."""
+        rel = record_rel(record["key"])
+        got = self.backend.checksum(rel)
+        if got is not None:
+            return got == digests.name(hashlib.sha256(self._bytes(record)).hexdigest())
+        data = self.backend.read(rel)
+        try:
+            there = orjson.loads(data) if data is not None else None
+        except orjson.JSONDecodeError:
+            return False
+        return isinstance(there, dict) and unsigned(there) == unsigned(record) and (
+            self.key is None or not signature_problem(there, self.key))
+
+    def delete(self, rel: str) -> None:
+        """Remove one file of the remote (``pipeline gc --remote``)."""
+        self.backend.delete(rel)
+        self.forget()
+
     def put_record(self, record: dict[str, Any]) -> None:
-        """Upload one run record (after the objects it names), as the local store writes it."""
-        data = record_bytes(record)
+        """Upload one run record (after the objects it names), as the local store writes it; signed
+        with the team key when there is one."""
+        data = self._bytes(record)
         fd, name = tempfile.mkstemp(suffix=".json")
         try:
             with os.fdopen(fd, "wb") as f:

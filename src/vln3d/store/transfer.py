@@ -46,6 +46,7 @@ class TransferReport:
     bytes: int = 0
     records_sent: int = 0
     records_there: int = 0
+    repaired: int = 0  # push: copies on the remote that were damaged (objects) or differed (records), replaced
     failed: list[str] = field(default_factory=list)
     seconds: float = 0.0
 
@@ -58,7 +59,7 @@ class TransferReport:
         return self.bytes / 1e6 / self.seconds if self.seconds > 0 else 0.0
 
     def add(self, other: TransferReport) -> None:
-        for name in ("sent", "there", "bytes", "records_sent", "records_there", "seconds"):
+        for name in ("sent", "there", "bytes", "records_sent", "records_there", "repaired", "seconds"):
             setattr(self, name, getattr(self, name) + getattr(other, name))
         self.failed += other.failed
 
@@ -67,7 +68,9 @@ class TransferReport:
         where = "to" if self.direction is Direction.PUSH else "from"
         return (f"{self.direction} {where} {self.where}: {self.sent} objects {verb} ({self.bytes / 1e6:.2f} MB, "
                 f"{self.mb_per_s:.1f} MB/s), {self.there} already there, {len(self.failed)} failed; "
-                f"{self.records_sent} run records {verb}, {self.records_there} already there ({self.seconds:.1f} s)")
+                f"{self.records_sent} run records {verb}, {self.records_there} already there"
+                + (f"; {self.repaired} damaged or different copies there replaced" if self.repaired else "")
+                + f" ({self.seconds:.1f} s)")
 
     def as_dict(self) -> dict[str, Any]:
         return {**self.__dict__, "ok": self.ok, "mb_per_s": round(self.mb_per_s, 3)}
@@ -113,6 +116,8 @@ class Store(Protocol):
 
     def put(self, digest: str, ext: str, src: Path) -> int: ...
 
+    def intact(self, digest: str, ext: str) -> bool | None: ...  # its copy hashes to its name (None: not cheaply known)
+
     def scratch(self) -> Path | None: ...  # where a download into this store is best written
 
 
@@ -130,6 +135,8 @@ class Records(Protocol):
 
     def put_record(self, record: dict[str, Any]) -> None: ...
 
+    def same_record(self, record: dict[str, Any]) -> bool: ...  # it holds this record of its key, as it is
+
 
 def copy(src: Store, dst: Store, digest: str, ext: str) -> int:
     """One object from ``src`` into ``dst`` (hashed on the way in by ``dst.put``); its size."""
@@ -141,7 +148,9 @@ def transfer(src: Store, dst: Store, refs: Iterable[Ref], *, progress: bool = Tr
              stream: TextIO | None = None) -> tuple[TransferReport, set[Ref]]:
     """Copy objects from ``src`` to ``dst`` in a thread pool, skipping those ``dst`` holds at the same
     size (a copy of another size is a truncated one: copied again); push when ``src`` is the local
-    store, pull when ``dst`` is. Returns the report and the refs that did not make it."""
+    store, pull when ``dst`` is. A push also compares content where the remote tells it cheaply
+    (``dst.intact``: S3's SHA-256, hashing for a folder) and replaces a damaged copy. Returns the
+    report and the refs that did not make it."""
     todo = sorted(set(refs))
     direction = Direction.PUSH if src.local else Direction.PULL
     remote = dst if src.local else src
@@ -154,13 +163,20 @@ def transfer(src: Store, dst: Store, refs: Iterable[Ref], *, progress: bool = Tr
         n = dst.size(*r, few=few)
         return n is not None and n == src.size(*r, few=few)
 
+    content = src.local and not dst.local  # a push: is the remote's copy what its name says?
+    repaired: list[Ref] = []
+
     def one(r: Ref) -> int:
-        return -1 if few and there(r) else copy(src, dst, *r)
+        if (few or content) and there(r):
+            if not content or dst.intact(*r) is not False:
+                return -1
+            repaired.append(r)
+        return copy(src, dst, *r)
 
     bad: set[Ref] = set()
     pending = []
-    for r in todo:  # many names: the listings answer at once; few: asked in the pool
-        if not few and there(r):
+    for r in todo:  # many names: the listings answer at once; few (or content checked): asked in the pool
+        if not few and not content and there(r):
             rep.there += 1
             bar.moved(Tick.CACHED)
         else:
@@ -178,6 +194,7 @@ def transfer(src: Store, dst: Store, refs: Iterable[Ref], *, progress: bool = Tr
             rep.bytes += n
             bar.moved(Tick.DONE, n)
     bar.close()
+    rep.repaired += len(set(repaired) - bad)
     rep.seconds = time.monotonic() - t0
     return rep, bad
 
@@ -185,19 +202,27 @@ def transfer(src: Store, dst: Store, refs: Iterable[Ref], *, progress: bool = Tr
 def transfer_records(src: Records, dst: Records, keys: Iterable[str], rep: TransferReport,
                      records: Mapping[str, dict[str, Any]] | None = None) -> None:
     """Copy run records from ``src`` to ``dst`` (after the objects they name) into ``rep``'s counts:
-    those ``dst`` has are counted there; ``records``: the records to write, already read (and
-    checked) from ``src``, else each is read from it."""
+    those ``dst`` has are counted there (a push: only when its copy is this record, else it is
+    replaced); ``records``: the records to write, already read (and checked) from ``src``, else
+    each is read from it."""
     t0 = time.monotonic()
     keys = sorted(set(keys))
     remote = dst if src.local else src
     few = len(keys) <= FEW
 
+    push = src.local and not dst.local
+    repaired: list[str] = []
+
     def one(key: str) -> bool:
-        if dst.has_record(key, few=few):
+        if not push and dst.has_record(key, few=few):
             return False
         rec = records[key] if records is not None else src.read_record(key)
         if rec is None:
             raise Vln3dError(f"{src.where} has no run record {key}")
+        if push and dst.has_record(key, few=few):
+            if dst.same_record(rec):
+                return False
+            repaired.append(key)
         dst.put_record(rec)
         return True
 
@@ -208,6 +233,7 @@ def transfer_records(src: Records, dst: Records, keys: Iterable[str], rep: Trans
             rep.records_sent += 1
         else:
             rep.records_there += 1
+    rep.repaired += len(repaired)
     rep.seconds += time.monotonic() - t0
 
 
