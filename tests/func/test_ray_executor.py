@@ -64,3 +64,73 @@ def test_ray_resources_must_name_stages(tmp_path: Path, ray_env: None) -> None:
     eng = _engine(tmp_path, "r", resources={"nope": StageResources()})
     with pytest.raises(Vln3dError, match=r"run.resources names unknown stage\(s\) \['nope'\]"):
         run(eng, executor="ray", jobs=1, progress=False)
+
+
+DRIVER = """
+import sys
+sys.path.insert(0, {helpers!r})
+from pathlib import Path
+from conftest import new_engine
+from vln3d.pipeline import run
+eng = new_engine(Path({root!r}), "k", sections={{"gen": {{"sleep_s": 1.5}}, "square": {{}}}},
+                 run_options={{}}, data_root=Path({root!r}) / "data")
+run(eng, executor="ray", jobs=2, progress=False)
+"""
+
+
+def _records(root: Path) -> int:
+    return len(list((root / "store-k" / "runs").rglob("*.json")))
+
+
+def _driver(tmp_path: Path) -> tuple[object, list[int]]:
+    """A driver running slow units under Ray, once it has committed some (and the cluster's pids)."""
+    import subprocess
+    import sys
+    import time
+
+    from vln3d.pipeline.ray_reaper import tree
+
+    code = DRIVER.format(helpers=str(HELPERS), root=str(tmp_path))
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=str(Path(__file__).parents[1]))
+    deadline = time.monotonic() + 120
+    while _records(tmp_path) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None and _records(tmp_path) >= 2, "the driver did not get going"
+    return proc, [p for p in tree([proc.pid]) if p != proc.pid]
+
+
+def _gone(pids: list[int], within_s: float) -> list[int]:
+    import time
+
+    from vln3d.pipeline.driver import start_time
+
+    deadline = time.monotonic() + within_s
+    while time.monotonic() < deadline and any(start_time(p) for p in pids):
+        time.sleep(0.5)
+    return [p for p in pids if start_time(p)]
+
+
+def test_after_kill_9_of_the_driver_workers_commit_nothing_and_the_cluster_stops(tmp_path: Path, ray_env: None
+                                                                                  ) -> None:
+    import signal
+    import time
+
+    proc, cluster = _driver(tmp_path)
+    assert cluster  # the GCS server, the raylet, the workers
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    time.sleep(1.0)
+    after = _records(tmp_path)
+    time.sleep(6.0)  # the units in flight finish meanwhile: none of them is committed
+    assert _records(tmp_path) == after < 19
+    left = _gone(cluster, 15.0)
+    assert left == [], [Path(f"/proc/{p}/cmdline").read_bytes()[:200] for p in left]
+
+
+def test_sigterm_of_the_driver_shuts_its_cluster_down(tmp_path: Path, ray_env: None) -> None:
+    import signal
+
+    proc, cluster = _driver(tmp_path)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) != 0
+    assert _gone(cluster, 15.0) == []

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from vln3d.config import RemoteOptions
 from vln3d.pipeline.dag import Pipeline
+from vln3d.pipeline.driver import DriverToken
 from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.stage import Stage
 from vln3d.pipeline.unit import Unit
@@ -21,10 +22,10 @@ from vln3d.runtime import recording
 
 
 def execute_bundle(pipeline: Pipeline, store_root: Path, tasks: list[Task],
-                   remote: RemoteOptions | None = None) -> list[Result]:
+                   remote: RemoteOptions | None = None, driver: DriverToken | None = None) -> list[Result]:
     """Run the chains of ``tasks`` stage by stage; a batchable stage's units in one call. One
     Result per task, in order, each with its chain's results in ``chained``."""
-    chains = [(TaskRun(pipeline, Path(store_root), remote), t) for t in tasks]
+    chains = [(TaskRun(pipeline, Path(store_root), remote, driver=driver), t) for t in tasks]
     results: dict[str, Result] = {}
     for stage in pipeline.order:
         group = [(worker, u) for worker, t in chains for u in t.steps if u.stage == stage.name]

@@ -11,19 +11,29 @@ stage's Ray resources come from ``run.resources`` (``{stage: {num_cpus, num_gpus
 CPU, no GPU). A stage that fails is reported for its partition as with the local executor (not retried: stage code is
 deterministic); a Ray worker that dies (killed, out of memory, a lost node) is retried
 ``run.ray_retries`` times by Ray, then reported failed for its partition. Without ``--address``
-a local Ray instance is started with ``--jobs`` CPUs and stopped at the end.
+a local Ray instance is started with ``--jobs`` CPUs and stopped at the end, on SIGTERM / SIGINT,
+and (by :mod:`vln3d.pipeline.ray_reaper`) after a ``kill -9`` of the driver; a worker commits
+nothing once its driver is gone (:mod:`vln3d.pipeline.driver`).
 """
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
+import threading
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from vln3d.config import RemoteOptions, StageResources
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.cores import share_cores
 from vln3d.pipeline.dag import Pipeline, load_pipeline
+from vln3d.pipeline.driver import DriverToken, Heartbeat, start_time
+from vln3d.pipeline.ray_reaper import children
 from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.states import Status
 from vln3d.pipeline.worker import Result, execute, remote_cache
@@ -37,19 +47,21 @@ _PIPELINES: dict[str, Pipeline] = {}
 
 
 def _run_remote(ref: str, store_root: str, task: Task, threads: int = 1,
-                remote: RemoteOptions | None = None) -> Result:
+                remote: RemoteOptions | None = None, driver: DriverToken | None = None) -> Result:
     """Runs inside a Ray worker: the pipeline is imported once per worker process; its kernels
     use the task's CPUs. With a remote, the worker's own store and the remote stand in for a
-    shared one."""
+    shared one. Nothing is committed or published once the ``driver`` is gone."""
     share_cores(threads)
     pipe = _PIPELINES.get(ref)
     if pipe is None:
         pipe = _PIPELINES[ref] = load_pipeline(ref)
     if remote is None:
-        return execute(pipe, Path(store_root), task)
+        return execute(pipe, Path(store_root), task, driver=driver)
     root = scratch_root(remote.url)
-    result = execute(pipe, root, task, remote)
-    publish(ObjectStore(root), remote_cache(remote), result)
+    result = execute(pipe, root, task, remote, driver)
+    cache = remote_cache(remote)
+    if driver is None or driver.alive(cache):
+        publish(ObjectStore(root), cache, result)
     return result
 
 
@@ -90,9 +102,17 @@ class RayExecutor:
         self.remote_options = remote if remote is not None and remote.url else None
         self.publishes_remotely = self.remote_options is not None
         self.owns = not ray.is_initialized()
+        self._reaper: subprocess.Popen[bytes] | None = None
+        self._old_term: Any = None
         if self.owns:
             kwargs: dict[str, Any] = {"address": address} if address else {"num_cpus": jobs}
+            before = set(children().get(os.getpid(), []))
             ray.init(**kwargs, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            if not address:  # a cluster of this run's own: stopped whatever way the driver ends
+                self._reaper = _start_reaper(sorted(set(children().get(os.getpid(), [])) - before))
+            if threading.current_thread() is threading.main_thread():
+                self._old_term = signal.signal(signal.SIGTERM, _exit_on_term)
+        self.heartbeat = Heartbeat(Path(store_root), remote_cache(remote) if self.remote_options else None)
         self.remote = ray.remote(_run_remote)
 
     def _options(self, task: Task) -> dict[str, Any]:
@@ -107,10 +127,10 @@ class RayExecutor:
         for t in tasks:
             opts = self._options(t)
             pending[self.remote.options(**opts).remote(self.ref, self.store_root, t, int(opts["num_cpus"]) or 1,
-                                                         self.remote_options)] = t
+                                                         self.remote_options, self.heartbeat.token)] = t
         try:
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
+            while pending:  # waits of a second: a signal is handled between them
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
                 for ref in done:
                     task = pending.pop(ref)
                     try:
@@ -124,5 +144,26 @@ class RayExecutor:
                 ray.cancel(ref, force=True)
 
     def close(self) -> None:
+        self.heartbeat.stop()
         if self.owns:
             self.ray.shutdown()
+            if self._old_term is not None:
+                signal.signal(signal.SIGTERM, self._old_term)
+        if self._reaper is not None:
+            self._reaper.terminate()
+            self._reaper.wait(timeout=10)
+
+
+def _exit_on_term(signum: int, frame: FrameType | None) -> None:
+    """SIGTERM as an exit: the run's finally blocks shut Ray down and write what finished."""
+    raise SystemExit(128 + signum)
+
+
+def _start_reaper(roots: list[int]) -> subprocess.Popen[bytes] | None:
+    """The process that stops ``roots`` (the cluster's) if the driver dies without closing."""
+    if not roots:
+        return None
+    return subprocess.Popen([sys.executable, "-m", "vln3d.pipeline.ray_reaper", str(os.getpid()),
+                             start_time(os.getpid()), *map(str, roots)],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)

@@ -26,6 +26,7 @@ from vln3d.config import RemoteOptions
 from vln3d.cpuinfo import cpu_environment
 from vln3d.errors import StageError, StoreError, Vln3dError, describe_os_error
 from vln3d.pipeline.dag import Pipeline
+from vln3d.pipeline.driver import DriverToken
 from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
 from vln3d.pipeline.schedule import Task
 from vln3d.pipeline.stage import TRANSIENT_KINDS, Partition, Stage
@@ -122,19 +123,21 @@ def _environment() -> dict[str, str]:
     return env
 
 
-def execute(pipeline: Pipeline, store_root: Path, task: Task, remote: RemoteOptions | None = None) -> Result:
+def execute(pipeline: Pipeline, store_root: Path, task: Task, remote: RemoteOptions | None = None,
+            driver: DriverToken | None = None) -> Result:
     """Compute ``task``'s head unless its record already exists, after the units its task
     computes first (its other steps, a chain of the same partition: their results come back in
     ``Result.chained``); never raises for stage failures. A task with ``siblings`` is a bundle
     (:mod:`vln3d.pipeline.bundle`): their results come back in ``Result.bundled``. With a
-    ``remote``, inputs missing from the store are fetched from it (hashed on the way in)."""
+    ``remote``, inputs missing from the store are fetched from it (hashed on the way in). With a
+    ``driver`` (a Ray task), nothing is committed once the run that sent it is gone."""
     if task.siblings:
         from vln3d.pipeline.bundle import execute_bundle
 
-        head, *rest = execute_bundle(pipeline, Path(store_root), list(task.chains()), remote)
+        head, *rest = execute_bundle(pipeline, Path(store_root), list(task.chains()), remote, driver)
         head.bundled = rest
         return head
-    return TaskRun(pipeline, Path(store_root), remote).run(task)
+    return TaskRun(pipeline, Path(store_root), remote, driver=driver).run(task)
 
 
 _REMOTES: dict[tuple[RemoteOptions, bytes | None], RemoteCache] = {}  # one client per remote and key per process
@@ -160,8 +163,9 @@ class TaskRun:
     """
 
     def __init__(self, pipeline: Pipeline, store_root: Path, remote: RemoteOptions | None = None,
-                 work_root: Path | None = None) -> None:
+                 work_root: Path | None = None, driver: DriverToken | None = None) -> None:
         self.pipeline, self.store_root = pipeline, Path(store_root)
+        self.driver = driver  # the run that sent this task (Ray): asked before each commit
         # where resumable stages keep their scratch: the store's work/ (resumed after a kill), or a
         # folder of the caller's (a check recomputes from scratch, never from a checkpoint)
         self.work_root = work_root
@@ -314,6 +318,9 @@ class TaskRun:
             check_unchanged(task.source_stats)  # what the stage read is what the key names
             _validate(stage, task, out)
             record = self._record(stage, task, out, seconds, started, code, batch)
+            if self.driver is not None and not self.driver.alive(self.remote):
+                raise StoreError(f"{task.address}: the run that sent this task is gone (its driver, pid "
+                                 f"{self.driver.pid} on {self.driver.host}, stopped): not committed")
             self.records.write(record)
             self.records.clear_failure(task.key or "")
             if stage.resumable:
