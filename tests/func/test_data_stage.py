@@ -192,3 +192,65 @@ def test_set_overrides_are_typed():
         apply_overrides(cfg, ["scans3"])
     with pytest.raises(ConfigError, match=r"run\.jobs: expected an integer"):
         apply_overrides(cfg, ["run.jobs=two"])
+
+
+def _short_ply(path):
+    """The mesh with one face fewer declared than it holds."""
+    raw = path.read_bytes()
+    head, _, body = raw.partition(b"end_header")
+    n = int(next(line for line in head.split(b"\n") if line.startswith(b"element face")).split()[2])
+    path.write_bytes(head.replace(f"element face {n}".encode(), f"element face {n - 1}".encode()) + b"end_header"
+                     + body)
+
+
+def test_a_ply_that_declares_fewer_faces_than_it_holds_is_caught_by_check_data_and_segment(data, tmp_path, capsys):
+    from vln3d.data.ply_extent import extent_problem
+
+    mesh = ScanLayout(data, "synth000000").mesh_path
+    assert extent_problem(mesh) == ""
+    _short_ply(mesh)
+    assert "more than declared (a count cut short" in extent_problem(mesh)
+    assert main(["check-data", "--data-root", str(data), "--scan", "synth000000"]) == 1
+    out = capsys.readouterr().out
+    assert "synth000000: PROBLEMS" in out and "more than declared" in out
+    rep = run(engine(tmp_path, data), stages=["segment"], keep_going=True, progress=False)
+    causes = {u.split("/")[0]: c for u, c in rep.failures}
+    assert "segment@synth000000" in causes and "its header declares" in causes["segment@synth000000"]
+    assert not any(u.startswith("segment@synth000001") for u, _ in rep.failures)  # the other scan completes
+    other = ScanLayout(data, "synth000001").mesh_path
+    other.write_bytes(other.read_bytes()[:-7])  # truncated instead: less than declared
+    assert "less than declared" in extent_problem(other)
+
+
+def test_check_data_names_a_missing_mesh_and_a_conf_line_no_viewpoint_owns(data, capsys):
+    lay = ScanLayout(data, "synth000000")
+    lay.mesh_path.unlink()
+    conf = ScanLayout(data, "synth000001").conf_path
+    conf.write_text(conf.read_text() + "frobnicate 1 2 3\n")
+    assert main(["check-data", "--data-root", str(data)]) == 1
+    out = capsys.readouterr().out
+    assert f"missing {lay.mesh_path}" in out and "synth000000: PROBLEMS" in out
+    assert "unknown keyword 'frobnicate'" in out and "synth000001: PROBLEMS" in out
+    assert main(["check-data", "--data-root", str(data), "--headers-only"]) == 1  # the mesh's absence, still
+
+
+def test_an_r2r_episode_through_an_unknown_viewpoint_fails_encode_instructions_naming_it(data, tmp_path):
+    r2r = data / "r2r" / "R2R_train.json"
+    eps = json.loads(r2r.read_text())
+    ep = next(e for e in eps if e["scan"] == "synth000000")
+    ep["path"][1] = "f" * 32
+    r2r.write_text(json.dumps(eps))
+    rep = run(engine(tmp_path, data), stages=["encode_instructions"], keep_going=True, progress=False)
+    causes = dict(rep.failures)
+    msg = causes["encode_instructions@synth000000"]
+    assert f"episode {ep['path_id']} of scan synth000000 goes through viewpoint {'f' * 32!r}" in msg
+    assert "R2R_train.json" in msg and "synth000000_connectivity.json" in msg
+    assert "encode_instructions@synth000001" not in causes
+
+
+def test_a_bound_outside_its_range_is_a_config_error(tmp_path):
+    from vln3d.errors import ConfigError
+
+    for bad in (-1.0, 0.0):
+        with pytest.raises(ConfigError, match=r"cameras\.max_offset_m is .*give a finite number > 0"):
+            engine(tmp_path, sections={"cameras": {"max_offset_m": bad}})

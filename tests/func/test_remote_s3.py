@@ -52,14 +52,20 @@ def test_push_and_read_through_an_s3_bucket(tmp_path, s3, test_log):
             assert ENV["AWS_SECRET_ACCESS_KEY"].encode() not in f.read_bytes(), f
 
 
-def test_pull_one_stage_and_a_corrupt_object_in_the_bucket(tmp_path, s3, test_log):
+def _pushed_object(tmp_path, s3, stage: str, pid: str, output: str):
+    """Store A computed and pushed; (its record of stage@pid, that output's digest, the backend, the
+    object's path on it)."""
     a = engine(tmp_path, "A", s3)
     assert run(a, progress=False).ok and push(a, progress=False).ok
-    rec = next(r for r in a.records.iter_records() if r["stage"] == "total" and r["partition"] == "s1")
-    digest = rec["outputs"]["sum"]["digest"]
-    backend = open_backend(s3.url)
+    rec = next(r for r in a.records.iter_records() if r["stage"] == stage and r["partition"] == pid)
+    digest = rec["outputs"][output]["digest"]
     hexd = digest.removeprefix("sha256:")
-    key = f"{backend.prefix}/objects/{hexd[:2]}/{hexd[2:]}.npy"
+    return rec, digest, open_backend(s3.url), f"objects/{hexd[:2]}/{hexd[2:]}.npy"
+
+
+def test_pull_one_stage_and_a_corrupt_object_in_the_bucket(tmp_path, s3, test_log):
+    rec, digest, backend, rel = _pushed_object(tmp_path, s3, "total", "s1", "sum")
+    key = f"{backend.prefix}/{rel}"
     backend.client.put_object(Bucket=BUCKET, Key=key, Body=b"\x93NUMPY truncated")
     b = engine(tmp_path, "B", s3)
     rep = pull(b, ["total"], progress=False).transfer
@@ -69,13 +75,7 @@ def test_pull_one_stage_and_a_corrupt_object_in_the_bucket(tmp_path, s3, test_lo
 
 
 def test_push_compares_s3_checksums_and_replaces_a_damaged_copy_of_the_same_size(tmp_path, s3, test_log):
-    a = engine(tmp_path, "A", s3)
-    assert run(a, progress=False).ok and push(a, progress=False).ok
-    rec = next(r for r in a.records.iter_records() if r["stage"] == "square" and r["partition"] == "s0/v2")
-    digest = rec["outputs"]["y"]["digest"]
-    backend = open_backend(s3.url)
-    hexd = digest.removeprefix("sha256:")
-    rel = f"objects/{hexd[:2]}/{hexd[2:]}.npy"
+    _, digest, backend, rel = _pushed_object(tmp_path, s3, "square", "s0/v2", "y")
     assert backend.checksum(rel) == digest  # S3 keeps the SHA-256 of what was put
     good = backend.read(rel)
     flipped = good[:-1] + bytes([good[-1] ^ 1])

@@ -308,8 +308,9 @@ def test_status_on_a_read_only_store(make_engine, tmp_path):
 
 # -- a full disk -----------------------------------------------------------------------------------
 
-def test_a_full_disk_fails_units_in_one_line_keeps_nothing_partial_and_resumes(tmp_path):
-    """A 600 kB tmpfs (mounted in a user namespace) fills after a few units of 120 kB."""
+def _small_disk(tmp_path):
+    """(a mount point for a small tmpfs, a config of 120 kB units); skipped where no user
+    namespace can mount one."""
     mnt = tmp_path / "disk"
     mnt.mkdir()
     probe = _unshare(f"mount -t tmpfs -o size=600k tmpfs {mnt}")
@@ -317,6 +318,12 @@ def test_a_full_disk_fails_units_in_one_line_keeps_nothing_partial_and_resumes(t
         pytest.skip(f"needs unshare and user namespaces to mount a small tmpfs: {probe and probe.stderr.strip()}")
     cfg = tmp_path / "big.yaml"
     cfg.write_text("run:\n  pipeline: engine_stages:PIPELINE\ngen:\n  n: 30000\n")
+    return mnt, cfg
+
+
+def test_a_full_disk_fails_units_in_one_line_keeps_nothing_partial_and_resumes(tmp_path):
+    """A 600 kB tmpfs (mounted in a user namespace) fills after a few units of 120 kB."""
+    mnt, cfg = _small_disk(tmp_path)
     args = f"--config {cfg} --store {mnt}/store --manifests {mnt}/manifests"
     py = f"{os.sys.executable} -m vln3d"
     script = (f"mount -t tmpfs -o size=600k tmpfs {mnt} && cd {tmp_path} && "
@@ -337,3 +344,24 @@ def test_a_full_disk_fails_units_in_one_line_keeps_nothing_partial_and_resumes(t
     gen_runs = [line for line in read_log(log) if line.startswith("gen ")]
     assert 0 < failed_gen < 8 and len(set(gen_runs)) == 8
     assert len(gen_runs) == 8 + failed_gen, "a unit that finished before the disk filled was computed again"
+
+
+def test_a_disk_that_fills_while_manifests_are_written_names_them_and_the_summary_still_prints(tmp_path):
+    """Disks that fill at different moments (issue 29: when the manifests no longer fit, the run
+    ended with one line naming no unit or path, and no table): each run names what failed, prints
+    its table, exits 1; at some sizes it is the manifests."""
+    mnt, cfg = _small_disk(tmp_path)
+    manifests_named = 0
+    for size in ("130k", "200k", "260k", "330k", "400k"):
+        args = f"--config {cfg} --store {mnt}/store --manifests {mnt}/manifests --data-root {tmp_path}/data"
+        script = (f"mount -t tmpfs -o size={size} tmpfs {mnt} && cd {tmp_path} && "
+                  f"{{ {os.sys.executable} -m vln3d run --quiet --keep-going {args} > out 2> err; echo $? > rc; }}")
+        subprocess.run(["unshare", "-rm", "sh", "-c", script], env=cli_env(tmp_path / "computed.log"), check=True,
+                       timeout=300)
+        out, err = (tmp_path / "out").read_text(), (tmp_path / "err").read_text()
+        assert (tmp_path / "rc").read_text().strip() == "1" and "Traceback" not in out + err, (size, out, err)
+        assert "stage " in out and " parts " in out and "No space left on device" in out, (size, out, err)
+        if "(manifest): cannot write" in out:
+            manifests_named += 1
+            assert f"{mnt}/manifests/" in out and "the next run writes the manifest" in out
+    assert manifests_named, "no disk size filled while the manifests were written"

@@ -134,3 +134,25 @@ def test_malformed_r2r_is_a_clear_error(mutate, message):
     with pytest.raises(DataError) as e:
         parse_episodes(data, "R2R_x.json")
     assert "R2R_x.json" in str(e.value) and message in str(e.value)
+
+
+def test_a_ply_that_holds_other_than_its_header_declares_is_named(tmp_path):
+    from vln3d.data.ply import write_ply
+    from vln3d.data.ply_extent import extent_problem
+
+    verts = np.zeros(4, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    path = tmp_path / "m.ply"
+    write_ply(path, verts, faces, {"category_id": np.array([1, 2], dtype="<i4")})
+    assert extent_problem(path) == ""
+    path.write_bytes(path.read_bytes().replace(b"element face 2", b"element face 1"))
+    assert "more than declared" in extent_problem(path) and str(path) in extent_problem(path)
+    text = tmp_path / "a.ply"
+    text.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                    "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n"
+                    "3 0 1 2\n")
+    assert extent_problem(text) == ""
+    text.write_text(text.read_text() + "3 0 2 1\n")
+    assert "5 element lines" in extent_problem(text) and "more than declared" in extent_problem(text)
+    (tmp_path / "b.ply").write_bytes(b"junk")
+    assert "not a PLY file" in extent_problem(tmp_path / "b.ply")

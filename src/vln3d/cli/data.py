@@ -33,6 +33,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 def cmd_check_data(args: argparse.Namespace) -> int:
     from vln3d.data.check import check_scan
     from vln3d.data.connectivity import misnamed_graphs, scans_on_disk
+    from vln3d.data.scan_files import scan_file_problems
 
     root = Path(args.data_root)
     conn = Path(args.connectivity_dir) if args.connectivity_dir else root / "connectivity"
@@ -40,19 +41,23 @@ def cmd_check_data(args: argparse.Namespace) -> int:
     if not scans:
         raise Vln3dError(f"no scans under {root / 'v1' / 'scans'} have a graph in {conn}{misnamed_graphs(conn)}")
     reports = [check_scan(root, s, conn, decode=not args.headers_only, progress=not args.json) for s in scans]
+    files = {r.scan: [] if r.graph else scan_file_problems(root, r.scan, [v.viewpoint for v in r.viewpoints],
+                                                           read_mesh=not args.headers_only) for r in reports}
     if args.json:
-        print_json([{"scan": r.scan, "ok": r.ok, "conf": r.conf, "graph": r.graph,
-                      "viewpoints": len(r.viewpoints), "problems": [m for v in r.viewpoints for m in v.messages()]}
+        print_json([{"scan": r.scan, "ok": r.ok and not files[r.scan], "conf": r.conf, "graph": r.graph,
+                      "viewpoints": len(r.viewpoints),
+                      "problems": files[r.scan] + [m for v in r.viewpoints for m in v.messages()]}
                      for r in reports])
     else:
         for r in reports:
             bad = [v for v in r.viewpoints if not v.ok]
-            print(f"{r.scan}: {'OK' if r.ok else 'PROBLEMS'}  {len(r.viewpoints) - len(bad)}/{len(r.viewpoints)} "
+            ok = r.ok and not files[r.scan]
+            print(f"{r.scan}: {'OK' if ok else 'PROBLEMS'}  {len(r.viewpoints) - len(bad)}/{len(r.viewpoints)} "
                   "viewpoints complete")
-            for line in [r.graph, r.conf, *(m for v in bad for m in v.messages())]:
+            for line in [r.graph, r.conf, *files[r.scan], *(m for v in bad for m in v.messages())]:
                 if line:
                     print(f"    {line}")
-    return 0 if all(r.ok for r in reports) else 1
+    return 0 if all(r.ok and not files[r.scan] for r in reports) else 1
 
 
 def cmd_init_backbone(args: argparse.Namespace) -> int:

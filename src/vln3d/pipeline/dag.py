@@ -63,6 +63,12 @@ class Pipeline:
     # Checks only a run needs, made before anything runs (``pipeline run``, not ``status``): the
     # machine can do what the params ask (a device there): fn({stage: params}) -> problems
     run_checks: tuple[Callable[[Mapping[str, Any]], list[str]], ...] = field(default=(), compare=False)
+    # Checks of a unit's input files, by stage: fn(sources, partition) raises DataError naming the
+    # file and what is wrong. The worker calls them before the stage function, so bad input fails
+    # its unit when it is read; they only ever refuse, never change an output, so they are not
+    # part of a stage's code digest (a check added does not make every cached unit stale).
+    input_checks: Mapping[str, tuple[Callable[[Mapping[str, Mapping[str, Any]], Any], None], ...]] = field(
+        default_factory=dict, compare=False)
     # The code roots of its stages that declare none (Stage.code_roots): the packages that compute
     # what they return, so the engine names no package of the project it runs.
     code_roots: tuple[str, ...] = field(default=(), compare=False)

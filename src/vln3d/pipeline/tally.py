@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from vln3d.errors import describe_os_error
 from vln3d.pipeline.code import vouched
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import keyed_params
@@ -248,7 +249,8 @@ class Tally:
         sr.progress.close()
         s = sr.summary
         self._rerecord(sr)
-        self.report.manifests_changed += write_manifests(self.engine, sr.stage, sr.units, sr.entries, self.manifests)
+        self.report.manifests_changed += write_manifests(self.engine, sr.stage, sr.units, sr.entries, self.manifests,
+                                                         self.report.failures)
         if self.log is not None:
             self.log.write(f"{name}: ran {s.ran}, cached {s.cached}, failed {s.failed}, skipped {s.skipped} "
                            f"in {time.monotonic() - sr.t0:.1f} s")
@@ -284,18 +286,29 @@ def _valid_ids(engine: Engine, stage: Stage, scan: str) -> set[str]:
 
 
 def write_manifests(engine: Engine, stage: Stage, units: tuple[Unit, ...],
-                    entries: dict[str, dict[str, Any]], cache: ManifestCache) -> list[str]:
+                    entries: dict[str, dict[str, Any]], cache: ManifestCache,
+                    failures: list[tuple[str, str]] | None = None) -> list[str]:
     """Merge this run's entries into the stage's manifests (and this store's full locks), one scan
     at a time under a lock on the stage's manifest folder, re-reading what is on disk: a concurrent
-    run on other viewpoints may have written it since this one planned."""
+    run on other viewpoints may have written it since this one planned. A manifest the machine
+    cannot write (a full disk, a read-only folder) is a failure in ``failures`` naming it (its
+    records are kept: the next run writes it), not the end of the run; without ``failures`` the
+    OSError is raised."""
     changed = []
     for scan, group in sorted(group_by_scan(list(units)).items()):
         path = manifest_path(engine.manifests_root, stage.name, scan)
-        with folder_lock(path.parent):
-            cache.forget(stage.name, scan)
-            if _merge_manifest(engine, stage, scan, group, entries, cache.get(stage.name, scan) or {}):
-                changed.append(str(Path(path)))
-            cache.forget(stage.name, scan)
+        try:
+            with folder_lock(path.parent):
+                cache.forget(stage.name, scan)
+                if _merge_manifest(engine, stage, scan, group, entries, cache.get(stage.name, scan) or {}):
+                    changed.append(str(Path(path)))
+                cache.forget(stage.name, scan)
+        except OSError as e:
+            line = describe_os_error(e, str(path))
+            if failures is None or line is None:
+                raise
+            failures.append((f"{stage.name}@{scan} (manifest)", f"{line}; its {len(group)} units' records are "
+                             "kept: the next run writes the manifest"))
     return changed
 
 

@@ -380,6 +380,8 @@ class TaskRun:
     def _call(self, stage: Stage, task: Unit) -> Mapping[str, Any]:
         """Call the stage function on one unit's arguments; what it notes of how it ran is kept for
         its record."""
+        for check in self.pipeline.input_checks.get(stage.name, ()):
+            check(task.sources, task.partition)  # bad input fails the unit here, naming the file
         with recording() as notes:
             out = stage.fn(**self.kwargs(stage, task))
         self.runtime[task.address] = notes

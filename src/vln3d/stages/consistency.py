@@ -42,6 +42,27 @@ def grid_and_classes(params: Mapping[str, Any]) -> list[str]:
     return problems
 
 
+# Quantities that only make sense above a bound: (stage, field, lowest allowed, inclusive, what it is).
+# A value outside is a config error naming its key, before anything runs (a negative tolerance would
+# otherwise fail every camera, one by one).
+BOUNDS = (
+    ("cameras", "max_offset_m", 0.0, False, "the allowed gap between a .conf camera and its graph position, metres"),
+)
+
+
+def bounds(params: Mapping[str, Any]) -> list[str]:
+    """Problems with values outside :data:`BOUNDS`."""
+    problems = []
+    for stage, name, low, inclusive, what in BOUNDS:
+        value = getattr(params.get(stage), name, None)
+        if value is None or isinstance(value, bool) or not isinstance(value, int | float):
+            continue
+        if value != value or (value < low if inclusive else value <= low) or value == float("inf"):
+            problems.append(f"{stage}.{name} is {value!r}: give a finite number {'>=' if inclusive else '>'} {low} "
+                            f"({what})")
+    return problems
+
+
 def _grid(params: Mapping[str, Any]) -> tuple[int, int, int]:
     return params["voxelize"].shape
 
@@ -75,5 +96,5 @@ def devices(params: Mapping[str, Any]) -> list[str]:
     return problems
 
 
-CHECKS = (grid_and_classes,)
+CHECKS = (grid_and_classes, bounds)
 RUN_CHECKS = (devices,)
