@@ -87,6 +87,28 @@ def test_push_compares_s3_checksums_and_replaces_a_damaged_copy_of_the_same_size
     assert run(engine(tmp_path, "B", s3), progress=False).ok and read_log(test_log) == []
 
 
+def test_a_forged_record_in_the_bucket_is_caught_by_check_and_repaired_by_push(tmp_path, s3, test_log):
+    import json
+
+    from vln3d.store.remote_cache import record_rel
+
+    a = engine(tmp_path, "A", s3)
+    assert run(a, progress=False).ok and push(a, progress=False).ok
+    recs = {(r["stage"], r["partition"]): r for r in a.records.iter_records()}
+    v0, v1 = recs[("gen", "s1/v0")], recs[("gen", "s1/v1")]
+    backend = open_backend(s3.url)
+    backend.client.put_object(Bucket=BUCKET, Key=f"{backend.prefix}/{record_rel(v0['key'])}",
+                              Body=json.dumps(dict(v0, outputs=v1["outputs"])).encode())
+    test_log.unlink()
+    checked = run(engine(tmp_path, "B", RemoteOptions(url=s3.url, check=1.0)), progress=False)
+    assert checked.ok and read_log(test_log)[-4:] == ["gen s1/v0", "square s1/v0", "total s1", "summary *"]
+    assert any("gen@s1/v0" in f and "not used" in f for f in checked.pulled.failed)
+    again = push(engine(tmp_path, "A", s3), progress=False).transfer
+    assert again.ok and again.repaired == 1
+    test_log.unlink()
+    assert run(engine(tmp_path, "C", s3), progress=False).ok and read_log(test_log) == []
+
+
 def test_missing_credentials_and_bucket_are_one_line_errors(tmp_path, s3, monkeypatch):
     b = engine(tmp_path, "B", RemoteOptions(url=f"s3://no-such-bucket-{tmp_path.name[-8:].lower()}/x"))
     with pytest.raises(Exception) as e:

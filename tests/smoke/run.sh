@@ -13,7 +13,9 @@
 #  4. another machine with a remote cache (docs/remote.md): run 1's store pushed to a folder
 #     remote, then an empty store reads through it, recomputing a quarter of what it takes before
 #     trusting it (--check): it computes nothing else, is FRESH without the remote, verifies, and
-#     writes the committed manifests byte for byte.
+#     writes the committed manifests byte for byte;
+#  5. a forged train_navigator record in run 1's store (its metrics' SR edited) passes the
+#     objects' hashes but not `verify --recompute`, which sets it aside (status: MISSING).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BIN=${BIN:-.venv/bin}
@@ -75,4 +77,13 @@ if ! diff -r manifests/smoke "$TMP/manifests-d"; then
 fi
 "$BIN/pipeline" status --config configs/smoke.yaml --store "$TMP/d" --manifests "$TMP/manifests-d" --strict
 "$BIN/pipeline" verify --config configs/smoke.yaml --store "$TMP/d" --manifests "$TMP/manifests-d"
+echo "smoke: a forged metrics record (SR 0.99) in store 1 is found by recomputing it, and set aside"
+"$BIN/python" tests/smoke/forge.py --store "$TMP/a"
+if "$BIN/pipeline" verify --config configs/smoke.yaml --store "$TMP/a" --recompute 1 --stage train_navigator \
+    --quiet > "$TMP/forged.out"; then
+  echo "smoke: verify --recompute did not find the forged train_navigator record" >&2
+  exit 1
+fi
+grep -q "WRONG   train_navigator@\*" "$TMP/forged.out"
+"$BIN/pipeline" status --config configs/smoke.yaml --store "$TMP/a" | grep -q "train_navigator .* MISSING"
 echo "smoke: OK"

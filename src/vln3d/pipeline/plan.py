@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from vln3d import digests
 from vln3d.errors import SourceError
 from vln3d.pipeline.dag import relation
 from vln3d.pipeline.engine import Engine
@@ -26,6 +27,7 @@ from vln3d.pipeline.stage import Partition, SourceContext, Stage
 from vln3d.pipeline.states import State
 from vln3d.pipeline.unit import Link, Outputs, Unit, address
 from vln3d.store.codecs import missing_objects, unstored
+from vln3d.store.maintenance import quarantine_dir
 from vln3d.store.manifests import ALL_SCANS, MACHINE, entry_from_record, manifest_path, read_manifest
 from vln3d.store.sources import SourceHashCache
 
@@ -262,8 +264,19 @@ class Planner:
         if changed:
             causes.append("sources: " + ", ".join(changed))
         if not causes:
-            return State.MISSING, "not in this store"
+            return State.MISSING, self._set_aside(unit.key) or "not in this store"
         return State.STALE, "; ".join(causes)
+
+    def _set_aside(self, key: str | None) -> str:
+        """Why `pipeline verify` set this key's record aside ("" when it did not): status says so."""
+        if not key:
+            return ""
+        why = quarantine_dir(self.engine.store_root) / "runs" / f"{digests.hex_of(key)}.why"
+        try:
+            text = why.read_text(encoding="utf-8").strip()
+        except (OSError, UnicodeDecodeError):
+            return ""
+        return f"set aside by `pipeline verify` ({text[:160]}): the next run recomputes it"
 
     def _changed_params(self, stage: Stage, unit: Unit, entry: dict[str, Any]) -> list[str]:
         doc = self.manifests.get(stage.name, manifest_scan(unit.partition)) or {}
