@@ -254,3 +254,23 @@ def test_a_bound_outside_its_range_is_a_config_error(tmp_path):
     for bad in (-1.0, 0.0):
         with pytest.raises(ConfigError, match=r"cameras\.max_offset_m is .*give a finite number > 0"):
             engine(tmp_path, sections={"cameras": {"max_offset_m": bad}})
+
+
+def test_real_data_configs_say_what_they_compare_to(data, tmp_path, capsys):
+    from pathlib import Path
+
+    configs = Path(__file__).resolve().parents[2] / "configs"
+    flags = ["--data-root", str(data), "--store", str(tmp_path / "s"), "--manifests", str(tmp_path / "m")]
+    # the paper's setting: a learned segmenter, refused without its checkpoint before anything runs
+    assert main(["run", "--config", str(configs / "matterport.yaml"), *flags, "--stage", "segment"]) == 2
+    err = capsys.readouterr().err
+    assert "segment.model_dir 'models/segmenter-ade20k'" in err and err[-1] == "\n" and err.count("\n") == 1
+    # the oracle says so in its name and in the run's summary (a dry run's too)
+    assert main(["run", "--config", str(configs / "matterport-oracle.yaml"), *flags, "--stage", "cameras"]) == 0
+    out = capsys.readouterr().out
+    assert "NOTE    perception is the ground-truth ORACLE" in out
+    assert main(["run", "--config", str(configs / "matterport-oracle.yaml"), *flags, "--dry"]) == 0
+    assert "ground-truth ORACLE" in capsys.readouterr().out
+    # the synthetic demo's oracle is the demo's own ground truth: nothing to say
+    assert engine(tmp_path).notes() == [] and engine(tmp_path, data, sections={"dataset": {"source": "matterport"}}
+                                                    ).notes()[0].startswith("perception is the ground-truth ORACLE")

@@ -86,6 +86,8 @@ def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
         print(f"SKIPPED {unit}: {cause}")
     if len(report.skipped) > 20:
         print(f"SKIPPED ... and {len(report.skipped) - 20} more")
+    for line in report.notes:
+        print(f"NOTE    {line}")
     if report.dry:
         return
     state = "OK" if report.ok else f"{len(report.failures)} failed, {len(report.skipped)} skipped"

@@ -63,6 +63,9 @@ class Pipeline:
     # Checks only a run needs, made before anything runs (``pipeline run``, not ``status``): the
     # machine can do what the params ask (a device there): fn({stage: params}) -> problems
     run_checks: tuple[Callable[[Mapping[str, Any]], list[str]], ...] = field(default=(), compare=False)
+    # What a run's summary must say of its settings (an oracle in place of a learned model):
+    # fn({stage: params}, dataset params, data root or None) -> lines, printed after every run.
+    notes: tuple[Callable[[Mapping[str, Any], Any, Any], list[str]], ...] = field(default=(), compare=False)
     # Checks of a unit's input files, by stage: fn(sources, partition) raises DataError naming the
     # file and what is wrong. The worker calls them before the stage function, so bad input fails
     # its unit when it is read; they only ever refuse, never change an output, so they are not

@@ -125,6 +125,10 @@ class Engine:
             remote_options=replace(config.remote, url=remote) if remote else config.remote,
         )
 
+    def notes(self) -> list[str]:
+        """What every run's summary says of this engine's settings (``Pipeline.notes``)."""
+        return [line for fn in self.pipeline.notes for line in fn(self.params, self.dataset_params, self.data_root)]
+
     @property
     def remote(self) -> RemoteCache | None:
         """The remote cache behind this engine's store, or None."""

@@ -94,7 +94,7 @@ def run(engine: Engine, *, stages: Sequence[str] = (), force: bool = False, dry:
     """
     o = _options(engine, keep_going, jobs, executor, address)
     targets = _targets(engine, stages)
-    report = RunReport(dry=dry)
+    report = RunReport(dry=dry, notes=engine.notes())
     report.failures += [(f"dataset@{scan}", f"{vp!r}: {why}") for scan, vp, why in engine.problems]
     if report.failures and not o.keep_going and not dry:
         return report

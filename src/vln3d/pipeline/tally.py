@@ -69,6 +69,7 @@ class RunReport:
     pulled: TransferReport | None = None  # what reading through fetched
     pushed: TransferReport | None = None  # what --push sent
     checked: list[str] = field(default_factory=list)  # run --check: "<verdict>: <unit> ..." per unit recomputed
+    notes: list[str] = field(default_factory=list)  # what the settings mean for the results (an oracle in use)
 
     @property
     def ok(self) -> bool:
@@ -80,7 +81,7 @@ class RunReport:
                 "skipped": [{"unit": a, "cause": c} for a, c in self.skipped],
                 "manifests_changed": self.manifests_changed, "log": self.log, "remote": self.remote,
                 "pulled": self.pulled.as_dict() if self.pulled else None,
-                "pushed": self.pushed.as_dict() if self.pushed else None, "checked": self.checked}
+                "pushed": self.pushed.as_dict() if self.pushed else None, "checked": self.checked, "notes": self.notes}
 
 
 def dry_summaries(plan: Plan) -> list[StageSummary]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from vln3d.pipeline.dag import Pipeline
+from vln3d.stages.consistency import NOTES
 from vln3d.stages.input_checks import INPUT_CHECKS
 
 # The packages whose modules compute what these stages return: a stage's code digest counts every
@@ -32,7 +33,7 @@ def default_pipeline() -> Pipeline:
     stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
               encode.STAGE, encode_instructions.STAGE, train_navigator.STAGE)
     return Pipeline(stages, MATTERPORT, checks=CHECKS, derived=DERIVED, run_checks=RUN_CHECKS, code_roots=CODE_ROOTS,
-                    input_checks=INPUT_CHECKS)
+                    input_checks=INPUT_CHECKS, notes=NOTES)
 
 
 def navigation_pipeline() -> Pipeline:
@@ -43,7 +44,7 @@ def navigation_pipeline() -> Pipeline:
     from vln3d.stages.datasets import R2R_GRAPHS
 
     return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS, run_checks=RUN_CHECKS,
-                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS)
+                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
 
 
 def paper_pipeline() -> Pipeline:
@@ -56,7 +57,7 @@ def paper_pipeline() -> Pipeline:
     base = _ragged(default_pipeline())
     return Pipeline((*base.stages, evaluate_navigator.STAGE), base.dataset, checks=base.checks,
                     derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks,
-                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS)
+                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
 
 
 def paper_stage3_pipeline() -> Pipeline:
@@ -72,7 +73,7 @@ def _ragged(base: Pipeline) -> Pipeline:
 
     stages = tuple(encode_instructions.RAGGED_STAGE if s.name == "encode_instructions" else s for s in base.stages)
     return Pipeline(stages, base.dataset, checks=base.checks, derived=base.derived, run_checks=base.run_checks,
-                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS)
+                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
 
 
 def rgb_pipeline() -> Pipeline:
@@ -86,7 +87,7 @@ def rgb_pipeline() -> Pipeline:
     return Pipeline((*stages, rgb_extract.STAGE, rgb_gather.STAGE, train_navigator.RGB_STAGE,
                      evaluate_navigator.RGB_STAGE), base.dataset, checks=base.checks,
                     derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks,
-                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS)
+                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
 
 
 def rgb_tsv_pipeline() -> Pipeline:
@@ -97,7 +98,7 @@ def rgb_tsv_pipeline() -> Pipeline:
     from vln3d.stages.datasets import R2R_GRAPHS
 
     return Pipeline((encode_instructions.STAGE, rgb_tsv.STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS,
-                    run_checks=RUN_CHECKS, code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS)
+                    run_checks=RUN_CHECKS, code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
 
 
 def rgb_tsv_3d_pipeline() -> Pipeline:
@@ -110,4 +111,4 @@ def rgb_tsv_3d_pipeline() -> Pipeline:
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
     return Pipeline((*stages, rgb_tsv.STAGE, train_navigator.RGB_STAGE, evaluate_navigator.RGB_STAGE), base.dataset,
                     checks=base.checks, derived={**base.derived, **evaluate_navigator.DERIVED},
-                    run_checks=base.run_checks, code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS)
+                    run_checks=base.run_checks, code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)

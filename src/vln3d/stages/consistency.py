@@ -96,5 +96,19 @@ def devices(params: Mapping[str, Any]) -> list[str]:
     return problems
 
 
+def oracle_perception(params: Mapping[str, Any], dataset: Any, data_root: Any) -> list[str]:
+    """On real scans, a run whose segmenter is the mesh's ground truth says so: its results are an
+    oracle's, not comparable with the paper's (a learned segmenter, §3.1)."""
+    from vln3d.stages.datasets import resolve_source
+
+    seg = params.get("segment")
+    if seg is None or getattr(seg, "segmenter", "") != "mesh" or resolve_source(dataset, data_root) != "matterport":
+        return []
+    return ["perception is the ground-truth ORACLE (segment.segmenter: mesh, the house mesh's labels): these "
+            "results are an upper bound, not comparable with the paper's learned segmenter "
+            "(configs/matterport.yaml uses one: segment.segmenter: hf)"]
+
+
 CHECKS = (grid_and_classes, bounds)
+NOTES = (oracle_perception,)
 RUN_CHECKS = (devices,)
