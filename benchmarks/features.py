@@ -8,6 +8,7 @@ making a tensor); the "view only" rows return the memmap slice without touching 
 (h5py has no such mode). Warm page cache; medians.
 
     python benchmarks/features.py [--scans 10] [--viewpoints 100] [--reads 20000] [--repeats 5]
+    python benchmarks/features.py --tiny      # seconds: the same code paths (tests/func/test_benchmarks.py)
 """
 
 from __future__ import annotations
@@ -24,25 +25,24 @@ from vln3d.cli.export import export_hdf5
 from vln3d.pipeline import Array, Json
 from vln3d.pipeline.read import FeatureStore
 from vln3d.store.codecs import save_output
-from vln3d.store.manifests import manifest_path, write_manifest
 from vln3d.store.objects import ObjectStore
 
 
 def build(root: Path, scans: int, vps: int) -> tuple[FeatureStore, list[tuple[str, str]], dict[str, np.ndarray]]:
     objects = ObjectStore(root / "store")
     rng = np.random.default_rng(0)
-    keys, raw = [], {}
+    keys, raw, records = [], {}, {}
     for s in range(scans):
         scan = f"scan{s:02d}"
         ids = [f"{rng.bytes(16).hex()}" for _ in range(vps)]
         feats = rng.standard_normal((vps, 16, 2048)).astype(np.float16)
         meta = save_output(objects, Array(np.float16, ndim=3), feats, {})
         index = save_output(objects, Json(), {"viewpoints": ids}, {})
-        write_manifest(manifest_path(root / "manifests", "encode", scan), {
-            "partitions": {scan: {"outputs": {"features": meta, "index": index}}}})
+        records[scan] = {"outputs": {"features": meta, "index": index}}
         raw[scan] = np.load(objects.path(meta["digest"], "npy"), mmap_mode="r")
         keys += [(scan, v) for v in ids]
-    return FeatureStore(root / "store", root / "manifests"), keys, raw
+    # through the public constructor of records (a run's manifests name records; here there is no run)
+    return FeatureStore.from_records(objects, records), keys, raw
 
 
 def timed(fn, reads: list, repeats: int) -> float:
@@ -61,7 +61,10 @@ def main() -> None:
     ap.add_argument("--viewpoints", type=int, default=100)
     ap.add_argument("--reads", type=int, default=20000)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--tiny", action="store_true", help="2 scans x 10 viewpoints, 500 reads, 1 repeat: seconds")
     args = ap.parse_args()
+    if args.tiny:
+        args.scans, args.viewpoints, args.reads, args.repeats = 2, 10, 500, 1
     import h5py
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -78,6 +78,17 @@ def test_tsv_export_and_import_round_trip(tmp_path: Path, scan: tuple[Path, Path
     assert main(["export", "rgb", "--out", str(tsv), "--store", str(tmp_path / "store"), "--manifests",
                  str(tmp_path / "m"), "--data-root", str(data)]) == 0
     extracted = outputs(eng, "rgb_features@synth000000")["features"]
+    h5 = tmp_path / "feats.h5"  # HAMT's layout: 36 rows per viewpoint, image_w / image_h / vfov on each dataset
+    assert main(["export", "rgb", "--format", "hdf5", "--out", str(h5), "--store", str(tmp_path / "store"),
+                 "--manifests", str(tmp_path / "m"), "--data-root", str(data)]) == 0
+    import h5py
+
+    index = outputs(eng, "rgb_features@synth000000")["index"]
+    with h5py.File(h5, "r") as f:
+        d = f[f"synth000000_{index['viewpoints'][0]}"]
+        assert d.shape == (36, 512) and np.array_equal(d[...], np.asarray(extracted[0]))
+        assert (d.attrs["image_w"], d.attrs["image_h"], d.attrs["vfov"]) == (index["image_w"], index["image_h"],
+                                                                             index["vfov"])
     sections = {"dataset": {"connectivity_dir": str(data / "connectivity"), "r2r_dir": str(data / "r2r")},
                 "rgb_features": {"tsv": str(tsv), "dim": 512, "image_w": 40, "image_h": 30}}
     eng2 = Engine.from_config(Config(RunOptions(), {**sections, "train_navigator": {**TINY_NAV, "visual": "rgb"}},

@@ -38,6 +38,8 @@ def _format(args: argparse.Namespace) -> str:
         raise Vln3dError(f"--format {fmt}: export {args.what} writes {' or '.join(allowed)}")
     if args.split is not None and args.what != "trajectories":
         raise Vln3dError(f"--split is for export trajectories, not export {args.what}")
+    if args.layout is not None and args.what != "features":
+        raise Vln3dError(f"--layout is for export features (F_sem's rows), not export {args.what}")
     return fmt
 
 
@@ -64,10 +66,12 @@ def export(args: argparse.Namespace, engine: Engine) -> int:
         n = export_rgb_tsv(store, args.out)
         layout = "R2R feature TSV: scanId, viewpointId, image_w, image_h, vfov, base64 float32 (36, D)"
     else:
-        n = export_hdf5(store, args.out, stage, records)
+        rows = (args.layout or "tokens") if args.what == "features" else "views"
+        extent = getattr(engine.params.get("voxelize"), "half_extent_xy", 8.0)
+        n = export_hdf5(store, args.out, stage, records, rows=rows, extent_m=extent)
         layout = ("HDF5, one dataset per '<scan>_<viewpoint>': " +
                   ("(36, D) float32, the 36 views in the simulator's order" if args.what == "rgb" else
-                   "(16, 2048) float16, 16 world-fixed cells of F_sem (not 36 views: see the file's attributes)"))
+                   FEATURE_ROWS[rows]))
     print(f"wrote {n} viewpoints ({len(store.scans)} scans) to {args.out}: {layout}\nfrom {which}")
     return 0
 
@@ -133,25 +137,54 @@ LAYOUTS = {
                "not_views": "rows are 16 world-fixed cells of ONE viewpoint, not the 36 views a VLN-DUET / "
                             "VLN-HAMT reader indexes: such a reader needs a token type and a cell position "
                             "instead of the view angle, and must read all 2048 channels"},
+    "encode:views": {"rows": "views", "tokens": 36, "channels": 2048, "dtype": "float16",
+                     "token_layout": "row ix is the view at heading (ix % 12) * 30 deg (clockwise from world +y), "
+                                     "elevation (ix // 12 - 1) * 30 deg (the simulator's order): the mean of F_sem's "
+                                     "cells whose centre lies in the view's 75.2 deg horizontal field of view; the "
+                                     "three elevations of a heading are equal (F_sem has no elevation axis)"},
+    "encode:pooled": {"rows": "pooled", "tokens": 1, "channels": 2048, "dtype": "float16",
+                      "token_layout": "row 0 is the mean of F_sem's 16 cells"},
     "rgb_features": {"rows": "views", "tokens": 36, "dtype": "float32",
                      "token_layout": "row ix is the view at heading (ix % 12) * 30 deg, elevation "
                                      "(ix // 12 - 1) * 30 deg (the simulator's order)"},
 }
 
 
+FEATURE_ROWS = {
+    "tokens": "(16, 2048) float16, 16 world-fixed cells of F_sem (not 36 views: see the file's attributes)",
+    "views": "(36, 2048) float16, the 36 views in the simulator's order, each the mean of the F_sem cells in its "
+             "horizontal field of view (a DUET / HAMT image-feature reader takes it unchanged)",
+    "pooled": "(1, 2048) float16, the mean of F_sem's 16 cells (one 3D token per viewpoint)",
+}
+
+
 def export_hdf5(store: FeatureStore, out: Path, stage: str = "encode",
-                records: Mapping[str, Mapping[str, Any]] | None = None) -> int:
+                records: Mapping[str, Mapping[str, Any]] | None = None, rows: str = "tokens",
+                extent_m: float = 8.0) -> int:
     """One dataset per "<scan>_<viewpoint>" (the keys VLN-HAMT / VLN-DUET read), with attributes
-    saying what the rows are (:data:`LAYOUTS`) and which run made them; returns the count."""
+    saying what the rows are (:data:`LAYOUTS`) and which run made them; returns the count. F_sem
+    (``stage`` encode) is written as its ``rows``: ``tokens`` (16 cells), ``views`` (36, in the
+    simulator's order: :mod:`vln3d.data.token_views`) or ``pooled`` (1)."""
     import h5py
 
     import vln3d
+    from vln3d.data.token_views import IMAGE_H, IMAGE_W, VFOV_DEG, as_views, pooled
 
+    shape = {"tokens": lambda a: a, "views": lambda a: as_views(a, extent_m), "pooled": pooled}[rows]
     n = 0
     with replacing(Path(out)) as tmp, h5py.File(tmp, "w") as f:
-        f.attrs.update({"producer": f"vln3d {vln3d.__version__}", "stage": stage, **LAYOUTS.get(stage, {})})
+        layout = LAYOUTS.get(f"{stage}:{rows}" if stage == "encode" and rows != "tokens" else stage, {})
+        f.attrs.update({"producer": f"vln3d {vln3d.__version__}", "stage": stage, **layout})
+        view = {}
         for scan, vp in store.viewpoints():
-            d = f.create_dataset(f"{scan}_{vp}", data=np.asarray(store.get(scan, vp)))
+            data = np.asarray(store.get(scan, vp))
+            d = f.create_dataset(f"{scan}_{vp}", data=shape(data) if stage == "encode" else data)
+            if stage != "encode" or rows == "views":  # HAMT's per-view attributes, as its own script writes
+                if scan not in view:
+                    index = store.index(scan) if stage != "encode" else {}
+                    view[scan] = {k: index.get(k, default) for k, default in
+                                  (("image_w", IMAGE_W), ("image_h", IMAGE_H), ("vfov", VFOV_DEG))}
+                d.attrs.update(view[scan])
             d.attrs.update({"scanId": scan, "viewpointId": vp})
             if records is not None:
                 d.attrs.update({"unit_key": records[scan]["key"], "stage_version": records[scan]["version"]})
@@ -176,4 +209,6 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--format", choices=["hdf5", "json", "tsv", "safetensors"],
                    help="features: hdf5; rgb: tsv (default) or hdf5; trajectories: json; navigator: safetensors")
     e.add_argument("--split", help="trajectories only: the evaluation split (e.g. val_unseen)")
+    e.add_argument("--layout", choices=["tokens", "views", "pooled"], help="features only: F_sem's 16 cells "
+                   "(default), 36 views in the simulator's order (a DUET / HAMT reader takes it), or 1 pooled row")
     e.add_argument("--out", required=True, type=Path, help="the file to write (replaced atomically)")
