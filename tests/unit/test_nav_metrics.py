@@ -155,3 +155,37 @@ def test_unreadable_inputs_name_the_file(tmp_path: Path) -> None:
     p = NavDatasetParams(connectivity_dir=str(CONN), r2r_dir=str(tmp_path), splits=("val_unseen",))
     with pytest.raises(DataError, match=f"R2R annotations {tmp_path / 'R2R_val_unseen.json'} do not exist"):
         partitions(p, tmp_path)
+
+
+def test_cls_and_oracle_error_by_hand() -> None:
+    from vln3d.nav.path_scores import cls, oracle_error, without_repeats
+
+    g = line_graph([0.0, 2.0, 4.0, 6.0, 8.0])
+    ref = list(g.ids[:3])  # 0 -> 2 -> 4 m
+    assert cls(g, ref, ref) == pytest.approx(1.0)  # the reference itself
+    # stopping at the start: coverage (1 + e^-2/3 + e^-4/3) / 3, expected length 4 * pc, length 0
+    pc = (1 + math.exp(-2 / 3) + math.exp(-4 / 3)) / 3
+    assert cls(g, [g.ids[0]], ref) == pytest.approx(pc * (4 * pc) / (4 * pc + 4 * pc))
+    # overshooting to 8 m: full coverage, length 8 against 4
+    assert cls(g, list(g.ids), ref) == pytest.approx(4 / (4 + 4))
+    assert oracle_error(g, list(g.ids[:2]), g.ids[2]) == pytest.approx(2.0)
+    assert without_repeats([g.ids[0], g.ids[0], g.ids[1], g.ids[1]]) == [g.ids[0], g.ids[1]]
+
+
+def test_cli_evaluate_reports_cls_oracle_error_per_instruction_and_lists_splits(tmp_path: Path,
+                                                                              capsys: pytest.CaptureFixture) -> None:
+    lines = tmp_path / "per.jsonl"
+    flags = ["--trajectories", str(REFERENCE), "--r2r-dir", str(R2R), "--connectivity-dir", str(CONN)]
+    assert main(["evaluate", "--split", "val_unseen", *flags, "--per-instruction", str(lines), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    # the shortest-path agent: at the goal each time; its path is the reference but where ties differ
+    assert 0.99 < out["cls"] <= 1.0 and out["oracle_error"] == pytest.approx(0.0, abs=1e-9)
+    assert out["duet"]["CLS"] == out["cls"] and out["duet"]["oracle_sr"] == out["osr"]
+    rows = [json.loads(x) for x in lines.read_text().splitlines()]
+    assert len(rows) == out["episodes"] and rows == sorted(rows, key=lambda r: r["instr_id"])
+    assert {"instr_id", "ne", "sr", "spl", "ndtw", "cls", "oracle_error", "steps"} <= set(rows[0])
+    assert main(["evaluate", "--split", "val_unseen", *flags]) == 0
+    assert "  CLS 0.99" in (said := capsys.readouterr().out) and "OE 0.00 m" in said
+    assert main(["evaluate", "--split", "val_unsen", *flags]) == 2
+    err = capsys.readouterr().err
+    assert "--split 'val_unsen'" in err and "splits there: " in err and "val_unseen" in err

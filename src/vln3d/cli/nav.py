@@ -13,6 +13,9 @@ from vln3d.errors import Vln3dError
 R2R_ENV, CONNECTIVITY_ENV = "VLN3D_R2R_DIR", "VLN3D_CONNECTIVITY_DIR"
 # The same means under the names Matterport3DSimulator's tasks/R2R/eval.py reports (fractions, metres).
 EVAL_PY = {"tl": "length", "ne": "nav_error", "osr": "oracle success_rate", "sr": "success_rate", "spl": "spl"}
+# ... and under VLN-DUET's names (its eval reports these too)
+DUET = {"ne": "nav_error", "oracle_error": "oracle_error", "sr": "sr", "osr": "oracle_sr", "spl": "spl",
+        "ndtw": "nDTW", "sdtw": "SDTW", "cls": "CLS", "tl": "lengths", "steps": "steps"}
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -23,6 +26,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--connectivity-dir", type=Path, help=f"graphs (default: ${CONNECTIVITY_ENV})")
     e.add_argument("--allow-missing", action="store_true", help="score a subset of the split's instructions "
                    "(default: every instruction of the split needs a trajectory)")
+    e.add_argument("--per-instruction", type=Path, metavar="FILE", help="also write each instruction's scores "
+                   "(JSON lines: instr_id, ne, sr, osr, spl, tl, ndtw, sdtw, cls, oracle_error, steps)")
     e.add_argument("--json", action="store_true", help="print the metrics as JSON (vln3d's and eval.py's names)")
     a = command(sub, "ablate", "the paper's Table 2: train and evaluate its six rows (3D, RGB, RGB*, "
                                "3D + RGB, 3D + RGB*, 3D + RGB* with 30 actions) and write the table", cmd_ablate)
@@ -44,26 +49,61 @@ def data_dir(given: Path | None, env: str, flag: str) -> Path:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from vln3d.data.r2r import load_split
+    from vln3d.data.r2r import load_split, split_path
     from vln3d.nav.metrics import GraphCache, evaluate, load_submission
 
     r2r = data_dir(args.r2r_dir, R2R_ENV, "--r2r-dir")
     conn = data_dir(args.connectivity_dir, CONNECTIVITY_ENV, "--connectivity-dir")
+    if not split_path(r2r, args.split).is_file():
+        there = sorted(p.name[4:-5] for p in Path(r2r).glob("R2R_*.json"))
+        raise Vln3dError(f"--split {args.split!r}: {r2r} has no R2R_{args.split}.json (splits there: "
+                         f"{', '.join(there) or 'none'})")
     episodes = load_split(r2r, args.split)
     sub = load_submission(args.trajectories)
-    means, _ = evaluate(sub, episodes, GraphCache(conn), allow_missing=args.allow_missing)
+    graphs = GraphCache(conn)
+    means, per = evaluate(sub, episodes, graphs, allow_missing=args.allow_missing)
     if not means.get("episodes"):
         raise Vln3dError(f"{args.trajectories}: no trajectory of split {args.split} to score "
                          f"({len(sub)} given): nothing to report")
+    extra = _field_scores(sub, episodes, graphs)
+    for name in ("cls", "oracle_error"):
+        means[name] = sum(e[name] for e in extra.values()) / len(extra)
+    if args.per_instruction is not None:
+        _write_lines(args.per_instruction, per, extra)
     if args.json:
         import orjson
 
         doc = {"split": args.split, **means, "episodes": int(means["episodes"]),
-               **{name: means[k] for k, name in EVAL_PY.items()}}
+               **{name: means[k] for k, name in EVAL_PY.items()}, "duet": {name: means[k] for k, name in DUET.items()}}
         sys.stdout.write(orjson.dumps(doc, option=orjson.OPT_INDENT_2).decode() + "\n")
     else:
         print(format_metrics(args.split, means))
     return 0
+
+
+def _field_scores(sub: dict, episodes: list, graphs: object) -> dict[str, dict[str, float]]:
+    """instr_id -> CLS and oracle error (vln3d.nav.path_scores) of each scored trajectory."""
+    from vln3d.nav.path_scores import cls, oracle_error, without_repeats
+
+    by_id = {iid: ep for ep in episodes for iid in ep.instr_ids()}
+    out = {}
+    for iid, path in sub.items():
+        ep, graph = by_id[iid], graphs(by_id[iid].scan)  # type: ignore[operator]
+        visited = without_repeats(list(path))
+        out[iid] = {"cls": cls(graph, visited, ep.path), "oracle_error": oracle_error(graph, visited, ep.path[-1])}
+    return out
+
+
+def _write_lines(path: Path, per: dict, extra: dict[str, dict[str, float]]) -> None:
+    """One JSON object per instruction, in instr_id order, written atomically."""
+    import dataclasses
+
+    import orjson
+
+    from vln3d.atomic import write_bytes
+
+    lines = [orjson.dumps({"instr_id": iid, **dataclasses.asdict(per[iid]), **extra[iid]}) for iid in sorted(per)]
+    write_bytes(Path(path), b"\n".join(lines) + b"\n", durable=False)
 
 
 def cmd_ablate(args: argparse.Namespace) -> int:
@@ -81,6 +121,9 @@ def cmd_ablate(args: argparse.Namespace) -> int:
 
 
 def format_metrics(split: str, m: dict[str, float]) -> str:
-    return (f"{split}: {int(m['episodes'])} instructions  NE {m['ne']:.2f} m  SR {m['sr']:.3f}  OSR {m['osr']:.3f}  "
+    line = (f"{split}: {int(m['episodes'])} instructions  NE {m['ne']:.2f} m  SR {m['sr']:.3f}  OSR {m['osr']:.3f}  "
             f"SPL {m['spl']:.3f}  TL {m['tl']:.2f} m  nDTW {m['ndtw']:.3f}  SDTW {m['sdtw']:.3f}")
+    if "cls" in m:
+        line += f"  CLS {m['cls']:.3f}  OE {m['oracle_error']:.2f} m"
+    return line
 
