@@ -91,6 +91,35 @@ def test_pull_of_one_stage_fetches_its_objects_and_only_the_records_of_what_it_n
     assert Counter(line.split()[0] for line in read_log(test_log)) == {"summary": 1}
 
 
+def test_a_pulled_stage_is_fresh_and_readable_without_the_remote(tmp_path, pushed, test_log, capsys):
+    """issue 30: after `pull --stage S` a store without --remote says S is FRESH, its manifests
+    name S's units (export and FeatureStore read them), and a run of S (or of a stage after it)
+    computes nothing that S's records already stand for."""
+    a, remote = pushed
+    flags = ["--pipeline", "engine_stages:PIPELINE", "--data-root", str(tmp_path / "data"), "--store",
+             str(tmp_path / "store-B"), "--manifests", str(tmp_path / "m-B")]
+    assert main(["pull", *flags, "--remote", str(remote), "--stage", "total"]) == 0
+    assert "wrote 2 manifests" in capsys.readouterr().out
+    alone = engine(tmp_path, "B")  # no remote now
+    rows = {r.stage: r for r in status(alone)}
+    assert rows["total"].state == "FRESH" and rows["gen"].state == rows["square"].state == "MISSING"
+    assert "left on a remote cache by `pipeline pull`" in next(iter(rows["gen"].causes))
+    manifest = tmp_path / "m-B" / "total" / "s0.lock.json"
+    assert manifest.read_bytes() == (a.manifests_root / "total" / "s0.lock.json").read_bytes()
+    test_log.unlink(missing_ok=True)
+    rep = run(alone, stages=["total"], progress=False)  # what total read stayed on the remote: not recomputed
+    assert rep.ok and read_log(test_log) == [] and {s.stage: s.ran for s in rep.stages}["total"] == 0
+    rep = run(alone, stages=["summary"], progress=False)  # a consumer reads total's objects, here
+    assert rep.ok and read_log(test_log) == ["summary *"]
+    # total forced: it reads square's objects, which read gen's: both are made first, here
+    test_log.unlink()
+    assert run(alone, stages=["total"], force=True, progress=False).ok
+    assert Counter(line.split()[0] for line in read_log(test_log)) == {"gen": 8, "square": 8, "total": 2}
+    test_log.unlink()
+    assert run(alone, progress=False).ok and read_log(test_log) == []
+    assert {r.state for r in status(alone)} == {"FRESH"}
+
+
 @pytest.mark.parametrize("few", [256, 0], ids=["asked-one-by-one", "listed"])
 def test_an_interrupted_push_resumes_without_resending(tmp_path, test_log, monkeypatch, few):
     monkeypatch.setattr(transfer, "FEW", few)  # small pushes ask per name; large ones list the remote

@@ -331,3 +331,40 @@ def test_the_default_config_is_consistent() -> None:
 
     for cfg in ("configs/default.yaml", "configs/smoke.yaml", "configs/paper.yaml", "configs/study.yaml"):
         Engine.from_config(load_config(str(Path(__file__).resolve().parents[2] / cfg)))
+
+
+def test_global_options_before_a_command_that_does_not_read_them_are_refused(capsys: pytest.CaptureFixture,
+                                                                              tmp_path: Path) -> None:
+    """issue 30: nothing given is silently ignored; ablate takes --config before or after it."""
+    for argv, flag in ((["--set", "a.b=1", "evaluate", "--split", "x", "--trajectories", "y"], "--set"),
+                       (["--store", str(tmp_path), "check-data", "--data-root", str(tmp_path)], "--store"),
+                       (["--config", "c.yaml", "synth", "--out", str(tmp_path / "o")], "--config"),
+                       (["--data-root", str(tmp_path), "init-backbone", "--out", str(tmp_path / "b")], "--data-root")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"pipeline {argv[2]} takes no {flag} (given before the command)" in err and err.count("\n") == 1
+    assert main(["ablate"]) == 2 and "ablate needs --config" in capsys.readouterr().err
+    assert main(["--config", str(tmp_path / "none.yaml"), "ablate"]) == 2  # taken: it is the file that is missing
+    assert "none.yaml" in capsys.readouterr().err
+
+
+def test_inspect_takes_the_digest_prefixes_the_cli_prints(make_engine, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    import json
+
+    eng, flags = _store(make_engine, tmp_path)
+    rec = next(eng.records.iter_records())
+    digest = rec["outputs"][next(iter(rec["outputs"]))]["digest"]
+    capsys.readouterr()
+    for given, field in ((rec["key"][:19] + "...", "record"), (digest[:19], "object")):
+        assert main(["inspect", given, *flags]) == 0
+        shown = json.loads(capsys.readouterr().out)
+        assert (shown["record"]["key"] == rec["key"]) if field == "record" else shown["object"] == digest
+    assert main(["inspect", "sha256:abc", *flags]) == 2 and "at least 6 hex" in capsys.readouterr().err
+    assert main(["inspect", "sha256:" + "0" * 10, *flags]) == 2 and "starts with it" in capsys.readouterr().err
+    folder = eng.objects.objects / "ff"
+    folder.mkdir(parents=True, exist_ok=True)
+    for tail in ("eeee" + "1" * 58, "eeee" + "2" * 58):
+        (folder / f"{tail}.npy").write_bytes(b"x")
+    assert main(["inspect", "sha256:ffeeee", *flags]) == 2
+    assert "ambiguous: 2 names start with it" in capsys.readouterr().err

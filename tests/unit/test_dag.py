@@ -69,3 +69,19 @@ def test_load_pipeline_errors():
     with pytest.raises(DagError, match="cannot load"):
         load_pipeline("engine_stages:NOPE")
     assert load_pipeline("engine_stages:PIPELINE").ref == "engine_stages:PIPELINE"
+
+
+def test_dag_as_graphviz_and_mermaid_and_whole_first_paragraph_docs(capsys) -> None:
+    from vln3d.cli import main
+
+    assert main(["dag", "--dot"]) == 0
+    dot = capsys.readouterr().out
+    assert dot.startswith("digraph vln3d {") and '"voxelize" -> "sample_queries"' in dot and dot.rstrip().endswith("}")
+    assert main(["dag", "--mermaid"]) == 0
+    mermaid = capsys.readouterr().out
+    assert mermaid.startswith("flowchart LR") and "voxelize -->|" in mermaid
+    assert main(["dag", "--json"]) == 0
+    import json
+
+    docs = {r["stage"]: r["doc"] for r in json.loads(capsys.readouterr().out)}
+    assert "``" not in "".join(docs.values()) and not docs["cameras"].endswith("world")  # not cut mid-phrase

@@ -23,7 +23,12 @@ COMMAND_MODULES = (run, report, remote, store, export, data, nav, download)
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `pipeline` console script."""
-    args = merge_top_level(build_parser(COMMAND_MODULES).parse_args(argv))
+    args = build_parser(COMMAND_MODULES).parse_args(argv)
+    try:
+        args = merge_top_level(args)
+    except Vln3dError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     quiet_before = os.environ.get(QUIET_ENV)
     if args.quiet:  # every progress line, in this process and in the workers and training it starts
         os.environ[QUIET_ENV] = "1"

@@ -83,12 +83,29 @@ def build_parser(modules: Sequence[ModuleType] = ()) -> argparse.ArgumentParser:
         modules = COMMAND_MODULES
     for module in modules:
         module.add_parsers(sub)
+    # which store options each command reads: one given before a command that does not is refused
+    ap.set_defaults(accepts={name: {a.dest for a in p._actions} for name, p in sub.choices.items()})
     return ap
+
+
+STORE_OPTIONS = {"config": "--config", "store": "--store", "manifests": "--manifests", "data_root": "--data-root",
+                 "pipeline": "--pipeline", "set": "--set"}
 
 
 def merge_top_level(args: argparse.Namespace) -> argparse.Namespace:
     """Add up ``--set`` given before and after the subcommand; ``--quiet`` in either place counts.
-    (The other store options need nothing: after a subcommand they are only set when given.)"""
+    (The other store options need nothing: after a subcommand they are only set when given.) A
+    store option given before a command that does not read it is an error naming both: nothing
+    given is silently ignored."""
+    accepts = getattr(args, "accepts", {}).get(args.command)
+    if accepts is not None:
+        given = [flag for dest, flag in STORE_OPTIONS.items()
+                 if (args.set_top if dest == "set" else getattr(args, dest, None)) and dest not in accepts]
+        if given:
+            from vln3d.errors import ConfigError
+
+            raise ConfigError(f"pipeline {args.command} takes no {', '.join(given)} (given before the command): "
+                              f"see `pipeline {args.command} --help` for what it reads")
     args.set = [*args.set_top, *getattr(args, "set", [])]
     args.quiet = args.quiet_top or getattr(args, "quiet", False)
     return args
@@ -103,4 +120,7 @@ def command_flags(args: argparse.Namespace) -> str:
             out += [f"--{flag.replace('_', '-')}", str(value)]
     for item in getattr(args, "set", []):
         out += ["--set", item]
+    remote = getattr(args, "remote", None)
+    if remote is not None:  # `--remote` alone (the config's) or with its URL
+        out += ["--remote", remote] if remote else ["--remote"]
     return "".join(" " + shlex.quote(x) for x in out)

@@ -31,9 +31,10 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--json", action="store_true", help="print the metrics as JSON (vln3d's and eval.py's names)")
     a = command(sub, "ablate", "the paper's Table 2: train and evaluate its six rows (3D, RGB, RGB*, "
                                "3D + RGB, 3D + RGB*, 3D + RGB* with 30 actions) and write the table", cmd_ablate)
-    a.add_argument("--config", required=True, help="an RGB-pipeline config with an ablate section")
-    a.add_argument("--store", help="artifact store (default: $VLN3D_STORE, else ./store)")
-    a.add_argument("--data-root", help="dataset root (Matterport3D layout)")
+    a.add_argument("--config", default=argparse.SUPPRESS,
+                   help="an RGB-pipeline config with an ablate section (before or after the command)")
+    a.add_argument("--store", default=argparse.SUPPRESS, help="artifact store (default: $VLN3D_STORE, else ./store)")
+    a.add_argument("--data-root", default=argparse.SUPPRESS, help="dataset root (Matterport3D layout)")
     a.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override one config value, e.g. ablate.settings=[3D,RGB] (repeatable)")
     a.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -111,8 +112,12 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     from vln3d.experiments.ablate import ablate, markdown
     from vln3d.pipeline import Engine
 
+    if not getattr(args, "config", None):
+        raise Vln3dError("pipeline ablate needs --config: an RGB-pipeline config with an ablate section "
+                         "(configs/ablation.yaml)")
     config = apply_overrides(load_config(args.config), args.set)
-    table = ablate(config, lambda c: Engine.from_config(c, store=args.store, data_root=args.data_root),
+    table = ablate(config, lambda c: Engine.from_config(c, store=getattr(args, "store", None),
+                                                   data_root=getattr(args, "data_root", None)),
                    progress=not args.quiet)
     out = Path(table["out"])
     print(markdown(table))

@@ -34,6 +34,10 @@ def _render(report: SyncReport, args: argparse.Namespace) -> int:
         if report.not_fresh:
             verb = "here" if report.transfer.direction is Direction.PUSH else "here or on the remote"
             print(f"{len(report.not_fresh)} units are not fresh {verb} and were left out, e.g. {report.not_fresh[0]}")
+        if report.manifests_changed:
+            print(f"wrote {len(report.manifests_changed)} manifest{'s' if len(report.manifests_changed) != 1 else ''}: "
+                  "`pipeline status`, `export` and FeatureStore read the pulled units (what stayed on the remote "
+                  "is fetched, or recomputed, only when a run needs it)")
         print("OK" if report.ok else "FAILED")
     return 0 if report.ok else 1
 

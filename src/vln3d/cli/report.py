@@ -57,12 +57,37 @@ def cmd_dag(args: argparse.Namespace) -> int:
     if args.json:
         print_json(rows)
         return 0
+    if args.dot or args.mermaid:
+        print(dag_dot(rows) if args.dot else dag_mermaid(rows))
+        return 0
     for r in rows:
         ins = ", ".join(f"{k}<-{v}" for k, v in r["inputs"].items()) or "(no stage inputs)"
         src = f"  sources: {', '.join(r['sources'])}" if r["sources"] else ""
         print(f"{r['stage']} v{r['version']} [{r['per']}]  {ins}{src}")
         print(f"    -> {', '.join(f'{k}: {v}' for k, v in r['outputs'].items())}")
     return 0
+
+
+def _edges(rows: list[dict]) -> list[tuple[str, str, str]]:
+    """(producer, consumer, "arg <- output") of every input."""
+    return [(ref.split(".", 1)[0], r["stage"], f"{arg} <- {ref.split('.', 1)[1]}")
+            for r in rows for arg, ref in r["inputs"].items()]
+
+
+def dag_dot(rows: list[dict]) -> str:
+    """The stages as a Graphviz digraph (`pipeline dag --dot | dot -Tpng > dag.png`)."""
+    lines = ["digraph vln3d {", "  rankdir=LR;", "  node [shape=box, fontname=Helvetica];"]
+    lines += [f'  "{r["stage"]}" [label="{r["stage"]}\\nper {r["per"]}, v{r["version"]}"];' for r in rows]
+    lines += [f'  "{a}" -> "{b}" [label="{label}", fontsize=9];' for a, b, label in _edges(rows)]
+    return "\n".join([*lines, "}"])
+
+
+def dag_mermaid(rows: list[dict]) -> str:
+    """The stages as a Mermaid flowchart (paste into Markdown on GitHub)."""
+    lines = ["flowchart LR"]
+    lines += [f'  {r["stage"]}["{r["stage"]} (per {r["per"]})"]' for r in rows]
+    lines += [f"  {a} -->|{label.replace('<-', 'from')}| {b}" for a, b, label in _edges(rows)]
+    return "\n".join(lines)
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
@@ -113,6 +138,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     d = command(sub, "dag", "the stages, their inputs and outputs, in order", cmd_dag)
     common(d, partitions=False)
     json_flag(d, "the stages")
+    d.add_argument("--dot", action="store_true", help="print a Graphviz digraph (pipe to `dot -Tpng`)")
+    d.add_argument("--mermaid", action="store_true", help="print a Mermaid flowchart (for Markdown)")
     i = command(sub, "inspect", "what is stored: every stage, one stage's units, or one unit or object in detail",
                     cmd_inspect)
     common(i, partitions=False)

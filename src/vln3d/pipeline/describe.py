@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from vln3d import digests
 from vln3d.config import build
 from vln3d.digests import is_digest
 from vln3d.errors import Vln3dError
@@ -84,10 +85,38 @@ def unit_detail(engine: Engine, address: str) -> dict[str, Any]:
             "env": rec["env"], "timing": rec["timing"], "outputs": outputs}
 
 
+MIN_PREFIX = 6  # hex digits of a digest prefix (git takes 4; a store holds millions of names)
+
+
+def resolve_digest(engine: Engine, text: str) -> str:
+    """``sha256:<64 hex>``, or a prefix of one as the CLI prints them (``sha256:<12 hex>...``, with
+    or without ``sha256:``, at least :data:`MIN_PREFIX` digits) -> the one object or run record of
+    the store it names; none or several (named) is an error."""
+    hexd = text[len(digests.PREFIX):] if text.startswith(digests.PREFIX) else text
+    hexd = hexd.rstrip(".").lower()
+    if is_digest(digests.name(hexd)):
+        return digests.name(hexd)
+    if len(hexd) < MIN_PREFIX or any(c not in "0123456789abcdef" for c in hexd):
+        raise Vln3dError(f"{text!r} is not a digest or a prefix of one (sha256:<hex>, at least {MIN_PREFIX} hex "
+                         "digits)")
+    found = set()
+    for folder, pattern in ((engine.records.runs / hexd[:2], f"{hexd}*.json"),
+                            (engine.objects.objects / hexd[:2], f"{hexd[2:]}*")):
+        if folder.is_dir():
+            for p in folder.glob(pattern):
+                name = p.name.split(".", 1)[0]
+                found.add(digests.name(name if folder.parent.name == "runs" else hexd[:2] + name))
+    if not found:
+        raise Vln3dError(f"{text}: no object or run record of store {engine.store_root} starts with it")
+    if len(found) > 1:
+        shown = ", ".join(sorted(found)[:5])
+        raise Vln3dError(f"{text} is ambiguous: {len(found)} names start with it ({shown}); give more digits")
+    return found.pop()
+
+
 def object_detail(engine: Engine, digest: str) -> dict[str, Any]:
-    """A stored object, or a run record, by ``sha256:...``."""
-    if not is_digest(digest):
-        raise Vln3dError(f"{digest!r} is not a digest (sha256:<64 hex>)")
+    """A stored object, or a run record, by ``sha256:...`` or a unique prefix of it."""
+    digest = resolve_digest(engine, digest)
     rec = engine.records.read(digest)
     if rec is not None:
         return {"record": rec}

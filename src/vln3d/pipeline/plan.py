@@ -91,13 +91,42 @@ class _Draft:
 
     available: dict[tuple[str, str], Outputs] = field(default_factory=dict)
     computing: set[tuple[str, str]] = field(default_factory=set)
+    # units whose record is here but not their objects (a stage planned lazily): their recorded
+    # outputs give their consumers' keys; one a consumer to compute must read is ``wanted``
+    elsewhere: dict[tuple[str, str], Outputs] = field(default_factory=dict)
+    wanted: set[tuple[str, str]] = field(default_factory=set)
 
-    def add(self, u: Unit) -> None:
+    def add(self, u: Unit, lazy: bool = False) -> None:
         if u.state is State.FRESH:
             assert u.outputs is not None
             self.available[(u.stage, u.partition.id)] = u.outputs
+        elif lazy and u.recorded is not None:
+            self.elsewhere[(u.stage, u.partition.id)] = u.recorded
         elif u.computes:
             self.computing.add((u.stage, u.partition.id))
+
+    def want(self, keys: list[tuple[str, str]]) -> None:
+        """Those units are to be computed after all: a consumer to compute reads them."""
+        for k in keys:
+            self.elsewhere.pop(k, None)
+            self.wanted.add(k)
+            self.computing.add(k)
+
+
+def _wanted_closure(units: Mapping[str, tuple[Unit, ...]], wanted: set[tuple[str, str]]) -> set[tuple[str, str]]:
+    """``wanted`` and, transitively, the units they read that are only recorded here (a unit that
+    is computed needs its inputs' objects, so those are made first)."""
+    index = {(u.stage, u.partition.id): u for us in units.values() for u in us}
+    out, todo = set(wanted), list(wanted)
+    while todo:
+        u = index.get(todo.pop())
+        for link in u.links.values() if u is not None else ():
+            for pid in link.partitions:
+                p = index.get((link.stage, pid))
+                if p is not None and p.recorded is not None and (link.stage, pid) not in out:
+                    out.add((link.stage, pid))
+                    todo.append((link.stage, pid))
+    return out
 
 
 class Planner:
@@ -123,11 +152,19 @@ class Planner:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def plan(self, stages: Collection[str], force: Collection[str] = ()) -> Plan:
+    def plan(self, stages: Collection[str], force: Collection[str] = (), lazy: bool | None = None) -> Plan:
         """The plan of ``stages`` and every stage they need; ``force``: stages recomputed although
-        fresh. A unit whose input is computed in this run is pending: no key yet."""
+        fresh. A unit whose input is computed in this run is pending: no key yet.
+
+        A unit whose record is here but whose objects are not (``pipeline pull --stage`` leaves
+        what it does not fetch on the remote) is MISSING; in a *lazy* stage its recorded outputs
+        still give its consumers' keys, so a consumer whose own record is here is FRESH, and the
+        unit is computed only if a consumer that is computed reads it (else it is ``parked``).
+        ``lazy``: None (a run) makes the stages only needed lazy, not ``stages`` themselves (what
+        the user asked for is made here); True (status, the read side) makes every stage lazy."""
         pipe = self.engine.pipeline
         needed = pipe.ancestors(list(stages))
+        lazy_stages = set(needed) if lazy else set(needed) - set(stages)
         draft, units = _Draft(), {}
         # Planning allocates many small long-lived dicts and no cycles; the cyclic collector
         # would rescan all of them again and again (quadratic in partitions), so pause it.
@@ -136,7 +173,12 @@ class Planner:
         try:
             for stage in pipe.order:
                 if stage.name in needed:
-                    units[stage.name] = tuple(self._plan_stage(stage, stage.name in force, draft))
+                    units[stage.name] = tuple(self._plan_stage(stage, stage.name in force, draft,
+                                                               stage.name in lazy_stages))
+            wanted = _wanted_closure(units, draft.wanted)
+            for name in lazy_stages & set(units):
+                units[name] = tuple(dataclasses.replace(u, parked=True) if u.recorded is not None
+                                    and (u.stage, u.partition.id) not in wanted else u for u in units[name])
         finally:
             gc.freeze()  # what planning keeps is long-lived: spare later collections rescanning it
             if enabled:
@@ -144,17 +186,17 @@ class Planner:
         taken = dict(self.through.taken) if self.through is not None else {}
         return Plan(tuple(units), units, taken)
 
-    def _plan_stage(self, stage: Stage, force: bool, draft: _Draft) -> list[Unit]:
+    def _plan_stage(self, stage: Stage, force: bool, draft: _Draft, lazy: bool = False) -> list[Unit]:
         pd = self.engine.params_digests[stage.name]
         links = self._links(stage)
         parts = self.engine.partitions(stage)
-        units = [self._plan_unit(stage, part, pd, force, links, draft) for part in parts]
+        units = [self._plan_unit(stage, part, pd, force, links, draft, lazy) for part in parts]
         if self.through is not None and not force:
             taken = self.through.find(units)
-            units = [self._plan_unit(stage, part, pd, force, links, draft) if u.address in taken else u
+            units = [self._plan_unit(stage, part, pd, force, links, draft, lazy) if u.address in taken else u
                      for u, part in zip(units, parts, strict=True)]  # its record is readable now: FRESH
         for u in units:
-            draft.add(u)
+            draft.add(u, lazy)
         return units
 
     def _links(self, stage: Stage) -> list[tuple[str, Stage, str, str]]:
@@ -164,12 +206,12 @@ class Planner:
                 for arg, inp in stage.inputs.items()]
 
     def _plan_unit(self, stage: Stage, part: Partition, pd: str, force: bool,
-                   links: list[tuple[str, Stage, str, str]], draft: _Draft) -> Unit:
+                   links: list[tuple[str, Stage, str, str]], draft: _Draft, lazy: bool = False) -> Unit:
         # the fields are gathered first and the unit made once (a no-op plan makes one per unit)
         f: dict[str, Any] = {"stage": stage.name, "partition": part, "state": State.MISSING,
                              "params": self.engine.params[stage.name], "params_digest": pd,
                              "transient": self.engine.transient_outputs(stage), "force": force}
-        linked, inputs, digests, waits = {}, {}, {}, ""
+        linked, inputs, digests, waits, via = {}, {}, {}, "", []
         for arg, producer, output, rel in links:
             kids = self.engine.children(part, producer) if rel == "finer" else \
                 [part if rel == "same" else _coarsen(part, producer.per)]
@@ -177,6 +219,9 @@ class Planner:
             got = {}
             for pid in link.partitions:
                 out = draft.available.get((producer.name, pid))
+                if out is None and (producer.name, pid) in draft.elsewhere:
+                    out = draft.elsewhere[(producer.name, pid)]
+                    via.append((producer.name, pid))
                 if out is not None:
                     got[pid] = out[output]
                 elif (producer.name, pid) in draft.computing:
@@ -201,6 +246,10 @@ class Planner:
                            "cause": f"inputs: {waits} is computed first in this run"})
         f["key"] = cache_key(stage.name, stage.version, part.id, pd, digests, f.get("source_digests", {}))
         found = None if force else self._from_record(f["key"], f["transient"], entry)
+        elsewhere = found is not None and "recorded" in found and lazy  # itself only recorded here
+        if via and not elsewhere and (found is None or found.get("state") is not State.FRESH):
+            draft.want(via)  # it is computed, so it reads those objects: they are made first
+            return self._plan_unit(stage, part, pd, force, links, draft, lazy)
         if found is not None:
             return Unit(**{**f, **found})
         unit = Unit(**f)
@@ -223,7 +272,8 @@ class Planner:
         if gone:
             return {"cause": (f"objects of its run record are gone from the store ({', '.join(gone)}): deleted, "
                               "set aside by `pipeline verify`, or left on a remote cache by `pipeline pull` "
-                              "(give it: --remote); a run recomputes it")}
+                              "(give it: --remote); a run recomputes it when it needs them"),
+                    "recorded": rec["outputs"]}
         return {"state": State.FRESH, "outputs": rec["outputs"], "entry": entry_from_record(rec),
                 "unpublished": unstored(rec)}
 
@@ -290,7 +340,7 @@ class Planner:
 def plan_units(engine: Engine, stage_name: str) -> list[Unit]:
     """The planned units of one stage for the current config and store (planning what it needs)."""
     with Planner(engine) as planner:
-        return list(planner.plan([stage_name]).units[stage_name])
+        return list(planner.plan([stage_name], lazy=True).units[stage_name])
 
 
 def planned_record(engine: Engine, stage_name: str, part: Partition) -> dict[str, Any] | None:

@@ -92,7 +92,7 @@ def _recompute(engine: Engine, rec: Mapping[str, Any], names: tuple[str, ...]) -
     for the current config, its inputs found (or recomputed the same way) in the store."""
     stage_name, pid = rec["stage"], rec["partition"]
     with Planner(engine) as planner:
-        plan = planner.plan([stage_name])
+        plan = planner.plan([stage_name], lazy=True)
     unit = plan.unit(stage_name, pid)
     if unit is None or unit.state is not State.FRESH or unit.key != rec["key"]:
         raise Vln3dError(f"{stage_name}@{pid}: its outputs {', '.join(names)} were not kept (a transient "

@@ -230,4 +230,6 @@ class Stage:
 
     @property
     def doc(self) -> str:
-        return (inspect.getdoc(self.fn) or "").split("\n", 1)[0]
+        """The stage function's first paragraph, on one line, without reST markup (``x`` -> x)."""
+        first = (inspect.getdoc(self.fn) or "").split("\n\n", 1)[0]
+        return " ".join(first.split()).replace("``", "")

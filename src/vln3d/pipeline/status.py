@@ -94,7 +94,7 @@ def status(engine: Engine, stages: Sequence[str] = (), remote: bool = False) -> 
         through = ReadThrough(engine, pull_objects=False)
     rows: list[StatusRow] = []
     with Planner(engine, through=through) as planner:
-        plan = planner.plan(list(wanted))
+        plan = planner.plan(list(wanted), lazy=True)
         for name in plan.order:
             if name in wanted:
                 rows += _rows(engine, planner, name, plan.units[name], through)

@@ -36,13 +36,15 @@ class SyncReport:
     transfer: TransferReport
     units: int = 0
     not_fresh: list[str] = field(default_factory=list)
+    manifests_changed: list[str] = field(default_factory=list)  # pull: the manifests it wrote
 
     @property
     def ok(self) -> bool:
         return self.transfer.ok
 
     def as_dict(self) -> dict[str, Any]:
-        return {**self.transfer.as_dict(), "units": self.units, "not_fresh": self.not_fresh}
+        return {**self.transfer.as_dict(), "units": self.units, "not_fresh": self.not_fresh,
+                "manifests_changed": self.manifests_changed}
 
 
 def need_remote(engine: Engine, command: str) -> RemoteCache:
@@ -58,7 +60,7 @@ def _plan(engine: Engine, stages: Sequence[str], through: ReadThrough | None) ->
     for t in targets:
         pipe.stage(t)
     with Planner(engine, through=through) as planner:
-        plan = planner.plan(targets)
+        plan = planner.plan(targets, lazy=True)
     return set(targets), {name: list(plan.units[name]) for name in plan.order}
 
 
@@ -140,7 +142,26 @@ def _pull(engine: Engine, stages: Sequence[str], progress: bool, stream: TextIO 
             ready[rec["key"]] = rec
 
     transfer_records(remote, engine.records, ready, rep, records=ready)  # checked when read: written as read
-    return SyncReport(rep, len(want) + len(ancestors), not_fresh)
+    report = SyncReport(rep, len(want) + len(ancestors), not_fresh)
+    report.manifests_changed = _write_manifests(engine, targets)
+    return report
+
+
+def _write_manifests(engine: Engine, stages: set[str]) -> list[str]:
+    """The manifests of the pulled stages, from the records now here (planned lazily: what was
+    left on the remote gives its consumers' keys), so `status`, `export` and FeatureStore read
+    the pulled units as a run's."""
+    from vln3d.pipeline.tally import write_manifests
+
+    with Planner(engine) as planner:
+        plan = planner.plan(sorted(stages), lazy=True)
+    changed = []
+    for name in plan.order:
+        if name in stages:
+            fresh = tuple(u for u in plan.units[name] if u.state is State.FRESH)
+            if fresh:
+                changed += write_manifests(engine, engine.pipeline.stage(name), fresh, {}, planner.manifests)
+    return changed
 
 
 def input_refs(tasks: Iterable[Task]) -> set[Ref]:

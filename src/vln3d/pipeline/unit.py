@@ -69,6 +69,10 @@ class Unit:
     params: Any = None  # the stage's typed Params
     params_digest: str = ""
     transient: tuple[str, ...] = ()  # outputs recorded (digests) but not published
+    # MISSING with its record here but its objects not (left on a remote by `pipeline pull --stage`):
+    # the record's outputs, from which its consumers' keys are known
+    recorded: Outputs | None = None
+    parked: bool = False  # ... and nothing this run computes reads them: not computed
 
     def __post_init__(self) -> None:  # a member, whatever spelled it: the engine compares members
         if type(self.state) is not State:
@@ -86,7 +90,7 @@ class Unit:
     @property
     def computes(self) -> bool:
         """Whether the run computes it (or finds it made meanwhile): not FRESH, not BLOCKED or ERROR."""
-        return self.state in (State.MISSING, State.STALE)
+        return self.state in (State.MISSING, State.STALE) and not self.parked
 
     def unkept(self) -> tuple[str, ...]:
         """The outputs a consumer cannot read from the store: those a FRESH record left unpublished,
