@@ -2,14 +2,17 @@
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
+RUN_STAMP  := $(VENV)/.installed-run
 STAMP  := $(VENV)/.installed
 
-.PHONY: setup system-deps demo test test-fast lint smoke bench lock clean
+.PHONY: setup setup-run system-deps demo test test-fast test-slow lint smoke bench lock clean
 LOCK   := requirements.lock
 
+# what running needs (make demo); the test extras on top (make test, smoke, CI)
+setup-run: $(RUN_STAMP)
 setup: system-deps $(STAMP)
 
-# open3d needs Debian's libusb-1.0-0; install it when it is missing (root, or sudo).
+# open3d (a test extra: the cross-checks) needs Debian's libusb-1.0-0; installed when missing (root, or sudo).
 system-deps:
 	@ldconfig -p | grep -q libusb-1.0 || { \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
@@ -17,14 +20,18 @@ system-deps:
 
 # Exact versions from requirements.lock (what CI tested); pyproject keeps the ranges. `make lock`
 # regenerates the lock.
-$(STAMP): pyproject.toml $(LOCK)
+$(RUN_STAMP): pyproject.toml $(LOCK)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -c $(LOCK) -e .
+	touch $(RUN_STAMP)
+
+$(STAMP): $(RUN_STAMP)
 	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[test]'
 	touch $(STAMP)
 
-demo: setup  ## the main job on the embedded demo, then a picture of one voxel grid
+demo: setup-run  ## the main job on the embedded demo, then a picture of one voxel grid
 	$(BIN)/pipeline run
 	$(BIN)/pipeline inspect voxelize --png out/demo-voxels.png
 	$(BIN)/pipeline inspect pretrain --png out/demo-pretrain.png
@@ -33,13 +40,16 @@ demo: setup  ## the main job on the embedded demo, then a picture of one voxel g
 	@echo "curves), out/demo-navigator.png (navigator training: losses, SR/SPL) and the floor plans listed above."
 	@echo "Metrics: pipeline inspect 'pretrain@*' and pipeline inspect 'train_navigator@*' (NE/SR/SPL per split)"
 
-test: setup  ## lint + the whole test suite
+test: setup  ## lint + the test suite but for the slow training loops (make test-slow; CI runs both)
 	@# spconv's CPU build checks the spconv backend's forward; an installed spconv (a GPU build, even
 	@# one that fails to import) is kept: the check looks for the package without importing it
 	@$(BIN)/python -c "import importlib.util as u, sys; sys.exit(u.find_spec('spconv') is None)" \
 	  || $(BIN)/python -m pip install -q -c $(LOCK) -e '.[spconv-cpu]'
 	$(BIN)/ruff check src tests benchmarks studies docs/examples
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not slow"
+
+test-slow: setup  ## the slow training loops and end-to-end runs (CI runs them after make test)
+	$(BIN)/python -m pytest -q -m slow
 
 test-fast: setup  ## the edit loop: lint + the tests marked fast (unit, the engine on its helper stages), no slow ones
 	$(BIN)/ruff check src tests benchmarks studies docs/examples

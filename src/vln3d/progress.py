@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import time
 from enum import StrEnum
@@ -59,6 +60,8 @@ class Progress:
             self._draw(final=False)
 
     def line(self) -> str:
+        """``label [bar] n/total`` then what is not zero of done / cached / failed, the rate, the
+        ETA and the time taken (a count that is 0 is left out: a training loop has no cached steps)."""
         elapsed = time.monotonic() - self.t0
         rate = self.done / elapsed if elapsed > 0 else 0.0
         left = self.total - self.count
@@ -66,12 +69,17 @@ class Progress:
         width = 20
         filled = int(width * self.count / self.total) if self.total else width
         bar = "#" * filled + "." * (width - filled)
-        return (f"{self.label:<18} [{bar}] {self.count}/{self.total}  done {self.done}  "
-                f"cached {self.cached}  failed {self.failed}  {rate:.1f}/s  "
-                f"ETA {eta}  ({fmt_seconds(elapsed)})")
+        counts = "  ".join(f"{word} {n}" for word, n in (("done", self.done), ("cached", self.cached),
+                                                          ("failed", self.failed)) if n)
+        return (f"{self.label:<18} [{bar}] {self.count}/{self.total}  {counts + '  ' if counts else ''}"
+                f"{rate:.1f}/s  ETA {eta}  ({fmt_seconds(elapsed)})")
 
     def _draw(self, final: bool) -> None:
         text = self.line()
+        if self.tty:  # one line that fits the terminal: a longer one would wrap and scroll on each redraw
+            cols = shutil.get_terminal_size((100, 24)).columns
+            if len(text) >= cols:
+                text = text[:max(cols - 2, 10)] + "…"
         if self.tty:
             self.stream.write("\r" + text + "\x1b[K" + ("\n" if final else ""))  # clear the longer line's rest
         else:

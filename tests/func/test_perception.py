@@ -119,8 +119,18 @@ def test_voxel_grid_and_encoder_batch(ran):
     assert {ade["wall"], ade["floor"], ade["ceiling"]} <= present
 
 
+def _read_points(path):
+    """A binary point PLY as vln3d writes it: (xyz, class ids), read with numpy alone."""
+    raw = path.read_bytes()
+    head, body = raw.split(b"end_header\n", 1)
+    n = int(next(line for line in head.split(b"\n") if line.startswith(b"element vertex")).split()[2])
+    rows = np.frombuffer(body, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"),
+                                      ("blue", "u1"), ("class", "<u2")], count=n)
+    assert len(body) == rows.nbytes
+    return np.stack([rows["x"], rows["y"], rows["z"]], 1), rows["class"]
+
+
 def test_inspect_png_and_ply(ran, tmp_path, capsys):
-    import open3d as o3d
     from PIL import Image
 
     eng, tmp = ran
@@ -130,11 +140,16 @@ def test_inspect_png_and_ply(ran, tmp_path, capsys):
     png, ply = tmp_path / "v.png", tmp_path / "v.ply"
     assert main(["inspect", f"voxelize@{scan}/{vp}", "--png", str(png), "--ply", str(ply), *base]) == 0
     assert Image.open(png).size[0] > 600
-    cloud = o3d.io.read_point_cloud(str(ply))
-    assert len(cloud.points) == len(outputs(eng, f"voxelize@{scan}/{vp}")["coords"])
+    xyz, classes = _read_points(ply)
+    assert len(xyz) == len(outputs(eng, f"voxelize@{scan}/{vp}")["coords"])
     pts = tmp_path / "p.ply"
     assert main(["inspect", f"project@{scan}/{vp}", "--ply", str(pts), *base]) == 0
-    assert len(o3d.io.read_point_cloud(str(pts)).points) == len(outputs(eng, f"project@{scan}/{vp}")["points"])
+    xyz, classes = _read_points(pts)
+    out = outputs(eng, f"project@{scan}/{vp}")
+    assert len(xyz) == len(out["points"]) and np.array_equal(classes, np.asarray(out["labels"]))  # class ids kept
+    assert np.allclose(xyz, np.asarray(out["points"]) / 1000.0, atol=1e-6)
+    o3d = pytest.importorskip("open3d")  # the same file through another reader (the test extra has it)
+    assert len(o3d.io.read_point_cloud(str(pts)).points) == len(xyz)
     capsys.readouterr()
     assert main(["inspect", "voxelize", "--png", str(png), *base]) == 0  # a bare stage: its first unit, named
     assert f"wrote {png}: voxelize@{scan}/" in capsys.readouterr().out

@@ -368,3 +368,25 @@ def test_inspect_takes_the_digest_prefixes_the_cli_prints(make_engine, tmp_path:
         (folder / f"{tail}.npy").write_bytes(b"x")
     assert main(["inspect", "sha256:ffeeee", *flags]) == 2
     assert "ambiguous: 2 names start with it" in capsys.readouterr().err
+
+
+def test_verbose_shows_the_engine_log_on_stderr_and_the_run_log_is_written_through_logging(
+        make_engine, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    import logging
+
+    _, flags = _store(make_engine, tmp_path)
+    capsys.readouterr()
+    assert main(["run", *flags, "--quiet", "--set", "gen.fail=[\"s0/v0\"]", "--keep-going"]) == 1
+    err = capsys.readouterr().err
+    assert "vln3d.run" not in err  # default: warnings only
+    assert main(["-v", "run", *flags, "--set", "gen.fail=[\"s0/v0\"]", "--keep-going"]) == 1
+    err = capsys.readouterr().err
+    assert "INFO vln3d.run: FAILED gen@s0/v0: ValueError: synthetic failure" in err
+    assert "Traceback" not in err  # the traceback is detail: -vv
+    assert main(["run", *flags, "-vv", "--set", "gen.fail=[\"s0/v0\"]", "--keep-going"]) == 1
+    assert "Traceback" in capsys.readouterr().err
+    logs = sorted((Path(flags[3]) / "logs" / "runs").glob("*.log"))
+    text = logs[-1].read_text()
+    assert "FAILED gen@s0/v0" in text and "Traceback" in text and text.rstrip().endswith("end")
+    assert not [h for h in logging.getLogger("vln3d").handlers if isinstance(h, logging.StreamHandler)
+                and not isinstance(h, logging.FileHandler)]  # main() leaves no handler behind

@@ -21,11 +21,11 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2] / "src" / "vln3d"
 LEAVES = {"errors", "ids", "hashing", "digests", "formats", "progress", "cpuinfo", "colours", "resources", "atomic",
-          "runtime"}
+          "runtime", "log"}
 ALLOWED: dict[str, set[str]] = {
     "errors": set(), "ids": {"errors"}, "hashing": set(), "digests": set(), "formats": set(), "progress": set(),
     "cpuinfo": set(),
-    "colours": set(), "resources": set(), "atomic": set(), "runtime": set(), "config": {"errors"},
+    "colours": set(), "resources": set(), "atomic": set(), "runtime": set(), "log": set(), "config": {"errors"},
     "devices": {"errors"},
     "checkpoint": {"errors", "atomic"},
     "distributed": {"errors", "progress", "devices", "runtime"},

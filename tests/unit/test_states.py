@@ -69,3 +69,23 @@ def test_a_result_status_is_counted_as_its_tick_and_an_unknown_word_is_an_error(
     assert bar.done == 2
     with pytest.raises(ValueError, match="'skiped' is not a valid Tick"):
         bar.update("skiped")  # was counted as failed, silently
+
+
+def test_a_progress_line_fits_the_terminal_and_leaves_out_zero_counts(monkeypatch) -> None:
+    import io
+
+    from vln3d.progress import Progress
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    monkeypatch.setenv("COLUMNS", "60")
+    monkeypatch.delenv("VLN3D_QUIET", raising=False)
+    out = Tty()
+    bar = Progress("navigator iters with a long label", 100, out)
+    bar.update("ok", 3)
+    bar.close()
+    assert "cached" not in bar.line() and "failed" not in bar.line() and "done 3" in bar.line()
+    drawn = [line.split("\r")[-1].replace("\x1b[K", "") for line in out.getvalue().splitlines() if line]
+    assert drawn and all(len(line) <= 60 for line in drawn)

@@ -7,6 +7,7 @@ under --strict, corrupt objects, a machine's state such as a full disk); 2 bad u
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 from collections.abc import Sequence
@@ -14,6 +15,7 @@ from collections.abc import Sequence
 from vln3d.cli import data, download, export, nav, remote, report, run, store
 from vln3d.cli.args import build_parser, merge_top_level
 from vln3d.errors import Vln3dError, describe_os_error
+from vln3d.log import ROOT, configure
 from vln3d.progress import QUIET_ENV
 
 # The command modules, in the order of `pipeline --help`: each adds its commands and their handlers
@@ -32,9 +34,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     quiet_before = os.environ.get(QUIET_ENV)
     if args.quiet:  # every progress line, in this process and in the workers and training it starts
         os.environ[QUIET_ENV] = "1"
+    handler = configure(args.verbose, args.quiet)
     try:
         return _dispatch(args)
     finally:
+        logging.getLogger(ROOT).removeHandler(handler)
         if quiet_before is None:
             os.environ.pop(QUIET_ENV, None)
         else:

@@ -35,12 +35,20 @@ def _store_options(p: argparse.ArgumentParser, top: bool) -> None:
                    help="override one config value, e.g. dataset.synthetic.scans=2 (repeatable)")
     p.add_argument("--quiet", "-q", action="store_true", dest="quiet_top" if top else "quiet",
                    default=False if top else argparse.SUPPRESS, help="no progress lines (in workers and training too)")
+    verbose_flag(p, top)
+
+
+def verbose_flag(p: argparse.ArgumentParser, top: bool = False) -> None:
+    """``-v`` (what the engine does, as log lines on stderr), ``-vv`` (every unit, tracebacks)."""
+    p.add_argument("--verbose", "-v", action="count", dest="verbose_top" if top else "verbose",
+                   default=0 if top else argparse.SUPPRESS, help="log what the engine does (-vv: more)")
 
 
 def quiet_flag(p: argparse.ArgumentParser) -> None:
     """``--quiet`` after a subcommand that takes no store options (synth, check-data, download)."""
     p.add_argument("--quiet", "-q", action="store_true", default=argparse.SUPPRESS,
                    help="no progress lines")
+    verbose_flag(p)
 
 
 def common(p: argparse.ArgumentParser, partitions: bool = True) -> None:
@@ -108,6 +116,7 @@ def merge_top_level(args: argparse.Namespace) -> argparse.Namespace:
                               f"see `pipeline {args.command} --help` for what it reads")
     args.set = [*args.set_top, *getattr(args, "set", [])]
     args.quiet = args.quiet_top or getattr(args, "quiet", False)
+    args.verbose = args.verbose_top + getattr(args, "verbose", 0)
     return args
 
 

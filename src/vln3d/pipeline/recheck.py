@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from vln3d.errors import ConfigError
+from vln3d.log import get
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Plan, Planner
 from vln3d.pipeline.schedule import alone
@@ -49,6 +50,7 @@ MACHINE_KEYS = ("cpu", "cpu_flags", "cpu_count", "isa_numpy", "isa_torch", "isa_
 TOLERANCE = {"acc": 0.03, "bacc": 0.03, "loss": 0.02, "sr": 0.17, "spl": 0.17, "osr": 0.17, "ndtw": 0.15,
              "ne": 1.0, "tl": 1.5}
 RELATIVE = 0.05
+LOG = get("recheck")
 ARRAY_RTOL = 0.05  # |recomputed - recorded| / |recorded| of a float array (its L2 norms)
 
 
@@ -109,6 +111,7 @@ def recheck_store(engine: Engine, amount: float | int, stages: Sequence[str] = (
         if rec is None:  # set aside by an earlier check of this verify
             continue
         c = recheck(engine, plan, u, rec)
+        LOG.info("recompute %s: %s", c.verdict.value, c.line())
         if c.verdict is Verdict.DIFFERS:
             quarantine_record(engine.store_root, u.key or "", c.how)
         bar.update(Tick.FAILED if c.verdict is Verdict.DIFFERS else Tick.DONE)

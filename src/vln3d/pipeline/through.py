@@ -26,6 +26,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any, TextIO
 
 from vln3d.errors import Vln3dError
+from vln3d.log import get
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.keys import cache_key
 from vln3d.pipeline.states import Direction, State
@@ -36,6 +37,8 @@ from vln3d.store.transfer import TransferReport, transfer
 
 if TYPE_CHECKING:
     from vln3d.pipeline.plan import Plan
+
+LOG = get("remote")
 
 
 def record_problem(rec: dict[str, Any], unit: Unit) -> str:
@@ -100,6 +103,9 @@ class ReadThrough:
                 self.report.records_sent += 1
             self.known[rec["key"]] = rec
             self.taken[u.stage] += 1
+            LOG.debug("took %s from %s (record %s)", u.address, remote.where, rec["key"])
+        if found:
+            LOG.info("%d units of %s found on %s", len(found), units[0].stage, remote.where)
         return set(found)
 
     def check(self, plan: Plan, replan: Callable[[], Plan], seed: int | None = None) -> Plan:
@@ -117,6 +123,7 @@ class ReadThrough:
             for u in sample(drawn, self.share, seed) if drawn else ():
                 c = recheck(self.engine, plan, u, self.known[u.key or ""], self.known)
                 self.checked.append(f"{c.verdict.value}: {c.line()}")
+                LOG.info("check %s: %s", c.verdict.value, c.line())
                 if c.verdict is not Verdict.MATCH:
                     failed = True
                     self.rejected.add(u.key or "")

@@ -84,14 +84,24 @@ def voxel_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
 
 
 def write_ply(path: Path, xyz: np.ndarray, labels: np.ndarray) -> None:
-    """Points (metres) coloured by ADE20K class, written with open3d (opens in MeshLab/CloudCompare)."""
-    import open3d as o3d
-
-    pal = np.vstack([ade20k_palette(), np.full((106, 3), 128, np.uint8)]) / 255.0
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(xyz, dtype=np.float64)))
-    pc.colors = o3d.utility.Vector3dVector(pal[np.asarray(labels).astype(np.int64)])
-    if not o3d.io.write_point_cloud(str(path), pc):
-        raise OSError(f"open3d could not write {path}")
+    """Points (metres) coloured by ADE20K class, with the class id itself as a vertex property
+    ``class`` (binary little-endian PLY, numpy only; opens in MeshLab / CloudCompare / open3d,
+    which reads the colours; plyfile and trimesh read ``class`` too)."""
+    labels = np.asarray(labels).astype(np.int64)
+    pal = np.vstack([ade20k_palette(), np.full((106, 3), 128, np.uint8)])
+    rows = np.zeros(len(labels), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"),
+                                        ("blue", "u1"), ("class", "<u2")])
+    xyz = np.asarray(xyz, dtype=np.float32).reshape(-1, 3)
+    rows["x"], rows["y"], rows["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    colours = pal[np.clip(labels, 0, len(pal) - 1)]
+    rows["red"], rows["green"], rows["blue"] = colours[:, 0], colours[:, 1], colours[:, 2]
+    rows["class"] = labels
+    header = ("ply\nformat binary_little_endian 1.0\ncomment vln3d: class = ADE20K class id (0-based)\n"
+              f"element vertex {len(rows)}\nproperty float x\nproperty float y\nproperty float z\n"
+              "property uchar red\nproperty uchar green\nproperty uchar blue\nproperty ushort class\nend_header\n")
+    with open(path, "wb") as f:
+        f.write(header.encode("ascii"))
+        f.write(rows.tobytes())
 
 
 def voxel_ply(outputs: dict[str, Any], params: Any, path: Path) -> None:
