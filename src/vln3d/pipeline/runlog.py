@@ -9,6 +9,7 @@ Written through stdlib logging (``vln3d.run``, INFO): the file is a handler of t
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sys
@@ -35,8 +36,22 @@ class _Elapsed(logging.Formatter):
 class _FileHandler(logging.FileHandler):
     """A run log's file: a full or read-only disk ends the log, never the run."""
 
+    failed = False
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if not self.failed:
+            super().emit(record)
+
     def handleError(self, record: logging.LogRecord) -> None:
-        self.close()
+        self.failed = True  # nothing more is written; the file is closed without a flush that fails again
+        with contextlib.suppress(OSError):
+            if self.stream is not None:
+                self.stream.close()
+        self.stream = None  # type: ignore[assignment]
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            super().close()
 
 
 class RunLog:
