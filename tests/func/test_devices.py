@@ -29,6 +29,8 @@ from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import outputs, unit_record
 from vln3d.stages import rgb_pipeline
 
+pytestmark = pytest.mark.slow  # the slow training loops: `make test-slow` (CI runs it after `make test`)
+
 REPO = Path(__file__).resolve().parents[2]
 TORCH_STAGES = ("segment", "rgb_extract", "pretrain", "encode", "encode_instructions", "train_navigator",
                 "evaluate_navigator")

@@ -18,6 +18,8 @@ from vln3d.nav.env import NavEnv
 from vln3d.nav.rollout import Instructions, RLParams
 from vln3d.nav.training import Agent, Schedule, pairs, train
 
+pytestmark = pytest.mark.slow  # the slow training loops: `make test-slow` (CI runs it after `make test`)
+
 
 def _toy():
     g, ids = star_graph(), IDS

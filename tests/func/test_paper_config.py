@@ -19,6 +19,8 @@ from vln3d.data.synthetic.generate import SynthParams, generate
 from vln3d.pipeline import Engine
 from vln3d.pipeline.read import outputs
 
+pytestmark = pytest.mark.slow  # the slow training loops: `make test-slow` (CI runs it after `make test`)
+
 REPO = Path(__file__).resolve().parents[2]
 # paper.yaml at smoke scale: only sizes and the two checkpoints this machine lacks (BERT -> MiniLM)
 SMALL = ["encode_instructions.model_dir=''", "train_navigator.model.text_dim=384", "train_navigator.init_weights=''",

@@ -41,6 +41,7 @@ def encoded(tmp_path_factory, data):
     return eng
 
 
+@pytest.mark.slow  # a training loop: make test-slow
 def test_pretrain_outputs_are_complete_and_deterministic(tmp_path, data, encoded):
     eng = encoded
     _, rec = unit_record(eng, "pretrain@*")

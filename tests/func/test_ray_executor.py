@@ -14,6 +14,7 @@ from vln3d.pipeline import Engine, run
 from vln3d.store.manifests import iter_manifests
 
 pytest.importorskip("ray")
+pytestmark = pytest.mark.slow  # Ray clusters start in seconds each: `make test-slow` (CI runs it after `make test`)
 
 
 @pytest.fixture

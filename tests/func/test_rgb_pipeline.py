@@ -36,6 +36,7 @@ def _metrics(eng: Engine) -> dict:
     return outputs(eng, "train_navigator@*")["metrics"]
 
 
+@pytest.mark.slow  # a training loop: make test-slow
 def test_fused_and_distilled_rgb_branches(tmp_path: Path, scan: tuple[Path, Path]) -> None:
     data, weights = scan
     eng = _engine(tmp_path, data, weights, {"visual": "f_sem+rgb"})
@@ -120,6 +121,7 @@ def test_tsv_export_and_import_round_trip(tmp_path: Path, scan: tuple[Path, Path
     assert not rep.ok and "has image_w, image_h, vfov (40, 30, 60), config says (640, 480, 60)" in str(rep.failures)
 
 
+@pytest.mark.slow  # a training loop: make test-slow
 def test_ablate_writes_the_six_rows_of_table_2(tmp_path: Path, scan: tuple[Path, Path],
                                               capsys: pytest.CaptureFixture) -> None:
     import json
