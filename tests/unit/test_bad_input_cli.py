@@ -390,3 +390,35 @@ def test_verbose_shows_the_engine_log_on_stderr_and_the_run_log_is_written_throu
     assert "FAILED gen@s0/v0" in text and "Traceback" in text and text.rstrip().endswith("end")
     assert not [h for h in logging.getLogger("vln3d").handlers if isinstance(h, logging.StreamHandler)
                 and not isinstance(h, logging.FileHandler)]  # main() leaves no handler behind
+
+
+def test_inspect_overview_sizes_are_what_the_store_holds(make_engine, tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture) -> None:
+    """issue 30: a portable manifest writes "machine-dependent" for float outputs' sizes; the
+    overview reads the records, so square's 8 arrays are their real bytes, not 0."""
+    import json
+
+    from vln3d.pipeline import run
+
+    eng = make_engine(ref="engine_stages:MACHINE_PIPELINE")
+    assert run(eng, progress=False).ok
+    flags = ["--pipeline", "engine_stages:MACHINE_PIPELINE", "--store", str(eng.store_root), "--manifests",
+             str(eng.manifests_root), "--data-root", str(tmp_path / "data")]
+    manifest = json.loads((eng.manifests_root / "square" / "s0.lock.json").read_text())
+    assert next(iter(manifest["partitions"].values()))["outputs"]["y"]["digest"] == "machine-dependent"
+    capsys.readouterr()
+    assert main(["inspect", *flags, "--json"]) == 0
+    rows = {r["stage"]: r for r in json.loads(capsys.readouterr().out)}
+    y = rows["square"]["outputs"]["y"]
+    stored = sum(r["outputs"]["y"]["bytes"] for r in eng.records.iter_records() if r["stage"] == "square")
+    assert y["artifacts"] == 8 and y["bytes"] == stored > 0 and y["not_stored"] == 0
+    assert main(["inspect", *flags]) == 0
+    out = capsys.readouterr().out
+    assert "summary v1 [all] 1 partition " in out and "8 artifacts" in out
+    # a transient stage's outputs are recorded, not stored: 0 bytes, and said so
+    t = make_engine(ref="engine_stages:TRANSIENT_PIPELINE", store=str(tmp_path / "t"), manifests=str(tmp_path / "tm"))
+    assert run(t, progress=False).ok
+    assert main(["inspect", "--pipeline", "engine_stages:TRANSIENT_PIPELINE", "--store", str(tmp_path / "t"),
+                 "--manifests", str(tmp_path / "tm"), "--data-root", str(tmp_path / "data")]) == 0
+    out = capsys.readouterr().out
+    assert "0.00 MB stored, 8 not stored (transient: recomputed when read)" in out

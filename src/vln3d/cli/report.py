@@ -98,10 +98,15 @@ def cmd_inspect(args: argparse.Namespace) -> int:
             print_json(rows)
             return 0
         for r in rows:
-            print(f"{r['stage']} v{r['version']} [{r['per']}] {r['partitions']} partitions  {r['doc']}")
+            n = r["partitions"]
+            print(f"{r['stage']} v{r['version']} [{r['per']}] {n} partition{'s' if n != 1 else ''}  {r['doc']}")
             for name, o in r["outputs"].items():
-                print(f"    {name:<14} {o['declared']:<32} e.g. shape {o['example_shape']}  "
-                      f"{o['artifacts']} artifacts, {o['bytes'] / 1e6:.2f} MB")
+                shape = (f"e.g. shape {o['example_shape']}  " if o["example_shape"] is not None else
+                         "" if o["artifacts"] else "no units yet  ")
+                kept = (f"{o['bytes'] / 1e6:.2f} MB stored" if not o["not_stored"] else
+                        f"{o['bytes'] / 1e6:.2f} MB stored, {o['not_stored']} not stored (transient: recomputed "
+                        "when read)")
+                print(f"    {name:<14} {o['declared']:<32} {shape}{o['artifacts']} artifacts, {kept}")
         return 0
     if args.png or args.ply:
         for kind, path in (("png", args.png), ("ply", args.ply)):

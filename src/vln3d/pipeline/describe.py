@@ -10,10 +10,9 @@ from vln3d.config import build
 from vln3d.digests import is_digest
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
-from vln3d.pipeline.read import first_unit, unit_record, unit_values
+from vln3d.pipeline.read import first_unit, manifest_records, unit_record, unit_values
 from vln3d.pipeline.status import status
 from vln3d.store.codecs import describe_object, output_stats, unstored
-from vln3d.store.manifests import iter_manifests, read_manifest
 
 
 def listing(engine: Engine, target: str) -> list[dict[str, str]] | None:
@@ -33,24 +32,25 @@ def listing(engine: Engine, target: str) -> list[dict[str, str]] | None:
 
 
 def overview(engine: Engine) -> list[dict[str, Any]]:
-    """Every stage with version, granularity and its recorded outputs (shape, dtype, bytes)."""
+    """Every stage with version, granularity and its recorded outputs: shape, dtype and the bytes
+    the store holds, from the run records the manifests name (a portable manifest writes
+    "machine-dependent" for float training's sizes; the records know them), and how many are
+    not stored (transient: recorded, recomputed when read)."""
     rows = []
-    by_stage: dict[str, list[dict[str, Any]]] = {}
-    for stage, _scan, path in iter_manifests(engine.manifests_root):
-        by_stage.setdefault(stage, []).extend((read_manifest(path) or {}).get("partitions", {}).values())
     for s in engine.pipeline.order:
-        entries = by_stage.get(s.name, [])
+        records, _ = manifest_records(engine.store_root, engine.manifests_root, s.name)
         outputs = {}
         for name, spec in s.outputs.items():
-            metas = [e["outputs"][name] for e in entries if name in e.get("outputs", {})]
-            first = metas[0] if metas else {}
+            metas = [(r["outputs"][name], name in unstored(r)) for r in records.values() if name in r["outputs"]]
+            first = metas[0][0] if metas else {}
             outputs[name] = {
                 "declared": spec.describe(), "dtype": first.get("dtype"),
                 "example_shape": first.get("shape"), "artifacts": len(metas),
-                "bytes": sum(m["bytes"] for m in metas if isinstance(m.get("bytes"), int)),
+                "bytes": sum(m["bytes"] for m, gone in metas if not gone and isinstance(m.get("bytes"), int)),
+                "not_stored": sum(gone for _, gone in metas),
             }
         rows.append({"stage": s.name, "version": s.version, "per": s.per, "doc": s.doc,
-                     "partitions": len(entries), "outputs": outputs})
+                     "partitions": len(records), "outputs": outputs})
     return rows
 
 
