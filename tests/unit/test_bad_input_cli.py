@@ -275,8 +275,11 @@ def test_the_hints_after_a_run_repeat_its_flags_and_name_units_that_exist(make_e
     capsys.readouterr()
     assert main(["run", *flags, "--set", "gen.fail=[\"s0/v0\"]", "--keep-going"]) == 1
     out = capsys.readouterr().out
-    assert f"`pipeline status --pipeline engine_stages:PIPELINE --store {flags[3]}" in out
-    assert "--set 'gen.fail=[\"s0/v0\"]'`" in out
+    # long flags are said once, then the hints refer to them (not ~900 characters of repeats)
+    said = next(line for line in out.splitlines() if line.startswith("The commands below take this run's flags:"))
+    assert f"--pipeline engine_stages:PIPELINE --store {flags[3]}" in said and "--set 'gen.fail=[\"s0/v0\"]'" in said
+    hints = [line for line in out.splitlines() if "`pipeline " in line]
+    assert hints and "`pipeline status …`" in out and not any("--store" in line for line in hints)
     assert "summary@" not in out.split("Look at")[1]  # it failed: the hint names a unit that exists
     assert "inspect total@s1 " in out  # total@s0 was skipped
 

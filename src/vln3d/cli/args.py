@@ -120,6 +120,11 @@ def merge_top_level(args: argparse.Namespace) -> argparse.Namespace:
     return args
 
 
+def plural(n: int, word: str) -> str:
+    """``1 scan``, ``2 scans``."""
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
 def command_flags(args: argparse.Namespace) -> str:
     """The flags that chose this command's config, store and data, to repeat in a hint."""
     out = []

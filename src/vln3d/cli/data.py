@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from vln3d.cli.args import command, json_flag, quiet_flag
+from vln3d.cli.args import command, json_flag, plural, quiet_flag
 from vln3d.cli.common import print_json
 from vln3d.errors import Vln3dError
 
@@ -25,7 +25,8 @@ def cmd_synth(args: argparse.Namespace) -> int:
     except FileExistsError as e:
         raise Vln3dError(str(e)) from None
     n_vp = sum(int(s.placed.included.sum()) for s in scans)
-    print(f"wrote {len(scans)} scans, {n_vp} viewpoints, {sum(len(s.episodes) for s in scans)} episodes to "
+    print(f"wrote {plural(len(scans), 'scan')}, {plural(n_vp, 'viewpoint')}, "
+          f"{plural(sum(len(s.episodes) for s in scans), 'episode')} to "
           f"{args.out}\nrun them: pipeline run --data-root {args.out}\npictures: {args.out}/preview/*.png")
     return 0
 

@@ -17,7 +17,7 @@ import numpy as np
 import orjson
 
 from vln3d.atomic import replacing, write_bytes
-from vln3d.cli.args import command, command_flags, common
+from vln3d.cli.args import command, command_flags, common, plural
 from vln3d.cli.common import engine_of
 from vln3d.errors import Vln3dError
 from vln3d.pipeline.engine import Engine
@@ -72,7 +72,7 @@ def export(args: argparse.Namespace, engine: Engine) -> int:
         layout = ("HDF5, one dataset per '<scan>_<viewpoint>': " +
                   ("(36, D) float32, the 36 views in the simulator's order" if args.what == "rgb" else
                    FEATURE_ROWS[rows]))
-    print(f"wrote {n} viewpoints ({len(store.scans)} scans) to {args.out}: {layout}\nfrom {which}")
+    print(f"wrote {plural(n, 'viewpoint')} ({plural(len(store.scans), 'scan')}) to {args.out}: {layout}\nfrom {which}")
     return 0
 
 

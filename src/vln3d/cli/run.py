@@ -53,6 +53,9 @@ def _preview(engine: Engine, args: argparse.Namespace, why: Exception) -> int:
     return 0
 
 
+LONG_FLAGS = 80  # longer flags are printed once before the hints that repeat them
+
+
 def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
     verb = "would run" if report.dry else "ran"
     w = max([18, *(len(s.stage) + 1 for s in report.stages)])
@@ -93,6 +96,9 @@ def _render_run(report: RunReport, engine: Engine, flags: str) -> None:
     state = "OK" if report.ok else f"{len(report.failures)} failed, {len(report.skipped)} skipped"
     print(f"\n{state}. Store: {engine.store_root}   manifests: {engine.manifests_root}"
           f" ({len(report.manifests_changed)} changed)   log: {report.log}")
+    if len(flags) > LONG_FLAGS:  # said once, not on each hint (a run with several --set)
+        print(f"The commands below take this run's flags:{flags}")
+        flags = " …"
     print(f"Look at: `pipeline status{flags}`, `pipeline inspect{flags}` (every artifact)")
     done = [s for s in report.stages if s.ran + s.cached]
     if done:  # a unit that exists, of the last stage that has any
