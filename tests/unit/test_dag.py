@@ -85,3 +85,14 @@ def test_dag_as_graphviz_and_mermaid_and_whole_first_paragraph_docs(capsys) -> N
 
     docs = {r["stage"]: r["doc"] for r in json.loads(capsys.readouterr().out)}
     assert "``" not in "".join(docs.values()) and not docs["cameras"].endswith("world")  # not cut mid-phrase
+
+
+def test_a_stage_of_another_builtin_pipeline_is_named_with_it() -> None:
+    from vln3d.errors import DagError
+    from vln3d.stages import default_pipeline
+
+    with pytest.raises(DagError, match=r"'rgb_features' is not in this pipeline: it is a stage of --pipeline "
+                                       r"vln3d\.stages:rgb_pipeline"):
+        default_pipeline().stage("rgb_features")
+    with pytest.raises(DagError, match="unknown stage 'nope'"):
+        default_pipeline().stage("nope")

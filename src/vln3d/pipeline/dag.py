@@ -66,6 +66,8 @@ class Pipeline:
     # What a run's summary must say of its settings (an oracle in place of a learned model):
     # fn({stage: params}, dataset params, data root or None) -> lines, printed after every run.
     notes: tuple[Callable[[Mapping[str, Any], Any, Any], list[str]], ...] = field(default=(), compare=False)
+    # Stages of other pipelines, and which (``--pipeline`` value): named when one is asked for here
+    elsewhere: Mapping[str, str] = field(default_factory=dict, compare=False)
     # Checks of a unit's input files, by stage: fn(sources, partition) raises DataError naming the
     # file and what is wrong. The worker calls them before the stage function, so bad input fails
     # its unit when it is read; they only ever refuse, never change an output, so they are not
@@ -90,6 +92,10 @@ class Pipeline:
         try:
             return self.by_name[name]
         except KeyError:
+            there = self.elsewhere.get(name)
+            if there:
+                raise DagError(f"stage {name!r} is not in this pipeline: it is a stage of --pipeline {there} "
+                               f"(this one's: {', '.join(self.by_name)})") from None
             raise DagError(f"unknown stage {name!r}; stages: {', '.join(self.by_name)}") from None
 
     @cached_property

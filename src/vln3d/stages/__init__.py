@@ -9,8 +9,13 @@ from vln3d.stages.input_checks import INPUT_CHECKS
 # The packages whose modules compute what these stages return: a stage's code digest counts every
 # module of theirs its own module imports, transitively. Not the engine, store or CLI around them,
 # not the pictures (viz: for inspect), not other stage modules (resolvers and dataset bindings).
+# Stages only some built-in pipelines have, and the one to name (DagError says so when asked elsewhere)
+ELSEWHERE = {"rgb_extract": "vln3d.stages:rgb_pipeline", "rgb_features": "vln3d.stages:rgb_pipeline",
+             "evaluate_navigator": "vln3d.stages:paper_pipeline"}
 CODE_ROOTS = ("vln3d.data", "vln3d.models", "vln3d.nav", "vln3d.formats", "vln3d.hashing", "vln3d.devices",
               "vln3d.distributed", "vln3d.checkpoint")
+# what every built-in pipeline shares besides its stages (Pipeline's keyword arguments)
+_HOUSE = {"code_roots": CODE_ROOTS, "input_checks": INPUT_CHECKS, "notes": NOTES, "elsewhere": ELSEWHERE}
 
 
 def default_pipeline() -> Pipeline:
@@ -32,8 +37,7 @@ def default_pipeline() -> Pipeline:
 
     stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
               encode.STAGE, encode_instructions.STAGE, train_navigator.STAGE)
-    return Pipeline(stages, MATTERPORT, checks=CHECKS, derived=DERIVED, run_checks=RUN_CHECKS, code_roots=CODE_ROOTS,
-                    input_checks=INPUT_CHECKS, notes=NOTES)
+    return Pipeline(stages, MATTERPORT, checks=CHECKS, derived=DERIVED, run_checks=RUN_CHECKS, **_HOUSE)
 
 
 def navigation_pipeline() -> Pipeline:
@@ -44,7 +48,7 @@ def navigation_pipeline() -> Pipeline:
     from vln3d.stages.datasets import R2R_GRAPHS
 
     return Pipeline((encode_instructions.STAGE, train_navigator.BLIND_STAGE), R2R_GRAPHS, run_checks=RUN_CHECKS,
-                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
+                    **_HOUSE)
 
 
 def paper_pipeline() -> Pipeline:
@@ -57,7 +61,7 @@ def paper_pipeline() -> Pipeline:
     base = _ragged(default_pipeline())
     return Pipeline((*base.stages, evaluate_navigator.STAGE), base.dataset, checks=base.checks,
                     derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks,
-                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
+                    **_HOUSE)
 
 
 def paper_stage3_pipeline() -> Pipeline:
@@ -73,7 +77,7 @@ def _ragged(base: Pipeline) -> Pipeline:
 
     stages = tuple(encode_instructions.RAGGED_STAGE if s.name == "encode_instructions" else s for s in base.stages)
     return Pipeline(stages, base.dataset, checks=base.checks, derived=base.derived, run_checks=base.run_checks,
-                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
+                    **_HOUSE)
 
 
 def rgb_pipeline() -> Pipeline:
@@ -87,7 +91,7 @@ def rgb_pipeline() -> Pipeline:
     return Pipeline((*stages, rgb_extract.STAGE, rgb_gather.STAGE, train_navigator.RGB_STAGE,
                      evaluate_navigator.RGB_STAGE), base.dataset, checks=base.checks,
                     derived={**base.derived, **evaluate_navigator.DERIVED}, run_checks=base.run_checks,
-                    code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
+                    **_HOUSE)
 
 
 def rgb_tsv_pipeline() -> Pipeline:
@@ -98,7 +102,7 @@ def rgb_tsv_pipeline() -> Pipeline:
     from vln3d.stages.datasets import R2R_GRAPHS
 
     return Pipeline((encode_instructions.STAGE, rgb_tsv.STAGE, train_navigator.RGB_ONLY_STAGE), R2R_GRAPHS,
-                    run_checks=RUN_CHECKS, code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
+                    run_checks=RUN_CHECKS, **_HOUSE)
 
 
 def rgb_tsv_3d_pipeline() -> Pipeline:
@@ -111,4 +115,4 @@ def rgb_tsv_3d_pipeline() -> Pipeline:
     stages = tuple(s for s in base.stages if s.name != "train_navigator")
     return Pipeline((*stages, rgb_tsv.STAGE, train_navigator.RGB_STAGE, evaluate_navigator.RGB_STAGE), base.dataset,
                     checks=base.checks, derived={**base.derived, **evaluate_navigator.DERIVED},
-                    run_checks=base.run_checks, code_roots=CODE_ROOTS, input_checks=INPUT_CHECKS, notes=NOTES)
+                    run_checks=base.run_checks, **_HOUSE)
