@@ -155,6 +155,13 @@ def test_inspect_png_and_ply(ran, tmp_path, capsys):
     assert f"wrote {png}: voxelize@{scan}/" in capsys.readouterr().out
     assert main(["inspect", f"cameras@{scan}/{vp}", "--png", str(png), *base]) == 2
     assert "has no --png view" in capsys.readouterr().err
+    # segment's label maps and sample_queries' boxes (issue 30), pictures of the pipeline's own views
+    for stage in ("segment", "sample_queries"):
+        if stage == "sample_queries":
+            assert run(eng, stages=[stage], progress=False).ok
+        out = tmp_path / f"{stage}.png"
+        assert main(["inspect", f"{stage}@{scan}/{vp}", "--png", str(out), *base]) == 0
+        assert Image.open(out).size[0] > 600
 
 
 def test_depth_holes_and_limits_are_dropped():

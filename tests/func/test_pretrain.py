@@ -132,6 +132,12 @@ def test_encode_feature_store_and_hdf5_export(tmp_path, data, encoded):
         np.testing.assert_array_equal(h[f"{scan}_{vps[3]}"][()], np.asarray(feat))
     with pytest.raises(Exception, match="no features"):
         fs.get(scan, "nope")
+    from PIL import Image
+
+    png = tmp_path / "encode.png"  # F_sem's token norms by direction (issue 30)
+    assert main(["inspect", f"encode@{scan}", "--png", str(png), "--store", str(eng.store_root), "--manifests",
+                 str(eng.manifests_root), "--data-root", str(data)]) == 0
+    assert Image.open(png).size[0] > 600
 
 
 @pytest.mark.skipif(not spconv_backend.available(), reason="needs spconv installed")

@@ -66,6 +66,9 @@ class Pipeline:
     # What a run's summary must say of its settings (an oracle in place of a learned model):
     # fn({stage: params}, dataset params, data root or None) -> lines, printed after every run.
     notes: tuple[Callable[[Mapping[str, Any], Any, Any], list[str]], ...] = field(default=(), compare=False)
+    # Pictures and exports (``inspect --png`` / ``--ply``) by stage, added to those a stage declares:
+    # a pipeline's own, so adding one never changes a stage's code digest
+    views: Mapping[str, Mapping[str, Callable[..., None]]] = field(default_factory=dict, compare=False)
     # Stages of other pipelines, and which (``--pipeline`` value): named when one is asked for here
     elsewhere: Mapping[str, str] = field(default_factory=dict, compare=False)
     # Checks of a unit's input files, by stage: fn(sources, partition) raises DataError naming the
@@ -81,6 +84,8 @@ class Pipeline:
     def __post_init__(self) -> None:
         stages = tuple(dataclasses.replace(s, code_roots=self.code_roots) if self.code_roots and not s.code_roots
                        else s for s in self.stages)
+        stages = tuple(dataclasses.replace(s, views={**self.views[s.name], **s.views}) if s.name in self.views
+                       else s for s in stages)
         object.__setattr__(self, "stages", stages)
         validate(self.stages)
 

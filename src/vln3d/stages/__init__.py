@@ -5,6 +5,7 @@ from __future__ import annotations
 from vln3d.pipeline.dag import Pipeline
 from vln3d.stages.consistency import NOTES
 from vln3d.stages.input_checks import INPUT_CHECKS
+from vln3d.viz.stage_views import VIEWS as STAGE_VIEWS
 
 # The packages whose modules compute what these stages return: a stage's code digest counts every
 # module of theirs its own module imports, transitively. Not the engine, store or CLI around them,
@@ -15,7 +16,8 @@ ELSEWHERE = {"rgb_extract": "vln3d.stages:rgb_pipeline", "rgb_features": "vln3d.
 CODE_ROOTS = ("vln3d.data", "vln3d.models", "vln3d.nav", "vln3d.formats", "vln3d.hashing", "vln3d.devices",
               "vln3d.distributed", "vln3d.checkpoint")
 # what every built-in pipeline shares besides its stages (Pipeline's keyword arguments)
-_HOUSE = {"code_roots": CODE_ROOTS, "input_checks": INPUT_CHECKS, "notes": NOTES, "elsewhere": ELSEWHERE}
+_HOUSE = {"code_roots": CODE_ROOTS, "input_checks": INPUT_CHECKS, "notes": NOTES, "elsewhere": ELSEWHERE,
+          "views": STAGE_VIEWS}
 
 
 def default_pipeline() -> Pipeline:
