@@ -174,14 +174,16 @@ def test_verify_names_a_manifest_entry_that_disagrees_and_a_json_output_that_doe
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_bytes(junk)
     _forge(a.store_root, rec, {"doc": dict(rec["outputs"]["doc"], digest=fake, bytes=len(junk))})
-    manifest = next(a.manifests_root.rglob("total*.json")) if list(a.manifests_root.rglob("total*.json")) else None
+    manifest = a.manifests_root / "summary" / "_all.lock.json"
+    before = manifest.read_bytes()
     flags = ["--pipeline", "engine_stages:PIPELINE", "--data-root", str(tmp_path / "data"), "--store",
              str(a.store_root), "--manifests", str(a.manifests_root)]
     assert main(["verify", *flags]) == 1
     out = capsys.readouterr().out
     assert "BAD     summary@*" in out and "is not JSON" in out and digest != fake
     assert "ABSENT  summary@*" in out  # its manifest entry now names a record set aside
-    assert manifest is None or manifest.exists()
+    assert manifest.read_bytes() == before  # verify rewrites no manifest: the next run does
+    assert (quarantine_dir(a.store_root) / "runs" / f"{rec['key'][7:]}.json").exists()  # kept, aside
 
 
 def test_the_tolerance_of_a_machine_dependent_output_recorded_elsewhere(tmp_path, monkeypatch):

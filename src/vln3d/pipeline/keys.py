@@ -19,6 +19,7 @@ from typing import Any
 
 import orjson
 
+from vln3d.errors import Vln3dError
 from vln3d.hashing import UnhashableError, canonical_bytes, sha256_hex, to_canonical
 
 KEY_SCHEMA = 1
@@ -86,3 +87,13 @@ def cache_key(stage: str, version: str, partition: str, params_dig: str,
 def tree_digest(items: dict[str, str]) -> str:
     """One digest for a mapping of partition -> digest (inputs of a coarser stage)."""
     return sha256_hex(orjson.dumps(sorted(items.items())))
+
+
+def key_problem(rec: dict[str, Any]) -> tuple[str, str]:
+    """(the key a run record's content makes, "") or ("", why it cannot make one): what a reader of
+    a record it did not write checks, since a key is recomputable and its outputs are not."""
+    try:
+        return cache_key(rec["stage"], rec["version"], rec["partition"], rec["params_digest"], rec["inputs"],
+                         rec["sources"]), ""
+    except (KeyError, TypeError, ValueError, Vln3dError) as e:
+        return "", f"it lacks what its key is made of ({type(e).__name__}: {e})"

@@ -19,8 +19,8 @@ from typing import Any
 import orjson
 
 from vln3d import digests
-from vln3d.errors import CorruptObjectError, Vln3dError
-from vln3d.pipeline.keys import cache_key
+from vln3d.errors import CorruptObjectError
+from vln3d.pipeline.keys import key_problem
 from vln3d.store.codecs import object_refs, published_refs, unstored
 from vln3d.store.maintenance import note_claim, suspects
 from vln3d.store.objects import ObjectStore
@@ -88,11 +88,9 @@ def _record_problem(remote: RemoteCache, rel: str, data: bytes | None) -> tuple[
         return None, "it is not a run record"
     if record_rel(str(rec["key"])) != rel:
         return rec, f"it is the record of {rec['key']}, filed under another key's name"
-    try:
-        key = cache_key(rec["stage"], rec["version"], rec["partition"], rec["params_digest"], rec["inputs"],
-                        rec["sources"])
-    except (KeyError, TypeError, ValueError, Vln3dError) as e:
-        return rec, f"it lacks what its key is made of ({type(e).__name__})"
+    key, why = key_problem(rec)
+    if why:
+        return rec, why
     if key != rec["key"]:
         return rec, f"its content makes the key {key}, not its own"
     return rec, ""

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 from vln3d.errors import Vln3dError
 from vln3d.log import get
 from vln3d.pipeline.engine import Engine
-from vln3d.pipeline.keys import cache_key
+from vln3d.pipeline.keys import key_problem
 from vln3d.pipeline.states import Direction, State
 from vln3d.pipeline.unit import Unit
 from vln3d.store.codecs import published_refs
@@ -43,11 +43,9 @@ LOG = get("remote")
 
 def record_problem(rec: dict[str, Any], unit: Unit) -> str:
     """Why a record read from a remote is not the record of ``unit``'s key ("" when it is)."""
-    try:
-        key = cache_key(rec["stage"], rec["version"], rec["partition"], rec["params_digest"], rec["inputs"],
-                        rec["sources"])
-    except (KeyError, TypeError, ValueError, Vln3dError) as e:
-        return f"it lacks what its key is made of ({type(e).__name__}: {e})"
+    key, why = key_problem(rec)
+    if why:
+        return why
     if rec["stage"] != unit.stage or rec["partition"] != unit.partition.id:
         return f"it is the record of {rec['stage']}@{rec['partition']}"
     if key != unit.key:
