@@ -33,7 +33,7 @@ SKIPPED = {
     "image_io.py": "decodes 1280 x 1024 JPEG / PNG, the size it measures: about 1 minute (make bench)",
     "devices_e2e.py": "the seven torch stages end to end: about 1 minute, and tests/func/test_devices.py runs them",
     "bit_identity.py": "runs ac248c6's code in a worktree for about 4 minutes (make bench)",
-    "face.py": "times the commands against 2a267f3's code in a worktree (make bench)",
+    "face.py": "times the commands against f4eb153's code in a git worktree (make bench)",
     "scaling.py": "4 scans at 640 x 512 under several executors: about 40 minutes (make bench)",
     "remote.py": "the demo, pushed and pulled through a folder and moto's S3: about 10 minutes (make bench)",
     "full_resolution.py": "one scan at 1280 x 1024: about 25 minutes, run on its own",

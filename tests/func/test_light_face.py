@@ -84,3 +84,48 @@ def test_status_on_a_new_store_builds_nothing_and_says_so(tmp_path: Path) -> Non
                         str(manifests)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and r.stdout.startswith(f"nothing has been computed in {store}: its dataset is not built")
     assert "cameras, " in r.stdout
+
+
+def _loaded_by(args: list[str], modules: tuple[str, ...], cwd: Path) -> list[str]:
+    probe = """
+import contextlib, io, json, sys
+from vln3d.cli import main
+with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+    try:
+        main(json.loads(sys.argv[1]))
+    except SystemExit:
+        pass
+print(json.dumps([m for m in sys.argv[2].split(",") if m in sys.modules]))
+"""
+    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
+    r = subprocess.run([sys.executable, "-c", probe, json.dumps(args), ",".join(modules)], cwd=cwd, env=env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_help_and_a_bad_command_load_no_engine(tmp_path: Path) -> None:
+    """`pipeline --help` (and argparse's answer to a typo) builds its parser from the command
+    modules alone: each handler imports the engine parts it uses (issue 30, item 11)."""
+    engine = ("numpy", "yaml", "mcap", "orjson", "vln3d.pipeline.engine", "vln3d.config", "vln3d.stages")
+    assert _loaded_by(["--help"], engine, tmp_path) == []
+    assert _loaded_by(["statu"], engine, tmp_path) == []
+    assert _loaded_by(["status", "--help"], engine, tmp_path) == []
+
+
+def test_status_reads_no_mcap_nor_remote_code(data_root: Path, tmp_path: Path) -> None:
+    """A plain `pipeline status` needs the engine, not the MCAP writer or the remote cache's code."""
+    flags = ["--store", str(tmp_path / "store"), "--manifests", str(tmp_path / "m"), "--data-root", str(data_root)]
+    got = _loaded_by(["status", *flags], ("mcap", "vln3d.pipeline.sync", "vln3d.store.remote_cache",
+                                          "vln3d.pipeline.engine"), REPO)
+    assert got == ["vln3d.pipeline.engine"]  # the probe is live: the engine itself is loaded
+
+
+def test_the_pipeline_package_exports_its_names_when_asked() -> None:
+    import vln3d.pipeline as p
+
+    assert sorted(p.__all__) == sorted(p._EXPORTS)
+    for name in p.__all__:
+        assert getattr(p, name).__name__ == name
+    with pytest.raises(AttributeError, match="no attribute 'Nope'"):
+        p.Nope  # noqa: B018

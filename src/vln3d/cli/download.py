@@ -7,7 +7,6 @@ import sys
 from pathlib import Path
 
 from vln3d.cli.args import command
-from vln3d.data.download import by_hand, check, download, pinned_files
 from vln3d.errors import Vln3dError
 
 
@@ -20,6 +19,8 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_download(args: argparse.Namespace) -> int:
+    from vln3d.data.download import by_hand, check, download, pinned_files
+
     files = pinned_files()
     if args.check:
         bad = check(args.out, files)

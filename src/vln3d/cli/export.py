@@ -11,18 +11,16 @@ import argparse
 import shlex
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-import orjson
+from typing import TYPE_CHECKING, Any
 
 from vln3d.atomic import replacing, write_bytes
 from vln3d.cli.args import command, command_flags, common, plural
 from vln3d.cli.common import engine_of
 from vln3d.errors import Vln3dError
-from vln3d.pipeline.engine import Engine
-from vln3d.pipeline.read import FeatureStore, stage_records
-from vln3d.stages.datasets import r2r_dir
+
+if TYPE_CHECKING:  # each function imports what it uses: `pipeline --help` loads none of it
+    from vln3d.pipeline.engine import Engine
+    from vln3d.pipeline.read import FeatureStore
 
 # what -> (formats it can be written in, the default)
 FORMATS = {"features": (("hdf5",), "hdf5"), "rgb": (("tsv", "hdf5"), "tsv"),
@@ -45,6 +43,8 @@ def _format(args: argparse.Namespace) -> str:
 
 def export(args: argparse.Namespace, engine: Engine) -> int:
     """Check the flags, then write the export and say which run it came from."""
+    from vln3d.pipeline.read import FeatureStore, stage_records
+
     fmt = _format(args)
     flags = command_flags(args)
     if args.what in ("trajectories", "navigator"):
@@ -77,6 +77,10 @@ def export(args: argparse.Namespace, engine: Engine) -> int:
 
 
 def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> int:
+    import orjson
+
+    from vln3d.pipeline.read import stage_records
+    from vln3d.stages.datasets import r2r_dir
     from vln3d.store.codecs import load_artifact
 
     # trajectories: evaluate_navigator's (any split, the leaderboard's test included) where the
@@ -116,6 +120,8 @@ def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> i
 
 def export_rgb_tsv(store: FeatureStore, out: Path) -> int:
     """The ``rgb_features`` store as an R2R feature TSV (sorted by scan, then viewpoint); returns the count."""
+    import numpy as np
+
     from vln3d.data.rgb_tsv import Row, write_tsv
 
     def rows() -> Iterator[Row]:
@@ -166,6 +172,7 @@ def export_hdf5(store: FeatureStore, out: Path, stage: str = "encode",
     (``stage`` encode) is written as its ``rows``: ``tokens`` (16 cells), ``views`` (36, in the
     simulator's order: :mod:`vln3d.data.token_views`) or ``pooled`` (1)."""
     import h5py
+    import numpy as np
 
     import vln3d
     from vln3d.data.token_views import IMAGE_H, IMAGE_W, VFOV_DEG, as_views, pooled

@@ -3,26 +3,34 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from vln3d.cli.args import command, common, json_flag, remote_flag
 from vln3d.cli.common import engine_of, print_json
-from vln3d.pipeline.states import Direction
-from vln3d.pipeline.sync import SyncReport, pull, push
+
+if TYPE_CHECKING:
+    from vln3d.pipeline.sync import SyncReport
 
 
 def cmd_push(args: argparse.Namespace) -> int:
+    from vln3d.pipeline.sync import push
+
     engine = engine_of(args, read_only=True)
     report = push(engine, args.stage, progress=not (args.quiet or args.json))
     return _render(report, args)
 
 
 def cmd_pull(args: argparse.Namespace) -> int:
+    from vln3d.pipeline.sync import pull
+
     engine = engine_of(args)  # a new store builds its dataset (the keys are made from its files)
     report = pull(engine, args.stage, progress=not (args.quiet or args.json))
     return _render(report, args)
 
 
 def _render(report: SyncReport, args: argparse.Namespace) -> int:
+    from vln3d.pipeline.states import Direction
+
     if args.json:
         print_json(report.as_dict())
     else:

@@ -7,14 +7,15 @@ from pathlib import Path
 
 from vln3d.cli.args import command, common, json_flag, remote_flag
 from vln3d.cli.common import engine_of, print_json
-from vln3d.cli.render import unit_text, units_text
-from vln3d.pipeline import describe as insp
-from vln3d.pipeline.engine import DatasetNotBuilt
-from vln3d.pipeline.states import State
-from vln3d.pipeline.status import status
+
+# Each handler imports the engine parts it uses, so that `pipeline --help` loads none of them.
 
 
 def cmd_status(args: argparse.Namespace) -> int:
+    from vln3d.pipeline.engine import DatasetNotBuilt
+    from vln3d.pipeline.states import State
+    from vln3d.pipeline.status import status
+
     engine = engine_of(args, read_only=True)
     try:
         rows = status(engine, stages=args.stage, remote=args.remote is not None)
@@ -91,6 +92,9 @@ def dag_mermaid(rows: list[dict]) -> str:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
+    from vln3d.cli.render import unit_text, units_text
+    from vln3d.pipeline import describe as insp
+
     engine = engine_of(args, read_only=True)
     if not args.target:
         rows = insp.overview(engine)

@@ -5,16 +5,21 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import shlex
+from typing import TYPE_CHECKING
 
 from vln3d.cli.args import command, command_flags, common, json_flag, remote_flag
 from vln3d.cli.common import config_of, engine_of, print_json
 from vln3d.errors import ConfigError, DataError, SourceError
-from vln3d.pipeline.engine import Engine
-from vln3d.pipeline.recheck import parse_amount
-from vln3d.pipeline.runner import RunReport, run
+
+if TYPE_CHECKING:
+    from vln3d.pipeline.engine import Engine
+    from vln3d.pipeline.runner import RunReport
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from vln3d.pipeline.recheck import parse_amount
+    from vln3d.pipeline.runner import run
+
     config = config_of(args)
     if args.keep:
         config = dataclasses.replace(config, run=dataclasses.replace(config.run, keep=tuple(args.keep)))

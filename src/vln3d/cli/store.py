@@ -4,19 +4,20 @@ from __future__ import annotations
 
 import argparse
 import secrets
+from typing import TYPE_CHECKING
 
 from vln3d.cli.args import command, common, json_flag, remote_flag
 from vln3d.cli.common import engine_of, print_json
 from vln3d.errors import ConfigError, Vln3dError
-from vln3d.pipeline.engine import Engine
-from vln3d.pipeline.recheck import Verdict, parse_amount, recheck_store
-from vln3d.pipeline.remote_maintenance import GRACE_S, gc_remote, verify_remote
-from vln3d.store.maintenance import gc, verify
-from vln3d.store.objects import ObjectStore
-from vln3d.store.signing import TEAM_KEY_ENV
+
+if TYPE_CHECKING:  # the handlers import what they use: `pipeline --help` loads none of it
+    from vln3d.pipeline.engine import Engine
 
 
 def cmd_verify(args: argparse.Namespace) -> int:
+    from vln3d.pipeline.recheck import Verdict, parse_amount, recheck_store
+    from vln3d.store.maintenance import verify
+
     engine = engine_of(args, read_only=True)
     if args.remote is not None:
         return _verify_remote(engine, args)
@@ -69,6 +70,10 @@ def cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _verify_remote(engine: Engine, args: argparse.Namespace) -> int:
+    from vln3d.pipeline.remote_maintenance import verify_remote
+    from vln3d.store.objects import ObjectStore
+    from vln3d.store.signing import TEAM_KEY_ENV
+
     remote = engine.remote
     if remote is None:
         raise ConfigError("--remote: give its URL, or set remote.url in the config")
@@ -100,6 +105,8 @@ def _verify_remote(engine: Engine, args: argparse.Namespace) -> int:
 
 
 def cmd_gc(args: argparse.Namespace) -> int:
+    from vln3d.store.maintenance import gc
+
     engine = engine_of(args, read_only=True)
     if args.remote is not None:
         return _gc_remote(engine, args)
@@ -116,6 +123,8 @@ def cmd_gc(args: argparse.Namespace) -> int:
 
 
 def _gc_remote(engine: Engine, args: argparse.Namespace) -> int:
+    from vln3d.pipeline.remote_maintenance import GRACE_S, gc_remote
+
     remote = engine.remote
     if remote is None:
         raise ConfigError("--remote: give its URL, or set remote.url in the config")

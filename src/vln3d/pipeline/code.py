@@ -13,6 +13,7 @@ the Python version's unparser.
 from __future__ import annotations
 
 import ast
+import contextlib
 import hashlib
 import importlib
 import importlib.util
@@ -21,7 +22,7 @@ import io
 import json
 import os
 import tokenize
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -127,6 +128,7 @@ class CodeDigests:
         self.imports: dict[str, list[str]] = {}
         self.digests: dict[str, str] = {}
         self._added = False
+        self._steady: dict[int, str] | None = None  # within :meth:`steady`: each stage's digest, once
         if self.path is not None:
             self._load(self.path)
 
@@ -203,7 +205,22 @@ class CodeDigests:
 
     def of(self, stage: Any) -> str:
         """The digest of the code that computes ``stage`` now (its fn, ``code`` and ``code_roots``)."""
-        return self.digest(stage.fn, stage.code, stage.code_roots)
+        if self._steady is None:
+            return self.digest(stage.fn, stage.code, stage.code_roots)
+        if id(stage) not in self._steady:
+            self._steady[id(stage)] = self.digest(stage.fn, stage.code, stage.code_roots)
+        return self._steady[id(stage)]
+
+    @contextlib.contextmanager
+    def steady(self) -> Iterator[None]:
+        """Within it, each stage's code is read and digested once, not once per unit (`pipeline
+        status` asks for every unit; the code does not change while one command reports)."""
+        outer = self._steady
+        self._steady = {} if outer is None else outer
+        try:
+            yield
+        finally:
+            self._steady = outer
 
     def is_current(self, stage: Any, recorded: str | None) -> bool:
         """Whether a run record's code digest names the code of ``stage`` as it is now (either way

@@ -10,14 +10,15 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from vln3d.pipeline.code import vouched
 from vln3d.pipeline.engine import Engine
 from vln3d.pipeline.plan import Planner, Unit, group_by_scan
 from vln3d.pipeline.states import State
-from vln3d.pipeline.sync import need_remote, on_remote
-from vln3d.pipeline.through import ReadThrough
+
+if TYPE_CHECKING:  # --remote only: a plain status loads no remote code
+    from vln3d.pipeline.through import ReadThrough
 
 CODE_DRIFT = "code: source changed since it ran, version not bumped (bump it, or run --force)"
 
@@ -90,10 +91,13 @@ def status(engine: Engine, stages: Sequence[str] = (), remote: bool = False) -> 
     wanted = set(stages) or {s.name for s in pipe.stages}
     through = None
     if remote:
+        from vln3d.pipeline.sync import need_remote
+        from vln3d.pipeline.through import ReadThrough
+
         need_remote(engine, "pipeline status --remote")
         through = ReadThrough(engine, pull_objects=False)
     rows: list[StatusRow] = []
-    with Planner(engine, through=through) as planner:
+    with Planner(engine, through=through) as planner, engine.code.steady():
         plan = planner.plan(list(wanted), lazy=True)
         for name in plan.order:
             if name in wanted:
@@ -110,6 +114,8 @@ def _rows(engine: Engine, planner: Planner, name: str, units: Sequence[Unit],
         for u in group:
             state, cause = unit_state(engine, planner, u)
             if through is not None:
+                from vln3d.pipeline.sync import on_remote
+
                 row.remote += on_remote(engine, u, through)
                 if state is State.FRESH and not engine.records.exists(u.key or ""):
                     state, cause = State.MISSING, ON_REMOTE

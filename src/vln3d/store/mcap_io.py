@@ -12,14 +12,14 @@ from pathlib import Path
 from typing import Any
 
 import orjson
-from mcap.reader import make_reader
-from mcap.writer import Writer
 
 from vln3d.formats.mcap_log import McapLog, Schema
 
 
 def write_mcap(log: McapLog, path: Path, provenance: dict[str, str]) -> None:
     """Write ``log`` to ``path`` with a ``provenance`` metadata record."""
+    from mcap.writer import Writer  # here, not at the top (nor make_reader): `pipeline status` reads no MCAP
+
     with open(path, "wb") as f:
         w = Writer(f)
         w.start(profile="", library="vln3d")
@@ -45,6 +45,8 @@ def write_mcap(log: McapLog, path: Path, provenance: dict[str, str]) -> None:
 
 def summarize_mcap(path: Path) -> dict[str, Any]:
     """Topics with message counts and schema names, plus metadata records, of one MCAP file."""
+    from mcap.reader import make_reader
+
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -62,6 +64,8 @@ def summarize_mcap(path: Path) -> dict[str, Any]:
 
 def read_messages(path: Path, topic: str | None = None) -> list[tuple[str, int, dict[str, Any]]]:
     """All JSON messages (topic, log_time, decoded) of one MCAP file, optionally one topic."""
+    from mcap.reader import make_reader
+
     out = []
     with open(path, "rb") as f:
         reader = make_reader(f)
