@@ -32,7 +32,7 @@ def test_run_status_inspect_dag(cli):
     code, out, err = cli("run")
     assert code == 0, err
     assert "OK." in out and "pipeline inspect" in out
-    assert "done 8" in err  # progress lines
+    assert "8/8" in err  # progress lines
     code, out, _ = cli("status", "--strict", "--json")
     assert code == 0
     rows = json.loads(out)["stages"]

@@ -189,3 +189,53 @@ def test_cli_evaluate_reports_cls_oracle_error_per_instruction_and_lists_splits(
     assert main(["evaluate", "--split", "val_unsen", *flags]) == 2
     err = capsys.readouterr().err
     assert "--split 'val_unsen'" in err and "splits there: " in err and "val_unseen" in err
+
+
+def _square_room(z0: float) -> tuple[np.ndarray, np.ndarray]:
+    """A 4 m x 4 m floor at ``z0`` (2 triangles) and one 2.5 m wall along x = 0 (2 triangles)."""
+    xyz = np.array([[0, 0, z0], [4, 0, z0], [4, 4, z0], [0, 4, z0],
+                    [0, 0, z0], [0, 4, z0], [0, 4, z0 + 2.5], [0, 0, z0 + 2.5]], float)
+    faces = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
+    return xyz, faces
+
+
+def test_the_floor_plan_takes_the_floor_near_the_start_and_the_walls_above_it() -> None:
+    from vln3d.viz.episode import floor_plan
+
+    xyz, faces = _square_room(1.0)
+    floors, walls = floor_plan(xyz, faces, floor_z=1.0)
+    assert floors.shape == (2, 3, 2) and walls.shape == (2, 2, 2)
+    assert np.allclose(walls[..., 0], 0.0)  # the wall's footprint: the line x = 0
+    assert np.allclose(sorted(walls[0, :, 1]), [0.0, 4.0]) or np.allclose(sorted(walls[1, :, 1]), [0.0, 4.0])
+    floors, walls = floor_plan(xyz, faces, floor_z=5.0)  # another storey: nothing of this one
+    assert len(floors) == 0 and len(walls) == 0
+
+
+def test_cli_evaluate_draws_an_episode_on_its_floor_plan(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from vln3d.data.layout import ScanLayout
+    from vln3d.data.ply import write_ply
+
+    flags = ["--split", "val_unseen", "--trajectories", str(REFERENCE), "--r2r-dir", str(R2R),
+             "--connectivity-dir", str(CONN)]
+    iid = sorted(load_submission(REFERENCE))[0]
+    ep = next(e for e in load_split(R2R, "val_unseen") if iid in e.instr_ids())
+    out = tmp_path / "episode.png"
+    assert main(["evaluate", *flags, "--draw", iid, "--png", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"wrote {out}: {iid}" in capsys.readouterr().out
+    graph = GraphCache(CONN)(ep.scan)
+    start = graph.index[ep.path[0]]
+    xyz, faces = _square_room(float(graph.positions[start, 2] - graph.heights[start]))
+    mesh = ScanLayout(tmp_path / "mp", ep.scan).mesh_path
+    mesh.parent.mkdir(parents=True)
+    verts = np.zeros(len(xyz), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    verts["x"], verts["y"], verts["z"] = xyz.T
+    write_ply(mesh, verts, faces, {"category_id": np.zeros(len(faces), "<i4")})
+    with_plan = tmp_path / "plan.png"
+    assert main(["evaluate", *flags, "--draw", iid, "--png", str(with_plan), "--data-root", str(tmp_path / "mp")]) == 0
+    assert with_plan.stat().st_size > 0 and f"on the floor plan of {mesh}" in capsys.readouterr().out
+    assert main(["evaluate", *flags, "--draw", "nope_0", "--png", str(out)]) == 2
+    assert "--draw 'nope_0'" in capsys.readouterr().err
+    assert main(["evaluate", *flags, "--draw", iid]) == 2
+    assert "go together" in capsys.readouterr().err
+    assert main(["evaluate", *flags, "--draw", iid, "--png", str(out), "--data-root", str(tmp_path / "none")]) == 2
+    assert "no house mesh" in capsys.readouterr().err

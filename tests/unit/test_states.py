@@ -86,6 +86,31 @@ def test_a_progress_line_fits_the_terminal_and_leaves_out_zero_counts(monkeypatc
     bar = Progress("navigator iters with a long label", 100, out)
     bar.update("ok", 3)
     bar.close()
-    assert "cached" not in bar.line() and "failed" not in bar.line() and "done 3" in bar.line()
+    assert "cached" not in bar.line() and "failed" not in bar.line() and "3/100" in bar.line()
+    bar.update("cached", 2)  # two kinds: each is named
+    assert "done 3, cached 2" in bar.line() and "5/100" in bar.line()
     drawn = [line.split("\r")[-1].replace("\x1b[K", "") for line in out.getvalue().splitlines() if line]
     assert drawn and all(len(line) <= 60 for line in drawn)
+
+
+def test_a_training_bar_shows_the_loss_and_the_last_evaluation(monkeypatch) -> None:
+    """What the training loops hand the bar (their curve points): losses, SR, balanced accuracy;
+    an evaluation's values stay on the bar until the next one."""
+    import io
+
+    from vln3d.progress import Progress
+
+    monkeypatch.delenv("VLN3D_QUIET", raising=False)
+    out = io.StringIO()
+    nav = Progress("navigator iters", 60, out, interval=0.0)
+    nav.track({"iteration": 1, "il": 1.23456, "rl": -0.5, "sampled_sr": 0.25, "val_seen_sr": 0.3125,
+               "val_seen_spl": 0.2})
+    nav.update("ok")
+    nav.track({"iteration": 2, "il": 1.1, "rl": -0.4, "sampled_sr": 0.5})
+    nav.update("ok")
+    line = nav.line()
+    assert "il 1.1, rl -0.4, sampled SR 0.5, val_seen SR 0.312" in line and "spl" not in line
+    assert "il 1.23" in out.getvalue()  # drawn as it went (not a tty: a line per update here)
+    pre = Progress("pretrain steps", 100, io.StringIO())
+    pre.track({"step": 50, "loss": 0.6931, "val_paper": {"acc": 0.6, "bacc": 0.6123}, "lr": 0.001})
+    assert "loss 0.693, val_paper bacc 0.612" in pre.line() and "lr" not in pre.line()

@@ -29,6 +29,11 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--per-instruction", type=Path, metavar="FILE", help="also write each instruction's scores "
                    "(JSON lines: instr_id, ne, sr, osr, spl, tl, ndtw, sdtw, cls, oracle_error, steps)")
     e.add_argument("--json", action="store_true", help="print the metrics as JSON (vln3d's and eval.py's names)")
+    e.add_argument("--draw", metavar="INSTR_ID", help="draw this instruction's episode from above (with --png): the "
+                   "reference path, the predicted path and the graph, on the floor plan with --data-root")
+    e.add_argument("--png", type=Path, metavar="FILE", help="--draw: the picture to write")
+    e.add_argument("--data-root", type=Path, default=argparse.SUPPRESS,
+                   help="--draw: a dataset root (Matterport3D layout) whose house mesh gives the floor plan")
     a = command(sub, "ablate", "the paper's Table 2: train and evaluate its six rows (3D, RGB, RGB*, "
                                "3D + RGB, 3D + RGB*, 3D + RGB* with 30 actions) and write the table", cmd_ablate)
     a.add_argument("--config", default=argparse.SUPPRESS,
@@ -55,6 +60,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     r2r = data_dir(args.r2r_dir, R2R_ENV, "--r2r-dir")
     conn = data_dir(args.connectivity_dir, CONNECTIVITY_ENV, "--connectivity-dir")
+    if (args.draw is None) != (args.png is None):
+        raise Vln3dError("--draw INSTR_ID and --png FILE go together: the instruction to draw and where")
     if not split_path(r2r, args.split).is_file():
         there = sorted(p.name[4:-5] for p in Path(r2r).glob("R2R_*.json"))
         raise Vln3dError(f"--split {args.split!r}: {r2r} has no R2R_{args.split}.json (splits there: "
@@ -71,6 +78,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         means[name] = sum(e[name] for e in extra.values()) / len(extra)
     if args.per_instruction is not None:
         _write_lines(args.per_instruction, per, extra)
+    if args.draw is not None:
+        _draw(args, episodes, sub, graphs, {**vars(per[args.draw]), **extra[args.draw]} if args.draw in per else {})
     if args.json:
         import orjson
 
@@ -80,6 +89,34 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         print(format_metrics(args.split, means))
     return 0
+
+
+def _draw(args: argparse.Namespace, episodes: list, sub: dict, graphs: object, scores: dict) -> None:
+    """`--draw`: the episode of one scored instruction, as a picture (vln3d.viz.episode)."""
+    from vln3d.data.layout import ScanLayout
+    from vln3d.data.ply import read_ply
+    from vln3d.viz.episode import episode_png
+
+    if args.draw not in sub or not scores:
+        some = ", ".join(sorted(sub)[:3])
+        raise Vln3dError(f"--draw {args.draw!r}: {args.trajectories} has no scored trajectory of that instr_id "
+                         f"on split {args.split} (e.g. {some})")
+    ep = next(e for e in episodes if args.draw in e.instr_ids())
+    graph = graphs(ep.scan)  # type: ignore[operator]
+    xyz = faces = None
+    root = getattr(args, "data_root", None)
+    if root is not None:
+        mesh_path = ScanLayout(Path(root), ep.scan).mesh_path
+        if not mesh_path.is_file():
+            raise Vln3dError(f"--data-root {root}: no house mesh {mesh_path} for the floor plan of scan {ep.scan}")
+        mesh = read_ply(mesh_path)
+        xyz, faces = mesh.xyz, mesh.faces
+    from vln3d.nav.path_scores import without_repeats
+
+    text = ep.instructions[ep.instr_ids().index(args.draw)]
+    episode_png(graph, ep.path, without_repeats(list(sub[args.draw])), scores, args.draw, text, args.png, xyz, faces)
+    print(f"wrote {args.png}: {args.draw} (scan {ep.scan}) from above"
+          f"{', on the floor plan of ' + str(mesh_path) if root is not None else ''}")
 
 
 def _field_scores(sub: dict, episodes: list, graphs: object) -> dict[str, dict[str, float]]:

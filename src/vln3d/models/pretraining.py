@@ -214,6 +214,7 @@ def train(model: RegionQueryModel, draw: Callable[[np.random.Generator], Batch],
         if main and log is not None:
             log(step + 1, value)
         if progress is not None:
+            progress.track(point)
             progress.update("ok")
         if main and ((step + 1) % checkpoint_every == 0 or step + 1 == steps):
             save_checkpoint(workdir, model, opt, "model.safetensors", {"step": step + 1, "curve": curve})

@@ -132,7 +132,7 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
     state = load_checkpoint(workdir, agent, opt, "agent.safetensors")
     start, curve = (state["iteration"], state["curve"]) if state else (0, [])
     main = is_main()
-    progress = Progress("navigator iters", total, enabled=main)
+    progress = Progress("navigator", total, enabled=main, unit="iter")
     if start:
         progress.update("cached", start)
     agent.train()
@@ -161,6 +161,7 @@ def train(agent: Agent, env: NavEnv, train_items: Sequence[tuple[Episode, int]],
         curve.append(point)
         if main and log is not None:
             log(it + 1, {k: v for k, v in point.items() if isinstance(v, float)})
+        progress.track(point)
         progress.update("ok")
         if main and ((it + 1) % s.checkpoint_every == 0 or it + 1 == total):
             save_checkpoint(workdir, agent, opt, "agent.safetensors", {"iteration": it + 1, "curve": curve})

@@ -140,7 +140,7 @@ def _pretrain(grid, paper, paper_labels, matched, matched_labels, p: Params, wor
               precision=p.precision)
         return {}
     writer = SummaryWriter(str(workdir / "logs" / "tensorboard"))
-    progress = Progress("pretrain steps", p.steps)
+    progress = Progress("pretrain", p.steps, unit="step")
     try:
         curve = train(model, draw, p.steps, p.lr, p.weight_decay, p.seed, workdir, p.checkpoint_every,
                       on_eval, p.eval_every, log=lambda s, v: writer.add_scalar("loss/train", v, s),

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Protocol, TextIO, TypeVar, runtime_checkable
 
 from vln3d.errors import Vln3dError
-from vln3d.progress import Progress, Tick, fmt_seconds
+from vln3d.progress import Progress, Tick
 
 Ref = tuple[str, str]  # (digest, ext)
 T, R = TypeVar("T"), TypeVar("R")
@@ -79,8 +79,10 @@ class TransferReport:
 class TransferProgress(Progress):
     """The run's progress line for a transfer: objects done / there / failed, MB, MB/s and ETA."""
 
+    WORDS = ("done", "there", "failed")
+
     def __init__(self, label: str, total: int, stream: TextIO | None = None, enabled: bool = True) -> None:
-        super().__init__(label, total, stream, enabled=enabled and total > 0)
+        super().__init__(label, total, stream, enabled=enabled and total > 0, unit="obj")
         self.bytes = 0
 
     def moved(self, tick: Tick, n: int = 0) -> None:
@@ -88,14 +90,12 @@ class TransferProgress(Progress):
         self.bytes += n
         self.update(tick)
 
-    def line(self) -> str:
+    def line(self, ncols: int | None = None) -> str:
+        """The meter (objects), then MB moved, MB/s and the objects moved / already there / failed."""
         elapsed = time.monotonic() - self.t0
-        per = self.count / elapsed if elapsed > 0 else 0.0
-        eta = fmt_seconds((self.total - self.count) / per) if per > 0 and self.count < self.total else "-"
-        filled = int(20 * self.count / self.total) if self.total else 20
-        return (f"{self.label:<18} [{'#' * filled}{'.' * (20 - filled)}] {self.count}/{self.total}  done {self.done}  "
-                f"there {self.cached}  failed {self.failed}  {self.bytes / 1e6:.1f} MB  "
-                f"{self.bytes / 1e6 / elapsed if elapsed > 0 else 0.0:.1f} MB/s  ETA {eta}")
+        self.show(MB=f"{self.bytes / 1e6:.1f}",
+                  **{"MB/s": f"{self.bytes / 1e6 / elapsed if elapsed > 0 else 0.0:.1f}"})
+        return super().line(ncols)
 
 
 @runtime_checkable
