@@ -237,5 +237,7 @@ def test_cli_evaluate_draws_an_episode_on_its_floor_plan(tmp_path: Path, capsys:
     assert "--draw 'nope_0'" in capsys.readouterr().err
     assert main(["evaluate", *flags, "--draw", iid]) == 2
     assert "go together" in capsys.readouterr().err
+    assert main(["evaluate", *flags, "--draw", "best", "--png", str(out)]) == 0  # every one succeeds: the first id
+    assert f"wrote {out}: {iid} " in capsys.readouterr().out
     assert main(["evaluate", *flags, "--draw", iid, "--png", str(out), "--data-root", str(tmp_path / "none")]) == 2
     assert "no house mesh" in capsys.readouterr().err

@@ -61,12 +61,14 @@ def test_pretraining_curves_are_labelled(tmp_path: Path, figures: list) -> None:
     curve = [{"step": s, "loss": 1.0 / s, **({k: point for k in ("train_paper", "val_paper", "train_matched",
                                                                "val_matched")} if s % 50 == 0 else {})}
              for s in range(1, 101)]
-    training_png({"curve": curve}, tmp_path / "pre.png")
+    training_png({"curve": curve, "final": {"val_paper": {**point, "n": 400}}, "val_viewpoints": 2,
+                  "baselines": {"class_prior": {"val_paper": {"acc": 0.55, "bacc": 0.55, "n": 400}}}},
+                 tmp_path / "pre.png")
     (fig,) = figures
     _labelled(fig)
-    assert "100-step run: a pipeline check" in _caption(fig)
+    assert "100 steps (a CPU demo" in _caption(fig) and "not distinguishable from chance" in _caption(fig)
     legend = fig.axes[1].get_legend()
-    assert "chance (0.5)" in [t.get_text() for t in legend.get_texts()]
+    assert {"chance (0.5)", "class prior (val_paper)"} <= {t.get_text() for t in legend.get_texts()}
 
 
 def test_voxel_picture_counts_what_it_shows_and_its_legend_colours_differ(tmp_path: Path, figures: list) -> None:
@@ -95,3 +97,18 @@ def test_distinct_colours_replaces_only_near_duplicates() -> None:
     assert min(np.linalg.norm(got[i] - got[j]) for i in range(3) for j in range(i + 1, 3)) >= 0.3
     far = [pal[idx["wall"]], pal[idx["bed"]]]
     np.testing.assert_allclose(distinct_colours(far), far)  # nothing to fix: unchanged
+
+
+def test_the_pretraining_caption_says_what_the_numbers_show() -> None:
+    from vln3d.viz.curves import interval95, pretrain_caption
+
+    assert interval95(0.6, 2000) == pytest.approx(1.96 * (0.24 / 2000) ** 0.5)
+    run = {"curve": [{"step": 200, "loss": 0.5}], "val_viewpoints": 5,
+           "final": {"val_paper": {"acc": 0.63, "bacc": 0.6, "n": 2000}}}
+    text = pretrain_caption(run)
+    assert "200 steps (a CPU demo" in text and "5 held-out viewpoints" in text
+    assert "balanced accuracy 0.600 +- 0.021 (95 %, n = 2000), above chance" in text and "majority" not in text
+    short = {**run, "final": {"val_paper": {"acc": 0.52, "bacc": 0.52, "n": 100}}}
+    assert "not distinguishable from chance" in pretrain_caption(short)
+    scored = {**run, "baselines": {"class_prior": {"val_paper": {"acc": 0.6, "bacc": 0.571, "n": 2000}}}}
+    assert "A per-class majority answer (no 3D) reaches 0.571" in pretrain_caption(scored)

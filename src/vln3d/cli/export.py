@@ -47,6 +47,9 @@ def export(args: argparse.Namespace, engine: Engine) -> int:
 
     fmt = _format(args)
     flags = command_flags(args)
+    if (args.draw is not None or args.png is not None) and (args.what != "trajectories" or args.png is None
+                                                            or args.draw is None):
+        raise Vln3dError("--draw INSTR_ID and --png FILE go together, with export trajectories")
     if args.what in ("trajectories", "navigator"):
         return _export_navigator(engine, args, flags)
     if fmt == "hdf5":
@@ -113,8 +116,18 @@ def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> i
     conn = getattr(engine.dataset_params, "connectivity_dir", "") or engine.root / "connectivity"
     data = [f"--r2r-dir {shlex.quote(str(r2r_dir(engine.dataset_params, engine.root)))}",
             f"--connectivity-dir {shlex.quote(str(conn))}"]
+    if args.draw is not None:  # score and draw, as `pipeline evaluate` does it
+        from vln3d.cli.nav import cmd_evaluate
+
+        print(f"wrote {len(trajs[args.split])} trajectories ({args.split}) to {args.out} from {where}")
+        return cmd_evaluate(argparse.Namespace(
+            split=args.split, trajectories=args.out, r2r_dir=Path(r2r_dir(engine.dataset_params, engine.root)),
+            connectivity_dir=Path(conn), allow_missing=False, per_instruction=None, json=False, draw=args.draw,
+            png=args.png, data_root=Path(engine.root)))
     print(f"wrote {len(trajs[args.split])} trajectories ({args.split}) to {args.out} from {where}; score them with\n"
-          f"  pipeline evaluate --split {args.split} --trajectories {shlex.quote(str(args.out))} {' '.join(data)}")
+          f"  pipeline evaluate --split {args.split} --trajectories {shlex.quote(str(args.out))} {' '.join(data)}\n"
+          f"and draw one on its floor plan with: ... --draw best --png episode.png "
+          f"--data-root {shlex.quote(str(engine.root))}")
     return 0
 
 
@@ -219,3 +232,6 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--layout", choices=["tokens", "views", "pooled"], help="features only: F_sem's 16 cells "
                    "(default), 36 views in the simulator's order (a DUET / HAMT reader takes it), or 1 pooled row")
     e.add_argument("--out", required=True, type=Path, help="the file to write (replaced atomically)")
+    e.add_argument("--draw", metavar="INSTR_ID", help="trajectories only: then score them and draw this one (best, "
+                   "worst or an instr_id) on its floor plan, as `pipeline evaluate --draw` does (with --png)")
+    e.add_argument("--png", type=Path, metavar="FILE", help="--draw: the picture to write")

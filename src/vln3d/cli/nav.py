@@ -29,8 +29,9 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--per-instruction", type=Path, metavar="FILE", help="also write each instruction's scores "
                    "(JSON lines: instr_id, ne, sr, osr, spl, tl, ndtw, sdtw, cls, oracle_error, steps)")
     e.add_argument("--json", action="store_true", help="print the metrics as JSON (vln3d's and eval.py's names)")
-    e.add_argument("--draw", metavar="INSTR_ID", help="draw this instruction's episode from above (with --png): the "
-                   "reference path, the predicted path and the graph, on the floor plan with --data-root")
+    e.add_argument("--draw", metavar="INSTR_ID", help="draw this instruction's episode from above (with --png; best "
+                   "or worst: the scored one with the highest SR, then lowest NE, or the reverse): the reference "
+                   "path, the predicted path and the graph, on the floor plan with --data-root")
     e.add_argument("--png", type=Path, metavar="FILE", help="--draw: the picture to write")
     e.add_argument("--data-root", type=Path, default=argparse.SUPPRESS,
                    help="--draw: a dataset root (Matterport3D layout) whose house mesh gives the floor plan")
@@ -78,8 +79,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         means[name] = sum(e[name] for e in extra.values()) / len(extra)
     if args.per_instruction is not None:
         _write_lines(args.per_instruction, per, extra)
-    if args.draw is not None:
-        _draw(args, episodes, sub, graphs, {**vars(per[args.draw]), **extra[args.draw]} if args.draw in per else {})
     if args.json:
         import orjson
 
@@ -88,20 +87,32 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         sys.stdout.write(orjson.dumps(doc, option=orjson.OPT_INDENT_2).decode() + "\n")
     else:
         print(format_metrics(args.split, means))
+    if args.draw is not None:
+        iid = _chosen(args.draw, per)
+        _draw(args, iid, episodes, sub, graphs, {**vars(per[iid]), **extra[iid]} if iid in per else {})
     return 0
 
 
-def _draw(args: argparse.Namespace, episodes: list, sub: dict, graphs: object, scores: dict) -> None:
+def _chosen(draw: str, per: dict) -> str:
+    """``--draw``'s instr_id: as given, or ``best`` / ``worst`` (by success, then navigation error;
+    ties to the first instr_id)."""
+    if draw not in ("best", "worst"):
+        return draw
+    sign = 1 if draw == "best" else -1
+    return min(per, key=lambda iid: (-sign * per[iid].sr, sign * per[iid].ne, iid))
+
+
+def _draw(args: argparse.Namespace, iid: str, episodes: list, sub: dict, graphs: object, scores: dict) -> None:
     """`--draw`: the episode of one scored instruction, as a picture (vln3d.viz.episode)."""
     from vln3d.data.layout import ScanLayout
     from vln3d.data.ply import read_ply
     from vln3d.viz.episode import episode_png
 
-    if args.draw not in sub or not scores:
+    if iid not in sub or not scores:
         some = ", ".join(sorted(sub)[:3])
-        raise Vln3dError(f"--draw {args.draw!r}: {args.trajectories} has no scored trajectory of that instr_id "
-                         f"on split {args.split} (e.g. {some})")
-    ep = next(e for e in episodes if args.draw in e.instr_ids())
+        raise Vln3dError(f"--draw {iid!r}: {args.trajectories} has no scored trajectory of that instr_id "
+                         f"on split {args.split} (e.g. {some}; or best, worst)")
+    ep = next(e for e in episodes if iid in e.instr_ids())
     graph = graphs(ep.scan)  # type: ignore[operator]
     xyz = faces = None
     root = getattr(args, "data_root", None)
@@ -113,10 +124,11 @@ def _draw(args: argparse.Namespace, episodes: list, sub: dict, graphs: object, s
         xyz, faces = mesh.xyz, mesh.faces
     from vln3d.nav.path_scores import without_repeats
 
-    text = ep.instructions[ep.instr_ids().index(args.draw)]
-    episode_png(graph, ep.path, without_repeats(list(sub[args.draw])), scores, args.draw, text, args.png, xyz, faces)
-    print(f"wrote {args.png}: {args.draw} (scan {ep.scan}) from above"
-          f"{', on the floor plan of ' + str(mesh_path) if root is not None else ''}")
+    text = ep.instructions[ep.instr_ids().index(iid)]
+    episode_png(graph, ep.path, without_repeats(list(sub[iid])), scores, iid, text, args.png, xyz, faces)
+    print(f"wrote {args.png}: {iid} (scan {ep.scan}) from above"
+          f"{', on the floor plan of ' + str(mesh_path) if root is not None else ''}",
+          file=sys.stderr if args.json else sys.stdout)  # --json: stdout holds the JSON alone
 
 
 def _field_scores(sub: dict, episodes: list, graphs: object) -> dict[str, dict[str, float]]:

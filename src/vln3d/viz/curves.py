@@ -1,7 +1,8 @@
 """Training curves: pretraining's loss and balanced accuracies, the navigator's losses and SR / SPL.
 
-Runs much shorter than the paper's (the demo and smoke configs) are captioned as what they are:
-pipeline checks, whose curves say nothing about the method.
+Each caption says what its run's numbers show: pretraining's held-out accuracy with its 95 %
+interval against chance (and the baselines', when the run scored them); a run much shorter than
+the paper's is named as such.
 """
 
 from __future__ import annotations
@@ -14,6 +15,33 @@ SHORT_RUN = 1000  # fewer steps / iterations than this: a pipeline check, and th
 
 def _caption(fig: Any, text: str) -> None:
     fig.text(0.01, 0.01, text, fontsize=8, wrap=True)
+
+
+def interval95(bacc: float, n: int) -> float:
+    """Half-width of a 95 % normal-approximation interval of a balanced accuracy over ``n`` queries
+    (as if a plain accuracy: about right when positives and negatives are near even)."""
+    return 1.96 * (bacc * (1 - bacc) / n) ** 0.5 if n > 0 else float("nan")
+
+
+def pretrain_caption(metrics: dict[str, Any]) -> str:
+    """What the run shows, from its numbers: the held-out paper-style queries' last balanced
+    accuracy with its interval against chance (and the baselines', when scored)."""
+    curve = metrics.get("curve", [])
+    steps = curve[-1]["step"] if curve else 0
+    held = metrics.get("final", {}).get("val_paper", {})
+    b, n = held.get("bacc"), int(held.get("n", 0) or 0)
+    parts = [f"{steps} steps" + (" (a CPU demo; configs/paper.yaml trains for real)" if steps < SHORT_RUN else "")
+             + f", {metrics.get('val_viewpoints', '?')} held-out viewpoints."]
+    if isinstance(b, float) and n:
+        w = interval95(b, n)
+        verdict = ("above chance" if b - w > 0.5 else "not distinguishable from chance")
+        parts.append(f"Held-out paper-style queries: balanced accuracy {b:.3f} +- {w:.3f} (95 %, n = {n}), {verdict}.")
+    prior = metrics.get("baselines", {}).get("class_prior", {}).get("val_paper", {}).get("bacc")
+    if isinstance(prior, float) and isinstance(b, float):
+        parts.append(f"A per-class majority answer (no 3D) reaches {prior:.3f} on them.")
+    parts.append("paper: boxes sampled as in 3DSR (box size and class frequency help); matched: positives and "
+                 "negatives of each class matched in size and height, so only where things are answers them.")
+    return " ".join(parts)
 
 
 def training_png(metrics: dict[str, Any], path: Path) -> None:
@@ -34,14 +62,15 @@ def training_png(metrics: dict[str, Any], path: Path) -> None:
     for name in ("train_paper", "val_paper", "train_matched", "val_matched"):
         b.plot([c["step"] for c in evals], [c[name]["bacc"] for c in evals], marker="o", label=name)
     b.axhline(0.5, color="0.6", ls=":", lw=1, label="chance (0.5)")
+    for name, colour in (("class_prior", "tab:gray"), ("volume_rule", "tab:olive")):
+        held = metrics.get("baselines", {}).get(name, {}).get("val_paper", {})
+        if isinstance(held.get("bacc"), float):
+            b.axhline(held["bacc"], color=colour, ls="--", lw=1, label=f"{name.replace('_', ' ')} (val_paper)")
     b.set_xlabel("step")
     b.set_ylabel("balanced accuracy")
     b.set_title("region queries answered (train / held-out viewpoints)", fontsize=10)
-    b.legend(fontsize=8)
-    steps = curve[-1]["step"] if curve else 0
-    note = (f"A {steps}-step run: a pipeline check (demo / smoke config), far too short to learn; accuracies near "
-            "chance are expected." if steps < SHORT_RUN else f"{steps} steps.")
-    _caption(fig, note + " paper: queries sampled as in 3DSR; matched: balanced positives / negatives.")
+    b.legend(fontsize=7)
+    _caption(fig, pretrain_caption(metrics))
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path)
     plt.close(fig)
