@@ -153,3 +153,16 @@ def test_realism_options(tmp_path):
     lay = ScanLayout(tmp_path / "noisy", "synth000000")
     depth = np.stack([read_depth(f) for f in sorted(lay.depth_dir.glob("*.png"))[:18]])
     assert 0.06 < np.mean(depth == 0) < 0.14
+
+
+def test_the_house_mesh_reads_the_same_through_plyfile(synth):
+    """The generated house mesh (what the mesh segmenter and the floor plans read) through vln3d's
+    PLY reader and through plyfile: the same vertices, faces and face columns."""
+    plyfile = pytest.importorskip("plyfile", reason="plyfile is a test extra: pip install -e '.[test]'")
+    out, scans = synth
+    path = ScanLayout(out, scans[0].scan).mesh_path
+    ours, theirs = read_ply(path), plyfile.PlyData.read(str(path))
+    np.testing.assert_array_equal(ours.faces, np.stack(theirs["face"].data["vertex_indices"]))
+    np.testing.assert_array_equal(ours.xyz, np.stack([theirs["vertex"].data[k] for k in "xyz"], 1).astype(np.float64))
+    for name in ("category_id", "segment_id"):
+        np.testing.assert_array_equal(ours.face_data[name], theirs["face"].data[name])

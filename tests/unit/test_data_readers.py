@@ -156,3 +156,45 @@ def test_a_ply_that_holds_other_than_its_header_declares_is_named(tmp_path):
     assert "5 element lines" in extent_problem(text) and "more than declared" in extent_problem(text)
     (tmp_path / "b.ply").write_bytes(b"junk")
     assert "not a PLY file" in extent_problem(tmp_path / "b.ply")
+
+
+def _plyfile_reading(path):
+    """The same file through plyfile (another library's reader): vertices, faces, face columns."""
+    plyfile = pytest.importorskip("plyfile", reason="plyfile is a test extra: pip install -e '.[test]'")
+    data = plyfile.PlyData.read(str(path))
+    face = data["face"].data
+    faces = np.stack(face["vertex_indices"]).astype(np.int64)
+    cols = {name: np.asarray(face[name]) for name in face.dtype.names if name != "vertex_indices"}
+    return np.asarray(data["vertex"].data), faces, cols
+
+
+@pytest.mark.parametrize("text", [False, True], ids=["binary", "ascii"])
+def test_the_ply_reader_reads_what_plyfile_reads(tmp_path, text):
+    """vln3d's PLY reader (kept: it names the declared counts and the bytes a truncated or padded
+    file holds, which plyfile does not) against plyfile on the same bytes."""
+    from vln3d.data.ply import read_ply, write_ply
+
+    rng = np.random.default_rng(0)
+    verts = np.zeros(50, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    for k in "xyz":
+        verts[k] = rng.normal(size=50)
+    faces = rng.integers(0, 50, size=(80, 3))
+    cols = {"category_id": rng.integers(0, 40, 80).astype("<i4"), "segment_id": rng.integers(0, 9, 80).astype("<i4")}
+    path = tmp_path / "m.ply"
+    if text:
+        head = ["ply", "format ascii 1.0", "element vertex 50", "property float x", "property float y",
+                "property float z", "element face 80", "property list uchar int vertex_indices",
+                "property int category_id", "property int segment_id", "end_header"]
+        rows = [f"{v['x']:.6f} {v['y']:.6f} {v['z']:.6f}" for v in verts]
+        rows += [f"3 {a} {b} {c} {k} {s}" for (a, b, c), k, s in zip(faces, *cols.values(), strict=True)]
+        path.write_text("\n".join(head + rows) + "\n")
+    else:
+        write_ply(path, verts, faces, cols)
+    ours = read_ply(path)
+    v, f, c = _plyfile_reading(path)
+    np.testing.assert_array_equal(ours.faces, f)
+    for k in "xyz":
+        np.testing.assert_array_equal(ours.vertices[k], v[k])
+    assert set(ours.face_data) == set(c)
+    for name, col in c.items():
+        np.testing.assert_array_equal(ours.face_data[name], col)
