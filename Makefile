@@ -31,13 +31,15 @@ $(STAMP): $(RUN_STAMP)
 	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[test]'
 	touch $(STAMP)
 
-demo: setup-run  ## the main job on the embedded demo, then a picture of one voxel grid
+demo: setup-run  ## the main job on the embedded demo, then its pictures (the last: pretraining learning)
 	$(BIN)/pipeline run
 	$(BIN)/pipeline inspect voxelize --png out/demo-voxels.png
-	$(BIN)/pipeline inspect pretrain --png out/demo-pretrain.png
 	$(BIN)/pipeline inspect train_navigator --png out/demo-navigator.png
-	@echo "Pictures: out/demo-voxels.png (a viewpoint's 3D semantic grid), out/demo-pretrain.png (pretraining"
-	@echo "curves), out/demo-navigator.png (navigator training: losses, SR/SPL) and the floor plans listed above."
+	$(BIN)/pipeline export trajectories --split val_seen --out out/demo-val_seen.json --draw best --png out/demo-episode.png
+	$(BIN)/pipeline inspect pretrain --png out/demo-pretrain.png
+	@echo "Pictures: out/demo-voxels.png (a viewpoint's 3D semantic grid), out/demo-navigator.png (navigator training:"
+	@echo "losses, SR/SPL), out/demo-episode.png (its best val_seen episode on the floor plan) and, last,"
+	@echo "out/demo-pretrain.png: pretraining on held-out viewpoints, its balanced accuracy against chance (caption)."
 	@echo "Metrics: pipeline inspect 'pretrain@*' and pipeline inspect 'train_navigator@*' (NE/SR/SPL per split)"
 
 test: setup  ## lint + the test suite but for the slow training loops (make test-slow; CI runs both)

@@ -52,7 +52,7 @@ sample_queries:
   tries: 64
 pretrain:
   seed: 0
-  steps: 100              # a CPU demo; configs/paper.yaml trains for real
+  steps: 200              # a CPU demo (held-out accuracy above chance); configs/paper.yaml trains for real
   batch_size: 4
   queries_per_viewpoint: 64
   lr: 0.001
@@ -61,8 +61,8 @@ pretrain:
   dense_weight: 0.0       # box head: weight of the per-map-cell presence loss
   dense_pos_weight: 0.0   # its weight on present cells (0 = balanced)
   fsem_weight: 1.0        # box head with a skip stage: weight of the F_sem-only path's losses
-  baselines: false        # also score the non-encoder baselines on the held-out queries
-  val_fraction: 0.2       # held-out viewpoints (by hash) when val_scans is empty
+  baselines: true         # also score the non-encoder baselines on the held-out queries
+  val_fraction: 0.35      # held-out viewpoints (by hash) when val_scans is empty
   val_scans: []
   checkpoint_every: 50
   eval_every: 50
@@ -116,7 +116,7 @@ train_navigator:
     text_dim: 384         # MiniLM; bert-base-uncased: 768
     dropout: 0.1
   schedule:
-    iterations: 60        # a CPU demo; configs/r2r-blind.yaml trains for real
+    iterations: 40        # a CPU demo; configs/r2r-blind.yaml trains for real
     batch_size: 32
     lr: 0.0001
     weight_decay: 0.01

@@ -16,5 +16,12 @@ dataset:
 segment:
   segmenter: hf
   model_dir: models/segmenter-ade20k   # config.json + weights of a 150-class ADE20K model
+pretrain:                 # the values before the demo's defaults moved (issue 30); paper.yaml sets its own
+  steps: 100
+  baselines: false
+  val_fraction: 0.2
+train_navigator:
+  schedule:
+    iterations: 60
 project:
   stride: 2               # 5.9 M points (41 MB) per viewpoint instead of 23.6 M (165 MB)

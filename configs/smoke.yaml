@@ -10,6 +10,8 @@ dataset:
     episodes_per_scan: 8
 pretrain:
   steps: 10
+  val_fraction: 0.2       # the values before the demo's defaults moved (issue 30): the same units
+  baselines: false
   eval_every: 5
   checkpoint_every: 5
 train_navigator:

@@ -20,6 +20,7 @@ pretrain:
   dense_pos_weight: 3.0
   fsem_weight: 0.25
   baselines: true
+  val_fraction: 0.2       # unused (val_scans), pinned: the defaults moved for the demo (issue 30)
   encoder:
     widths: [16, 32, 64, 128, 256]
   head:
@@ -27,3 +28,6 @@ pretrain:
     skip_stage: 2
     pool: noisy_or
     hidden: 512           # the attention head's MLP width: unused by the box head; 512 as in the recorded run
+train_navigator:          # pinned: the defaults moved for the demo (issue 30)
+  schedule:
+    iterations: 60

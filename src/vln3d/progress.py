@@ -76,9 +76,9 @@ class Progress:
         """Show what a training loop's curve point holds that a person watches: its losses
         (``loss``, and the navigator's ``il`` / ``rl`` / ``distill``), success rates (``*_sr``:
         the sampled episodes', each evaluated split's) and balanced accuracies (``{"bacc": ..}``:
-        pretraining's held-out queries). An evaluation's values stay until the next one."""
+        pretraining's held-out query sets, ``val_*``). An evaluation's values stay until the next one."""
         for key, value in point.items():
-            if isinstance(value, Mapping) and isinstance(value.get("bacc"), float):
+            if isinstance(value, Mapping) and isinstance(value.get("bacc"), float) and key.startswith("val_"):
                 self.show(**{f"{key} bacc": value["bacc"]})
             elif isinstance(value, float) and (key in LOSSES or key.endswith("_sr")):
                 self.show(**{key.removesuffix("_sr") + " SR" if key.endswith("_sr") else key: value})

@@ -62,13 +62,13 @@ def test_pretraining_curves_are_labelled(tmp_path: Path, figures: list) -> None:
                                                                "val_matched")} if s % 50 == 0 else {})}
              for s in range(1, 101)]
     training_png({"curve": curve, "final": {"val_paper": {**point, "n": 400}}, "val_viewpoints": 2,
-                  "baselines": {"class_prior": {"val_paper": {"acc": 0.55, "bacc": 0.55, "n": 400}}}},
+                  "baselines": {"val_paper": {"volume_rule": {"acc": 0.55, "bacc": 0.55, "n": 400}}}},
                  tmp_path / "pre.png")
     (fig,) = figures
     _labelled(fig)
     assert "100 steps (a CPU demo" in _caption(fig) and "not distinguishable from chance" in _caption(fig)
     legend = fig.axes[1].get_legend()
-    assert {"chance (0.5)", "class prior (val_paper)"} <= {t.get_text() for t in legend.get_texts()}
+    assert {"chance (0.5)", "box-size rule (val_paper)"} <= {t.get_text() for t in legend.get_texts()}
 
 
 def test_voxel_picture_counts_what_it_shows_and_its_legend_colours_differ(tmp_path: Path, figures: list) -> None:
@@ -107,8 +107,10 @@ def test_the_pretraining_caption_says_what_the_numbers_show() -> None:
            "final": {"val_paper": {"acc": 0.63, "bacc": 0.6, "n": 2000}}}
     text = pretrain_caption(run)
     assert "200 steps (a CPU demo" in text and "5 held-out viewpoints" in text
-    assert "balanced accuracy 0.600 +- 0.021 (95 %, n = 2000), above chance" in text and "majority" not in text
+    assert "balanced accuracy 0.600 +- 0.021 (95 %, n = 2000), above chance" in text and "Without 3D" not in text
     short = {**run, "final": {"val_paper": {"acc": 0.52, "bacc": 0.52, "n": 100}}}
     assert "not distinguishable from chance" in pretrain_caption(short)
-    scored = {**run, "baselines": {"class_prior": {"val_paper": {"acc": 0.6, "bacc": 0.571, "n": 2000}}}}
-    assert "A per-class majority answer (no 3D) reaches 0.571" in pretrain_caption(scored)
+    scored = {**run, "baselines": {"val_paper": {"volume_rule": {"acc": 0.6, "bacc": 0.571, "n": 2000},
+                                                 "histogram_mlp": {"acc": 0.8, "bacc": 0.798, "n": 2000}}}}
+    assert ("Without 3D on the same queries: the box-size rule 0.571, the MLP on the class histogram (trained to "
+            "convergence) 0.798.") in pretrain_caption(scored)

@@ -33,7 +33,7 @@ class NavigatorConfig:
 
 @dataclass(frozen=True)
 class Schedule:
-    iterations: int = 60  # a CPU demo; configs/r2r-blind.yaml and configs/paper.yaml train for real
+    iterations: int = 40  # a CPU demo; configs/r2r-blind.yaml and configs/paper.yaml train for real
     batch_size: int = 32
     lr: float = 1e-4  # the paper: 4e-5 on augmented data, 1e-5 on R2R train (configs)
     weight_decay: float = 0.01

@@ -32,7 +32,7 @@ from vln3d.pipeline import Blob, Group, Json, Stage
 @dataclass(frozen=True)
 class Params:
     seed: int = 0
-    steps: int = 100
+    steps: int = 200  # the demo's: held-out accuracy rises above chance (configs/paper.yaml trains for real)
     batch_size: int = 4  # viewpoints per step
     queries_per_viewpoint: int = 64
     lr: float = 1e-3  # the paper: 4e-5 (configs/paper.yaml)
@@ -41,8 +41,8 @@ class Params:
     dense_weight: float = 0.0  # box head only: weight of the per-map-cell presence loss
     dense_pos_weight: float = 0.0  # its weight on present cells (0 = positives and negatives balanced)
     fsem_weight: float = 1.0  # box head with a skip stage: weight of the F_sem-only path's losses
-    baselines: bool = False  # also fit and score the non-encoder baselines on the same held-out queries
-    val_fraction: float = 0.2
+    baselines: bool = True  # also fit and score the non-encoder baselines on the same held-out queries
+    val_fraction: float = 0.35  # the demo's scan: 5 of its 19 viewpoints held out
     val_scans: tuple[str, ...] = ()
     checkpoint_every: int = 50
     eval_every: int = 50

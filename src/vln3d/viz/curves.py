@@ -17,6 +17,16 @@ def _caption(fig: Any, text: str) -> None:
     fig.text(0.01, 0.01, text, fontsize=8, wrap=True)
 
 
+# the baselines (vln3d.models.baselines) a pretraining picture shows, by their names in the metrics
+BASELINES = {"volume_rule": "box-size rule", "histogram_mlp": "MLP on the class histogram"}
+
+
+def _baseline(metrics: dict[str, Any], name: str) -> float | None:
+    """A baseline's balanced accuracy on the held-out paper-style queries, when the run scored it."""
+    value = metrics.get("baselines", {}).get("val_paper", {}).get(name, {}).get("bacc")
+    return value if isinstance(value, float) else None
+
+
 def interval95(bacc: float, n: int) -> float:
     """Half-width of a 95 % normal-approximation interval of a balanced accuracy over ``n`` queries
     (as if a plain accuracy: about right when positives and negatives are near even)."""
@@ -36,9 +46,10 @@ def pretrain_caption(metrics: dict[str, Any]) -> str:
         w = interval95(b, n)
         verdict = ("above chance" if b - w > 0.5 else "not distinguishable from chance")
         parts.append(f"Held-out paper-style queries: balanced accuracy {b:.3f} +- {w:.3f} (95 %, n = {n}), {verdict}.")
-    prior = metrics.get("baselines", {}).get("class_prior", {}).get("val_paper", {}).get("bacc")
-    if isinstance(prior, float) and isinstance(b, float):
-        parts.append(f"A per-class majority answer (no 3D) reaches {prior:.3f} on them.")
+    rule, mlp = _baseline(metrics, "volume_rule"), _baseline(metrics, "histogram_mlp")
+    if rule is not None and mlp is not None:
+        parts.append(f"Without 3D on the same queries: the {BASELINES['volume_rule']} {rule:.3f}, the "
+                     f"{BASELINES['histogram_mlp']} (trained to convergence) {mlp:.3f}.")
     parts.append("paper: boxes sampled as in 3DSR (box size and class frequency help); matched: positives and "
                  "negatives of each class matched in size and height, so only where things are answers them.")
     return " ".join(parts)
@@ -52,7 +63,7 @@ def training_png(metrics: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     curve = metrics["curve"]
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.4), dpi=100)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 5.0), dpi=100)
     a.plot([c["step"] for c in curve], [c["loss"] for c in curve], lw=0.8, label="region-query loss")
     a.set_xlabel("step")
     a.set_ylabel("training loss (region-query cross-entropy)")
@@ -62,16 +73,16 @@ def training_png(metrics: dict[str, Any], path: Path) -> None:
     for name in ("train_paper", "val_paper", "train_matched", "val_matched"):
         b.plot([c["step"] for c in evals], [c[name]["bacc"] for c in evals], marker="o", label=name)
     b.axhline(0.5, color="0.6", ls=":", lw=1, label="chance (0.5)")
-    for name, colour in (("class_prior", "tab:gray"), ("volume_rule", "tab:olive")):
-        held = metrics.get("baselines", {}).get(name, {}).get("val_paper", {})
-        if isinstance(held.get("bacc"), float):
-            b.axhline(held["bacc"], color=colour, ls="--", lw=1, label=f"{name.replace('_', ' ')} (val_paper)")
+    for name, colour in (("volume_rule", "tab:olive"), ("histogram_mlp", "tab:gray")):
+        held = _baseline(metrics, name)
+        if held is not None:
+            b.axhline(held, color=colour, ls="--", lw=1, label=f"{BASELINES[name]} (val_paper)")
     b.set_xlabel("step")
     b.set_ylabel("balanced accuracy")
     b.set_title("region queries answered (train / held-out viewpoints)", fontsize=10)
     b.legend(fontsize=7)
     _caption(fig, pretrain_caption(metrics))
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
     fig.savefig(path)
     plt.close(fig)
 
