@@ -129,3 +129,7 @@ def test_the_pipeline_package_exports_its_names_when_asked() -> None:
         assert getattr(p, name).__name__ == name
     with pytest.raises(AttributeError, match="no attribute 'Nope'"):
         p.Nope  # noqa: B018
+    import vln3d.pipeline.status  # noqa: F401  a submodule named like an exported function
+    from vln3d.pipeline import status
+
+    assert callable(status) and status.__module__ == "vln3d.pipeline.status"

@@ -272,7 +272,7 @@ def test_the_cli_push_pull_run_and_status(tmp_path, capsys, test_log):
     code, out = cli("B", "run", "--remote", remote)
     assert code == 0 and "19 of 19 units came from it" in out and read_log(test_log) == []
     code, out = cli("C", "pull", "--stage", "total", "--remote", remote)
-    assert code == 0 and "2 objects fetched" in out and "\nOK\n" in out and "pull objects " in out  # progress
+    assert code == 0 and "2 objects fetched" in out and "\nOK\n" in out and "pull objects: 100%|" in out  # progress
     code, out = cli("D", "pull", "--remote", str(tmp_path / "no-such-remote"))
     assert code == 2 and "no-such-remote holds nothing (no objects, no run records): check the URL" in out
     code, out = cli("C", "push")

@@ -187,10 +187,10 @@ def test_quiet_anywhere_silences_every_progress_line(make_engine, tmp_path: Path
     _, flags = _store(make_engine, tmp_path)
     capsys.readouterr()
     assert main(["--quiet", *flags, "run", "--force"]) == 0
-    assert "[####" not in capsys.readouterr().err
+    assert "100%|" not in capsys.readouterr().err
     assert QUIET_ENV not in os.environ  # restored after the command
     assert main([*flags, "run", "--force"]) == 0
-    assert "[####" in capsys.readouterr().err
+    assert "100%|" in capsys.readouterr().err
 
 
 def test_inspect_lists_a_stage_or_a_scan_and_prints_units_for_people(make_engine, tmp_path: Path,

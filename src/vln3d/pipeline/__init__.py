@@ -15,6 +15,8 @@ The names are loaded when first asked for (PEP 562), so that importing one submo
 from __future__ import annotations
 
 import importlib
+import sys
+import types
 from typing import TYPE_CHECKING, Any
 
 # name -> the module that defines it
@@ -34,6 +36,20 @@ __all__ = [  # the keys of _EXPORTS (tests/unit/test_layering.py keeps them equa
     "Partition", "Pipeline", "Ragged", "RaggedValue", "RunReport", "Schema", "Source", "SourceContext",
     "Stage", "load_pipeline", "outputs", "run", "status",
 ]
+
+
+class _Package(types.ModuleType):
+    """This package's module type: importing the submodule ``vln3d.pipeline.status`` would bind
+    the package's ``status`` to that module; the exported function keeps the name, as it did when
+    this package imported everything up front."""
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _EXPORTS and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name: str) -> Any:
