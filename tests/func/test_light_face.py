@@ -51,8 +51,10 @@ def test_reading_every_pipeline_and_its_code_digests_imports_no_compute(tmp_path
 import sys
 from vln3d.config import load_config
 from vln3d.pipeline import Engine
-from vln3d.stages import default_pipeline, navigation_pipeline, paper_pipeline, rgb_pipeline, rgb_tsv_3d_pipeline
-for make in (default_pipeline, navigation_pipeline, paper_pipeline, rgb_pipeline, rgb_tsv_3d_pipeline):
+from vln3d.stages import (default_pipeline, navigation_pipeline, paper_pipeline, rgb_pipeline, rgb_tsv_3d_pipeline,
+                          segmenter_pipeline)
+for make in (default_pipeline, navigation_pipeline, paper_pipeline, rgb_pipeline, rgb_tsv_3d_pipeline,
+             segmenter_pipeline):
     for s in make().stages:
         s.code_digest, s.legacy_code_digest, s.code_is_current("sha256:0")
 for c in ("default", "paper", "paper-stage3", "ablation"):

@@ -24,7 +24,8 @@ if TYPE_CHECKING:  # each function imports what it uses: `pipeline --help` loads
 
 # what -> (formats it can be written in, the default)
 FORMATS = {"features": (("hdf5",), "hdf5"), "rgb": (("tsv", "hdf5"), "tsv"),
-           "trajectories": (("json",), "json"), "navigator": (("safetensors",), "safetensors")}
+           "trajectories": (("json",), "json"), "navigator": (("safetensors",), "safetensors"),
+           "segmenter": (("transformers",), "transformers")}
 RGB_HINT = ("rgb_features is a stage of the RGB pipeline and needs a backbone checkpoint (docs/rgb.md; "
             "`pipeline init-backbone --out B.safetensors` writes a random one for trying it)")
 
@@ -52,6 +53,8 @@ def export(args: argparse.Namespace, engine: Engine) -> int:
         raise Vln3dError("--draw INSTR_ID and --png FILE go together, with export trajectories")
     if args.what in ("trajectories", "navigator"):
         return _export_navigator(engine, args, flags)
+    if args.what == "segmenter":
+        return _export_segmenter(engine, args, flags)
     if fmt == "hdf5":
         try:
             import h5py  # noqa: F401
@@ -128,6 +131,39 @@ def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> i
           f"  pipeline evaluate --split {args.split} --trajectories {shlex.quote(str(args.out))} {' '.join(data)}\n"
           f"and draw one on its floor plan with: ... --draw best --png episode.png "
           f"--data-root {shlex.quote(str(engine.root))}")
+    return 0
+
+
+def _export_segmenter(engine: Engine, args: argparse.Namespace, flags: str) -> int:
+    """train_segmenter's model as a ``save_pretrained`` folder (what ``segment.segmenter: hf`` loads)."""
+    import os
+
+    from vln3d.models.seg_training import export_pretrained
+    from vln3d.pipeline.read import stage_records
+    from vln3d.store.codecs import load_artifact
+
+    out = Path(args.out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise Vln3dError(f"--out {out}: exists and is not an empty folder; give a new folder for the model")
+    if "train_segmenter" not in engine.pipeline.by_name:
+        flags = f" --pipeline vln3d.stages:segmenter_pipeline{flags}"
+    records, which = stage_records(engine, "train_segmenter", flags)
+    (rec,) = records.values()
+    config = load_artifact(engine.objects, rec["outputs"]["config"])
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    try:
+        export_pretrained(config, Path(load_artifact(engine.objects, rec["outputs"]["weights"])), tmp)
+        if out.exists():
+            out.rmdir()  # empty (checked above)
+        os.replace(tmp, out)
+    finally:
+        if tmp.exists():
+            import shutil
+
+            shutil.rmtree(tmp)
+    miou = load_artifact(engine.objects, rec["outputs"]["metrics"])["final"]["val"]["miou"]
+    print(f"wrote the segmenter (held-out mIoU {miou}) to {out} from {which}, key {rec['key'][:19]}...; use it: "
+          f"--set segment.segmenter=hf --set segment.model_dir={shlex.quote(str(out))}")
     return 0
 
 
@@ -221,12 +257,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     """This module's commands, each with its handler."""
     e = command(sub, "export", "write artifacts in formats other codebases read", cmd_export)
     common(e, partitions=False)
-    e.add_argument("what", choices=["features", "trajectories", "navigator", "rgb"],
+    e.add_argument("what", choices=["features", "trajectories", "navigator", "rgb", "segmenter"],
                    help="features: F_sem of every encoded viewpoint (HDF5); trajectories: the trained "
                         "navigator's greedy trajectories of one split (leaderboard JSON); navigator: its "
                         "weights (safetensors, for train_navigator.init_weights); rgb: the rgb_features "
-                        "(36 views per viewpoint) as an R2R feature TSV or HDF5")
-    e.add_argument("--format", choices=["hdf5", "json", "tsv", "safetensors"],
+                        "(36 views per viewpoint) as an R2R feature TSV or HDF5; segmenter: train_segmenter's "
+                        "model as a transformers folder (for segment.model_dir)")
+    e.add_argument("--format", choices=["hdf5", "json", "tsv", "safetensors", "transformers"],
                    help="features: hdf5; rgb: tsv (default) or hdf5; trajectories: json; navigator: safetensors")
     e.add_argument("--split", help="trajectories only: the evaluation split (e.g. val_unseen)")
     e.add_argument("--layout", choices=["tokens", "views", "pooled"], help="features only: F_sem's 16 cells "

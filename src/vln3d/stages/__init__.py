@@ -12,7 +12,8 @@ from vln3d.viz.stage_views import VIEWS as STAGE_VIEWS
 # not the pictures (viz: for inspect), not other stage modules (resolvers and dataset bindings).
 # Stages only some built-in pipelines have, and the one to name (DagError says so when asked elsewhere)
 ELSEWHERE = {"rgb_extract": "vln3d.stages:rgb_pipeline", "rgb_features": "vln3d.stages:rgb_pipeline",
-             "evaluate_navigator": "vln3d.stages:paper_pipeline"}
+             "evaluate_navigator": "vln3d.stages:paper_pipeline", "seg_images": "vln3d.stages:segmenter_pipeline",
+             "train_segmenter": "vln3d.stages:segmenter_pipeline"}
 CODE_ROOTS = ("vln3d.data", "vln3d.models", "vln3d.nav", "vln3d.formats", "vln3d.hashing", "vln3d.devices",
               "vln3d.distributed", "vln3d.checkpoint")
 # what every built-in pipeline shares besides its stages (Pipeline's keyword arguments)
@@ -40,6 +41,19 @@ def default_pipeline() -> Pipeline:
     stages = (cameras.STAGE, segment.STAGE, project.STAGE, voxelize.STAGE, sample_queries.STAGE, pretrain.STAGE,
               encode.STAGE, encode_instructions.STAGE, train_navigator.STAGE)
     return Pipeline(stages, MATTERPORT, checks=CHECKS, derived=DERIVED, run_checks=RUN_CHECKS, **_HOUSE)
+
+
+def segmenter_pipeline() -> Pipeline:
+    """A segmenter learned from the dataset itself (issue 31): ``cameras``, ``segment`` (the mesh
+    oracle: the ground truth), ``seg_images`` (the decoded colour images) and ``train_segmenter``
+    (a SegFormer trained on the training scans' views, scored on the held-out ones).
+    `pipeline export segmenter --out DIR` then gives ``segment.model_dir`` of another run."""
+    from vln3d.stages import cameras, seg_images, segment, train_segmenter
+    from vln3d.stages.consistency import RUN_CHECKS
+    from vln3d.stages.datasets import MATTERPORT
+
+    stages = (cameras.STAGE, segment.STAGE, seg_images.STAGE, train_segmenter.STAGE)
+    return Pipeline(stages, MATTERPORT, run_checks=RUN_CHECKS, **_HOUSE)
 
 
 def navigation_pipeline() -> Pipeline:

@@ -1,0 +1,65 @@
+"""A segmenter learned from the pipeline's own renders (issue 31, item 1), at smoke scale: the
+segmenter pipeline trains a tiny SegFormer on one synthetic scan's views against the mesh labels,
+scores it on the other scan's, and `pipeline export segmenter` writes a folder that
+``segment.segmenter: hf`` loads and runs unchanged."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from vln3d.cli import main
+from vln3d.models.seg_training import VOID, confusion, iou_scores
+
+TINY = ["--set", "train_segmenter.model.hidden_sizes=[8,16,24,32]", "--set", "train_segmenter.model.depths=[1,1,1,1]",
+        "--set", "train_segmenter.model.num_attention_heads=[1,1,1,1]",
+        "--set", "train_segmenter.model.decoder_hidden_size=16"]
+
+
+def test_iou_is_counted_as_mmsegmentation_counts_it() -> None:
+    truth = np.array([[0, 0, 1, 1], [2, 2, VOID, 1]], np.uint8)
+    pred = np.array([[0, 1, 1, 1], [2, 0, 3, 1]], np.uint8)
+    conf = confusion(truth, pred, num_classes=4)
+    assert conf.sum() == 7  # the void pixel is not counted
+    got = iou_scores(conf, ["a", "b", "c", "d"])
+    # a: TP 1, FP 1 (the 2 predicted 0), FN 1 -> 1/3; b: TP 3, FP 1, FN 0 -> 3/4; c: TP 1, FN 1 -> 1/2
+    assert got["per_class_iou"] == {"a": round(1 / 3, 4), "b": 0.75, "c": 0.5}  # d: empty union, left out
+    assert got["miou"] == round((1 / 3 + 0.75 + 0.5) / 3, 4) and got["pixel_acc"] == round(5 / 7, 4)
+    assert iou_scores(np.zeros((4, 4), np.int64), list("abcd"))["miou"] is None
+
+
+@pytest.mark.slow
+def test_a_segmenter_learned_on_one_scan_is_scored_on_the_other_and_loads_as_hf(tmp_path: Path, capsys) -> None:
+    flags = ["--store", str(tmp_path / "store"), "--manifests", str(tmp_path / "m"),
+             "--set", "dataset.synthetic.scans=2", "--set", "dataset.synthetic.width=48",
+             "--set", "dataset.synthetic.height=40", "--set", "dataset.synthetic.episodes_per_scan=4"]
+    seg = ["--pipeline", "vln3d.stages:segmenter_pipeline", *TINY, "--set", "train_segmenter.steps=4",
+           "--set", "train_segmenter.batch_size=4", "--set", "train_segmenter.eval_every=2",
+           "--set", "train_segmenter.checkpoint_every=2", "--set", "train_segmenter.val_scans=[synth000001]",
+           "--set", "segment.mcap=false"]
+    assert main(["run", "--quiet", *flags, *seg]) == 0, capsys.readouterr()
+    capsys.readouterr()
+    assert main(["inspect", "train_segmenter@*", "--json", *flags, *seg]) == 0
+    metrics = json.loads(capsys.readouterr().out)["outputs"]["metrics"]["content"]
+    assert metrics["val_scans"] == ["synth000001"] and metrics["train_views"] > 0 and metrics["val_views"] > 0
+    val = metrics["final"]["val"]
+    assert 0.0 <= val["miou"] <= 1.0 and val["per_class_iou"] and 0 < val["pixels"] <= metrics["val_views"] * 48 * 40
+    assert [c["step"] for c in metrics["curve"]] == [1, 2, 3, 4] and "val_miou" in metrics["curve"][1]
+    out = tmp_path / "segmenter"
+    assert main(["export", "segmenter", "--out", str(out), *flags, *seg]) == 0
+    said = capsys.readouterr().out
+    assert f"to {out}" in said and "segment.model_dir=" in said
+    assert {"config.json", "model.safetensors", "preprocessor_config.json"} <= {f.name for f in out.iterdir()}
+    assert main(["export", "segmenter", "--out", str(out), *flags, *seg]) == 2  # never over a folder with files
+    assert "not an empty folder" in capsys.readouterr().err
+    # the exported folder through the unchanged hf path of the default pipeline's segment
+    hf = ["--set", "segment.segmenter=hf", "--set", f"segment.model_dir={out}", "--set", "segment.mcap=false"]
+    learned = [*flags[:2], "--manifests", str(tmp_path / "m-hf"), *flags[4:]]
+    assert main(["run", "--quiet", "--stage", "segment", "--scan", "synth000001", *learned, *hf]) == 0
+    capsys.readouterr()
+    assert main(["inspect", "segment@synth000001", "--json", *learned, *hf]) == 0
+    units = json.loads(capsys.readouterr().out)
+    assert len(units) == metrics["val_viewpoints"] and all(u["state"] == "FRESH" for u in units), units
