@@ -48,6 +48,9 @@ def test_a_segmenter_learned_on_one_scan_is_scored_on_the_other_and_loads_as_hf(
     val = metrics["final"]["val"]
     assert 0.0 <= val["miou"] <= 1.0 and val["per_class_iou"] and 0 < val["pixels"] <= metrics["val_views"] * 48 * 40
     assert [c["step"] for c in metrics["curve"]] == [1, 2, 3, 4] and "val_miou" in metrics["curve"][1]
+    png = tmp_path / "segmenter.png"
+    assert main(["inspect", "train_segmenter@*", "--png", str(png), *flags, *seg]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
     out = tmp_path / "segmenter"
     assert main(["export", "segmenter", "--out", str(out), *flags, *seg]) == 0
     said = capsys.readouterr().out

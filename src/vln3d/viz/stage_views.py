@@ -1,4 +1,4 @@
-"""`inspect --png` pictures of segment, sample_queries and encode units.
+"""`inspect --png` pictures of segment, sample_queries, encode and train_segmenter units.
 
 Attached to the stages by the built-in pipelines (``vln3d.stages``), not by the stage modules,
 so a picture added or changed never touches a stage's code digest. Each takes the unit's
@@ -113,4 +113,40 @@ def encode_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
     plt.close(fig)
 
 
-VIEWS = {"segment": {"png": segment_png}, "sample_queries": {"png": queries_png}, "encode": {"png": encode_png}}
+def segmenter_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
+    """train_segmenter: its loss and mIoU (held-out and training views) over the steps, and the
+    held-out per-class IoU at the end."""
+    plt = _plt()
+    m = outputs["metrics"]
+    curve = m["curve"]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 5.2), dpi=100, gridspec_kw={"width_ratios": [1, 1.3]})
+    a.plot([c["step"] for c in curve], [c["loss"] for c in curve], lw=0.7, color="tab:blue", label="training loss")
+    a.set_xlabel("step")
+    a.set_ylabel("per-pixel cross entropy (nats)")
+    r = a.twinx()
+    evals = [c for c in curve if "val_miou" in c]
+    for key, colour, label in (("val_miou", "tab:red", "mIoU, held-out scans"), ("train_miou", "tab:green",
+                                                                                 "mIoU, training views")):
+        r.plot([c["step"] for c in evals], [c[key] for c in evals], marker="o", color=colour, label=label)
+    r.set_ylabel("mIoU (fraction)")
+    r.set_ylim(0, 1)
+    lines = a.get_lines() + r.get_lines()
+    a.legend(lines, [ln.get_label() for ln in lines], fontsize=8, loc="upper right")
+    a.set_title("training", fontsize=10)
+    per = sorted(m["final"]["val"]["per_class_iou"].items(), key=lambda kv: -kv[1])
+    b.barh([k for k, _ in per][::-1], [v for _, v in per][::-1], color="tab:red")
+    b.set_xlim(0, 1)
+    b.set_xlabel("IoU on the held-out scans' views")
+    b.tick_params(axis="y", labelsize=6)
+    b.set_title(f"per class ({len(per)} with pixels or predictions)", fontsize=10)
+    final = m["final"]["val"]
+    fig.text(0.01, 0.01, f"train_segmenter: a SegFormer learned from {m['train_views']} views of the training scans' "
+             f"mesh labels; held out: {', '.join(m['val_scans'])} ({m['val_views']} views): mIoU {final['miou']}, "
+             f"pixel accuracy {final['pixel_acc']} (mIoU over classes with a non-empty union).", fontsize=8, wrap=True)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.savefig(path)
+    plt.close(fig)
+
+
+VIEWS = {"segment": {"png": segment_png}, "sample_queries": {"png": queries_png}, "encode": {"png": encode_png},
+         "train_segmenter": {"png": segmenter_png}}
