@@ -47,7 +47,10 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 def _engine(world: dict[str, Path], store: str, nav: dict, **every: object) -> Engine:
     """The RGB pipeline on the world's scan; ``every``: settings of all seven torch stages."""
     sections = {"segment": {"segmenter": "hf", "model_dir": str(world["segmenter"]), "device": "cpu"},
-                "pretrain": {**TINY_PRETRAIN, "steps": 1, "eval_every": 1, "checkpoint_every": 1},
+                # baselines off: they are host code by design (numpy and CPU torch from numpy, never
+                # on the stage's device); the audit would class box_features' factory given
+                # device=queries.device (a host tensor's) as a device tensor
+                "pretrain": {**TINY_PRETRAIN, "steps": 1, "eval_every": 1, "checkpoint_every": 1, "baselines": False},
                 "rgb_extract": {"backbone": "resnet18", "weights": str(world["r18"]), "view_width": 40,
                                 "view_height": 30, "input_size": 32},
                 "train_navigator": {**TINY_NAV, **nav}, "evaluate_navigator": {"splits": ["val_seen"]}}
