@@ -75,13 +75,18 @@ class Progress:
     def track(self, point: Mapping[str, Any]) -> None:
         """Show what a training loop's curve point holds that a person watches: its losses
         (``loss``, and the navigator's ``il`` / ``rl`` / ``distill``), success rates (``*_sr``:
-        the sampled episodes', each evaluated split's) and balanced accuracies (``{"bacc": ..}``:
-        pretraining's held-out query sets, ``val_*``). An evaluation's values stay until the next one."""
+        the sampled episodes', each evaluated split's), a segmenter's ``*_miou`` and balanced
+        accuracies (``{"bacc": ..}``: pretraining's held-out query sets, ``val_*``). An evaluation's
+        values stay until the next one."""
         for key, value in point.items():
             if isinstance(value, Mapping) and isinstance(value.get("bacc"), float) and key.startswith("val_"):
                 self.show(**{f"{key} bacc": value["bacc"]})
-            elif isinstance(value, float) and (key in LOSSES or key.endswith("_sr")):
-                self.show(**{key.removesuffix("_sr") + " SR" if key.endswith("_sr") else key: value})
+            elif isinstance(value, float) and (key in LOSSES or key.endswith(("_sr", "_miou"))):
+                name = key
+                for suffix, shown in (("_sr", " SR"), ("_miou", " mIoU")):
+                    if key.endswith(suffix):
+                        name = key.removesuffix(suffix) + shown
+                self.show(**{name: value})
 
     def line(self, ncols: int | None = None) -> str:
         """tqdm's meter (``label: 30%|###   | 30/100 [00:12<00:28, 2.50it/s, ...]``, ``ncols``

@@ -114,3 +114,6 @@ def test_a_training_bar_shows_the_loss_and_the_last_evaluation(monkeypatch) -> N
     pre = Progress("pretrain steps", 100, io.StringIO())
     pre.track({"step": 50, "loss": 0.6931, "val_paper": {"acc": 0.6, "bacc": 0.6123}, "lr": 0.001})
     assert "loss 0.693, val_paper bacc 0.612" in pre.line() and "lr" not in pre.line()
+    seg = Progress("segmenter", 10, io.StringIO())
+    seg.track({"step": 5, "loss": 1.5, "val_miou": 0.4321, "train_pixel_acc": 0.9})
+    assert "loss 1.5, val mIoU 0.432" in seg.line() and "pixel" not in seg.line()
