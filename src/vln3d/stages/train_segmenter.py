@@ -76,16 +76,22 @@ def train_segmenter(images: Mapping, maps: Mapping, p: Params, workdir: Path) ->
         seen = dataclasses.replace(views, images=views.images[:p.eval_views], labels=views.labels[:p.eval_views])
         model = build_model(p.model, names).to(device)
 
+        scored: dict[int, dict] = {}  # step -> the full scores of that evaluation
+
         def on_eval(step: int) -> dict[str, object]:
-            return {f"{name}_{k}": v for name, split in (("val", held), ("train", seen))
-                    for k, v in evaluate(model, split, p.batch_size, names).items() if k in ("miou", "pixel_acc")}
+            scored[step] = {"val": evaluate(model, held, p.batch_size, names),
+                            "train": evaluate(model, seen, p.batch_size, names)}
+            return {f"{name}_{k}": v for name, split in scored[step].items() for k, v in split.items()
+                    if k in ("miou", "pixel_acc")}
 
         progress = Progress("segmenter", p.steps, unit="step")
         curve = train(model, views, p.steps, p.batch_size, p.lr, p.weight_decay, p.seed, workdir,
                       p.checkpoint_every, on_eval, p.eval_every, progress)
         progress.close()
-        model.eval()
-        final = {"val": evaluate(model, held, p.batch_size, names), "train": evaluate(model, seen, p.batch_size, names)}
+        if p.steps not in scored:  # resumed past the last step (or eval_every 0): not evaluated here yet
+            model.eval()
+            on_eval(p.steps)
+        final = scored[p.steps]
     h, w = views.images.shape[1:3]
     config = {"model": json.loads(model.config.to_json_string(use_diff=False)), "image_size": [int(h), int(w)]}
     metrics = {"final": final, "curve": curve, "train_views": len(views.images), "val_views": len(held.images),
