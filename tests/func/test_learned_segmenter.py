@@ -66,3 +66,46 @@ def test_a_segmenter_learned_on_one_scan_is_scored_on_the_other_and_loads_as_hf(
     assert main(["inspect", "segment@synth000001", "--json", *learned, *hf]) == 0
     units = json.loads(capsys.readouterr().out)
     assert len(units) == metrics["val_viewpoints"] and all(u["state"] == "FRESH" for u in units), units
+
+
+def test_the_segmenter_loop_keeps_every_tensor_on_the_models_device(tmp_path: Path) -> None:
+    """Training, prediction and scoring under the device audit (tests/helpers/device_audit.py):
+    the model on a ``torch.device``, the pixels and labels made there, no host/device mix."""
+    import torch
+    from device_audit import DeviceAudit
+
+    from vln3d.models.seg_training import SegformerSize, Views, ade_names, build_model, evaluate, train
+
+    rng = np.random.default_rng(0)
+    views = Views(rng.integers(0, 255, (4, 32, 40, 3), dtype=np.uint8),
+                  rng.integers(0, 150, (4, 32, 40)).astype(np.uint8))
+    size = SegformerSize(hidden_sizes=(8, 16, 24, 32), depths=(1, 1, 1, 1), num_attention_heads=(1, 1, 1, 1),
+                         decoder_hidden_size=16)
+    with DeviceAudit() as audit:
+        model = build_model(size, ade_names()).to(torch.device("cpu"))
+        curve = train(model, views, 2, 2, 1e-3, 0.0, 0, tmp_path / "work", 1)
+        model.eval()
+        scores = evaluate(model, views, 2, ade_names())
+    assert audit.problems == [], "\n".join(audit.problems)
+    assert [c["step"] for c in curve] == [1, 2] and scores["pixels"] == 4 * 32 * 40
+
+
+def test_without_evaluations_on_the_way_the_end_is_still_scored(tmp_path: Path) -> None:
+    """``eval_every: 0`` (or a run resumed past its last step): the final scores are computed once
+    at the end, and a rerun from the complete checkpoint gives the same."""
+    from vln3d.models.seg_training import SegformerSize
+    from vln3d.stages.train_segmenter import Params, train_segmenter
+
+    rng = np.random.default_rng(1)
+    units = ["s0/a", "s0/b", "s1/c"]
+    images = {u: {"rgb": rng.integers(0, 255, (2, 32, 40, 3), dtype=np.uint8)} for u in units}
+    maps = {u: {"labels": rng.integers(0, 4, (2, 32, 40)).astype(np.uint8)} for u in units}
+    p = Params(steps=2, batch_size=2, eval_every=0, checkpoint_every=1, val_scans=("s1",), device="cpu",
+               model=SegformerSize(hidden_sizes=(8, 16, 24, 32), depths=(1, 1, 1, 1),
+                                   num_attention_heads=(1, 1, 1, 1), decoder_hidden_size=16))
+    first = train_segmenter(images, maps, p, tmp_path / "work")
+    m = first["metrics"]
+    assert m["val_scans"] == ["s1"] and m["val_views"] == 2 and m["train_views"] == 4
+    assert m["final"]["val"]["pixels"] == 2 * 32 * 40 and all("val_miou" not in c for c in m["curve"])
+    again = train_segmenter(images, maps, p, tmp_path / "work")  # resumes at step 2: trains nothing
+    assert again["metrics"]["final"] == m["final"] and again["weights"] == first["weights"]

@@ -13,9 +13,8 @@ normalised with ImageNet's mean and std, at the images' own size), so the checkp
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,7 +46,6 @@ class Views:
 
     images: np.ndarray
     labels: np.ndarray
-    names: list[str] = field(default_factory=list)
 
 
 def build_model(size: SegformerSize, class_names: Sequence[str]) -> Any:
@@ -62,13 +60,14 @@ def build_model(size: SegformerSize, class_names: Sequence[str]) -> Any:
     return tf.SegformerForSemanticSegmentation(cfg)
 
 
-def pixel_values(images: np.ndarray) -> Any:
-    """(n, H, W, 3) uint8 -> (n, 3, H, W) float32, as SegformerImageProcessor normalises them."""
+def pixel_values(images: np.ndarray, device: Any) -> Any:
+    """(n, H, W, 3) uint8 -> (n, 3, H, W) float32 on ``device``, normalised as
+    SegformerImageProcessor does (the uint8 pixels are moved, then scaled there)."""
     import torch
 
-    x = torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0
-    mean = torch.tensor(MEAN).view(1, 3, 1, 1)
-    std = torch.tensor(STD).view(1, 3, 1, 1)
+    x = torch.from_numpy(np.ascontiguousarray(images)).to(device).permute(0, 3, 1, 2).float() / 255.0
+    mean = torch.tensor(MEAN, device=x.device).view(1, 3, 1, 1)
+    std = torch.tensor(STD, device=x.device).view(1, 3, 1, 1)
     return (x - mean) / std
 
 
@@ -94,7 +93,7 @@ def train(model: Any, views: Views, steps: int, batch_size: int, lr: float, weig
         flip = rng.random(len(pick)) < 0.5
         images = np.where(flip[:, None, None, None], images[:, :, ::-1], images)
         labels = np.where(flip[:, None, None], labels[:, :, ::-1], labels)
-        out = model(pixel_values=pixel_values(images).to(device),
+        out = model(pixel_values=pixel_values(images, device),
                     labels=torch.from_numpy(np.ascontiguousarray(labels)).long().to(device))
         if not torch.isfinite(out.loss):
             raise FloatingPointError(f"segmenter loss is {float(out.loss)} at step {step + 1}: lower the learning rate")
@@ -124,7 +123,7 @@ def predict(model: Any, images: np.ndarray, batch_size: int) -> np.ndarray:
     out = []
     with torch.inference_mode():
         for i in range(0, len(images), batch_size):
-            logits = model(pixel_values=pixel_values(images[i:i + batch_size]).to(device)).logits
+            logits = model(pixel_values=pixel_values(images[i:i + batch_size], device)).logits
             up = torch.nn.functional.interpolate(logits, size=images.shape[1:3], mode="bilinear", align_corners=False)
             out.append(up.argmax(1).to("cpu").numpy().astype(np.uint8))
     return np.concatenate(out) if out else np.zeros((0, *images.shape[1:3]), np.uint8)
@@ -170,19 +169,14 @@ def gather(rgb: Mapping[str, Mapping[str, Any]], labels: Mapping[str, Mapping[st
     if images.shape[:3] != maps.shape:
         raise ValueError(f"images {images.shape[:3]} and label maps {maps.shape} differ: the same cameras.image_size "
                          "for segment and seg_images")
-    return Views(images, maps, [f"{i}#{k}" for i in ids for k in range(len(np.asarray(labels[i]["labels"])))])
-
-
-@functools.lru_cache(maxsize=1)
-def _ade_names() -> tuple[str, ...]:
-    from vln3d.data.categories import ade20k_classes
-
-    return tuple(c.name for c in ade20k_classes())
+    return Views(images, maps)
 
 
 def ade_names() -> tuple[str, ...]:
     """The 150 ADE20K class names, by train id."""
-    return _ade_names()
+    from vln3d.data.categories import ade20k_classes
+
+    return tuple(c.name for c in ade20k_classes())
 
 
 def export_pretrained(config: Mapping[str, Any], weights: Path, out: Path) -> None:
