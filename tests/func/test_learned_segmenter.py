@@ -109,3 +109,29 @@ def test_without_evaluations_on_the_way_the_end_is_still_scored(tmp_path: Path) 
     assert m["final"]["val"]["pixels"] == 2 * 32 * 40 and all("val_miou" not in c for c in m["curve"])
     again = train_segmenter(images, maps, p, tmp_path / "work")  # resumes at step 2: trains nothing
     assert again["metrics"]["final"] == m["final"] and again["weights"] == first["weights"]
+
+
+def test_seg_images_decodes_the_same_pixels_without_simd(tmp_path: Path) -> None:
+    """seg_images is declared portable: libjpeg-turbo's accurate integer IDCT gives the same pixels
+    with its SIMD paths off (JSIMD_FORCENONE, as `make smoke` forces for the other stages)."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    smooth = np.cumsum(rng.integers(-3, 4, (128, 160, 3)), axis=1) % 256
+    path = tmp_path / "view.jpg"
+    Image.fromarray(smooth.astype(np.uint8)).save(path, quality=90)
+    probe = ("import hashlib, sys; from vln3d.data.images import read_color; "
+             "print(hashlib.sha256(read_color(sys.argv[1]).tobytes()).hexdigest())")
+    got = {}
+    for name, extra in (("simd", {}), ("none", {"JSIMD_FORCENONE": "1"})):
+        env = {**os.environ, **extra}
+        got[name] = subprocess.run([sys.executable, "-c", probe, str(path)], env=env, capture_output=True,
+                                   text=True, check=True).stdout.strip()
+    from vln3d.data.images import read_color
+
+    assert got["simd"] == got["none"] == hashlib.sha256(read_color(path).tobytes()).hexdigest()
