@@ -39,6 +39,28 @@ def unit_seconds(eng: Engine, stage: str) -> float:
     return round(float(rec["timing"]["seconds"]), 1)
 
 
+def learned_segmenter(store: Path) -> Path:
+    """The learned segmenter of configs/segmenter.yaml (trained if its unit is not cached: about
+    45 minutes here), exported once per unit key to ``<store>/models/segmenter-<key12>``, the
+    folder ``segment.segmenter: hf`` loads."""
+    from vln3d.models.seg_training import export_pretrained
+
+    eng = engine("segmenter.yaml", [], store, ROOT / "manifests" / "segmenter")
+    run_stage("segmenter", eng, "train_segmenter")
+    _, rec = unit_record(eng, "train_segmenter@*")
+    folder = store / "models" / f"segmenter-{rec['key'].split(':')[1][:12]}"
+    if not (folder / "config.json").is_file():
+        out = outputs(eng, "train_segmenter@*")
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        export_pretrained(out["config"], Path(out["weights"]), folder)
+    return folder
+
+
+def learned_labels(store: Path) -> list[str]:
+    """The overrides that make a config's segment stage run the learned segmenter."""
+    return ["segment.segmenter=hf", f"segment.model_dir={learned_segmenter(store)}"]
+
+
 def parser(doc: str) -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=doc.split("\n", 1)[0])
     ap.add_argument("--store", type=Path, default=ROOT / "store")

@@ -21,14 +21,31 @@ from pathlib import Path
 
 from common import ROOT, engine, metrics, parser, run_stage
 
-VARIANTS = {"3D": [], "no-vision": ["train_navigator.visual=none"]}
+#: variant -> (config, overrides)
+VARIANTS: dict[str, tuple[str, list[str]]] = {
+    "3D": ("nav-synthetic.yaml", []),
+    "no-vision": ("nav-synthetic.yaml", ["train_navigator.visual=none"]),
+    # issue 31: F_sem with the 1 m stage folded in (configs/fold.yaml, item 3) on the mesh
+    # oracle's labels; the no-vision run of that config is its paired baseline (the same run as
+    # no-vision above, up to the F_sem it ignores). The learned labels' 3D run is Table 2's row 1
+    # (studies/table2.py), which pairs with these.
+    "3D fold": ("fold.yaml", []),
+    "no-vision, fold config": ("fold.yaml", ["train_navigator.visual=none"]),
+}
+#: (a, b): a compared with b on the same instructions, where both have run
+PAIRS = (("3D", "no-vision"), ("3D fold", "no-vision, fold config"), ("3D fold", "3D"))
 SEEDS = (0, 1)
+
+
+def slug(variant: str) -> str:
+    return variant.replace(",", "").replace(" ", "-")
 
 
 def variant_engine(variant: str, seed: int, store: Path):
     """The engine of one run (manifests <store>/study-manifests/nav-<variant>-seed<seed>)."""
-    overrides = [*VARIANTS[variant], f"train_navigator.seed={seed}"]
-    return engine("nav-synthetic.yaml", overrides, store, store / "study-manifests" / f"nav-{variant}-seed{seed}")
+    config, overrides = VARIANTS[variant]
+    return engine(config, [*overrides, f"train_navigator.seed={seed}"], store,
+                  store / "study-manifests" / f"nav-{slug(variant)}-seed{seed}")
 
 
 def run_name(variant: str, seed: int) -> str:
@@ -37,7 +54,8 @@ def run_name(variant: str, seed: int) -> str:
 
 def run_variant(variant: str, seed: int, store: Path) -> dict:
     eng = variant_engine(variant, seed, store)
-    return {"overrides": VARIANTS[variant], "seed": seed,
+    config, overrides = VARIANTS[variant]
+    return {"config": f"configs/{config}", "overrides": overrides, "seed": seed,
             "metrics": run_stage(run_name(variant, seed), eng, "train_navigator")}
 
 
@@ -55,30 +73,38 @@ def successes(eng, split: str) -> dict[str, bool]:
 
 
 def mcnemar(a: dict[str, bool], b: dict[str, bool]) -> dict[str, float]:
-    """Paired comparison on the same instructions: a-only and b-only successes, exact two-sided p."""
+    """Paired comparison on the same instructions: a-only and b-only successes, exact two-sided
+    p, and the SR difference a - b with its 95 % interval (normal, from the paired differences)."""
     if a.keys() != b.keys():
         raise ValueError(f"the runs scored different instructions ({len(a.keys() ^ b.keys())} not in both, "
                          f"e.g. {sorted(a.keys() ^ b.keys())[0]}): they cannot be paired")
-    return exact_test(sum(a[i] and not b[i] for i in a), sum(b[i] and not a[i] for i in a))
+    d = [int(a[i]) - int(b[i]) for i in a]
+    n = len(d)
+    mean = sum(d) / n if n else 0.0
+    half = 1.96 * math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n) if n > 1 else float("nan")
+    return {**exact_test(sum(x > 0 for x in d), sum(x < 0 for x in d)), "instructions": n,
+            "sr_difference": round(mean, 4), "ci95": [round(mean - half, 4), round(mean + half, 4)]}
 
 
 def exact_test(only_a: int, only_b: int) -> dict[str, float]:
     """Exact two-sided McNemar p from the two discordant counts."""
     n, k = only_a + only_b, min(only_a, only_b)
     p = min(1.0, 2 * sum(math.comb(n, j) for j in range(k + 1)) / 2**n) if n else 1.0
-    return {"only_3d": only_a, "only_no_vision": only_b, "p_two_sided": float(f"{p:.3g}")}
+    return {"only_a": only_a, "only_b": only_b, "p_two_sided": float(f"{p:.3g}")}
 
 
 def pooled(per_seed: list[dict[str, float]]) -> dict[str, float]:
     """McNemar on the discordant counts summed over seeds (approximate: one instruction appears
     once per seed, so the pairs are not all independent)."""
-    return exact_test(sum(m["only_3d"] for m in per_seed), sum(m["only_no_vision"] for m in per_seed))
+    return exact_test(sum(m["only_a"] for m in per_seed), sum(m["only_b"] for m in per_seed))
 
 
 def means(results: dict[str, dict], seeds: tuple[int, ...]) -> str:
     """Mean (min-max) over seeds of SR, SPL and NE per variant and split, as markdown rows."""
     rows = ["| run | split | seeds | NE (m) | SR | SPL |", "|---|---|---|---|---|---|"]
     for variant in VARIANTS:
+        if not all(run_name(variant, s) in results for s in seeds):
+            continue
         finals = [results[run_name(variant, s)]["metrics"]["final"] for s in seeds]
         for split in finals[0]:
             cells = []
@@ -152,35 +178,51 @@ def main(argv: list[str] | None = None) -> int:
     ap = parser(__doc__)
     ap.add_argument("--real", action="store_true", help="include the real-R2R no-vision run (must have run)")
     ap.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="training seeds (default: %(default)s)")
+    ap.add_argument("--only", action="append", default=[], choices=list(VARIANTS),
+                    help="run these variants (default: all); the JSON keeps the others' recorded results")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     seeds = tuple(dict.fromkeys(args.seeds))
-    results = {run_name(v, s): run_variant(v, s, args.store) for s in seeds for v in VARIANTS}
-    splits = list(results[run_name("3D", seeds[0])]["metrics"]["final"])
-    paired: dict[str, dict] = {}
-    for split in splits:
-        per_seed = [mcnemar(successes(variant_engine("3D", s, args.store), split),
-                            successes(variant_engine("no-vision", s, args.store), split)) for s in seeds]
-        paired[split] = {**{f"seed {s}": m for s, m in zip(seeds, per_seed, strict=True)},
-                         "pooled over seeds": pooled(per_seed)}
+    chosen = args.only or list(VARIANTS)
+    path = args.out / "navigation.json"
+    results = json.loads(path.read_text()) if path.exists() else {}
+    for s in seeds:
+        for v in chosen:
+            results[run_name(v, s)] = run_variant(v, s, args.store)
     if args.real:
         real = engine("r2r-blind.yaml", [], args.store, ROOT / "manifests" / "r2r-blind")
         results["real R2R no-vision"] = {"config": "configs/r2r-blind.yaml",
                                          "metrics": metrics(real, "train_navigator")}
-    curves_png(results, args.out / "navigation_curves.png")
-    results["paired success, 3D vs no-vision (McNemar)"] = paired
-    (args.out / "navigation.json").write_text(json.dumps(results, separators=(",", ":")) + "\n")
-    print(table({k: v for k, v in results.items() if "metrics" in v}))
+    runs = {k: v for k, v in results.items() if "metrics" in v}
+    curves_png(runs, args.out / "navigation_curves.png")
+    for a, b in PAIRS:  # paired on the same instructions, where both were run now (their units are here)
+        if a not in chosen or b not in chosen:
+            continue
+        paired: dict[str, dict] = {}
+        for split in runs[run_name(a, seeds[0])]["metrics"]["final"]:
+            per_seed = [mcnemar(successes(variant_engine(a, s, args.store), split),
+                                successes(variant_engine(b, s, args.store), split)) for s in seeds]
+            paired[split] = {**{f"seed {s}": m for s, m in zip(seeds, per_seed, strict=True)},
+                             **({"pooled over seeds": pooled(per_seed)} if len(seeds) > 1 else {})}
+        results[f"paired success, {a} vs {b} (McNemar)"] = {"a": a, "b": b, **paired}
+    path.write_text(json.dumps(results, separators=(",", ":")) + "\n")
+    print(table(runs))
     print()
     print(means(results, seeds))
     print()
-    print(late_means({k: v for k, v in results.items() if k.startswith("synthetic")}))
+    print(late_means({k: v for k, v in runs.items() if k.startswith("synthetic")}))
     print()
-    for split, by in paired.items():
-        for what, m in by.items():
-            print(f"{split}, {what}: 3D alone succeeds on {m['only_3d']}, no-vision alone on "
-                  f"{m['only_no_vision']} (exact McNemar p = {m['p_two_sided']})")
-    print(f"\nwrote {args.out / 'navigation.json'} and {args.out / 'navigation_curves.png'}", file=sys.stderr)
+    for key, by in results.items():
+        if not key.startswith("paired success") or "a" not in by:
+            continue
+        for split, per in by.items():
+            if split in ("a", "b"):
+                continue
+            for what, m in per.items():
+                ci = f", SR {m['sr_difference']:+.3f} [{m['ci95'][0]:+.3f}, {m['ci95'][1]:+.3f}]" if "ci95" in m else ""
+                print(f"{split}, {what}: {by['a']} alone succeeds on {m['only_a']}, {by['b']} alone on "
+                      f"{m['only_b']} (exact McNemar p = {m['p_two_sided']}{ci})")
+    print(f"\nwrote {path} and {args.out / 'navigation_curves.png'}", file=sys.stderr)
     return 0
 
 

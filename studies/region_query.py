@@ -16,9 +16,12 @@ import json
 import sys
 from pathlib import Path
 
-from common import engine, parser, run_stage, unit_seconds
+from common import engine, learned_labels, parser, run_stage, unit_seconds
 
-VARIANTS: dict[str, list[str]] = {
+#: variant -> (config, overrides); LEARNED in the overrides: the learned segmenter's labels
+#: (configs/segmenter.yaml, exported; studies/common.learned_labels) instead of the mesh oracle's
+LEARNED = "<learned labels>"
+VARIANTS: dict[str, tuple[str, list[str]]] = {k: ("study.yaml", v) for k, v in {
     # the paper's head (one attention query over 16 tokens) and encoder widths, trained on paper queries
     "paper-head": ["pretrain.head.kind=attention", "pretrain.head.skip_stage=-1", "pretrain.dense_weight=0",
                    "pretrain.train_on=paper", "pretrain.encoder.widths=[16,32,64,64,128]", "pretrain.steps=400",
@@ -30,13 +33,21 @@ VARIANTS: dict[str, list[str]] = {
     # only the dense per-cell loss, which needs the box head's decoded map, has no counterpart
     "paper-head-fair": ["pretrain.head.kind=attention", "pretrain.head.skip_stage=-1", "pretrain.dense_weight=0",
                         "pretrain.baselines=false"],
-}
+}.items()}
+# issue 31, item 3: F_sem that carries the 1 m stage (configs/fold.yaml; its every answer is F_sem's)
+VARIANTS["fold"] = ("fold.yaml", [])
+# issue 31, item 1: the same on the learned segmenter's labels (queries and grids from them, as
+# in the paper, where no ground truth exists)
+VARIANTS["fold-learned"] = ("fold.yaml", [LEARNED])
 
 
-def run_variant(name: str, overrides: list[str], store: Path) -> dict:
-    eng = engine("study.yaml", overrides, store, store / "study-manifests" / name)
+def run_variant(name: str, variant: tuple[str, list[str]], store: Path) -> dict:
+    config, overrides = variant
+    sets = [s for o in overrides for s in (learned_labels(store) if o == LEARNED else [o])]
+    eng = engine(config, sets, store, store / "study-manifests" / name)
     metrics = run_stage(name, eng, "pretrain")
-    return {"overrides": overrides, "metrics": metrics, "unit_seconds": unit_seconds(eng, "pretrain")}
+    out = {"overrides": overrides, "metrics": metrics, "unit_seconds": unit_seconds(eng, "pretrain")}
+    return out if config == "study.yaml" else {"config": f"configs/{config}", **out}
 
 
 def table(results: dict[str, dict]) -> str:
@@ -45,6 +56,8 @@ def table(results: dict[str, dict]) -> str:
     for name, r in results.items():
         f = r["metrics"]["final"]
         fsem = f.get("val_matched_fsem", {}).get("bacc", "-")
+        if r.get("config") == "configs/fold.yaml":  # no skip: every answer is F_sem's
+            fsem = f"{f['val_matched']['bacc']:.3f}"
         rows.append(f"| {name} | {f['val_paper']['bacc']:.3f} | {f['val_matched']['bacc']:.3f} | {fsem} | "
                     f"{f['train_matched']['bacc']:.3f} |")
     for r in results.values():

@@ -18,25 +18,14 @@ import json
 from pathlib import Path
 
 import numpy as np
-from common import ROOT, engine, parser, run_stage, unit_seconds
+from common import ROOT, engine, learned_segmenter, metrics, parser, unit_seconds
 
 from vln3d.config import apply_overrides, load_config
-from vln3d.models.seg_training import NUM_CLASSES, ade_names, confusion, export_pretrained, iou_scores
-from vln3d.pipeline import Engine, outputs, run
+from vln3d.models.seg_training import NUM_CLASSES, ade_names, confusion, iou_scores
+from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import unit_record
 from vln3d.store.codecs import load_artifact
 from vln3d.viz.stage_views import segmenter_png
-
-
-def exported(eng: Engine, store: Path) -> Path:
-    """The trained unit's save_pretrained folder (written once per unit key)."""
-    _, rec = unit_record(eng, "train_segmenter@*")
-    folder = store / "models" / f"segmenter-{rec['key'].split(':')[1][:12]}"
-    if not (folder / "config.json").is_file():
-        out = outputs(eng, "train_segmenter@*")
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        export_pretrained(out["config"], Path(out["weights"]), folder)
-    return folder
 
 
 def labels_of(eng: Engine, unit: str) -> np.ndarray:
@@ -60,10 +49,10 @@ def through_hf(model_dir: Path, scans: list[str], store: Path) -> Engine:
 
 def main() -> int:
     args = parser(__doc__).parse_args()
+    folder = learned_segmenter(args.store)
     eng = engine("segmenter.yaml", [], args.store, ROOT / "manifests" / "segmenter")
-    m = run_stage("segmenter", eng, "train_segmenter")
+    m = metrics(eng, "train_segmenter")
     seconds = unit_seconds(eng, "train_segmenter")
-    folder = exported(eng, args.store)
     learned = through_hf(folder, m["val_scans"], args.store)
     conf = np.zeros((NUM_CLASSES, NUM_CLASSES), np.int64)
     units = [p for p in learned.partitions(learned.pipeline.stage("segment")) if p.scan in m["val_scans"]]

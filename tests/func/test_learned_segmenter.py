@@ -40,7 +40,7 @@ def test_a_segmenter_learned_on_one_scan_is_scored_on_the_other_and_loads_as_hf(
            "--set", "train_segmenter.batch_size=4", "--set", "train_segmenter.eval_every=2",
            "--set", "train_segmenter.checkpoint_every=2", "--set", "train_segmenter.val_scans=[synth000001]",
            "--set", "segment.mcap=false"]
-    assert main(["run", "--quiet", *flags, *seg]) == 0, capsys.readouterr()
+    assert main(["run", "--quiet", "--stage", "train_segmenter", *flags, *seg]) == 0, capsys.readouterr()
     capsys.readouterr()
     assert main(["inspect", "train_segmenter@*", "--json", *flags, *seg]) == 0
     metrics = json.loads(capsys.readouterr().out)["outputs"]["metrics"]["content"]

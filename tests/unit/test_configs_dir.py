@@ -41,3 +41,23 @@ def test_the_five_setting_configs_are_the_settings_ablate_runs():
         alone = Engine.from_config(load_config(CONFIGS / "settings" / f"{SLUGS[name]}.yaml"), ignore=COMMAND_SECTIONS)
         assert alone.params == via_ablate.params, name
         assert alone.manifests_root == via_ablate.manifests_root, name
+
+
+def test_table2_shares_the_fold_configs_upstream_units():
+    """configs/table2.yaml (issue 31) reads F_sem from configs/fold.yaml's encoder trained on the
+    learned labels: the same segment, pretrain and encode params as the region-query study's
+    fold-learned variant (so neither retrains the other's units), and the navigator schedule of
+    configs/nav-synthetic.yaml."""
+    from vln3d.config import apply_overrides
+    from vln3d.experiments.ablate import split_config
+
+    learned = ["segment.segmenter=hf", "segment.model_dir=models/segmenter-synthetic"]
+    base, params = split_config(apply_overrides(load_config(CONFIGS / "table2.yaml"), learned[1:]))
+    table2 = Engine.from_config(base)
+    fold = Engine.from_config(apply_overrides(load_config(CONFIGS / "fold.yaml"), learned))
+    nav = Engine.from_config(load_config(CONFIGS / "nav-synthetic.yaml"))
+    for stage in ("segment", "project", "voxelize", "sample_queries", "pretrain", "encode"):
+        assert table2.params[stage] == fold.params[stage], stage
+    assert table2.params["pretrain"].encoder.fold_stage == 2 and table2.params["pretrain"].head.skip_stage == -1
+    assert table2.params["train_navigator"].schedule == nav.params["train_navigator"].schedule
+    assert table2.dataset_params == nav.dataset_params and params.distill_iterations == 400

@@ -17,7 +17,7 @@ import navigation  # studies/ is a folder of scripts, not a package
 def test_exact_test_is_a_two_sided_binomial_on_discordant_pairs(a: int, b: int) -> None:
     got = navigation.exact_test(a, b)
     want = stats.binomtest(a, a + b, 0.5).pvalue if a + b else 1.0
-    assert got["only_3d"] == a and got["only_no_vision"] == b
+    assert got["only_a"] == a and got["only_b"] == b
     assert got["p_two_sided"] == pytest.approx(want, rel=5e-3)  # three significant digits
 
 
@@ -25,13 +25,15 @@ def test_mcnemar_counts_only_the_instructions_one_agent_alone_solves() -> None:
     three_d = {"1_0": True, "1_1": True, "2_0": False, "2_1": True, "3_0": False}
     blind = {"1_0": True, "1_1": False, "2_0": True, "2_1": False, "3_0": False}
     m = navigation.mcnemar(three_d, blind)
-    assert (m["only_3d"], m["only_no_vision"]) == (2, 1)
+    assert (m["only_a"], m["only_b"], m["instructions"]) == (2, 1, 5)
+    # SR 3/5 against 2/5: +0.2; paired differences (0, 1, -1, 1, 0): sd 0.837, 95 % half-width 1.96 sd / sqrt 5
+    assert m["sr_difference"] == 0.2 and m["ci95"] == pytest.approx([0.2 - 0.7334, 0.2 + 0.7334], abs=1e-4)
 
 
 def test_pooled_sums_the_discordant_counts_over_seeds() -> None:
     per_seed = [navigation.exact_test(115, 82), navigation.exact_test(105, 91)]
     m = navigation.pooled(per_seed)
-    assert (m["only_3d"], m["only_no_vision"]) == (220, 173)
+    assert (m["only_a"], m["only_b"]) == (220, 173)
     assert m["p_two_sided"] == pytest.approx(stats.binomtest(220, 393, 0.5).pvalue, rel=5e-3)
 
 

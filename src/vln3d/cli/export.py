@@ -25,7 +25,7 @@ if TYPE_CHECKING:  # each function imports what it uses: `pipeline --help` loads
 # what -> (formats it can be written in, the default)
 FORMATS = {"features": (("hdf5",), "hdf5"), "rgb": (("tsv", "hdf5"), "tsv"),
            "trajectories": (("json",), "json"), "navigator": (("safetensors",), "safetensors"),
-           "segmenter": (("transformers",), "transformers")}
+           "segmenter": (("transformers",), "transformers"), "backbone": (("safetensors",), "safetensors")}
 RGB_HINT = ("rgb_features is a stage of the RGB pipeline and needs a backbone checkpoint (docs/rgb.md; "
             "`pipeline init-backbone --out B.safetensors` writes a random one for trying it)")
 
@@ -55,6 +55,8 @@ def export(args: argparse.Namespace, engine: Engine) -> int:
         return _export_navigator(engine, args, flags)
     if args.what == "segmenter":
         return _export_segmenter(engine, args, flags)
+    if args.what == "backbone":
+        return _export_backbone(engine, args, flags)
     if fmt == "hdf5":
         try:
             import h5py  # noqa: F401
@@ -167,6 +169,26 @@ def _export_segmenter(engine: Engine, args: argparse.Namespace, flags: str) -> i
     return 0
 
 
+def _export_backbone(engine: Engine, args: argparse.Namespace, flags: str) -> int:
+    """train_backbone's ResNet as a safetensors file (what ``rgb_extract.weights`` loads)."""
+    from vln3d.pipeline.read import stage_records
+    from vln3d.store.codecs import load_artifact
+
+    if "train_backbone" not in engine.pipeline.by_name:
+        flags = f" --pipeline vln3d.stages:segmenter_pipeline{flags}"
+    records, which = stage_records(engine, "train_backbone", flags)
+    (rec,) = records.values()
+    params = rec.get("params", {})
+    write_bytes(Path(args.out), Path(load_artifact(engine.objects, rec["outputs"]["weights"])).read_bytes())
+    m = load_artifact(engine.objects, rec["outputs"]["metrics"])
+    name = params.get("backbone", "resnet18")
+    print(f"wrote the {name} backbone (held-out mAP {m['final']['val']['map']}, class prior "
+          f"{m['class_prior']['map']}) to {args.out} from {which}, key {rec['key'][:19]}...; use it: "
+          f"--set rgb_extract.backbone={name} --set rgb_extract.weights={shlex.quote(str(args.out))} "
+          f"--set rgb_extract.input_size={m['input_size']}")
+    return 0
+
+
 def export_rgb_tsv(store: FeatureStore, out: Path) -> int:
     """The ``rgb_features`` store as an R2R feature TSV (sorted by scan, then viewpoint); returns the count."""
     import numpy as np
@@ -257,12 +279,13 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     """This module's commands, each with its handler."""
     e = command(sub, "export", "write artifacts in formats other codebases read", cmd_export)
     common(e, partitions=False)
-    e.add_argument("what", choices=["features", "trajectories", "navigator", "rgb", "segmenter"],
+    e.add_argument("what", choices=["features", "trajectories", "navigator", "rgb", "segmenter", "backbone"],
                    help="features: F_sem of every encoded viewpoint (HDF5); trajectories: the trained "
                         "navigator's greedy trajectories of one split (leaderboard JSON); navigator: its "
                         "weights (safetensors, for train_navigator.init_weights); rgb: the rgb_features "
                         "(36 views per viewpoint) as an R2R feature TSV or HDF5; segmenter: train_segmenter's "
-                        "model as a transformers folder (for segment.model_dir)")
+                        "model as a transformers folder (for segment.model_dir); backbone: train_backbone's ResNet "
+                        "(safetensors, for rgb_extract.weights)")
     e.add_argument("--format", choices=["hdf5", "json", "tsv", "safetensors", "transformers"],
                    help="features: hdf5; rgb: tsv (default) or hdf5; trajectories: json; navigator: safetensors")
     e.add_argument("--split", help="trajectories only: the evaluation split (e.g. val_unseen)")

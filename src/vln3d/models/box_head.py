@@ -52,11 +52,21 @@ class BoxPoolHead(nn.Module):
         added to the decoded ones (see :class:`vln3d.models.pretraining.RegionQueryModel`)."""
         self.skip = nn.Conv3d(channels, self.num_classes, 1)
 
-    def decode(self, f_sem: torch.Tensor, skip: torch.Tensor | None = None) -> torch.Tensor:
-        """(B, D, in_xy, in_xy) [+ stage features (B, C, X, Y, Z)] -> logits (B, classes, X, Y, Z)."""
+    def add_unfold(self, channels: int, width: int = 64) -> None:
+        """Also read F_sem's folded channels, unfolded to the map's cells (an encoder with
+        ``fold_stage``, :meth:`vln3d.models.encoder.SemanticEncoder.unfold`): a pointwise MLP to
+        class logits, added to the decoded ones. Unlike the skip, this path is inside F_sem."""
+        self.unfold_map = nn.Sequential(nn.Conv3d(channels, width, 1), nn.GELU(), nn.Conv3d(width, self.num_classes, 1))
+
+    def decode(self, f_sem: torch.Tensor, skip: torch.Tensor | None = None, folded: torch.Tensor | None = None
+               ) -> torch.Tensor:
+        """(B, D, in_xy, in_xy) [+ stage features (B, C, X, Y, Z)] [+ F_sem's unfolded channels
+        (B, F, X, Y, Z)] -> logits (B, classes, X, Y, Z)."""
         m = self.decoder(f_sem)
         b, _, h, w = m.shape
         maps = m.view(b, self.num_classes, self.decode_z, h, w).permute(0, 1, 3, 4, 2)
+        if folded is not None:
+            maps = maps + self.unfold_map(folded)
         return maps if skip is None else maps + self.skip(skip)
 
     def pool(self, maps: torch.Tensor, queries: torch.Tensor, grid: tuple[int, int, int]) -> torch.Tensor:

@@ -3,8 +3,9 @@ so that a stage's params (and every command that only reads them) load without t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Literal
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 
 @dataclass(frozen=True)
@@ -14,7 +15,21 @@ class EncoderConfig:
     out_channels: int = 2048  # the paper's F_sem width
     grid: tuple[int, int, int] = (128, 128, 32)
     out_xy: int = 4
+    # F_sem "fold" (configs/study-fold.yaml, docs/encoder.md): the output of encoder stage
+    # ``fold_stage``, projected to ``fold_channels`` and folded space-to-depth into the 4 x 4
+    # tokens, fills the last channels of F_sem (the deep projection the first ones); -1: off,
+    # the paper's F_sem. Keyed only when set, so the paper's configs keep their keys.
+    fold_stage: int = field(default=-1, metadata={"key": "non_default"})
+    fold_channels: int = field(default=0, metadata={"key": "non_default"})
 
+    def record(self) -> dict[str, Any]:
+        """The fields a stage writes out (``encode`` rebuilds the encoder from them): the fold
+        fields only when set, so a paper F_sem's record is what it was before they existed."""
+        out = dataclasses.asdict(self)
+        for name in ("fold_stage", "fold_channels"):
+            if out[name] == getattr(EncoderConfig, name):
+                del out[name]
+        return out
 
 
 @dataclass(frozen=True)

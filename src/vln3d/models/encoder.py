@@ -8,6 +8,13 @@ Input features are log(1 + count). Backend (:meth:`SemanticEncoder.use_backend`)
 pure-PyTorch gather-scatter convolutions of :mod:`vln3d.models.sparse_conv`, which run anywhere
 (the default), or spconv where it is installed and correct (:mod:`vln3d.models.spconv_backend`).
 The weights and checkpoints are the same for both.
+
+Fold (``fold_stage`` >= 0, a named extension: configs/study-fold.yaml, docs/encoder.md): the
+output of that stage (16 x 16 x 4 cells of 1 m x 1 m x 2 m on the paper's grid after stage 2),
+projected pointwise to ``fold_channels`` and folded space-to-depth into the 4 x 4 tokens (each
+token then also holds the 4 x 4 x 4 cells under it), makes the last ``fold_channels`` x 64
+channels of F_sem; the deep projection makes the first ones. F_sem keeps its shape, and what the
+encoder knows at 1 m reaches every reader of F_sem, the navigator included.
 """
 
 from __future__ import annotations
@@ -46,8 +53,44 @@ class SemanticEncoder(nn.Module):
             raise ValueError(f"{len(cfg.widths)} stages take the {cfg.grid} grid to {size}, not "
                              f"{[cfg.out_xy, cfg.out_xy, 1]}: use more stages or another output size")
         self.blocks = nn.ModuleList(blocks)
-        self.head = nn.Conv2d(prev, cfg.out_channels, 1)
+        folded = self.fold_width()
+        if folded >= cfg.out_channels:
+            raise ValueError(f"encoder.fold_channels {cfg.fold_channels} folds into {folded} of F_sem's "
+                             f"{cfg.out_channels} channels: leave some to the deep projection")
+        if folded:
+            self.fold = nn.Conv3d(cfg.widths[cfg.fold_stage], cfg.fold_channels, 1)
+        self.head = nn.Conv2d(prev, cfg.out_channels - folded, 1)
         self.backend = "torch"
+
+    def fold_cells(self) -> tuple[int, int, int]:
+        """Cells of the fold stage under one F_sem token (x, y, z); (0, 0, 0) without a fold."""
+        if self.cfg.fold_stage < 0:
+            return (0, 0, 0)
+        if not 0 <= self.cfg.fold_stage < len(self.cfg.widths) or self.cfg.fold_channels < 1:
+            raise ValueError(f"encoder.fold_stage {self.cfg.fold_stage} needs 0 <= stage < {len(self.cfg.widths)} "
+                             f"and fold_channels >= 1 (got {self.cfg.fold_channels})")
+        _, size = self.stage_shape(self.cfg.fold_stage)
+        return (size[0] // self.cfg.out_xy, size[1] // self.cfg.out_xy, size[2])
+
+    def fold_width(self) -> int:
+        """F_sem channels the fold fills (its last ones): fold_channels x the cells per token."""
+        rx, ry, rz = self.fold_cells()
+        return self.cfg.fold_channels * rx * ry * rz
+
+    def unfold(self, f_sem: torch.Tensor) -> torch.Tensor:
+        """F_sem's folded channels back on the fold stage's grid: (B, fold_channels, X, Y, Z)."""
+        rx, ry, rz = self.fold_cells()
+        b, _, n, m = f_sem.shape
+        x = f_sem[:, f_sem.shape[1] - self.fold_width():].reshape(b, self.cfg.fold_channels, rx, ry, rz, n, m)
+        return x.permute(0, 1, 5, 2, 6, 3, 4).reshape(b, self.cfg.fold_channels, n * rx, m * ry, rz)
+
+    def _fold(self, stage: torch.Tensor) -> torch.Tensor:
+        """(B, C, X, Y, Z) stage output -> (B, fold_channels x cells per token, 4, 4)."""
+        rx, ry, rz = self.fold_cells()
+        x = self.fold(stage)
+        b, c, nx, ny, _ = x.shape
+        x = x.reshape(b, c, nx // rx, rx, ny // ry, ry, rz).permute(0, 1, 3, 5, 6, 2, 4)
+        return x.reshape(b, c * rx * ry * rz, nx // rx, ny // ry)
 
     def use_backend(self, name: str, where: str = "backend", training: bool = False,
                     threads: int | None = None) -> str:
@@ -66,14 +109,17 @@ class SemanticEncoder(nn.Module):
         x = SparseTensor(coords.long(), torch.log1p(feats), tuple(self.cfg.grid), batch_size, backend=self.backend)
         for m in self.stem:
             x = m(x)
-        kept = None
+        kept = folded = None
         for i, block in enumerate(self.blocks):
             for m in block:
                 x = m(x)
-            if i == keep:
-                kept = x.dense()
+            if i in (keep, self.cfg.fold_stage):
+                stage = x.dense()
+                kept = stage if i == keep else kept
+                folded = self._fold(stage) if i == self.cfg.fold_stage else folded
         dense = x.dense()[..., 0]  # (B, C, out_xy, out_xy): z is down to one cell
-        return self.head(dense), kept
+        f_sem = self.head(dense)
+        return (f_sem if folded is None else torch.cat([f_sem, folded], dim=1)), kept
 
     def stage_shape(self, stage: int) -> tuple[int, tuple[int, int, int]]:
         """(channels, spatial size) of the output of ``stage``."""

@@ -53,6 +53,13 @@ class RegionQueryModel(nn.Module):
                 raise ValueError(f"head.skip_stage {self.skip_stage} is {size}, not the map's "
                                  f"{(head.decode_xy, head.decode_xy, head.decode_z)}: change decode_xy / decode_z")
             self.head.add_skip(ch)
+        self.fold = head.kind == "box" and enc.fold_stage >= 0
+        if self.fold:
+            size = self.encoder.stage_shape(enc.fold_stage)[1]
+            if size != (head.decode_xy, head.decode_xy, head.decode_z):
+                raise ValueError(f"encoder.fold_stage {enc.fold_stage} is {size}, not the box head's map "
+                                 f"{(head.decode_xy, head.decode_xy, head.decode_z)}: change decode_xy / decode_z")
+            self.head.add_unfold(enc.fold_channels)
         self.use_skip = self.skip_stage >= 0  # False: answer from F_sem alone (evaluation of F_sem)
 
     @property
@@ -81,7 +88,7 @@ class RegionQueryModel(nn.Module):
         grid = tuple(self.encoder.cfg.grid)
         if self.kind == "attention":
             return self.head(tokens(f_sem), queries, grid), None
-        maps = self.head.decode(f_sem, skip)
+        maps = self.head.decode(f_sem, skip, self.encoder.unfold(f_sem) if self.fold else None)
         return self.head.pool(maps, queries, grid), maps
 
     def loss(self, grids: Sequence[Mapping[str, np.ndarray]], queries: torch.Tensor, labels: torch.Tensor,

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from vln3d.checkpoint import load_checkpoint, save_checkpoint
+from vln3d.models.view_training import train_loop
 from vln3d.progress import Progress
 
 NUM_CLASSES = 150
@@ -75,43 +75,21 @@ def train(model: Any, views: Views, steps: int, batch_size: int, lr: float, weig
           workdir: Path, checkpoint_every: int, on_eval: Callable[[int], dict[str, Any]] | None = None,
           eval_every: int = 0, progress: Progress | None = None) -> list[dict[str, Any]]:
     """Train for ``steps`` on random batches of ``views`` (each flipped left-right with
-    probability 1/2), resuming from ``workdir``'s checkpoint; returns the curve."""
+    probability 1/2), resuming from ``workdir``'s checkpoint; returns the curve
+    (:func:`vln3d.models.view_training.train_loop`)."""
     import torch
 
-    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=weight_decay)
-    state = load_checkpoint(workdir, model, opt, "segmenter.safetensors")
-    start, curve = (state["step"], state["curve"]) if state else (0, [])
-    if progress is not None and start:
-        progress.update("cached", start)
     device = next(model.parameters()).device
-    model.train()
-    for step in range(start, steps):
-        torch.manual_seed(seed * 1_000_003 + step)
-        rng = np.random.default_rng([seed, step])
-        pick = rng.choice(len(views.images), size=min(batch_size, len(views.images)), replace=False)
+
+    def step_loss(pick: np.ndarray, flip: np.ndarray) -> Any:
         images, labels = views.images[pick], views.labels[pick]
-        flip = rng.random(len(pick)) < 0.5
         images = np.where(flip[:, None, None, None], images[:, :, ::-1], images)
         labels = np.where(flip[:, None, None], labels[:, :, ::-1], labels)
-        out = model(pixel_values=pixel_values(images, device),
-                    labels=torch.from_numpy(np.ascontiguousarray(labels)).long().to(device))
-        if not torch.isfinite(out.loss):
-            raise FloatingPointError(f"segmenter loss is {float(out.loss)} at step {step + 1}: lower the learning rate")
-        opt.zero_grad()
-        out.loss.backward()
-        opt.step()
-        point: dict[str, Any] = {"step": step + 1, "loss": round(float(out.loss.detach()), 5)}
-        if on_eval is not None and eval_every and ((step + 1) % eval_every == 0 or step + 1 == steps):
-            model.eval()
-            point.update(on_eval(step + 1))
-            model.train()
-        curve.append(point)
-        if progress is not None:
-            progress.track(point)
-            progress.update("ok")
-        if (step + 1) % checkpoint_every == 0 or step + 1 == steps:
-            save_checkpoint(workdir, model, opt, "segmenter.safetensors", {"step": step + 1, "curve": curve})
-    return curve
+        return model(pixel_values=pixel_values(images, device),
+                     labels=torch.from_numpy(np.ascontiguousarray(labels)).long().to(device)).loss
+
+    return train_loop(model, len(views.images), step_loss, steps, batch_size, lr, weight_decay, seed, workdir,
+                      checkpoint_every, "segmenter.safetensors", on_eval, eval_every, progress)
 
 
 def predict(model: Any, images: np.ndarray, batch_size: int) -> np.ndarray:

@@ -13,7 +13,7 @@ from vln3d.viz.stage_views import VIEWS as STAGE_VIEWS
 # Stages only some built-in pipelines have, and the one to name (DagError says so when asked elsewhere)
 ELSEWHERE = {"rgb_extract": "vln3d.stages:rgb_pipeline", "rgb_features": "vln3d.stages:rgb_pipeline",
              "evaluate_navigator": "vln3d.stages:paper_pipeline", "seg_images": "vln3d.stages:segmenter_pipeline",
-             "train_segmenter": "vln3d.stages:segmenter_pipeline"}
+             "train_segmenter": "vln3d.stages:segmenter_pipeline", "train_backbone": "vln3d.stages:segmenter_pipeline"}
 CODE_ROOTS = ("vln3d.data", "vln3d.models", "vln3d.nav", "vln3d.formats", "vln3d.hashing", "vln3d.devices",
               "vln3d.distributed", "vln3d.checkpoint")
 # what every built-in pipeline shares besides its stages (Pipeline's keyword arguments)
@@ -44,15 +44,17 @@ def default_pipeline() -> Pipeline:
 
 
 def segmenter_pipeline() -> Pipeline:
-    """A segmenter learned from the dataset itself (issue 31): ``cameras``, ``segment`` (the mesh
-    oracle: the ground truth), ``seg_images`` (the decoded colour images) and ``train_segmenter``
-    (a SegFormer trained on the training scans' views, scored on the held-out ones).
-    `pipeline export segmenter --out DIR` then gives ``segment.model_dir`` of another run."""
-    from vln3d.stages import cameras, seg_images, segment, train_segmenter
+    """Perception learned from the dataset itself (issue 31): ``cameras``, ``segment`` (the mesh
+    oracle: the ground truth), ``seg_images`` (the decoded colour images), ``train_segmenter``
+    (a SegFormer trained on the training scans' views, scored on the held-out ones) and
+    ``train_backbone`` (a ResNet taught which classes a view shows: the RGB branch's backbone).
+    `pipeline export segmenter --out DIR` then gives ``segment.model_dir`` of another run, and
+    `pipeline export backbone --out FILE` its ``rgb_extract.weights``."""
+    from vln3d.stages import cameras, seg_images, segment, train_backbone, train_segmenter
     from vln3d.stages.consistency import RUN_CHECKS
     from vln3d.stages.datasets import MATTERPORT
 
-    stages = (cameras.STAGE, segment.STAGE, seg_images.STAGE, train_segmenter.STAGE)
+    stages = (cameras.STAGE, segment.STAGE, seg_images.STAGE, train_segmenter.STAGE, train_backbone.STAGE)
     return Pipeline(stages, MATTERPORT, run_checks=RUN_CHECKS, **_HOUSE)
 
 

@@ -160,7 +160,7 @@ def _pretrain(grid, paper, paper_labels, matched, matched_labels, p: Params, wor
 
         metrics["baselines"] = {f"val_{kind}": all_baselines(items(train_ids, kind), items(val_ids, kind), p.seed)
                                 for kind in ("paper", "matched")}
-    config = {"encoder": dataclasses.asdict(p.encoder), "head": dataclasses.asdict(p.head)}
+    config = {"encoder": p.encoder.record(), "head": dataclasses.asdict(p.head)}
     return {"weights": save({k: v.cpu() for k, v in model.state_dict().items()}), "config": config,
             "metrics": metrics}
 

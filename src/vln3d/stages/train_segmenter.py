@@ -14,13 +14,13 @@ writes the ``save_pretrained`` folder that ``segment.segmenter: hf`` loads uncha
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from vln3d.models.seg_training import SegformerSize
+from vln3d.models.view_training import split_units
 from vln3d.pipeline import Blob, Group, Json, Stage
 
 
@@ -42,15 +42,6 @@ class Params:
     device: str = field(default="auto", metadata={"key": False})
 
 
-def held_out(unit: str, p: Params) -> bool:
-    """Whether the viewpoint ``unit`` (``scan/viewpoint``) is held out."""
-    scan = unit.split("/", 1)[0]
-    if p.val_scans:
-        return scan in p.val_scans
-    h = int.from_bytes(hashlib.sha256(f"seg:{unit}".encode()).digest()[:8], "little") / 2**64
-    return h < p.val_fraction
-
-
 def train_segmenter(images: Mapping, maps: Mapping, p: Params, workdir: Path) -> dict[str, object]:
     """Train the SegFormer on the training views; score it on the held-out ones."""
     import torch
@@ -61,12 +52,7 @@ def train_segmenter(images: Mapping, maps: Mapping, p: Params, workdir: Path) ->
     from vln3d.progress import Progress
     from vln3d.runtime import compute_note
 
-    ids = sorted(maps)
-    train_ids = [i for i in ids if not held_out(i, p)]
-    val_ids = [i for i in ids if held_out(i, p)]
-    if not train_ids or not val_ids:
-        raise ValueError(f"train_segmenter: {len(train_ids)} training and {len(val_ids)} held-out viewpoints; "
-                         "both are needed (val_scans: scans of this dataset; or val_fraction)")
+    train_ids, val_ids = split_units(sorted(maps), p.val_scans, p.val_fraction, "seg", "train_segmenter")
     with torch_threads(p.threads):
         torch.manual_seed(p.seed)
         names = ade_names()

@@ -1,4 +1,4 @@
-"""`inspect --png` pictures of segment, sample_queries, encode and train_segmenter units.
+"""`inspect --png` pictures of segment, sample_queries, encode, train_segmenter and train_backbone units.
 
 Attached to the stages by the built-in pipelines (``vln3d.stages``), not by the stage modules,
 so a picture added or changed never touches a stage's code digest. Each takes the unit's
@@ -113,40 +113,64 @@ def encode_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
     plt.close(fig)
 
 
-def segmenter_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
-    """train_segmenter: its loss and mIoU (held-out and training views) over the steps, and the
-    held-out per-class IoU at the end."""
+def _learner_png(curve: list[dict[str, Any]], loss_label: str, score: str, score_label: str,
+                 per_class: dict[str, float], bar_label: str, caption: str, path: Path,
+                 reference: tuple[float, str] | None = None) -> None:
+    """A view learner's picture: its loss and held-out / training ``score`` over the steps
+    (``val_<score>``, ``train_<score>``), and its held-out per-class scores at the end."""
     plt = _plt()
-    m = outputs["metrics"]
-    curve = m["curve"]
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 5.2), dpi=100, gridspec_kw={"width_ratios": [1, 1.3]})
     a.plot([c["step"] for c in curve], [c["loss"] for c in curve], lw=0.7, color="tab:blue", label="training loss")
     a.set_xlabel("step")
-    a.set_ylabel("per-pixel cross entropy (nats)")
+    a.set_ylabel(loss_label)
     r = a.twinx()
-    evals = [c for c in curve if "val_miou" in c]
-    for key, colour, label in (("val_miou", "tab:red", "mIoU, held-out scans"), ("train_miou", "tab:green",
-                                                                                 "mIoU, training views")):
-        r.plot([c["step"] for c in evals], [c[key] for c in evals], marker="o", color=colour, label=label)
-    r.set_ylabel("mIoU (fraction)")
+    evals = [c for c in curve if c.get(f"val_{score}") is not None]
+    for split, colour, where in (("val", "tab:red", "held-out scans"), ("train", "tab:green", "training views")):
+        r.plot([c["step"] for c in evals], [c[f"{split}_{score}"] for c in evals], marker="o", color=colour,
+               label=f"{score_label}, {where}")
+    if reference is not None:
+        r.axhline(reference[0], ls=":", color="0.4", label=reference[1])
+    r.set_ylabel(f"{score_label} (fraction)")
     r.set_ylim(0, 1)
     lines = a.get_lines() + r.get_lines()
     a.legend(lines, [ln.get_label() for ln in lines], fontsize=8, loc="upper right")
     a.set_title("training", fontsize=10)
-    per = sorted(m["final"]["val"]["per_class_iou"].items(), key=lambda kv: -kv[1])
+    per = sorted(per_class.items(), key=lambda kv: -kv[1])
     b.barh([k for k, _ in per][::-1], [v for _, v in per][::-1], color="tab:red")
     b.set_xlim(0, 1)
-    b.set_xlabel("IoU on the held-out scans' views")
+    b.set_xlabel(bar_label)
     b.tick_params(axis="y", labelsize=6)
-    b.set_title(f"per class ({len(per)} with pixels or predictions)", fontsize=10)
-    final = m["final"]["val"]
-    fig.text(0.01, 0.01, f"train_segmenter: a SegFormer learned from {m['train_views']} views of the training scans' "
-             f"mesh labels; held out: {', '.join(m['val_scans'])} ({m['val_views']} views): mIoU {final['miou']}, "
-             f"pixel accuracy {final['pixel_acc']} (mIoU over classes with a non-empty union).", fontsize=8, wrap=True)
+    b.set_title(f"per class ({len(per)} scored)", fontsize=10)
+    fig.text(0.01, 0.01, caption, fontsize=8, wrap=True)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path)
     plt.close(fig)
 
 
+def segmenter_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
+    """train_segmenter: its loss and mIoU (held-out and training views) over the steps, and the
+    held-out per-class IoU at the end."""
+    m = outputs["metrics"]
+    final = m["final"]["val"]
+    _learner_png(m["curve"], "per-pixel cross entropy (nats)", "miou", "mIoU", final["per_class_iou"],
+                 "IoU on the held-out scans' views (classes with pixels or predictions)",
+                 f"train_segmenter: a SegFormer learned from {m['train_views']} views of the training scans' "
+                 f"mesh labels; held out: {', '.join(m['val_scans'])} ({m['val_views']} views): mIoU {final['miou']}, "
+                 f"pixel accuracy {final['pixel_acc']} (mIoU over classes with a non-empty union).", path)
+
+
+def backbone_png(outputs: dict[str, Any], params: Any, path: Path) -> None:
+    """train_backbone: its loss and mAP (held-out and training views) over the steps, and the
+    held-out per-class average precision at the end."""
+    m = outputs["metrics"]
+    final, prior = m["final"]["val"], m["class_prior"]["map"]
+    _learner_png(m["curve"], "binary cross entropy per class (nats)", "map", "mAP", final["per_class_ap"],
+                 "average precision on the held-out scans' views (classes in some, not all, views)",
+                 f"train_backbone: a ResNet taught which ADE20K classes each of {m['train_views']} training views "
+                 f"shows (mesh labels); held out: {', '.join(m['val_scans'])} ({m['val_views']} views): mAP "
+                 f"{final['map']} (class prior {prior}), micro F1 {final['f1']}.", path,
+                 None if prior is None else (prior, "class prior, held-out"))
+
+
 VIEWS = {"segment": {"png": segment_png}, "sample_queries": {"png": queries_png}, "encode": {"png": encode_png},
-         "train_segmenter": {"png": segmenter_png}}
+         "train_segmenter": {"png": segmenter_png}, "train_backbone": {"png": backbone_png}}

@@ -1,0 +1,124 @@
+"""The paper's Table 2 with learned inputs (docs/results.md §6; issue 31, items 4 and 5).
+
+    python studies/table2.py --seeds 0 1                 # every row, both seeds (cached units are read back)
+    python studies/table2.py --seeds 0 --rows 3D         # one row of one seed
+
+configs/table2.yaml through ``pipeline ablate``'s own function, once per training seed and per
+labelling: ``learned`` (the learned segmenter's labels, the paper's setting) and, for the rows
+given with ``--oracle-rows``, ``oracle`` (the mesh labels), both with the learned RGB backbone.
+The learned models come from their cached units (studies/common.learned_segmenter,
+studies/backbone.learned_backbone). Each row is compared with its comparison row on the same
+instructions (exact McNemar, the SR difference and its 95 % interval), and the 3D-reading rows
+with the no-vision run of studies/navigation.py (``no-vision, fold config``), where it has run.
+Writes docs/results/table2.json and table2.png.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from backbone import learned_backbone
+from common import ROOT, learned_segmenter, parser
+from navigation import mcnemar, successes, variant_engine
+
+from vln3d.config import apply_overrides, load_config
+from vln3d.errors import Vln3dError
+from vln3d.experiments.ablate import SETTINGS, ablate, setting_config, split_config
+from vln3d.pipeline import Engine
+
+#: (row, the row it is compared with, what the paper claims of the pair)
+COMPARISONS = (("RGB", "3D", "3D > RGB"), ("RGB*", "RGB", "RGB* > RGB"), ("3D + RGB", "3D", "fusion helps"),
+               ("3D + RGB*", "3D + RGB", "3D + RGB* > 3D + RGB"), ("3D + RGB*", "RGB*", "3D + RGB* > RGB*"),
+               ("3D + RGB*†", "3D + RGB*", "row 6 > row 5"))
+SPLITS = ("val_seen", "val_unseen")
+
+
+def config_for(labels: str, seed: int, rows: list[str], store: Path):
+    """configs/table2.yaml for one labelling and seed, its learned models filled in."""
+    weights, _ = learned_backbone(store)
+    sets = [f"rgb_extract.weights={weights}", f"train_navigator.seed={seed}",
+            f"run.manifests={store / 'study-manifests' / f'table2-{labels}-seed{seed}'}",
+            f"ablate.out={store / 'table2' / f'{labels}-seed{seed}'}", f"ablate.settings={json.dumps(rows)}"]
+    sets += ([f"segment.model_dir={learned_segmenter(store)}"] if labels == "learned" else ["segment.segmenter=mesh"])
+    return apply_overrides(load_config(str(ROOT / "configs" / "table2.yaml")), sets)
+
+
+def row_engine(config, row: str, store: Path) -> Engine:
+    """The engine of one row of an ablation config (its own manifests), as ablate builds it."""
+    base, params = split_config(config)
+    teacher = Path(params.out) / "3d.safetensors"
+    return Engine.from_config(setting_config(base, row, params, teacher), store=str(store))
+
+
+def row_successes(config, row: str, split: str, store: Path) -> dict[str, bool]:
+    """instr_id -> success of a row's trajectories on ``split`` (row 6: its re-evaluation)."""
+    eng = row_engine(config, row, store)
+    if "evaluates" not in SETTINGS[row]:
+        return successes(eng, split)
+    from vln3d.data.r2r import load_split
+    from vln3d.nav.metrics import GraphCache, evaluate, parse_submission
+    from vln3d.pipeline.read import unit_record
+    from vln3d.store.codecs import load_artifact
+
+    _, rec = unit_record(eng, "evaluate_navigator@*")
+    sub = parse_submission(load_artifact(eng.objects, rec["outputs"]["trajectories"])[split], split)
+    _, per = evaluate(sub, load_split(eng.root / "r2r", split), GraphCache(eng.root / "connectivity"))
+    return {iid: bool(s.sr) for iid, s in per.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = parser(__doc__)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    ap.add_argument("--rows", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    ap.add_argument("--oracle-rows", nargs="*", default=[], choices=list(SETTINGS),
+                    help="also run these rows on the mesh oracle's labels")
+    args = ap.parse_args(argv)
+    path = args.out / "table2.json"
+    doc = json.loads(path.read_text()) if path.exists() else {"runs": {}, "paired": {}}
+    configs = {}
+    for seed in args.seeds:
+        for labels, rows in (("learned", args.rows), ("oracle", args.oracle_rows)):
+            if not rows:
+                continue
+            cfg = config_for(labels, seed, rows, args.store)
+            table = ablate(cfg, lambda c: Engine.from_config(c, store=str(args.store)))
+            configs[(labels, seed)] = cfg
+            for row, r in table["settings"].items():
+                doc["runs"][f"{labels}, seed {seed}, {row}"] = {k: r[k] for k in ("final", "seconds", "curve")}
+    # paired comparisons, where both rows ran now (their units are in this store)
+    for (labels, seed), cfg in configs.items():
+        ran = set(args.rows if labels == "learned" else args.oracle_rows)
+        pairs = [(a, b, claim) for a, b, claim in COMPARISONS if a in ran and b in ran]
+        if labels == "learned" and "3D" in ran and "3D" in args.oracle_rows:
+            pairs.append(("3D", "3D (oracle labels)", "learned labels keep the 3D branch"))
+        for a, b, claim in pairs:
+            for split in SPLITS:
+                sa = row_successes(cfg, a, split, args.store)
+                sb = (row_successes(configs[("oracle", seed)], "3D", split, args.store) if b.endswith("(oracle labels)")
+                      else row_successes(cfg, b, split, args.store))
+                doc["paired"][f"{labels}, seed {seed}, {split}: {a} vs {b}"] = {"claim": claim, **mcnemar(sa, sb)}
+        if "3D" in ran:  # against the navigation study's no-vision run of the same scans and schedule
+            try:
+                blind = variant_engine("no-vision, fold config", seed, args.store)
+                for split in SPLITS:
+                    doc["paired"][f"{labels}, seed {seed}, {split}: 3D vs no-vision"] = {
+                        "claim": "3D > no vision", **mcnemar(row_successes(cfg, "3D", split, args.store),
+                                                             successes(blind, split))}
+            except Vln3dError as e:  # the no-vision run is optional here: say why it is left out
+                print(f"no-vision comparison left out: {e}", file=sys.stderr)
+    args.out.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    for key, r in doc["runs"].items():
+        cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}" for s in r["final"])
+        print(f"{key}: {cells}  ({r['seconds'] / 60:.0f} min)")
+    for key, m in doc["paired"].items():
+        print(f"{key} [{m['claim']}]: {m['only_a']} / {m['only_b']}, p = {m['p_two_sided']}, "
+              f"SR {m['sr_difference']:+.3f} [{m['ci95'][0]:+.3f}, {m['ci95'][1]:+.3f}]")
+    print(f"\nwrote {path}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
