@@ -41,10 +41,51 @@ VARIANTS["fold"] = ("fold.yaml", [])
 VARIANTS["fold-learned"] = ("fold.yaml", [LEARNED])
 
 
+def variant_engine(name: str, store: Path):
+    """The engine of one variant (its manifests: <store>/study-manifests/<name>)."""
+    config, overrides = VARIANTS[name]
+    sets = [s for o in overrides for s in (learned_labels(store) if o == LEARNED else [o])]
+    return engine(config, sets, store, store / "study-manifests" / name)
+
+
+def against_the_oracle(store: Path) -> dict[str, dict]:
+    """What of the true scene survives learned labels: the held-out viewpoints' mesh-oracle
+    queries (those of the fold variant) answered by (a) the fold-learned encoder from the
+    learned segmenter's grids (the paper's setting, scored against the truth) and (b) the
+    oracle-trained fold encoder from those same learned grids (the segmenter's errors at test
+    time only). Balanced accuracy, as the other rows."""
+    import numpy as np
+    from safetensors.torch import load_file
+
+    from vln3d.models.configs import EncoderConfig, HeadConfig
+    from vln3d.models.pretraining import RegionQueryModel, evaluate
+    from vln3d.models.voxels import GRID_KEYS
+    from vln3d.pipeline.read import outputs
+
+    engines = {"learned": variant_engine("fold-learned", store), "oracle": variant_engine("fold", store)}
+    val_scans = set(engines["oracle"].params["pretrain"].val_scans)
+    vps = [p.id for p in engines["oracle"].partitions(engines["oracle"].pipeline.stage("voxelize"))
+           if p.scan in val_scans]
+    grids = {v: {k: np.asarray(a) for k, a in outputs(engines["learned"], f"voxelize@{v}").items() if k in GRID_KEYS}
+             for v in vps}
+    truth = {v: outputs(engines["oracle"], f"sample_queries@{v}") for v in vps}
+    out = {}
+    for trained, what in (("learned", "trained on learned labels, learned grids in"),
+                          ("oracle", "trained on oracle labels, learned grids in")):
+        unit = outputs(engines[trained], "pretrain@*")
+        cfg = unit["config"]
+        model = RegionQueryModel(EncoderConfig(**{k: tuple(v) if isinstance(v, list) else v
+                                                  for k, v in cfg["encoder"].items()}), HeadConfig(**cfg["head"]))
+        model.load_state_dict(load_file(str(unit["weights"])))
+        out[what] = {kind: evaluate(model, [(grids[v], np.asarray(truth[v][kind]),
+                                             np.asarray(truth[v][f"{kind}_labels"])) for v in vps])
+                     for kind in ("paper", "matched")}
+    return out
+
+
 def run_variant(name: str, variant: tuple[str, list[str]], store: Path) -> dict:
     config, overrides = variant
-    sets = [s for o in overrides for s in (learned_labels(store) if o == LEARNED else [o])]
-    eng = engine(config, sets, store, store / "study-manifests" / name)
+    eng = variant_engine(name, store)
     metrics = run_stage(name, eng, "pretrain")
     out = {"overrides": overrides, "metrics": metrics, "unit_seconds": unit_seconds(eng, "pretrain")}
     return out if config == "study.yaml" else {"config": f"configs/{config}", **out}
@@ -80,7 +121,8 @@ def curves_png(results: dict[str, dict], path: Path) -> None:
     for ax, kind in zip(axes, ("paper", "matched"), strict=True):
         for name, r in results.items():
             ev = [c for c in r["metrics"]["curve"] if f"val_{kind}" in c]
-            ax.plot([c["step"] for c in ev], [c[f"val_{kind}"]["bacc"] for c in ev], marker="o", label=name)
+            own = " (on its own learned-label queries)" if LEARNED in r.get("overrides", []) else ""
+            ax.plot([c["step"] for c in ev], [c[f"val_{kind}"]["bacc"] for c in ev], marker="o", label=name + own)
             fs = [c for c in ev if f"val_{kind}_fsem" in c]
             if fs:
                 ax.plot([c["step"] for c in fs], [c[f"val_{kind}_fsem"]["bacc"] for c in fs], marker=".", ls="--",
@@ -95,8 +137,12 @@ def curves_png(results: dict[str, dict], path: Path) -> None:
         ax.set_title(f"held-out {kind} queries")
         ax.set_xlabel("pretraining step (batch of 4 viewpoints)")
         ax.set_ylabel("balanced accuracy")
-        ax.legend(fontsize=7)
-    fig.tight_layout()
+        ax.legend(fontsize=7, loc="lower right", bbox_to_anchor=(1.0, 0.0 if kind == "paper" else 0.1))
+    fig.text(0.01, 0.01, "Region-query pretraining variants (python studies/region_query.py): balanced accuracy on the "
+             "held-out scans' queries over the steps; grey lines: the baselines fitted on the training viewpoints "
+             "(oracle-label queries). fold: every answer from F_sem alone (configs/fold.yaml).",
+             fontsize=7.5, wrap=True)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path)
     plt.close(fig)
 
@@ -111,6 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.only or list(VARIANTS):
         results[name] = run_variant(name, VARIANTS[name], args.store)
         path.write_text(json.dumps(results, indent=1) + "\n")
+    if {"fold", "fold-learned"} <= set(args.only or VARIANTS):
+        results["fold-learned"]["against_the_oracle"] = against_the_oracle(args.store)
+        path.write_text(json.dumps(results, indent=1) + "\n")
+        for what, r in results["fold-learned"]["against_the_oracle"].items():
+            print(f"oracle's held-out queries, {what}: paper bacc {r['paper']['bacc']:.3f}, "
+                  f"matched bacc {r['matched']['bacc']:.3f}")
     results = {k: results[k] for k in VARIANTS if k in results}
     curves_png(results, args.out / "region_query_curves.png")
     print(table(results))

@@ -10,7 +10,7 @@ The learned models come from their cached units (studies/common.learned_segmente
 studies/backbone.learned_backbone). Each row is compared with its comparison row on the same
 instructions (exact McNemar, the SR difference and its 95 % interval), and the 3D-reading rows
 with the no-vision run of studies/navigation.py (``no-vision, fold config``), where it has run.
-Writes docs/results/table2.json and table2.png.
+Writes docs/results/table2.json and table2.png (SR per row with intervals, learned against oracle labels).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from backbone import learned_backbone
-from common import ROOT, learned_segmenter, parser
+from common import ROOT, learned_segmenter, metrics, parser
 from navigation import mcnemar, successes, variant_engine
 
 from vln3d.config import apply_overrides, load_config
@@ -68,6 +68,61 @@ def row_successes(config, row: str, split: str, store: Path) -> dict[str, bool]:
     return {iid: bool(s.sr) for iid, s in per.items()}
 
 
+def sr_interval(sr: float, n: int) -> tuple[float, float]:
+    """The 95 % Wilson interval of a success rate over ``n`` instructions."""
+    import math
+
+    z = 1.96
+    centre = (sr + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(sr * (1 - sr) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half
+
+
+def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = None) -> None:
+    """SR per row (one panel per split): a dot per seed with its 95 % interval, learned labels
+    and oracle labels side by side, the no-vision run as a line; labelled, with a caption."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(SPLITS), figsize=(13, 4.8), dpi=110, sharey=True)
+    rows = list(SETTINGS)
+    styles = {"learned": ("tab:red", -0.15, "learned labels (segmenter trained on the training scans)"),
+              "oracle": ("tab:blue", 0.15, "mesh-oracle labels")}
+    seeds = sorted({int(k.split(", ")[1].split()[1]) for k in doc["runs"]})
+    for ax, split in zip(axes, SPLITS, strict=True):
+        for labels, (colour, dx, label) in styles.items():
+            shown = False
+            for si, seed in enumerate(seeds):
+                for x, row in enumerate(rows):
+                    r = doc["runs"].get(f"{labels}, seed {seed}, {row}")
+                    if r is None or split not in r["final"]:
+                        continue
+                    m = r["final"][split]
+                    lo, hi = sr_interval(m["sr"], int(m["episodes"]))
+                    ax.errorbar(x + dx + 0.08 * (si - (len(seeds) - 1) / 2), m["sr"],
+                                yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="o", color=colour, capsize=3,
+                                markersize=5, label=None if shown else label)
+                    shown = True
+        if blind and split in blind:
+            ax.axhline(blind[split]["sr"], color="0.3", ls="--", lw=1, label="no vision (same schedule)")
+        ax.set_xticks(range(len(rows)), [f"{SETTINGS[r]['row']}: {r}" for r in rows], rotation=20, fontsize=8)
+        ax.set_title(f"{split} ({'held-out scans' if split == 'val_unseen' else 'training scans, unseen paths'})",
+                     fontsize=10)
+        ax.set_xlabel("Table 2 row")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylabel("success rate (fraction, 95 % Wilson interval)")
+    axes[0].legend(fontsize=7, loc="upper left")
+    fig.text(0.01, 0.01, "The paper's Table 2 on the study's synthetic scans, every input learned from the 8 training "
+             "scans: F_sem from configs/fold.yaml's encoder, RGB from train_backbone's ResNet-18, labels from "
+             "train_segmenter (red) or the mesh oracle (blue). One dot per training seed; "
+             "python studies/table2.py.", fontsize=7.5, wrap=True)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = parser(__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
@@ -102,6 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         if "3D" in ran:  # against the navigation study's no-vision run of the same scans and schedule
             try:
                 blind = variant_engine("no-vision, fold config", seed, args.store)
+                doc[f"no-vision, seed {seed}"] = metrics(blind, "train_navigator")["final"]
                 for split in SPLITS:
                     doc["paired"][f"{labels}, seed {seed}, {split}: 3D vs no-vision"] = {
                         "claim": "3D > no vision", **mcnemar(row_successes(cfg, "3D", split, args.store),
@@ -110,6 +166,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"no-vision comparison left out: {e}", file=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    blind = doc.get("no-vision, seed 0")
+    picture(doc, args.out / "table2.png", blind)
     for key, r in doc["runs"].items():
         cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}" for s in r["final"])
         print(f"{key}: {cells}  ({r['seconds'] / 60:.0f} min)")

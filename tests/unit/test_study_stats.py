@@ -40,3 +40,16 @@ def test_pooled_sums_the_discordant_counts_over_seeds() -> None:
 def test_runs_that_scored_different_instructions_are_not_paired() -> None:
     with pytest.raises(ValueError, match=r"different instructions \(1 not in both, e\.g\. 2_0\)"):
         navigation.mcnemar({"1_0": True, "2_0": False}, {"1_0": True})
+
+
+def test_table2_intervals_are_wilsons_and_its_picture_is_drawn(tmp_path: Path) -> None:
+    import table2
+
+    got = table2.sr_interval(0.25, 1152)
+    want = stats.binomtest(288, 1152).proportion_ci(method="wilson")
+    assert got == pytest.approx((want.low, want.high), abs=1e-5)  # z = 1.96 against scipy's 1.95996
+    doc = {"runs": {f"{labels}, seed {s}, {row}": {"final": {sp: {"sr": 0.2 + 0.01 * s, "episodes": 100}
+                                                            for sp in table2.SPLITS}}
+                    for labels in ("learned", "oracle") for s in (0, 1) for row in ("3D", "RGB")}}
+    table2.picture(doc, tmp_path / "t2.png", {"val_unseen": {"sr": 0.17}})
+    assert (tmp_path / "t2.png").read_bytes()[:4] == b"\x89PNG"
