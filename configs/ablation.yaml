@@ -2,7 +2,9 @@
 # scale on the study's synthetic scans (docs/results.md section 3):
 #   pipeline init-backbone --name resnet18 --seed 0 --out out/backbones/resnet18-seed0.safetensors
 #   pipeline ablate --config configs/ablation.yaml
-# The RGB backbone is randomly initialised: no ImageNet weights can be fetched here. With real data,
+# The RGB backbone is randomly initialised: no ImageNet weights can be fetched here. It stays as the
+# named control; configs/table2.yaml is Table 2 with a backbone learned from the training scans
+# (train_backbone, docs/perception.md) and every other input learned too. With real data,
 # point rgb_extract at torchvision's resnet152 checkpoint (backbone: resnet152, weights: FILE), or
 # import the R2R release TSV instead (run.pipeline: vln3d.stages:rgb_tsv_pipeline).
 base: nav-synthetic.yaml

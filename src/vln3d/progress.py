@@ -75,15 +75,16 @@ class Progress:
     def track(self, point: Mapping[str, Any]) -> None:
         """Show what a training loop's curve point holds that a person watches: its losses
         (``loss``, and the navigator's ``il`` / ``rl`` / ``distill``), success rates (``*_sr``:
-        the sampled episodes', each evaluated split's), a segmenter's ``*_miou`` and balanced
+        the sampled episodes', each evaluated split's), a segmenter's ``*_miou``, a backbone's
+        ``*_map`` and balanced
         accuracies (``{"bacc": ..}``: pretraining's held-out query sets, ``val_*``). An evaluation's
         values stay until the next one."""
         for key, value in point.items():
             if isinstance(value, Mapping) and isinstance(value.get("bacc"), float) and key.startswith("val_"):
                 self.show(**{f"{key} bacc": value["bacc"]})
-            elif isinstance(value, float) and (key in LOSSES or key.endswith(("_sr", "_miou"))):
+            elif isinstance(value, float) and (key in LOSSES or key.endswith(("_sr", "_miou", "_map"))):
                 name = key
-                for suffix, shown in (("_sr", " SR"), ("_miou", " mIoU")):
+                for suffix, shown in (("_sr", " SR"), ("_miou", " mIoU"), ("_map", " mAP")):
                     if key.endswith(suffix):
                         name = key.removesuffix(suffix) + shown
                 self.show(**{name: value})

@@ -117,3 +117,6 @@ def test_a_training_bar_shows_the_loss_and_the_last_evaluation(monkeypatch) -> N
     seg = Progress("segmenter", 10, io.StringIO())
     seg.track({"step": 5, "loss": 1.5, "val_miou": 0.4321, "train_pixel_acc": 0.9})
     assert "loss 1.5, val mIoU 0.432" in seg.line() and "pixel" not in seg.line()
+    rgb = Progress("backbone", 10, io.StringIO())
+    rgb.track({"step": 5, "loss": 0.03, "val_map": 0.6543, "val_f1": 0.5})
+    assert "loss 0.03, val mAP 0.654" in rgb.line() and "f1" not in rgb.line()
