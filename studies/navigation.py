@@ -141,8 +141,8 @@ def table(results: dict[str, dict]) -> str:
 
 
 def curves_png(results: dict[str, dict], path: Path) -> None:
-    """SR against iteration: one panel per synthetic split with every synthetic run on it (3D
-    solid, no-vision dashed, a colour per seed), and one panel per other run."""
+    """SR against iteration: one panel per synthetic split with every synthetic run on it (a
+    colour per variant, a line style per seed), and one panel per other run."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,9 +157,10 @@ def curves_png(results: dict[str, dict], path: Path) -> None:
     for ax, (title, lines) in zip(axes[0], panels, strict=True):
         for name, line_splits in lines.items():
             r = results[name]
-            style = dict(linestyle="--" if "no-vision" in name else "-", marker="o", markersize=3)
-            if "seed" in r:
-                style["color"] = f"C{r['seed']}"
+            style = dict(linestyle=("-", "--", ":")[r.get("seed", 0) % 3], marker="o", markersize=3)
+            variant = name.removeprefix("synthetic ").rsplit(", seed", 1)[0]
+            if variant in VARIANTS:
+                style["color"] = f"C{list(VARIANTS).index(variant)}"
             for split in line_splits:
                 ev = [c for c in r["metrics"]["curve"] if f"{split}_sr" in c]
                 label = name.removeprefix("synthetic ") if name in synth else f"{split} SR"
@@ -169,7 +170,9 @@ def curves_png(results: dict[str, dict], path: Path) -> None:
         ax.set_ylabel("SR")
         ax.set_ylim(0, 0.6)
         ax.legend(fontsize=7)
-    fig.tight_layout()
+    fig.text(0.01, 0.01, "Greedy SR on each whole split over training (python studies/navigation.py): one colour per "
+             "variant, solid seed 0, dashed seed 1; synthetic val_unseen is the two held-out scans.", fontsize=8)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path)
     plt.close(fig)
 
