@@ -78,9 +78,12 @@ def sr_interval(sr: float, n: int) -> tuple[float, float]:
     return centre - half, centre + half
 
 
-def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = None) -> None:
+def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = None,
+            oracle_3d: dict[str, dict[str, float]] | None = None) -> None:
     """SR per row (one panel per split): a dot per seed with its 95 % interval, learned labels
-    and oracle labels side by side, the no-vision run as a line; labelled, with a caption."""
+    and oracle labels side by side (``oracle_3d``: the navigation study's 3D run on oracle
+    labels, drawn at row 1 when Table 2 has no oracle row), the no-vision run as a line;
+    labelled, with a caption."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -105,12 +108,20 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = N
                                 yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="o", color=colour, capsize=3,
                                 markersize=5, label=None if shown else label)
                     shown = True
+        if oracle_3d and split in oracle_3d and not any(k.startswith("oracle") for k in doc["runs"]):
+            m = oracle_3d[split]
+            lo, hi = sr_interval(m["sr"], int(m["episodes"]))
+            ax.errorbar(styles["oracle"][1], m["sr"], yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="s",
+                        color=styles["oracle"][0], capsize=3, markersize=5,
+                        label="mesh-oracle labels (configs/fold.yaml, navigation study)")
         if blind and split in blind:
             ax.axhline(blind[split]["sr"], color="0.3", ls="--", lw=1, label="no vision (same schedule)")
         ax.set_xticks(range(len(rows)), [f"{SETTINGS[r]['row']}: {r}" for r in rows], rotation=20, fontsize=8)
         ax.set_title(f"{split} ({'held-out scans' if split == 'val_unseen' else 'training scans, unseen paths'})",
                      fontsize=10)
         ax.set_xlabel("Table 2 row")
+        ax.set_xlim(-0.5, len(rows) - 0.5)
+        ax.set_ylim(0, 0.8)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("success rate (fraction, 95 % Wilson interval)")
     axes[0].legend(fontsize=7, loc="upper left")
@@ -154,20 +165,25 @@ def main(argv: list[str] | None = None) -> int:
                 sb = (row_successes(configs[("oracle", seed)], "3D", split, args.store) if b.endswith("(oracle labels)")
                       else row_successes(cfg, b, split, args.store))
                 doc["paired"][f"{labels}, seed {seed}, {split}: {a} vs {b}"] = {"claim": claim, **mcnemar(sa, sb)}
-        if "3D" in ran:  # against the navigation study's no-vision run of the same scans and schedule
-            try:
-                blind = variant_engine("no-vision, fold config", seed, args.store)
-                doc[f"no-vision, seed {seed}"] = metrics(blind, "train_navigator")["final"]
-                for split in SPLITS:
-                    doc["paired"][f"{labels}, seed {seed}, {split}: 3D vs no-vision"] = {
-                        "claim": "3D > no vision", **mcnemar(row_successes(cfg, "3D", split, args.store),
-                                                             successes(blind, split))}
-            except Vln3dError as e:  # the no-vision run is optional here: say why it is left out
-                print(f"no-vision comparison left out: {e}", file=sys.stderr)
+        if "3D" in ran:  # against the navigation study's runs of the same scans, episodes and schedule
+            nav_runs = (("no-vision, fold config", "no-vision", "3D > no vision"),
+                        ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
+            for variant, name, claim in nav_runs:
+                if labels == "oracle" and variant == "3D fold":
+                    continue
+                try:
+                    other = variant_engine(variant, seed, args.store)
+                    doc[f"{name}, seed {seed}"] = metrics(other, "train_navigator")["final"]
+                    for split in SPLITS:
+                        doc["paired"][f"{labels}, seed {seed}, {split}: 3D vs {name}"] = {
+                            "claim": claim, **mcnemar(row_successes(cfg, "3D", split, args.store),
+                                                      successes(other, split))}
+                except Vln3dError as e:  # not run yet: say which comparison is left out and why
+                    print(f"comparison with {name} left out: {e}", file=sys.stderr)
     args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
-    blind = doc.get("no-vision, seed 0")
-    picture(doc, args.out / "table2.png", blind)
+    picture(doc, args.out / "table2.png", doc.get("no-vision, seed 0"),
+            doc.get("3D on oracle labels (navigation study), seed 0"))
     for key, r in doc["runs"].items():
         cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}" for s in r["final"])
         print(f"{key}: {cells}  ({r['seconds'] / 60:.0f} min)")
