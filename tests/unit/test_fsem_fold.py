@@ -71,3 +71,4 @@ def test_the_papers_f_sem_is_as_it_was() -> None:
         widths=(16, 32, 64, 64, 128), fold_stage=-1, fold_channels=0)), "pretrain")
     assert params_digest(Params(), "pretrain") != params_digest(Params(encoder=EncoderConfig(
         widths=(16, 32, 64, 64, 128), fold_stage=2, fold_channels=4)), "pretrain")
+
