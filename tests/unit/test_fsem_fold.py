@@ -66,9 +66,16 @@ def test_the_papers_f_sem_is_as_it_was() -> None:
     assert not hasattr(enc, "fold") and enc.head.out_channels == 2048
     assert set(EncoderConfig().record()) == {"in_channels", "widths", "out_channels", "grid", "out_xy"}
     assert {"fold_stage", "fold_channels"} <= set(FOLD.record())
-    # keyed only when set: a config without the fold keeps the key it had before the fields existed
-    assert params_digest(Params(), "pretrain") == params_digest(Params(encoder=EncoderConfig(
-        widths=(16, 32, 64, 64, 128), fold_stage=-1, fold_channels=0)), "pretrain")
+    # keyed only when set: the demo's pretrain key is the one its committed manifest recorded
+    # before the fields existed (manifests/pretrain, the default params)
+    import json
+    from pathlib import Path
+
+    from vln3d.pipeline.keys import keyed_params
+
+    lock = Path(__file__).resolve().parents[2] / "manifests" / "pretrain" / "_all.lock.json"
+    assert set(json.loads(lock.read_text())["params"]) == {params_digest(Params(), "pretrain")}
+    assert "fold_stage" not in keyed_params(Params(), "pretrain")["encoder"]
     assert params_digest(Params(), "pretrain") != params_digest(Params(encoder=EncoderConfig(
         widths=(16, 32, 64, 64, 128), fold_stage=2, fold_channels=4)), "pretrain")
 
