@@ -59,31 +59,45 @@ def run_variant(variant: str, seed: int, store: Path) -> dict:
             "metrics": run_stage(run_name(variant, seed), eng, "train_navigator")}
 
 
-def successes(eng, split: str) -> dict[str, bool]:
-    """instr_id -> success (< 3 m) of the unit's greedy trajectories on ``split``."""
+def episode_scores(eng, split: str, stage: str = "train_navigator") -> dict:
+    """instr_id -> Scores (vln3d.nav.metrics) of a unit's greedy trajectories on ``split``
+    (``stage``: the per-all unit whose ``trajectories`` are read, e.g. evaluate_navigator)."""
     from vln3d.data.r2r import load_split
     from vln3d.nav.metrics import GraphCache, evaluate, parse_submission
     from vln3d.pipeline.read import unit_record
     from vln3d.store.codecs import load_artifact
 
-    _, rec = unit_record(eng, "train_navigator@*")
+    _, rec = unit_record(eng, f"{stage}@*")
     sub = parse_submission(load_artifact(eng.objects, rec["outputs"]["trajectories"])[split], split)
     _, per = evaluate(sub, load_split(eng.root / "r2r", split), GraphCache(eng.root / "connectivity"))
-    return {iid: bool(s.sr) for iid, s in per.items()}
+    return per
+
+
+def successes(eng, split: str) -> dict[str, bool]:
+    """instr_id -> success (< 3 m) of the unit's greedy trajectories on ``split``."""
+    return {iid: bool(s.sr) for iid, s in episode_scores(eng, split).items()}
+
+
+def paired_difference(a: dict[str, float], b: dict[str, float]) -> tuple[float, float, float]:
+    """The mean of a - b over the same instructions and its 95 % interval (normal, from the
+    paired differences): (mean, low, high), rounded to 4 places."""
+    if a.keys() != b.keys():
+        raise ValueError(f"the runs scored different instructions ({len(a.keys() ^ b.keys())} not in both, "
+                         f"e.g. {sorted(a.keys() ^ b.keys())[0]}): they cannot be paired")
+    d = [float(a[i]) - float(b[i]) for i in a]
+    n = len(d)
+    mean = sum(d) / n if n else 0.0
+    half = 1.96 * math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n) if n > 1 else float("nan")
+    return round(mean, 4), round(mean - half, 4), round(mean + half, 4)
 
 
 def mcnemar(a: dict[str, bool], b: dict[str, bool]) -> dict[str, float]:
     """Paired comparison on the same instructions: a-only and b-only successes, exact two-sided
     p, and the SR difference a - b with its 95 % interval (normal, from the paired differences)."""
-    if a.keys() != b.keys():
-        raise ValueError(f"the runs scored different instructions ({len(a.keys() ^ b.keys())} not in both, "
-                         f"e.g. {sorted(a.keys() ^ b.keys())[0]}): they cannot be paired")
-    d = [int(a[i]) - int(b[i]) for i in a]
-    n = len(d)
-    mean = sum(d) / n if n else 0.0
-    half = 1.96 * math.sqrt(sum((x - mean) ** 2 for x in d) / (n - 1) / n) if n > 1 else float("nan")
-    return {**exact_test(sum(x > 0 for x in d), sum(x < 0 for x in d)), "instructions": n,
-            "sr_difference": round(mean, 4), "ci95": [round(mean - half, 4), round(mean + half, 4)]}
+    mean, lo, hi = paired_difference(a, b)
+    only_a = sum(a[i] and not b[i] for i in a)
+    only_b = sum(b[i] and not a[i] for i in a)
+    return {**exact_test(only_a, only_b), "instructions": len(a), "sr_difference": mean, "ci95": [lo, hi]}
 
 
 def exact_test(only_a: int, only_b: int) -> dict[str, float]:

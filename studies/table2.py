@@ -10,7 +10,9 @@ The learned models come from their cached units (studies/common.learned_segmente
 studies/backbone.learned_backbone). Each row is compared with its comparison row on the same
 instructions (exact McNemar, the SR difference and its 95 % interval), and the 3D-reading rows
 with the no-vision run of studies/navigation.py (``no-vision, fold config``), where it has run.
-Writes docs/results/table2.json and table2.png (SR per row with intervals, learned against oracle labels).
+Writes docs/results/table2.json, table2.png (SR per row with intervals, learned against oracle
+labels) and table2_outcomes.json: every run's per-instruction outcomes (studies/outcomes.py), so
+that the paired tests are computed from what is committed, whichever runs are in this store.
 """
 
 from __future__ import annotations
@@ -19,9 +21,10 @@ import json
 import sys
 from pathlib import Path
 
+import outcomes
 from backbone import learned_backbone
 from common import ROOT, learned_segmenter, metrics, parser
-from navigation import mcnemar, successes, variant_engine
+from navigation import episode_scores, variant_engine
 
 from vln3d.config import apply_overrides, load_config
 from vln3d.errors import Vln3dError
@@ -33,6 +36,9 @@ COMPARISONS = (("RGB", "3D", "3D > RGB"), ("RGB*", "RGB", "RGB* > RGB"), ("3D + 
                ("3D + RGB*", "3D + RGB", "3D + RGB* > 3D + RGB"), ("3D + RGB*", "RGB*", "3D + RGB* > RGB*"),
                ("3D + RGB*†", "3D + RGB*", "row 6 > row 5"))
 SPLITS = ("val_seen", "val_unseen")
+#: the navigation study's runs of the same scans, episodes and schedule: (variant, name here, claim)
+NAV_RUNS = (("no-vision, fold config", "no-vision", "3D > no vision"),
+            ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
 
 
 def config_for(labels: str, seed: int, rows: list[str], store: Path):
@@ -52,20 +58,38 @@ def row_engine(config, row: str, store: Path) -> Engine:
     return Engine.from_config(setting_config(base, row, params, teacher), store=str(store))
 
 
-def row_successes(config, row: str, split: str, store: Path) -> dict[str, bool]:
-    """instr_id -> success of a row's trajectories on ``split`` (row 6: its re-evaluation)."""
-    eng = row_engine(config, row, store)
-    if "evaluates" not in SETTINGS[row]:
-        return successes(eng, split)
-    from vln3d.data.r2r import load_split
-    from vln3d.nav.metrics import GraphCache, evaluate, parse_submission
-    from vln3d.pipeline.read import unit_record
-    from vln3d.store.codecs import load_artifact
+def row_scores(config, row: str, split: str, store: Path) -> dict:
+    """instr_id -> Scores of a row's trajectories on ``split`` (row 6: its re-evaluation)."""
+    stage = "evaluate_navigator" if "evaluates" in SETTINGS[row] else "train_navigator"
+    return episode_scores(row_engine(config, row, store), split, stage)
 
-    _, rec = unit_record(eng, "evaluate_navigator@*")
-    sub = parse_submission(load_artifact(eng.objects, rec["outputs"]["trajectories"])[split], split)
-    _, per = evaluate(sub, load_split(eng.root / "r2r", split), GraphCache(eng.root / "connectivity"))
-    return {iid: bool(s.sr) for iid, s in per.items()}
+
+def pairs(outs: outcomes.Doc) -> dict[str, dict]:
+    """Every paired comparison whose two runs have recorded outcomes: each row against its
+    comparison row (same labels and seed), and row 1 against the no-vision run and (learned
+    labels) against row 1 on the oracle's labels (Table 2's, else the navigation study's)."""
+    got = {}
+    for run in outs["runs"]:
+        labels, _, rest = run.partition(", seed ")
+        seed, _, row = rest.partition(", ")
+        if labels not in ("learned", "oracle"):
+            continue
+        tag = f"{labels}, seed {seed}"
+        against = [(b, f"{tag}, {b}", claim) for a, b, claim in COMPARISONS if a == row]
+        if row == "3D":
+            against.append(("no-vision", f"no-vision, seed {seed}", "3D > no vision"))
+            oracle = f"oracle, seed {seed}, 3D"
+            if labels == "learned" and oracle in outs["runs"]:
+                against.append(("3D (oracle labels)", oracle, "learned labels keep the 3D branch"))
+            elif labels == "learned":
+                name = NAV_RUNS[1][1]
+                against.append((name, f"{name}, seed {seed}", "learned labels keep the 3D branch"))
+        for name, other, claim in against:
+            for split in SPLITS:
+                if outcomes.has(outs, run, split) and outcomes.has(outs, other, split):
+                    got[f"{tag}, {split}: {row} vs {name}"] = {"claim": claim,
+                                                                **outcomes.paired(outs, run, other, split)}
+    return got
 
 
 def sr_interval(sr: float, n: int) -> tuple[float, float]:
@@ -141,45 +165,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--oracle-rows", nargs="*", default=[], choices=list(SETTINGS),
                     help="also run these rows on the mesh oracle's labels")
     args = ap.parse_args(argv)
-    path = args.out / "table2.json"
+    path, opath = args.out / "table2.json", args.out / "table2_outcomes.json"
     doc = json.loads(path.read_text()) if path.exists() else {"runs": {}, "paired": {}}
-    configs = {}
+    outs = outcomes.load(opath)
     for seed in args.seeds:
         for labels, rows in (("learned", args.rows), ("oracle", args.oracle_rows)):
             if not rows:
                 continue
             cfg = config_for(labels, seed, rows, args.store)
             table = ablate(cfg, lambda c: Engine.from_config(c, store=str(args.store)))
-            configs[(labels, seed)] = cfg
             for row, r in table["settings"].items():
-                doc["runs"][f"{labels}, seed {seed}, {row}"] = {k: r[k] for k in ("final", "seconds", "curve")}
-    # paired comparisons, where both rows ran now (their units are in this store)
-    for (labels, seed), cfg in configs.items():
-        ran = set(args.rows if labels == "learned" else args.oracle_rows)
-        pairs = [(a, b, claim) for a, b, claim in COMPARISONS if a in ran and b in ran]
-        if labels == "learned" and "3D" in ran and "3D" in args.oracle_rows:
-            pairs.append(("3D", "3D (oracle labels)", "learned labels keep the 3D branch"))
-        for a, b, claim in pairs:
-            for split in SPLITS:
-                sa = row_successes(cfg, a, split, args.store)
-                sb = (row_successes(configs[("oracle", seed)], "3D", split, args.store) if b.endswith("(oracle labels)")
-                      else row_successes(cfg, b, split, args.store))
-                doc["paired"][f"{labels}, seed {seed}, {split}: {a} vs {b}"] = {"claim": claim, **mcnemar(sa, sb)}
-        if "3D" in ran:  # against the navigation study's runs of the same scans, episodes and schedule
-            nav_runs = (("no-vision, fold config", "no-vision", "3D > no vision"),
-                        ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
-            for variant, name, claim in nav_runs:
-                if labels == "oracle" and variant == "3D fold":
-                    continue
-                try:
-                    other = variant_engine(variant, seed, args.store)
-                    doc[f"{name}, seed {seed}"] = metrics(other, "train_navigator")["final"]
-                    for split in SPLITS:
-                        doc["paired"][f"{labels}, seed {seed}, {split}: 3D vs {name}"] = {
-                            "claim": claim, **mcnemar(row_successes(cfg, "3D", split, args.store),
-                                                      successes(other, split))}
-                except Vln3dError as e:  # not run yet: say which comparison is left out and why
-                    print(f"comparison with {name} left out: {e}", file=sys.stderr)
+                run = f"{labels}, seed {seed}, {row}"
+                doc["runs"][run] = {k: r[k] for k in ("final", "seconds", "curve")}
+                for split in SPLITS:
+                    outcomes.record(outs, run, split, row_scores(cfg, row, split, args.store))
+        for variant, name, _ in NAV_RUNS:  # where the navigation study's run is in this store
+            try:
+                other = variant_engine(variant, seed, args.store)
+                doc[f"{name}, seed {seed}"] = metrics(other, "train_navigator")["final"]
+                for split in SPLITS:
+                    outcomes.record(outs, f"{name}, seed {seed}", split, episode_scores(other, split))
+            except Vln3dError as e:
+                if not outcomes.has(outs, f"{name}, seed {seed}", SPLITS[-1]):
+                    print(f"comparisons with {name}, seed {seed} left out (not recorded, not in this store): {e}",
+                          file=sys.stderr)
+    doc["paired"].update(pairs(outs))
+    outcomes.save(outs, opath)
     args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     picture(doc, args.out / "table2.png", doc.get("no-vision, seed 0"),
@@ -188,8 +199,10 @@ def main(argv: list[str] | None = None) -> int:
         cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}" for s in r["final"])
         print(f"{key}: {cells}  ({r['seconds'] / 60:.0f} min)")
     for key, m in doc["paired"].items():
+        spl = (f", SPL {m['spl_difference']:+.3f} [{m['spl_ci95'][0]:+.3f}, {m['spl_ci95'][1]:+.3f}]"
+               if "spl_difference" in m else "")
         print(f"{key} [{m['claim']}]: {m['only_a']} / {m['only_b']}, p = {m['p_two_sided']}, "
-              f"SR {m['sr_difference']:+.3f} [{m['ci95'][0]:+.3f}, {m['ci95'][1]:+.3f}]")
+              f"SR {m['sr_difference']:+.3f} [{m['ci95'][0]:+.3f}, {m['ci95'][1]:+.3f}]{spl}")
     print(f"\nwrote {path}", file=sys.stderr)
     return 0
 

@@ -53,3 +53,60 @@ def test_table2_intervals_are_wilsons_and_its_picture_is_drawn(tmp_path: Path) -
                     for labels in ("learned", "oracle") for s in (0, 1) for row in ("3D", "RGB")}}
     table2.picture(doc, tmp_path / "t2.png", {"val_unseen": {"sr": 0.17}})
     assert (tmp_path / "t2.png").read_bytes()[:4] == b"\x89PNG"
+
+
+class _Scores:  # the two fields of vln3d.nav.metrics.Scores that the outcomes keep
+    def __init__(self, sr: float, spl: float) -> None:
+        self.sr, self.spl = sr, spl
+
+
+def _scores(solved: dict[str, float], ids: list[str]) -> dict[str, _Scores]:
+    return {i: _Scores(float(i in solved), solved.get(i, 0.0)) for i in ids}
+
+
+def test_recorded_outcomes_pair_runs_without_their_units(tmp_path: Path) -> None:
+    import outcomes
+
+    ids = ["1_0", "1_1", "2_0", "2_1", "3_0"]
+    doc = outcomes.load(tmp_path / "o.json")
+    outcomes.record(doc, "a", "val_unseen", _scores({"1_0": 0.9, "1_1": 0.5, "2_1": 1.0}, ids))
+    outcomes.record(doc, "b", "val_unseen", _scores({"1_0": 0.7, "2_0": 0.8}, ids))
+    outcomes.save(doc, tmp_path / "o.json")
+    m = outcomes.paired(outcomes.load(tmp_path / "o.json"), "a", "b", "val_unseen")
+    assert (m["only_a"], m["only_b"], m["instructions"]) == (2, 1, 5)
+    assert m["sr_difference"] == 0.2  # as test_mcnemar_counts_only_the_instructions_one_agent_alone_solves
+    # SPL differences (0.2, 0.5, -0.8, 1.0, 0): mean 0.18, sd 0.6648, half-width 1.96 sd / sqrt 5
+    assert m["spl_difference"] == 0.18 and m["spl_ci95"] == pytest.approx([0.18 - 0.5827, 0.18 + 0.5827], abs=1e-4)
+
+
+def test_outcomes_of_other_instructions_are_refused_and_a_changed_rerun_is_reported(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import outcomes
+
+    doc = outcomes.load(tmp_path / "o.json")
+    outcomes.record(doc, "a", "val_seen", _scores({"1_0": 1.0}, ["1_0", "2_0"]))
+    with pytest.raises(ValueError, match=r"b, val_seen: scored 3 instructions, the recorded runs 2 \(1 not in both\)"):
+        outcomes.record(doc, "b", "val_seen", _scores({}, ["1_0", "2_0", "3_0"]))
+    outcomes.record(doc, "a", "val_seen", _scores({"1_0": 1.0}, ["1_0", "2_0"]))
+    assert capsys.readouterr().err == ""  # a rerun that reproduces says nothing
+    outcomes.record(doc, "a", "val_seen", _scores({"2_0": 1.0}, ["1_0", "2_0"]))
+    assert "a, val_seen: the recomputed run differs from its recorded outcomes" in capsys.readouterr().err
+    assert doc["runs"]["a"]["val_seen"] == {"2_0": 1.0}
+
+
+def test_table2_pairs_every_row_with_its_comparison_row_where_both_are_recorded() -> None:
+    import table2
+
+    ids = ["1_0", "2_0", "3_0"]
+    doc = {"instructions": {s: ids for s in table2.SPLITS}, "runs": {}}
+    for run, solved in (("learned, seed 0, 3D", {"1_0": 1.0, "2_0": 0.5}), ("learned, seed 0, RGB", {"1_0": 1.0}),
+                        ("no-vision, seed 0", {}), ("learned, seed 1, RGB*", {"3_0": 1.0}),
+                        ("3D on oracle labels (navigation study), seed 0", {"2_0": 1.0})):
+        doc["runs"][run] = {s: solved for s in table2.SPLITS}
+    got = table2.pairs(doc)
+    assert sorted(k for k in got if k.startswith("learned, seed 0, val_unseen")) == [
+        "learned, seed 0, val_unseen: 3D vs 3D on oracle labels (navigation study)",
+        "learned, seed 0, val_unseen: 3D vs no-vision", "learned, seed 0, val_unseen: RGB vs 3D"]
+    assert not [k for k in got if "seed 1" in k]  # RGB* of seed 1 has no RGB of seed 1 recorded
+    m = got["learned, seed 0, val_seen: RGB vs 3D"]
+    assert (m["claim"], m["only_a"], m["only_b"], m["spl_difference"]) == ("3D > RGB", 0, 1, round(-0.5 / 3, 4))
