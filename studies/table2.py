@@ -23,7 +23,7 @@ from pathlib import Path
 
 import outcomes
 from backbone import learned_backbone
-from common import ROOT, learned_segmenter, metrics, parser
+from common import ROOT, engine, learned_segmenter, metrics, parser, unit_seconds
 from navigation import episode_scores, variant_engine
 
 from vln3d.config import apply_overrides, load_config
@@ -90,6 +90,16 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
                     got[f"{tag}, {split}: {row} vs {name}"] = {"claim": claim,
                                                                 **outcomes.paired(outs, run, other, split)}
     return got
+
+
+def upstream_seconds(config, labels: str, row: str, store: Path) -> dict[str, float]:
+    """CPU seconds of the per-all units every row is built on, from their run records (so a cached
+    rerun reports the same): the segmenter (learned labels), the backbone and F_sem's encoder (as
+    recorded in the manifests of ``row``, a row that has run)."""
+    seg = engine("segmenter.yaml", [], store, ROOT / "manifests" / "segmenter")
+    stages = ("train_segmenter", "train_backbone") if labels == "learned" else ("train_backbone",)
+    got = {stage: unit_seconds(seg, stage) for stage in stages}
+    return {**got, "pretrain": unit_seconds(row_engine(config, row, store), "pretrain")}
 
 
 def sr_interval(sr: float, n: int) -> tuple[float, float]:
@@ -174,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             cfg = config_for(labels, seed, rows, args.store)
             table = ablate(cfg, lambda c: Engine.from_config(c, store=str(args.store)))
+            doc.setdefault("upstream_seconds", {})[labels] = upstream_seconds(cfg, labels, rows[0], args.store)
             for row, r in table["settings"].items():
                 run = f"{labels}, seed {seed}, {row}"
                 doc["runs"][run] = {k: r[k] for k in ("final", "seconds", "curve")}
