@@ -58,10 +58,11 @@ def row_engine(config, row: str, store: Path) -> Engine:
     return Engine.from_config(setting_config(base, row, params, teacher), store=str(store))
 
 
-def row_scores(config, row: str, split: str, store: Path) -> dict:
-    """instr_id -> Scores of a row's trajectories on ``split`` (row 6: its re-evaluation)."""
+def row_scores(config, row: str, store: Path) -> dict[str, dict]:
+    """split -> instr_id -> Scores of a row's trajectories (row 6: its re-evaluation)."""
     stage = "evaluate_navigator" if "evaluates" in SETTINGS[row] else "train_navigator"
-    return episode_scores(row_engine(config, row, store), split, stage)
+    eng = row_engine(config, row, store)
+    return {split: episode_scores(eng, split, stage) for split in SPLITS}
 
 
 def pairs(outs: outcomes.Doc) -> dict[str, dict]:
@@ -188,8 +189,8 @@ def main(argv: list[str] | None = None) -> int:
             for row, r in table["settings"].items():
                 run = f"{labels}, seed {seed}, {row}"
                 doc["runs"][run] = {k: r[k] for k in ("final", "seconds", "curve")}
-                for split in SPLITS:
-                    outcomes.record(outs, run, split, row_scores(cfg, row, split, args.store))
+                for split, scores in row_scores(cfg, row, args.store).items():
+                    outcomes.record(outs, run, split, scores)
         for variant, name, _ in NAV_RUNS:  # where the navigation study's run is in this store
             try:
                 other = variant_engine(variant, seed, args.store)
