@@ -24,14 +24,24 @@ Doc = dict[str, Any]
 
 
 def load(path: Path) -> Doc:
-    """The outcomes document at ``path`` (empty if it does not exist yet)."""
-    doc = json.loads(path.read_text()) if path.exists() else {}
-    return {"instructions": doc.get("instructions", {}), "runs": doc.get("runs", {})}
+    """The outcomes document at ``path`` (empty if it does not exist yet); ValueError naming the
+    file if it is not one."""
+    try:
+        doc = json.loads(path.read_text()) if path.exists() else {}
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: not JSON ({e}): restore it (git checkout) or remove it") from None
+    got = {"instructions": doc.get("instructions", {}), "runs": doc.get("runs", {})} if isinstance(doc, dict) else None
+    if got is None or not all(isinstance(v, dict) for v in got.values()):
+        raise ValueError(f"{path}: not an outcomes document (an object with 'instructions' and 'runs' objects)")
+    return got
 
 
 def save(doc: Doc, path: Path) -> None:
+    """Write the document atomically (a killed run leaves the previous one whole)."""
+    from vln3d.atomic import write_bytes
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=0, sort_keys=True) + "\n")
+    write_bytes(path, (json.dumps(doc, indent=0, sort_keys=True) + "\n").encode(), durable=False)
 
 
 def record(doc: Doc, run: str, split: str, scores: dict) -> None:

@@ -170,6 +170,15 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = N
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return table(argv)
+    except ValueError as e:  # an outcomes file that is not one, or runs that cannot be paired
+        print(f"table2: {e}", file=sys.stderr)
+        return 2
+
+
+def table(argv: list[str] | None) -> int:
+    """Run the rows asked for (cached units are read back) and write the table, outcomes, picture."""
     ap = parser(__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--rows", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))

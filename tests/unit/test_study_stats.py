@@ -110,3 +110,21 @@ def test_table2_pairs_every_row_with_its_comparison_row_where_both_are_recorded(
     assert not [k for k in got if "seed 1" in k]  # RGB* of seed 1 has no RGB of seed 1 recorded
     m = got["learned, seed 0, val_seen: RGB vs 3D"]
     assert (m["claim"], m["only_a"], m["only_b"], m["spl_difference"]) == ("3D > RGB", 0, 1, round(-0.5 / 3, 4))
+
+
+def test_an_outcomes_file_that_is_not_one_is_named_and_left_alone(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    import outcomes
+    import table2
+
+    bad = tmp_path / "table2_outcomes.json"
+    bad.write_text('{"runs": ')
+    with pytest.raises(ValueError, match=r"table2_outcomes.json: not JSON"):
+        outcomes.load(bad)
+    (tmp_path / "list.json").write_text("[1]")
+    with pytest.raises(ValueError, match=r"list.json: not an outcomes document"):
+        outcomes.load(tmp_path / "list.json")
+    # the study says so in one line before it runs anything, and the file stays as it was
+    assert table2.main(["--seeds", "0", "--rows", "3D", "--out", str(tmp_path), "--store", str(tmp_path / "s")]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith(f"table2: {bad}: not JSON")
+    assert bad.read_text() == '{"runs": '
