@@ -8,8 +8,10 @@ labelling: ``learned`` (the learned segmenter's labels, the paper's setting) and
 given with ``--oracle-rows``, ``oracle`` (the mesh labels), both with the learned RGB backbone.
 The learned models come from their cached units (studies/common.learned_segmenter,
 studies/backbone.learned_backbone). Each row is compared with its comparison row on the same
-instructions (exact McNemar, the SR difference and its 95 % interval), and the 3D-reading rows
-with the no-vision run of studies/navigation.py (``no-vision, fold config``), where it has run.
+instructions (exact McNemar, the SR difference and its 95 % interval), and row 1 with its
+no-vision baseline (``--rows ... "no vision"``, in the default: row 1's config, labels, upstream
+units, seed and schedule with ``train_navigator.visual: none``; where a seed has none recorded,
+the navigation study's ``no-vision, fold config`` run, if it is in this store).
 Writes docs/results/table2.json, table2.png (SR per row with intervals, learned against oracle
 labels) and table2_outcomes.json: every run's per-instruction outcomes (studies/outcomes.py), so
 that the paired tests are computed from what is committed, whichever runs are in this store.
@@ -17,16 +19,17 @@ that the paired tests are computed from what is committed, whichever runs are in
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
 
 import outcomes
 from backbone import learned_backbone
-from common import ROOT, engine, learned_segmenter, metrics, parser, unit_seconds
+from common import ROOT, engine, learned_segmenter, metrics, parser, run_stage, unit_seconds
 from navigation import episode_scores, variant_engine
 
-from vln3d.config import apply_overrides, load_config
+from vln3d.config import Config, apply_overrides, deep_merge, load_config
 from vln3d.errors import Vln3dError
 from vln3d.experiments.ablate import SETTINGS, ablate, setting_config, split_config
 from vln3d.pipeline import Engine
@@ -36,6 +39,8 @@ COMPARISONS = (("RGB", "3D", "3D > RGB"), ("RGB*", "RGB", "RGB* > RGB"), ("3D + 
                ("3D + RGB*", "3D + RGB", "3D + RGB* > 3D + RGB"), ("3D + RGB*", "RGB*", "3D + RGB* > RGB*"),
                ("3D + RGB*†", "3D + RGB*", "row 6 > row 5"))
 SPLITS = ("val_seen", "val_unseen")
+#: the no-vision baseline of row 1: its config, upstream and schedule with ``visual: none``
+BLIND = "no vision"
 #: the navigation study's runs of the same scans, episodes and schedule: (variant, name here, claim)
 NAV_RUNS = (("no-vision, fold config", "no-vision", "3D > no vision"),
             ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
@@ -58,6 +63,28 @@ def row_engine(config, row: str, store: Path) -> Engine:
     return Engine.from_config(setting_config(base, row, params, teacher), store=str(store))
 
 
+def blind_engine(config, store: Path) -> Engine:
+    """Row 1's engine with ``train_navigator.visual: none`` and its own manifests: the no-vision
+    baseline on the same labels, upstream units, seed and schedule, so that 3D against no vision
+    is paired on one config (it reads no F_sem; its unit still hangs off row 1's upstream)."""
+    base, params = split_config(config)
+    row1 = setting_config(base, "3D", params, Path(params.out) / "3d.safetensors")
+    sections = dict(row1.sections)
+    sections["train_navigator"] = deep_merge(sections["train_navigator"], {"visual": "none"})
+    manifests = str(Path(base.run.manifests) / "no-vision")
+    cfg = Config(dataclasses.replace(row1.run, manifests=manifests), sections, f"{config.source} [{BLIND}]")
+    return Engine.from_config(cfg, store=str(store))
+
+
+def blind_run(config, store: Path) -> tuple[dict, dict[str, dict]]:
+    """Train (or read back) the no-vision baseline: its table entry and split -> its scores."""
+    eng = blind_engine(config, store)
+    m = run_stage(BLIND, eng, "train_navigator")
+    evals = [c for c in m["curve"] if any(k.endswith("_sr") and k != "sampled_sr" for k in c)]
+    entry = {"final": m["final"], "seconds": unit_seconds(eng, "train_navigator"), "curve": evals}
+    return entry, {split: episode_scores(eng, split) for split in SPLITS}
+
+
 def row_scores(config, row: str, store: Path) -> dict[str, dict]:
     """split -> instr_id -> Scores of a row's trajectories (row 6: its re-evaluation)."""
     stage = "evaluate_navigator" if "evaluates" in SETTINGS[row] else "train_navigator"
@@ -78,7 +105,9 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
         tag = f"{labels}, seed {seed}"
         against = [(b, f"{tag}, {b}", claim) for a, b, claim in COMPARISONS if a == row]
         if row == "3D":
-            against.append(("no-vision", f"no-vision, seed {seed}", "3D > no vision"))
+            own = f"{tag}, {BLIND}"  # the baseline on row 1's own config, else the navigation study's
+            against.append((BLIND, own, "3D > no vision") if own in outs["runs"]
+                           else ("no-vision", f"no-vision, seed {seed}", "3D > no vision"))
             oracle = f"oracle, seed {seed}, 3D"
             if labels == "learned" and oracle in outs["runs"]:
                 against.append(("3D (oracle labels)", oracle, "learned labels keep the 3D branch"))
@@ -181,7 +210,8 @@ def table(argv: list[str] | None) -> int:
     """Run the rows asked for (cached units are read back) and write the table, outcomes, picture."""
     ap = parser(__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    ap.add_argument("--rows", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    ap.add_argument("--rows", nargs="+", default=[*SETTINGS, BLIND], choices=[*SETTINGS, BLIND],
+                    help=f"Table 2's rows, and {BLIND!r}: row 1 with visual: none (learned labels)")
     ap.add_argument("--oracle-rows", nargs="*", default=[], choices=list(SETTINGS),
                     help="also run these rows on the mesh oracle's labels")
     args = ap.parse_args(argv)
@@ -189,7 +219,14 @@ def table(argv: list[str] | None) -> int:
     doc = json.loads(path.read_text()) if path.exists() else {"runs": {}, "paired": {}}
     outs = outcomes.load(opath)
     for seed in args.seeds:
-        for labels, rows in (("learned", args.rows), ("oracle", args.oracle_rows)):
+        table_rows = [r for r in args.rows if r != BLIND]
+        if BLIND in args.rows:
+            cfg = config_for("learned", seed, table_rows or ["3D"], args.store)
+            entry, scores = blind_run(cfg, args.store)
+            doc["runs"][f"learned, seed {seed}, {BLIND}"] = entry
+            for split, got in scores.items():
+                outcomes.record(outs, f"learned, seed {seed}, {BLIND}", split, got)
+        for labels, rows in (("learned", table_rows), ("oracle", args.oracle_rows)):
             if not rows:
                 continue
             cfg = config_for(labels, seed, rows, args.store)
@@ -214,7 +251,8 @@ def table(argv: list[str] | None) -> int:
     outcomes.save(outs, opath)
     args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
-    picture(doc, args.out / "table2.png", doc.get("no-vision, seed 0"),
+    blind = doc["runs"].get(f"learned, seed 0, {BLIND}", {}).get("final", doc.get("no-vision, seed 0"))
+    picture(doc, args.out / "table2.png", blind,
             doc.get("3D on oracle labels (navigation study), seed 0"))
     for key, r in doc["runs"].items():
         cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}" for s in r["final"])

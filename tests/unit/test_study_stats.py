@@ -12,6 +12,8 @@ from scipy import stats
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "studies"))
 import navigation  # studies/ is a folder of scripts, not a package
 
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
 
 @pytest.mark.parametrize(("a", "b"), [(115, 82), (105, 91), (3, 0), (0, 0), (10, 10)])
 def test_exact_test_is_a_two_sided_binomial_on_discordant_pairs(a: int, b: int) -> None:
@@ -110,6 +112,41 @@ def test_table2_pairs_every_row_with_its_comparison_row_where_both_are_recorded(
     assert not [k for k in got if "seed 1" in k]  # RGB* of seed 1 has no RGB of seed 1 recorded
     m = got["learned, seed 0, val_seen: RGB vs 3D"]
     assert (m["claim"], m["only_a"], m["only_b"], m["spl_difference"]) == ("3D > RGB", 0, 1, round(-0.5 / 3, 4))
+
+
+def test_row_1_is_paired_with_its_own_no_vision_run_where_it_is_recorded() -> None:
+    import table2
+
+    ids = ["1_0", "2_0"]
+    doc = {"instructions": {s: ids for s in table2.SPLITS}, "runs": {}}
+    for run, solved in (("learned, seed 0, 3D", {"1_0": 1.0, "2_0": 0.5}), ("no-vision, seed 0", {"1_0": 1.0}),
+                        ("learned, seed 0, no vision", {}), ("learned, seed 1, 3D", {"1_0": 1.0}),
+                        ("no-vision, seed 1", {})):
+        doc["runs"][run] = {s: solved for s in table2.SPLITS}
+    got = table2.pairs(doc)
+    # seed 0 has its own baseline (same config, visual: none): the navigation study's is not used
+    assert "learned, seed 0, val_seen: 3D vs no-vision" not in got
+    m = got["learned, seed 0, val_seen: 3D vs no vision"]
+    assert (m["claim"], m["only_a"], m["only_b"]) == ("3D > no vision", 2, 0)
+    assert got["learned, seed 1, val_seen: 3D vs no-vision"]["only_a"] == 1  # seed 1: the study's, as before
+    assert not [k for k in got if k.split(": ")[1].startswith("no vision")]  # the baseline is no row of its own
+
+
+def test_the_no_vision_baseline_is_row_1_with_visual_none_and_its_own_manifests(tmp_path: Path) -> None:
+    import table2
+
+    from vln3d.config import apply_overrides, load_config
+
+    cfg = apply_overrides(load_config(str(CONFIGS / "table2.yaml")),
+                          [f"run.manifests={tmp_path / 'm'}", f"ablate.out={tmp_path / 'o'}", "segment.segmenter=mesh",
+                           "train_navigator.seed=3"])
+    blind, row1 = table2.blind_engine(cfg, tmp_path / "s"), table2.row_engine(cfg, "3D", tmp_path / "s")
+    got, want = blind.params["train_navigator"], row1.params["train_navigator"]
+    assert (got.visual, want.visual, got.seed, got.schedule, got.rl) == ("none", "f_sem", 3, want.schedule, want.rl)
+    assert blind.manifests_root != row1.manifests_root
+    assert blind.params_digests["train_navigator"] != row1.params_digests["train_navigator"]
+    upstream = [s for s in blind.params if not s.endswith("_navigator")]  # evaluate_navigator follows visual
+    assert "encode" in upstream and all(blind.params_digests[s] == row1.params_digests[s] for s in upstream)
 
 
 def test_an_outcomes_file_that_is_not_one_is_named_and_left_alone(tmp_path: Path,
