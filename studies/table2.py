@@ -36,6 +36,7 @@ from vln3d.pipeline import Engine
 
 #: (row, the row it is compared with, what the paper claims of the pair)
 COMPARISONS = (("RGB", "3D", "3D > RGB"), ("RGB*", "RGB", "RGB* > RGB"), ("3D + RGB", "3D", "fusion helps"),
+               ("3D + RGB", "RGB", "fusion helps"),
                ("3D + RGB*", "3D + RGB", "3D + RGB* > 3D + RGB"), ("3D + RGB*", "RGB*", "3D + RGB* > RGB*"),
                ("3D + RGB*†", "3D + RGB*", "row 6 > row 5"))
 SPLITS = ("val_seen", "val_unseen")
@@ -179,7 +180,8 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = N
                         color=styles["oracle"][0], capsize=3, markersize=5,
                         label="mesh-oracle labels (configs/fold.yaml, navigation study)")
         if blind and split in blind:
-            ax.axhline(blind[split]["sr"], color="0.3", ls="--", lw=1, label="no vision (same schedule)")
+            ax.axhline(blind[split]["sr"], color="0.3", ls="--", lw=1,
+                       label="no vision (row 1 with visual: none, seed 0)")
         ax.set_xticks(range(len(rows)), [f"{SETTINGS[r]['row']}: {r}" for r in rows], rotation=20, fontsize=8)
         ax.set_title(f"{split} ({'held-out scans' if split == 'val_unseen' else 'training scans, unseen paths'})",
                      fontsize=10)
@@ -188,7 +190,7 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = N
         ax.set_ylim(0, 0.8)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel("success rate (fraction, 95 % Wilson interval)")
-    axes[0].legend(fontsize=7, loc="upper left")
+    axes[-1].legend(fontsize=7, loc="upper right")  # the held-out panel's top is empty
     fig.text(0.01, 0.01, "The paper's Table 2 on the study's synthetic scans, every input learned from the 8 training "
              "scans: F_sem from configs/fold.yaml's encoder, RGB from train_backbone's ResNet-18, labels from "
              "train_segmenter (red) or the mesh oracle (blue). One dot per training seed; "
