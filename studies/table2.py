@@ -19,7 +19,6 @@ that the paired tests are computed from what is committed, whichever runs are in
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -29,9 +28,9 @@ from backbone import learned_backbone
 from common import ROOT, engine, learned_segmenter, metrics, parser, run_stage, unit_seconds
 from navigation import episode_scores, variant_engine
 
-from vln3d.config import Config, apply_overrides, deep_merge, load_config
+from vln3d.config import apply_overrides, load_config
 from vln3d.errors import Vln3dError
-from vln3d.experiments.ablate import SETTINGS, ablate, setting_config, split_config
+from vln3d.experiments.ablate import SETTINGS, ablate, evaluations, setting_config, split_config
 from vln3d.pipeline import Engine
 
 #: (row, the row it is compared with, what the paper claims of the pair)
@@ -70,19 +69,15 @@ def blind_engine(config, store: Path) -> Engine:
     is paired on one config (it reads no F_sem; its unit still hangs off row 1's upstream)."""
     base, params = split_config(config)
     row1 = setting_config(base, "3D", params, Path(params.out) / "3d.safetensors")
-    sections = dict(row1.sections)
-    sections["train_navigator"] = deep_merge(sections["train_navigator"], {"visual": "none"})
-    manifests = str(Path(base.run.manifests) / "no-vision")
-    cfg = Config(dataclasses.replace(row1.run, manifests=manifests), sections, f"{config.source} [{BLIND}]")
-    return Engine.from_config(cfg, store=str(store))
+    sets = ["train_navigator.visual=none", f"run.manifests={Path(base.run.manifests) / 'no-vision'}"]
+    return Engine.from_config(apply_overrides(row1, sets), store=str(store))
 
 
 def blind_run(config, store: Path) -> tuple[dict, dict[str, dict]]:
     """Train (or read back) the no-vision baseline: its table entry and split -> its scores."""
     eng = blind_engine(config, store)
     m = run_stage(BLIND, eng, "train_navigator")
-    evals = [c for c in m["curve"] if any(k.endswith("_sr") and k != "sampled_sr" for k in c)]
-    entry = {"final": m["final"], "seconds": unit_seconds(eng, "train_navigator"), "curve": evals}
+    entry = {"final": m["final"], "seconds": unit_seconds(eng, "train_navigator"), "curve": evaluations(m["curve"])}
     return entry, {split: episode_scores(eng, split) for split in SPLITS}
 
 

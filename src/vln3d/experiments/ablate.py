@@ -150,7 +150,7 @@ def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool =
                              "max_steps": metrics["max_steps"], "final": final,
                              "seconds": round(float(rec["timing"]["seconds"]), 1), "curve": []}
             continue
-        evals = [c for c in metrics["curve"] if any(k.endswith("_sr") and k != "sampled_sr" for k in c)]
+        evals = evaluations(metrics["curve"])
         results[name] = {"manifests": str(eng.manifests_root), "acting": metrics.get("acting"),
                          "initialised": metrics.get("initialised", []), "final": metrics["final"],
                          "seconds": round(float(rec["timing"]["seconds"]), 1), "curve": evals}
@@ -160,6 +160,12 @@ def ablate(config: Config, engine_for: Callable[[Config], Any], progress: bool =
     (out / "ablation.md").write_text(markdown(table) + "\n")
     plot(table, out / "ablation.png")
     return table
+
+
+def evaluations(curve: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The points of a training curve where the greedy agent was scored on a split (they carry a
+    ``<split>_sr``; the sampled rollouts' ``sampled_sr`` alone does not count)."""
+    return [c for c in curve if any(k.endswith("_sr") and k != "sampled_sr" for k in c)]
 
 
 def markdown(table: dict[str, Any]) -> str:
