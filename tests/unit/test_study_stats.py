@@ -3,6 +3,7 @@ discordant instructions, per seed and pooled."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -165,3 +166,35 @@ def test_an_outcomes_file_that_is_not_one_is_named_and_left_alone(tmp_path: Path
     assert table2.main(["--seeds", "0", "--rows", "3D", "--out", str(tmp_path), "--store", str(tmp_path / "s")]) == 2
     assert capsys.readouterr().err.strip().splitlines()[-1].startswith(f"table2: {bad}: not JSON")
     assert bad.read_text() == '{"runs": '
+
+
+def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: Path,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """The study's loop writes the baseline's entry and per-instruction outcomes (its unit is
+    stubbed: training it is an hour), and row 1's recorded outcomes are paired with it."""
+    from types import SimpleNamespace
+
+    import outcomes
+    import table2
+
+    from vln3d.config import apply_overrides, load_config
+
+    cfg = apply_overrides(load_config(str(CONFIGS / "table2.yaml")),
+                          [f"run.manifests={tmp_path / 'm'}", f"ablate.out={tmp_path / 'o'}", "segment.segmenter=mesh"])
+    monkeypatch.setattr(table2, "config_for", lambda labels, seed, rows, store: cfg)
+    final = {s: {"sr": 0.5, "spl": 0.4, "episodes": 2.0} for s in table2.SPLITS}
+    scores = {s: {"1_0": SimpleNamespace(sr=1.0, spl=0.4), "2_0": SimpleNamespace(sr=0.0, spl=0.0)}
+              for s in table2.SPLITS}
+    monkeypatch.setattr(table2, "blind_run", lambda config, store: ({"final": final, "seconds": 1.0, "curve": []},
+                                                                    scores))
+    out = tmp_path / "out"
+    doc = {"instructions": {s: ["1_0", "2_0"] for s in table2.SPLITS},
+           "runs": {"learned, seed 0, 3D": {s: {"1_0": 1.0, "2_0": 0.5} for s in table2.SPLITS}}}
+    outcomes.save(doc, out / "table2_outcomes.json")
+    assert table2.main(["--seeds", "0", "--rows", table2.BLIND, "--out", str(out), "--store", str(tmp_path / "s")]) == 0
+    got = outcomes.load(out / "table2_outcomes.json")
+    assert got["runs"]["learned, seed 0, no vision"] == {s: {"1_0": 0.4} for s in table2.SPLITS}
+    written = json.loads((out / "table2.json").read_text())
+    assert written["runs"]["learned, seed 0, no vision"]["final"] == final
+    assert written["paired"]["learned, seed 0, val_unseen: 3D vs no vision"]["only_a"] == 1
+    assert (out / "table2.png").stat().st_size > 0
