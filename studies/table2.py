@@ -26,7 +26,7 @@ from pathlib import Path
 import outcomes
 from backbone import learned_backbone
 from common import ROOT, engine, learned_segmenter, metrics, parser, run_stage, unit_seconds
-from navigation import episode_scores, variant_engine
+from navigation import episode_scores, pooled, variant_engine
 
 from vln3d.config import apply_overrides, load_config
 from vln3d.errors import Vln3dError
@@ -115,6 +115,29 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
                 if outcomes.has(outs, run, split) and outcomes.has(outs, other, split):
                     got[f"{tag}, {split}: {row} vs {name}"] = {"claim": claim,
                                                                 **outcomes.paired(outs, run, other, split)}
+    return got
+
+
+def over_seeds(paired: dict[str, dict]) -> dict[str, dict]:
+    """Each comparison recorded for two seeds or more: its SR difference per seed and their mean,
+    and McNemar on the discordant counts summed over the seeds (navigation.pooled: approximate,
+    the same instruction is counted once per seed)."""
+    groups: dict[str, dict[int, dict]] = {}
+    for key, m in paired.items():
+        tag, _, what = key.partition(": ")
+        labels, _, rest = tag.partition(", seed ")
+        seed, _, split = rest.partition(", ")
+        groups.setdefault(f"{labels}, {split}: {what}", {})[int(seed)] = m
+    got = {}
+    for key, per in sorted(groups.items()):
+        if len(per) < 2:
+            continue
+        seeds = sorted(per)
+        diffs = [per[s]["sr_difference"] for s in seeds]
+        got[key] = {"claim": per[seeds[0]]["claim"], "seeds": seeds, "sr_difference": diffs,
+                    "mean_sr_difference": round(sum(diffs) / len(diffs), 4),
+                    "p_two_sided": [per[s]["p_two_sided"] for s in seeds],
+                    "pooled": pooled([per[s] for s in seeds])}
     return got
 
 
@@ -245,6 +268,7 @@ def table(argv: list[str] | None) -> int:
                     print(f"comparisons with {name}, seed {seed} left out (not recorded, not in this store): {e}",
                           file=sys.stderr)
     doc["paired"].update(pairs(outs))
+    doc["over_seeds"] = over_seeds(doc["paired"])
     outcomes.save(outs, opath)
     args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
@@ -259,6 +283,11 @@ def table(argv: list[str] | None) -> int:
                if "spl_difference" in m else "")
         print(f"{key} [{m['claim']}]: {m['only_a']} / {m['only_b']}, p = {m['p_two_sided']}, "
               f"SR {m['sr_difference']:+.3f} [{m['ci95'][0]:+.3f}, {m['ci95'][1]:+.3f}]{spl}")
+    for key, m in doc["over_seeds"].items():
+        per = ", ".join(f"seed {s} {d:+.3f} (p = {p})" for s, d, p in zip(m["seeds"], m["sr_difference"],
+                                                                         m["p_two_sided"], strict=True))
+        print(f"{key} [{m['claim']}], over seeds: SR {m['mean_sr_difference']:+.3f} ({per}); pooled "
+              f"{m['pooled']['only_a']} / {m['pooled']['only_b']}, p = {m['pooled']['p_two_sided']}")
     print(f"\nwrote {path}", file=sys.stderr)
     return 0
 

@@ -198,3 +198,18 @@ def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: P
     assert written["runs"]["learned, seed 0, no vision"]["final"] == final
     assert written["paired"]["learned, seed 0, val_unseen: 3D vs no vision"]["only_a"] == 1
     assert (out / "table2.png").stat().st_size > 0
+
+
+def test_comparisons_of_two_seeds_are_summarised_over_the_seeds() -> None:
+    import table2
+
+    paired = {f"learned, seed {s}, val_unseen: RGB vs 3D": {"claim": "3D > RGB", "only_a": a, "only_b": b,
+                                                             "p_two_sided": p, "sr_difference": d}
+              for s, a, b, p, d in ((0, 213, 164, 0.0133, 0.043), (1, 150, 170, 0.29, -0.017))}
+    paired["learned, seed 0, val_seen: RGB vs 3D"] = {**paired["learned, seed 0, val_unseen: RGB vs 3D"]}
+    got = table2.over_seeds(paired)
+    assert list(got) == ["learned, val_unseen: RGB vs 3D"]  # val_seen has one seed: no summary
+    m = got["learned, val_unseen: RGB vs 3D"]
+    assert (m["seeds"], m["sr_difference"], m["mean_sr_difference"]) == ([0, 1], [0.043, -0.017], 0.013)
+    assert (m["pooled"]["only_a"], m["pooled"]["only_b"]) == (363, 334)
+    assert m["pooled"]["p_two_sided"] == pytest.approx(stats.binomtest(334, 697, 0.5).pvalue, rel=5e-3)
