@@ -161,12 +161,14 @@ def sr_interval(sr: float, n: int) -> tuple[float, float]:
     return centre - half, centre + half
 
 
-def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = None,
+def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]] | None = None,
             oracle_3d: dict[str, dict[str, float]] | None = None) -> None:
     """SR per row (one panel per split): a dot per seed with its 95 % interval, learned labels
     and oracle labels side by side (``oracle_3d``: the navigation study's 3D run on oracle
-    labels, drawn at row 1 when Table 2 has no oracle row), the no-vision run as a line;
-    labelled, with a caption."""
+    labels, drawn at row 1 when Table 2 has no oracle row), each no-vision run (``blind``: its
+    legend label -> split -> metrics) as a line; labelled, with a caption."""
+    import math
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -177,6 +179,7 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = N
     styles = {"learned": ("tab:red", -0.15, "learned labels (segmenter trained on the training scans)"),
               "oracle": ("tab:blue", 0.15, "mesh-oracle labels")}
     seeds = sorted({int(k.split(", ")[1].split()[1]) for k in doc["runs"]})
+    top = 0.8  # raised to the highest interval drawn
     for ax, split in zip(axes, SPLITS, strict=True):
         for labels, (colour, dx, label) in styles.items():
             shown = False
@@ -187,6 +190,7 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = N
                         continue
                     m = r["final"][split]
                     lo, hi = sr_interval(m["sr"], int(m["episodes"]))
+                    top = max(top, hi)
                     ax.errorbar(x + dx + 0.08 * (si - (len(seeds) - 1) / 2), m["sr"],
                                 yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="o", color=colour, capsize=3,
                                 markersize=5, label=None if shown else label)
@@ -197,16 +201,16 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, float]] | None = N
             ax.errorbar(styles["oracle"][1], m["sr"], yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="s",
                         color=styles["oracle"][0], capsize=3, markersize=5,
                         label="mesh-oracle labels (configs/fold.yaml, navigation study)")
-        if blind and split in blind:
-            ax.axhline(blind[split]["sr"], color="0.3", ls="--", lw=1,
-                       label="no vision (row 1 with visual: none, seed 0)")
+        for (label, final), ls in zip((blind or {}).items(), ("--", ":", "-."), strict=False):
+            if split in final:
+                ax.axhline(final[split]["sr"], color="0.3", ls=ls, lw=1, label=label)
         ax.set_xticks(range(len(rows)), [f"{SETTINGS[r]['row']}: {r}" for r in rows], rotation=20, fontsize=8)
         ax.set_title(f"{split} ({'held-out scans' if split == 'val_unseen' else 'training scans, unseen paths'})",
                      fontsize=10)
         ax.set_xlabel("Table 2 row")
         ax.set_xlim(-0.5, len(rows) - 0.5)
-        ax.set_ylim(0, 0.8)
         ax.grid(axis="y", alpha=0.3)
+    axes[0].set_ylim(0, min(1.0, math.ceil(top * 10 + 0.2) / 10))  # shared y
     axes[0].set_ylabel("success rate (fraction, 95 % Wilson interval)")
     axes[-1].legend(fontsize=7, loc="upper right")  # the held-out panel's top is empty
     fig.text(0.01, 0.01, "The paper's Table 2 on the study's synthetic scans, every input learned from the 8 training "
@@ -272,7 +276,11 @@ def table(argv: list[str] | None) -> int:
     outcomes.save(outs, opath)
     args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
-    blind = doc["runs"].get(f"learned, seed 0, {BLIND}", {}).get("final", doc.get("no-vision, seed 0"))
+    blind = {f"no vision (row 1 with visual: none, seed {seed})": doc["runs"][f"learned, seed {seed}, {BLIND}"]["final"]
+             for seed in sorted({int(k.split(", ")[1].split()[1]) for k in doc["runs"]})
+             if f"learned, seed {seed}, {BLIND}" in doc["runs"]}
+    if not blind and "no-vision, seed 0" in doc:
+        blind = {"no vision (navigation study, seed 0)": doc["no-vision, seed 0"]}
     picture(doc, args.out / "table2.png", blind,
             doc.get("3D on oracle labels (navigation study), seed 0"))
     for key, r in doc["runs"].items():

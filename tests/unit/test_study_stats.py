@@ -54,7 +54,7 @@ def test_table2_intervals_are_wilsons_and_its_picture_is_drawn(tmp_path: Path) -
     doc = {"runs": {f"{labels}, seed {s}, {row}": {"final": {sp: {"sr": 0.2 + 0.01 * s, "episodes": 100}
                                                             for sp in table2.SPLITS}}
                     for labels in ("learned", "oracle") for s in (0, 1) for row in ("3D", "RGB")}}
-    table2.picture(doc, tmp_path / "t2.png", {"val_unseen": {"sr": 0.17}})
+    table2.picture(doc, tmp_path / "t2.png", {"no vision, seed 0": {"val_unseen": {"sr": 0.17}}})
     assert (tmp_path / "t2.png").read_bytes()[:4] == b"\x89PNG"
 
 
