@@ -46,6 +46,19 @@ NAV_RUNS = (("no-vision, fold config", "no-vision", "3D > no vision"),
             ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
 
 
+def run_key(name: str) -> tuple[str, int, str]:
+    """``"<labels>, seed <n>, <rest>"`` (a run, or a comparison's tag with its split) as
+    (labels, seed, rest)."""
+    labels, _, tail = name.partition(", seed ")
+    seed, _, rest = tail.partition(", ")
+    return labels, int(seed), rest
+
+
+def seeds_of(doc: dict) -> list[int]:
+    """The training seeds of a table's runs."""
+    return sorted({run_key(k)[1] for k in doc["runs"]})
+
+
 def config_for(labels: str, seed: int, rows: list[str], store: Path):
     """configs/table2.yaml for one labelling and seed, its learned models filled in."""
     weights, _ = learned_backbone(store)
@@ -94,10 +107,9 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
     labels) against row 1 on the oracle's labels (Table 2's, else the navigation study's)."""
     got = {}
     for run in outs["runs"]:
-        labels, _, rest = run.partition(", seed ")
-        seed, _, row = rest.partition(", ")
-        if labels not in ("learned", "oracle"):
+        if run.partition(", seed ")[0] not in ("learned", "oracle"):  # the navigation study's runs
             continue
+        labels, seed, row = run_key(run)
         tag = f"{labels}, seed {seed}"
         against = [(b, f"{tag}, {b}", claim) for a, b, claim in COMPARISONS if a == row]
         if row == "3D":
@@ -125,9 +137,8 @@ def over_seeds(paired: dict[str, dict]) -> dict[str, dict]:
     groups: dict[str, dict[int, dict]] = {}
     for key, m in paired.items():
         tag, _, what = key.partition(": ")
-        labels, _, rest = tag.partition(", seed ")
-        seed, _, split = rest.partition(", ")
-        groups.setdefault(f"{labels}, {split}: {what}", {})[int(seed)] = m
+        labels, seed, split = run_key(tag)
+        groups.setdefault(f"{labels}, {split}: {what}", {})[seed] = m
     got = {}
     for key, per in sorted(groups.items()):
         if len(per) < 2:
@@ -178,7 +189,7 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
     rows = list(SETTINGS)
     styles = {"learned": ("tab:red", -0.15, "learned labels (segmenter trained on the training scans)"),
               "oracle": ("tab:blue", 0.15, "mesh-oracle labels")}
-    seeds = sorted({int(k.split(", ")[1].split()[1]) for k in doc["runs"]})
+    seeds = seeds_of(doc)
     top = 0.8  # raised to the highest interval drawn
     for ax, split in zip(axes, SPLITS, strict=True):
         for labels, (colour, dx, label) in styles.items():
@@ -277,8 +288,7 @@ def table(argv: list[str] | None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
     blind = {f"no vision (row 1 with visual: none, seed {seed})": doc["runs"][f"learned, seed {seed}, {BLIND}"]["final"]
-             for seed in sorted({int(k.split(", ")[1].split()[1]) for k in doc["runs"]})
-             if f"learned, seed {seed}, {BLIND}" in doc["runs"]}
+             for seed in seeds_of(doc) if f"learned, seed {seed}, {BLIND}" in doc["runs"]}
     if not blind and "no-vision, seed 0" in doc:
         blind = {"no vision (navigation study, seed 0)": doc["no-vision, seed 0"]}
     picture(doc, args.out / "table2.png", blind,
