@@ -209,11 +209,14 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
         if oracle_3d and split in oracle_3d and not any(k.startswith("oracle") for k in doc["runs"]):
             m = oracle_3d[split]
             lo, hi = sr_interval(m["sr"], int(m["episodes"]))
+            top = max(top, hi)
             ax.errorbar(styles["oracle"][1], m["sr"], yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="s",
                         color=styles["oracle"][0], capsize=3, markersize=5,
                         label="mesh-oracle labels (configs/fold.yaml, navigation study)")
-        for (label, final), ls in zip((blind or {}).items(), ("--", ":", "-."), strict=False):
+        for i, (label, final) in enumerate((blind or {}).items()):
+            ls = ("--", ":", "-.")[i % 3]
             if split in final:
+                top = max(top, final[split]["sr"])
                 ax.axhline(final[split]["sr"], color="0.3", ls=ls, lw=1, label=label)
         ax.set_xticks(range(len(rows)), [f"{SETTINGS[r]['row']}: {r}" for r in rows], rotation=20, fontsize=8)
         ax.set_title(f"{split} ({'held-out scans' if split == 'val_unseen' else 'training scans, unseen paths'})",

@@ -213,3 +213,20 @@ def test_comparisons_of_two_seeds_are_summarised_over_the_seeds() -> None:
     assert (m["seeds"], m["sr_difference"], m["mean_sr_difference"]) == ([0, 1], [0.043, -0.017], 0.013)
     assert (m["pooled"]["only_a"], m["pooled"]["only_b"]) == (363, 334)
     assert m["pooled"]["p_two_sided"] == pytest.approx(stats.binomtest(334, 697, 0.5).pvalue, rel=5e-3)
+
+
+def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.figure
+    import table2
+
+    drawn = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, path, **kw: drawn.append(fig))
+    doc = {"runs": {"learned, seed 0, 3D + RGB*": {"final": {"val_seen": {"sr": 0.812, "episodes": 1056}}}}}
+    blind = {f"no vision, seed {s}": {"val_unseen": {"sr": 0.19 + 0.01 * s}} for s in range(4)}
+    table2.picture(doc, tmp_path / "t2.png", blind, {"val_unseen": {"sr": 0.92, "episodes": 1152}})
+    axes = drawn[0].axes
+    top = table2.sr_interval(0.92, 1152)[1]
+    assert axes[0].get_ylim()[1] >= top and axes[1].get_ylim()[1] >= top  # nothing clipped, one y for both
+    labels = [t.get_text() for t in axes[-1].get_legend().get_texts()]
+    assert [t for t in labels if t.startswith("no vision")] == list(blind)  # a line per seed, however many
