@@ -51,7 +51,26 @@ def run_key(name: str) -> tuple[str, int, str]:
     (labels, seed, rest)."""
     labels, _, tail = name.partition(", seed ")
     seed, _, rest = tail.partition(", ")
+    if not seed.isdigit():
+        raise ValueError(f"{name!r} is not a run name ('<labels>, seed <n>, <row>')")
     return labels, int(seed), rest
+
+
+def load_table(path: Path) -> dict:
+    """The table written before at ``path`` (an empty one if there is none); ValueError naming the
+    file if it is not JSON, not a table, or holds a run whose name is not one."""
+    try:
+        doc = json.loads(path.read_text()) if path.exists() else {"runs": {}, "paired": {}}
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: not JSON ({e}): restore it (git checkout) or remove it") from None
+    if not (isinstance(doc, dict) and all(isinstance(doc.get(k), dict) for k in ("runs", "paired"))):
+        raise ValueError(f"{path}: not a Table 2 document (an object with 'runs' and 'paired' objects)")
+    for name in doc["runs"]:
+        try:
+            run_key(name)
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+    return doc
 
 
 def seeds_of(doc: dict) -> list[int]:
@@ -239,7 +258,7 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
 def main(argv: list[str] | None = None) -> int:
     try:
         return table(argv)
-    except ValueError as e:  # an outcomes file that is not one, or runs that cannot be paired
+    except ValueError as e:  # a table or outcomes file that is not one, or runs that cannot be paired
         print(f"table2: {e}", file=sys.stderr)
         return 2
 
@@ -254,7 +273,7 @@ def table(argv: list[str] | None) -> int:
                     help="also run these rows on the mesh oracle's labels")
     args = ap.parse_args(argv)
     path, opath = args.out / "table2.json", args.out / "table2_outcomes.json"
-    doc = json.loads(path.read_text()) if path.exists() else {"runs": {}, "paired": {}}
+    doc = load_table(path)
     outs = outcomes.load(opath)
     for seed in args.seeds:
         table_rows = [r for r in args.rows if r != BLIND]

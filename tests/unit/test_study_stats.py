@@ -168,6 +168,20 @@ def test_an_outcomes_file_that_is_not_one_is_named_and_left_alone(tmp_path: Path
     assert bad.read_text() == '{"runs": '
 
 
+@pytest.mark.parametrize(("text", "says"), [('{"runs": ', "not JSON"), ("[1]", "not a Table 2 document"),
+                                            ('{"runs": {"learned, 3D": {}}, "paired": {}}',
+                                             "'learned, 3D' is not a run name")])
+def test_a_table_that_is_not_one_is_named_and_left_alone(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                         text: str, says: str) -> None:
+    import table2
+
+    bad = tmp_path / "table2.json"
+    bad.write_text(text)
+    assert table2.main(["--seeds", "0", "--rows", "3D", "--out", str(tmp_path), "--store", str(tmp_path / "s")]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith(f"table2: {bad}: {says}")
+    assert bad.read_text() == text and not (tmp_path / "s").exists()
+
+
 def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: Path,
                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     """The study's loop writes the baseline's entry and per-instruction outcomes (its unit is
