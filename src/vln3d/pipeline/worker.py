@@ -25,6 +25,7 @@ from vln3d import digests
 from vln3d.config import RemoteOptions
 from vln3d.cpuinfo import cpu_environment
 from vln3d.errors import StageError, StoreError, Vln3dError, describe_os_error
+from vln3d.pipeline import attempts
 from vln3d.pipeline.dag import Pipeline
 from vln3d.pipeline.driver import DriverToken
 from vln3d.pipeline.keys import KEY_SCHEMA, to_canonical
@@ -305,19 +306,20 @@ class TaskRun:
         code = stage.code_digest  # the source that runs, read before it runs: not after an edit mid-run
         started = time.time()
         try:
+            earlier = attempts.begin(self.workdir(task), started) if stage.resumable else []
             out = self._call(stage, task)
         except Exception as e:  # a stage failure is data: recorded, reported, never fatal here
             return self.failure(task, e, t0)
-        return self.commit(stage, task, out, time.perf_counter() - t0, started, code)
+        return self.commit(stage, task, out, time.perf_counter() - t0, started, code, earlier=earlier)
 
     def commit(self, stage: Stage, task: Unit, out: Mapping[str, Any], seconds: float, started: float,
-               code: str, batch: int = 1) -> Result:
+               code: str, batch: int = 1, earlier: list[dict[str, Any]] | None = None) -> Result:
         """Check and publish one unit's outputs, then write its record (the commit marker)."""
         t0 = time.perf_counter()
         try:
             check_unchanged(task.source_stats)  # what the stage read is what the key names
             _validate(stage, task, out)
-            record = self._record(stage, task, out, seconds, started, code, batch)
+            record = self._record(stage, task, out, seconds, started, code, batch, earlier or [])
             if self.driver is not None and not self.driver.alive(self.remote):
                 raise StoreError(f"{task.address}: the run that sent this task is gone (its driver, pid "
                                  f"{self.driver.pid} on {self.driver.host}, stopped): not committed")
@@ -347,8 +349,7 @@ class TaskRun:
         sources as paths, params, and ``partition`` / ``workdir`` when it takes them."""
         kwargs: dict[str, Any] = {"p": task.params}
         if stage.resumable:
-            kwargs["workdir"] = (work_dir(self.store_root, task.key or "") if self.work_root is None
-                                 else self.work_root / digests.hex_of(task.key or ""))
+            kwargs["workdir"] = self.workdir(task)
             kwargs["workdir"].mkdir(parents=True, exist_ok=True)
         for arg, meta in task.inputs.items():
             link = task.links.get(arg)
@@ -369,6 +370,11 @@ class TaskRun:
             kwargs["partition"] = task.partition
         return kwargs
 
+    def workdir(self, task: Unit) -> Path:
+        """Where a resumable unit keeps its scratch (the store's ``work/``, or the caller's folder)."""
+        return (work_dir(self.store_root, task.key or "") if self.work_root is None
+                else self.work_root / digests.hex_of(task.key or ""))
+
     def compute(self, task: Unit) -> Mapping[str, Any]:
         """One unit's outputs, computed here and checked against its stage's declaration; nothing
         published, nothing recorded (``pipeline verify --recompute``, ``run --check``)."""
@@ -388,8 +394,9 @@ class TaskRun:
         return out
 
     def _record(self, stage: Stage, task: Unit, out: Mapping[str, Any], seconds: float, started: float,
-                code: str, batch: int = 1) -> dict[str, Any]:
-        """Publish the outputs (a transient one only named) and make the unit's run record."""
+                code: str, batch: int = 1, earlier: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+        """Publish the outputs (a transient one only named) and make the unit's run record; its
+        ``timing`` counts the ``earlier`` attempts of a resumed unit (:mod:`vln3d.pipeline.attempts`)."""
         provenance = _provenance(stage, task)
         sink = DigestOnlyStore() if task.transient else None
         metas = {name: save_output(sink if name in task.transient and sink else self.objects, spec, out[name],
@@ -404,8 +411,7 @@ class TaskRun:
             "sources": task.source_digests, "outputs": metas, "code": code,
             "env": _environment(),
             **({"runtime": notes} if (notes := self.runtime.pop(task.address, None)) else {}),
-            "timing": {"started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started)),
-                       "seconds": round(seconds, 6), **({"batch": batch} if batch > 1 else {})},
+            "timing": {**attempts.timing(earlier or [], started, seconds), **({"batch": batch} if batch > 1 else {})},
         }
         if task.transient:
             record["transient"] = list(task.transient)  # recorded, not published: recomputed when needed
@@ -447,6 +453,7 @@ def _finish_workdir(store_root: Path, key: str, name: str) -> None:
         dest.parent.mkdir(parents=True, exist_ok=True)
         os.replace(logs, dest)
     shutil.rmtree(wd, ignore_errors=True)
+    attempts.finish(wd)
 
 
 def _validate(stage: Stage, task: Unit, out: Any) -> None:
