@@ -88,7 +88,7 @@ def test_a_killed_resumable_stage_resumes_from_its_checkpoint(tmp_path):
     assert rerun.returncode == 0, rerun.stderr
     steps = [int(line.split("step")[1]) for line in read_log(log) if line.startswith("train ")]
     assert steps[0] >= done - 1 and steps[-1] == 29  # resumed, not restarted
-    assert not list((tmp_path / "store" / "work").iterdir())  # scratch (and its attempts' note) removed
+    assert not list((tmp_path / "store" / "work").iterdir())  # scratch (with its attempts' note) removed
     # the record counts both attempts: the killed one until its last checkpoint (>= 7 steps of 0.1 s)
     timing = json.loads(subprocess.run(pipeline_cmd(cfg, tmp_path, "inspect", "train@*", "--json"), env=env,
                                        capture_output=True, text=True).stdout)["timing"]

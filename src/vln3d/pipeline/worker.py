@@ -453,7 +453,6 @@ def _finish_workdir(store_root: Path, key: str, name: str) -> None:
         dest.parent.mkdir(parents=True, exist_ok=True)
         os.replace(logs, dest)
     shutil.rmtree(wd, ignore_errors=True)
-    attempts.finish(wd)
 
 
 def _validate(stage: Stage, task: Unit, out: Any) -> None:
