@@ -23,13 +23,19 @@ from navigation import mcnemar, paired_difference
 Doc = dict[str, Any]
 
 
+def read_json(path: Path, empty: Any) -> Any:
+    """A study's committed JSON at ``path`` (``empty`` if it does not exist yet); ValueError
+    naming the file if it is not JSON."""
+    try:
+        return json.loads(path.read_text()) if path.exists() else empty
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"{path}: not JSON ({e}): restore it (git checkout) or remove it") from None
+
+
 def load(path: Path) -> Doc:
     """The outcomes document at ``path`` (empty if it does not exist yet); ValueError naming the
     file if it is not one."""
-    try:
-        doc = json.loads(path.read_text()) if path.exists() else {}
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{path}: not JSON ({e}): restore it (git checkout) or remove it") from None
+    doc = read_json(path, {})
     got = {"instructions": doc.get("instructions", {}), "runs": doc.get("runs", {})} if isinstance(doc, dict) else None
     if got is None or not all(isinstance(v, dict) for v in got.values()):
         raise ValueError(f"{path}: not an outcomes document (an object with 'instructions' and 'runs' objects)")

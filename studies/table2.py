@@ -59,10 +59,7 @@ def run_key(name: str) -> tuple[str, int, str]:
 def load_table(path: Path) -> dict:
     """The table written before at ``path`` (an empty one if there is none); ValueError naming the
     file if it is not JSON, not a table, or holds a run whose name is not one."""
-    try:
-        doc = json.loads(path.read_text()) if path.exists() else {"runs": {}, "paired": {}}
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"{path}: not JSON ({e}): restore it (git checkout) or remove it") from None
+    doc = outcomes.read_json(path, {"runs": {}, "paired": {}})
     if not (isinstance(doc, dict) and all(isinstance(doc.get(k), dict) for k in ("runs", "paired"))):
         raise ValueError(f"{path}: not a Table 2 document (an object with 'runs' and 'paired' objects)")
     for name in doc["runs"]:
