@@ -11,7 +11,9 @@ studies/backbone.learned_backbone). Each row is compared with its comparison row
 instructions (exact McNemar, the SR difference and its 95 % interval), and row 1 with its
 no-vision baseline (``--rows ... "no vision"``, in the default: row 1's config, labels, upstream
 units, seed and schedule with ``train_navigator.visual: none``; where a seed has none recorded,
-the navigation study's ``no-vision, fold config`` run, if it is in this store).
+the navigation study's ``no-vision, fold config`` run, if it is in this store), and row 3 with
+``"RGB long"`` (in the default: row 2 trained ``ablate.distill_iterations`` longer, as many updates
+as row 3, so that RGB* against RGB is not also 400 updates against none).
 Writes docs/results/table2.json, table2.png (SR per row with intervals, learned against oracle
 labels) and table2_outcomes.json: every run's per-instruction outcomes (studies/outcomes.py), so
 that the paired tests are computed from what is committed, whichever runs are in this store.
@@ -33,14 +35,20 @@ from vln3d.errors import Vln3dError
 from vln3d.experiments.ablate import SETTINGS, ablate, evaluations, setting_config, split_config
 from vln3d.pipeline import Engine
 
+SPLITS = ("val_seen", "val_unseen")
+#: the no-vision baseline of row 1: its config, upstream and schedule with ``visual: none``
+BLIND = "no vision"
+#: row 2 trained for as many updates as row 3 (``distill_iterations`` more): RGB* against RGB
+#: with its extra updates taken out
+LONG = "RGB long"
+#: the controls: name -> (the row whose config it varies, its manifests folder beside the rows')
+CONTROLS = {BLIND: ("3D", "no-vision"), LONG: ("RGB", "rgb-long")}
 #: (row, the row it is compared with, what the paper claims of the pair)
 COMPARISONS = (("RGB", "3D", "3D > RGB"), ("RGB*", "RGB", "RGB* > RGB"), ("3D + RGB", "3D", "fusion helps"),
                ("3D + RGB", "RGB", "fusion helps"),
                ("3D + RGB*", "3D + RGB", "3D + RGB* > 3D + RGB"), ("3D + RGB*", "RGB*", "3D + RGB* > RGB*"),
-               ("3D + RGB*†", "3D + RGB*", "row 6 > row 5"))
-SPLITS = ("val_seen", "val_unseen")
-#: the no-vision baseline of row 1: its config, upstream and schedule with ``visual: none``
-BLIND = "no vision"
+               ("3D + RGB*†", "3D + RGB*", "row 6 > row 5"),
+               ("RGB*", LONG, "RGB* > RGB at equal updates"), (LONG, "RGB", "more updates help RGB"))
 #: the navigation study's runs of the same scans, episodes and schedule: (variant, name here, claim)
 NAV_RUNS = (("no-vision, fold config", "no-vision", "3D > no vision"),
             ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
@@ -92,20 +100,30 @@ def row_engine(config, row: str, store: Path) -> Engine:
     return Engine.from_config(setting_config(base, row, params, teacher), store=str(store))
 
 
-def blind_engine(config, store: Path) -> Engine:
-    """Row 1's engine with ``train_navigator.visual: none`` and its own manifests: the no-vision
-    baseline on the same labels, upstream units, seed and schedule, so that 3D against no vision
-    is paired on one config (it reads no F_sem; its unit still hangs off row 1's upstream)."""
+def control_sets(name: str, row_engine_: Engine, params) -> list[str]:
+    """What control ``name`` changes in its row's config (CONTROLS)."""
+    if name == BLIND:
+        return ["train_navigator.visual=none"]
+    iterations = row_engine_.params["train_navigator"].schedule.iterations
+    return [f"train_navigator.schedule.iterations={iterations + params.distill_iterations}"]
+
+
+def control_engine(config, name: str, store: Path) -> Engine:
+    """A control's engine (CONTROLS): its row's config with what the control changes and its own
+    manifests, on the same labels, upstream units and seed (``no vision`` reads no F_sem; its unit
+    still hangs off row 1's upstream)."""
     base, params = split_config(config)
-    row1 = setting_config(base, "3D", params, Path(params.out) / "3d.safetensors")
-    sets = ["train_navigator.visual=none", f"run.manifests={Path(base.run.manifests) / 'no-vision'}"]
-    return Engine.from_config(apply_overrides(row1, sets), store=str(store))
+    row, folder = CONTROLS[name]
+    row_cfg = setting_config(base, row, params, Path(params.out) / "3d.safetensors")
+    sets = [*control_sets(name, Engine.from_config(row_cfg, store=str(store)), params),
+            f"run.manifests={Path(base.run.manifests) / folder}"]
+    return Engine.from_config(apply_overrides(row_cfg, sets), store=str(store))
 
 
-def blind_run(config, store: Path) -> tuple[dict, dict[str, dict]]:
-    """Train (or read back) the no-vision baseline: its table entry and split -> its scores."""
-    eng = blind_engine(config, store)
-    m = run_stage(BLIND, eng, "train_navigator")
+def control_run(config, name: str, store: Path) -> tuple[dict, dict[str, dict]]:
+    """Train (or read back) a control: its table entry and split -> its scores."""
+    eng = control_engine(config, name, store)
+    m = run_stage(name, eng, "train_navigator")
     entry = {"final": m["final"], "seconds": unit_seconds(eng, "train_navigator"), "curve": evaluations(m["curve"])}
     return entry, {split: episode_scores(eng, split) for split in SPLITS}
 
@@ -222,6 +240,17 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
                                 yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="o", color=colour, capsize=3,
                                 markersize=5, label=None if shown else label)
                     shown = True
+        shown = False
+        for si, seed in enumerate(seeds):  # row 2 trained as long as row 3, beside row 2
+            r = doc["runs"].get(f"learned, seed {seed}, {LONG}")
+            if r is not None and split in r["final"]:
+                m = r["final"][split]
+                lo, hi = sr_interval(m["sr"], int(m["episodes"]))
+                top = max(top, hi)
+                ax.errorbar(rows.index("RGB") + 0.32 + 0.08 * (si - (len(seeds) - 1) / 2), m["sr"],
+                            yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="o", mfc="white", color=styles["learned"][0],
+                            capsize=3, markersize=5, label=None if shown else "row 2 trained as many updates as row 3")
+                shown = True
         if oracle_3d and split in oracle_3d and not any(k.startswith("oracle") for k in doc["runs"]):
             m = oracle_3d[split]
             lo, hi = sr_interval(m["sr"], int(m["episodes"]))
@@ -264,8 +293,9 @@ def table(argv: list[str] | None) -> int:
     """Run the rows asked for (cached units are read back) and write the table, outcomes, picture."""
     ap = parser(__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    ap.add_argument("--rows", nargs="+", default=[*SETTINGS, BLIND], choices=[*SETTINGS, BLIND],
-                    help=f"Table 2's rows, and {BLIND!r}: row 1 with visual: none (learned labels)")
+    ap.add_argument("--rows", nargs="+", default=[*SETTINGS, *CONTROLS], choices=[*SETTINGS, *CONTROLS],
+                    help=f"Table 2's rows, and the controls (learned labels): {BLIND!r}, row 1 with visual: none; "
+                         f"{LONG!r}, row 2 trained as many updates as row 3")
     ap.add_argument("--oracle-rows", nargs="*", default=[], choices=list(SETTINGS),
                     help="also run these rows on the mesh oracle's labels")
     args = ap.parse_args(argv)
@@ -273,13 +303,13 @@ def table(argv: list[str] | None) -> int:
     doc = load_table(path)
     outs = outcomes.load(opath)
     for seed in args.seeds:
-        table_rows = [r for r in args.rows if r != BLIND]
-        if BLIND in args.rows:
-            cfg = config_for("learned", seed, table_rows or ["3D"], args.store)
-            entry, scores = blind_run(cfg, args.store)
-            doc["runs"][f"learned, seed {seed}, {BLIND}"] = entry
+        table_rows = [r for r in args.rows if r not in CONTROLS]
+        for name in (c for c in CONTROLS if c in args.rows):
+            cfg = config_for("learned", seed, table_rows or [CONTROLS[name][0]], args.store)
+            entry, scores = control_run(cfg, name, args.store)
+            doc["runs"][f"learned, seed {seed}, {name}"] = entry
             for split, got in scores.items():
-                outcomes.record(outs, f"learned, seed {seed}, {BLIND}", split, got)
+                outcomes.record(outs, f"learned, seed {seed}, {name}", split, got)
         for labels, rows in (("learned", table_rows), ("oracle", args.oracle_rows)):
             if not rows:
                 continue

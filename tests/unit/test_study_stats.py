@@ -3,6 +3,7 @@ discordant instructions, per seed and pooled."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -141,13 +142,50 @@ def test_the_no_vision_baseline_is_row_1_with_visual_none_and_its_own_manifests(
     cfg = apply_overrides(load_config(str(CONFIGS / "table2.yaml")),
                           [f"run.manifests={tmp_path / 'm'}", f"ablate.out={tmp_path / 'o'}", "segment.segmenter=mesh",
                            "train_navigator.seed=3"])
-    blind, row1 = table2.blind_engine(cfg, tmp_path / "s"), table2.row_engine(cfg, "3D", tmp_path / "s")
+    blind = table2.control_engine(cfg, table2.BLIND, tmp_path / "s")
+    row1 = table2.row_engine(cfg, "3D", tmp_path / "s")
     got, want = blind.params["train_navigator"], row1.params["train_navigator"]
     assert (got.visual, want.visual, got.seed, got.schedule, got.rl) == ("none", "f_sem", 3, want.schedule, want.rl)
     assert blind.manifests_root != row1.manifests_root
     assert blind.params_digests["train_navigator"] != row1.params_digests["train_navigator"]
     upstream = [s for s in blind.params if not s.endswith("_navigator")]  # evaluate_navigator follows visual
     assert "encode" in upstream and all(blind.params_digests[s] == row1.params_digests[s] for s in upstream)
+
+
+def test_the_long_rgb_control_is_row_2_trained_as_many_updates_as_row_3(tmp_path: Path) -> None:
+    import table2
+
+    from vln3d.config import apply_overrides, load_config
+
+    cfg = apply_overrides(load_config(str(CONFIGS / "table2.yaml")),
+                          [f"run.manifests={tmp_path / 'm'}", f"ablate.out={tmp_path / 'o'}", "segment.segmenter=mesh",
+                           "train_navigator.seed=3"])
+    store = tmp_path / "s"
+    long, row2, row3 = (table2.control_engine(cfg, table2.LONG, store), table2.row_engine(cfg, "RGB", store),
+                        table2.row_engine(cfg, "RGB*", store))
+    got, want, star = (e.params["train_navigator"] for e in (long, row2, row3))
+    assert (got.visual, got.seed, got.init_weights, got.schedule.distill_iterations) == ("rgb", 3, want.init_weights, 0)
+    assert got.schedule.iterations == star.schedule.iterations + star.schedule.distill_iterations == 2800
+    assert got.schedule == dataclasses.replace(want.schedule, iterations=2800)
+    assert len({long.manifests_root, row2.manifests_root, row3.manifests_root}) == 3
+    assert long.params_digests["train_navigator"] != row2.params_digests["train_navigator"]
+    upstream = [s for s in long.params if not s.endswith("_navigator")]
+    assert "rgb_extract" in upstream and all(long.params_digests[s] == row2.params_digests[s] for s in upstream)
+
+
+def test_rgb_star_is_paired_with_the_long_rgb_control_and_the_control_with_rgb() -> None:
+    import table2
+
+    ids = ["1_0", "2_0"]
+    doc = {"instructions": {s: ids for s in table2.SPLITS}, "runs": {}}
+    for run, solved in (("learned, seed 0, RGB", {}), ("learned, seed 0, RGB*", {"1_0": 1.0, "2_0": 1.0}),
+                        (f"learned, seed 0, {table2.LONG}", {"1_0": 1.0})):
+        doc["runs"][run] = {s: solved for s in table2.SPLITS}
+    got = table2.pairs(doc)
+    m = got[f"learned, seed 0, val_unseen: RGB* vs {table2.LONG}"]
+    assert (m["claim"], m["only_a"], m["only_b"]) == ("RGB* > RGB at equal updates", 1, 0)
+    m = got[f"learned, seed 0, val_unseen: {table2.LONG} vs RGB"]
+    assert (m["claim"], m["only_a"], m["only_b"]) == ("more updates help RGB", 1, 0)
 
 
 def test_an_outcomes_file_that_is_not_one_is_named_and_left_alone(tmp_path: Path,
@@ -199,8 +237,8 @@ def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: P
     final = {s: {"sr": 0.5, "spl": 0.4, "episodes": 2.0} for s in table2.SPLITS}
     scores = {s: {"1_0": SimpleNamespace(sr=1.0, spl=0.4), "2_0": SimpleNamespace(sr=0.0, spl=0.0)}
               for s in table2.SPLITS}
-    monkeypatch.setattr(table2, "blind_run", lambda config, store: ({"final": final, "seconds": 1.0, "curve": []},
-                                                                    scores))
+    monkeypatch.setattr(table2, "control_run", lambda config, name, store: (
+        {"final": final, "seconds": 1.0, "curve": [], "name": name}, scores))
     out = tmp_path / "out"
     doc = {"instructions": {s: ["1_0", "2_0"] for s in table2.SPLITS},
            "runs": {"learned, seed 0, 3D": {s: {"1_0": 1.0, "2_0": 0.5} for s in table2.SPLITS}}}
@@ -210,6 +248,7 @@ def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: P
     assert got["runs"]["learned, seed 0, no vision"] == {s: {"1_0": 0.4} for s in table2.SPLITS}
     written = json.loads((out / "table2.json").read_text())
     assert written["runs"]["learned, seed 0, no vision"]["final"] == final
+    assert written["runs"]["learned, seed 0, no vision"]["name"] == table2.BLIND  # only the control asked for ran
     assert written["paired"]["learned, seed 0, val_unseen: 3D vs no vision"]["only_a"] == 1
     assert (out / "table2.png").stat().st_size > 0
 
@@ -236,7 +275,8 @@ def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path
 
     drawn = []
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, path, **kw: drawn.append(fig))
-    doc = {"runs": {"learned, seed 0, 3D + RGB*": {"final": {"val_seen": {"sr": 0.812, "episodes": 1056}}}}}
+    doc = {"runs": {"learned, seed 0, 3D + RGB*": {"final": {"val_seen": {"sr": 0.812, "episodes": 1056}}},
+                    f"learned, seed 1, {table2.LONG}": {"final": {"val_unseen": {"sr": 0.3, "episodes": 1152}}}}}
     blind = {f"no vision, seed {s}": {"val_unseen": {"sr": 0.19 + 0.01 * s}} for s in range(4)}
     table2.picture(doc, tmp_path / "t2.png", blind, {"val_unseen": {"sr": 0.92, "episodes": 1152}})
     axes = drawn[0].axes
@@ -244,3 +284,4 @@ def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path
     assert axes[0].get_ylim()[1] >= top and axes[1].get_ylim()[1] >= top  # nothing clipped, one y for both
     labels = [t.get_text() for t in axes[-1].get_legend().get_texts()]
     assert [t for t in labels if t.startswith("no vision")] == list(blind)  # a line per seed, however many
+    assert "row 2 trained as many updates as row 3" in labels  # the control, beside row 2
