@@ -41,6 +41,7 @@ BLIND = "no vision"
 #: row 2 trained for as many updates as row 3 (``distill_iterations`` more): RGB* against RGB
 #: with its extra updates taken out
 LONG = "RGB long"
+LONG_LABEL = "control: row 2 trained for as many updates as row 3"
 #: the controls: name -> (the row whose config it varies, its manifests folder beside the rows')
 CONTROLS = {BLIND: ("3D", "no-vision"), LONG: ("RGB", "rgb-long")}
 #: (row, the row it is compared with, what the paper claims of the pair)
@@ -249,7 +250,7 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
                 top = max(top, hi)
                 ax.errorbar(rows.index("RGB") + 0.32 + 0.08 * (si - (len(seeds) - 1) / 2), m["sr"],
                             yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="o", mfc="white", color=styles["learned"][0],
-                            capsize=3, markersize=5, label=None if shown else "row 2 trained as many updates as row 3")
+                            capsize=3, markersize=5, label=None if shown else LONG_LABEL)
                 shown = True
         if oracle_3d and split in oracle_3d and not any(k.startswith("oracle") for k in doc["runs"]):
             m = oracle_3d[split]

@@ -284,4 +284,4 @@ def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path
     assert axes[0].get_ylim()[1] >= top and axes[1].get_ylim()[1] >= top  # nothing clipped, one y for both
     labels = [t.get_text() for t in axes[-1].get_legend().get_texts()]
     assert [t for t in labels if t.startswith("no vision")] == list(blind)  # a line per seed, however many
-    assert "row 2 trained as many updates as row 3" in labels  # the control, beside row 2
+    assert table2.LONG_LABEL in labels  # the control, beside row 2
