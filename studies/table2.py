@@ -30,9 +30,10 @@ from backbone import learned_backbone
 from common import ROOT, engine, learned_segmenter, metrics, parser, run_stage, unit_seconds
 from navigation import episode_scores, pooled, variant_engine
 
-from vln3d.config import apply_overrides, load_config
+from vln3d.config import apply_overrides, build, load_config
 from vln3d.errors import Vln3dError
 from vln3d.experiments.ablate import SETTINGS, ablate, evaluations, setting_config, split_config
+from vln3d.nav.configs import Schedule
 from vln3d.pipeline import Engine
 
 SPLITS = ("val_seen", "val_unseen")
@@ -42,8 +43,6 @@ BLIND = "no vision"
 #: with its extra updates taken out
 LONG = "RGB long"
 LONG_LABEL = "control: row 2 trained for as many updates as row 3"
-#: the controls: name -> (the row whose config it varies, its manifests folder beside the rows')
-CONTROLS = {BLIND: ("3D", "no-vision"), LONG: ("RGB", "rgb-long")}
 #: (row, the row it is compared with, what the paper claims of the pair)
 COMPARISONS = (("RGB", "3D", "3D > RGB"), ("RGB*", "RGB", "RGB* > RGB"), ("3D + RGB", "3D", "fusion helps"),
                ("3D + RGB", "RGB", "fusion helps"),
@@ -101,12 +100,21 @@ def row_engine(config, row: str, store: Path) -> Engine:
     return Engine.from_config(setting_config(base, row, params, teacher), store=str(store))
 
 
-def control_sets(name: str, row_engine_: Engine, params) -> list[str]:
-    """What control ``name`` changes in its row's config (CONTROLS)."""
-    if name == BLIND:
-        return ["train_navigator.visual=none"]
-    iterations = row_engine_.params["train_navigator"].schedule.iterations
-    return [f"train_navigator.schedule.iterations={iterations + params.distill_iterations}"]
+def _no_vision(row_cfg, params) -> list[str]:
+    """``no vision``: row 1 reading no visual features."""
+    return ["train_navigator.visual=none"]
+
+
+def _as_many_updates_as_row_3(row_cfg, params) -> list[str]:
+    """``RGB long``: row 2 trained ``distill_iterations`` longer (row 3 distils, then trains as long)."""
+    where = f"{row_cfg.source}: train_navigator.schedule"
+    schedule = build(Schedule, row_cfg.sections.get("train_navigator", {}).get("schedule", {}), where)
+    return [f"train_navigator.schedule.iterations={schedule.iterations + params.distill_iterations}"]
+
+
+#: the controls: name -> (the row whose config it varies, its manifests folder beside the rows',
+#: what it changes: (row config, ablate params) -> overrides)
+CONTROLS = {BLIND: ("3D", "no-vision", _no_vision), LONG: ("RGB", "rgb-long", _as_many_updates_as_row_3)}
 
 
 def control_engine(config, name: str, store: Path) -> Engine:
@@ -114,10 +122,9 @@ def control_engine(config, name: str, store: Path) -> Engine:
     manifests, on the same labels, upstream units and seed (``no vision`` reads no F_sem; its unit
     still hangs off row 1's upstream)."""
     base, params = split_config(config)
-    row, folder = CONTROLS[name]
+    row, folder, change = CONTROLS[name]
     row_cfg = setting_config(base, row, params, Path(params.out) / "3d.safetensors")
-    sets = [*control_sets(name, Engine.from_config(row_cfg, store=str(store)), params),
-            f"run.manifests={Path(base.run.manifests) / folder}"]
+    sets = [*change(row_cfg, params), f"run.manifests={Path(base.run.manifests) / folder}"]
     return Engine.from_config(apply_overrides(row_cfg, sets), store=str(store))
 
 
@@ -207,6 +214,13 @@ def sr_interval(sr: float, n: int) -> tuple[float, float]:
     return centre - half, centre + half
 
 
+def _dot(ax, x: float, m: dict[str, float], label: str | None, style: dict) -> float:
+    """One run's SR at ``x`` with its 95 % Wilson interval; returns the interval's top."""
+    lo, hi = sr_interval(m["sr"], int(m["episodes"]))
+    ax.errorbar(x, m["sr"], yerr=[[m["sr"] - lo], [hi - m["sr"]]], capsize=3, markersize=5, label=label, **style)
+    return hi
+
+
 def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]] | None = None,
             oracle_3d: dict[str, dict[str, float]] | None = None) -> None:
     """SR per row (one panel per split): a dot per seed with its 95 % interval, learned labels
@@ -222,43 +236,28 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
 
     fig, axes = plt.subplots(1, len(SPLITS), figsize=(13, 4.8), dpi=110, sharey=True)
     rows = list(SETTINGS)
-    styles = {"learned": ("tab:red", -0.15, "learned labels (segmenter trained on the training scans)"),
-              "oracle": ("tab:blue", 0.15, "mesh-oracle labels")}
+    at = list(enumerate(rows))
+    learned, oracle = {"fmt": "o", "color": "tab:red"}, {"fmt": "o", "color": "tab:blue"}
+    # (labelling, (x, row) placed, offset, legend, style): the rows, and the RGB-long control beside row 2
+    series = (("learned", at, -0.15, "learned labels (segmenter trained on the training scans)", learned),
+              ("learned", [(rows.index("RGB"), LONG)], 0.32, LONG_LABEL, {**learned, "mfc": "white"}),
+              ("oracle", at, 0.15, "mesh-oracle labels", oracle))
     seeds = seeds_of(doc)
     top = 0.8  # raised to the highest interval drawn
     for ax, split in zip(axes, SPLITS, strict=True):
-        for labels, (colour, dx, label) in styles.items():
+        for labels, placed, dx, legend, style in series:
             shown = False
             for si, seed in enumerate(seeds):
-                for x, row in enumerate(rows):
+                for x, row in placed:
                     r = doc["runs"].get(f"{labels}, seed {seed}, {row}")
                     if r is None or split not in r["final"]:
                         continue
-                    m = r["final"][split]
-                    lo, hi = sr_interval(m["sr"], int(m["episodes"]))
-                    top = max(top, hi)
-                    ax.errorbar(x + dx + 0.08 * (si - (len(seeds) - 1) / 2), m["sr"],
-                                yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="o", color=colour, capsize=3,
-                                markersize=5, label=None if shown else label)
+                    top = max(top, _dot(ax, x + dx + 0.08 * (si - (len(seeds) - 1) / 2), r["final"][split],
+                                        None if shown else legend, style))
                     shown = True
-        shown = False
-        for si, seed in enumerate(seeds):  # row 2 trained as long as row 3, beside row 2
-            r = doc["runs"].get(f"learned, seed {seed}, {LONG}")
-            if r is not None and split in r["final"]:
-                m = r["final"][split]
-                lo, hi = sr_interval(m["sr"], int(m["episodes"]))
-                top = max(top, hi)
-                ax.errorbar(rows.index("RGB") + 0.32 + 0.08 * (si - (len(seeds) - 1) / 2), m["sr"],
-                            yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="o", mfc="white", color=styles["learned"][0],
-                            capsize=3, markersize=5, label=None if shown else LONG_LABEL)
-                shown = True
         if oracle_3d and split in oracle_3d and not any(k.startswith("oracle") for k in doc["runs"]):
-            m = oracle_3d[split]
-            lo, hi = sr_interval(m["sr"], int(m["episodes"]))
-            top = max(top, hi)
-            ax.errorbar(styles["oracle"][1], m["sr"], yerr=[[m["sr"] - lo], [hi - m["sr"]]], fmt="s",
-                        color=styles["oracle"][0], capsize=3, markersize=5,
-                        label="mesh-oracle labels (configs/fold.yaml, navigation study)")
+            top = max(top, _dot(ax, 0.15, oracle_3d[split], "mesh-oracle labels (configs/fold.yaml, navigation study)",
+                                {**oracle, "fmt": "s"}))
         for i, (label, final) in enumerate((blind or {}).items()):
             ls = ("--", ":", "-.")[i % 3]
             if split in final:
