@@ -284,7 +284,8 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
 def main(argv: list[str] | None = None) -> int:
     try:
         return table(argv)
-    except ValueError as e:  # a table or outcomes file that is not one, or runs that cannot be paired
+    except (ValueError, Vln3dError) as e:  # a table or outcomes file that is not one, runs that cannot be paired,
+        # or a config value that is not one (named by its key)
         print(f"table2: {e}", file=sys.stderr)
         return 2
 

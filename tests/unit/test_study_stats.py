@@ -173,6 +173,23 @@ def test_the_long_rgb_control_is_row_2_trained_as_many_updates_as_row_3(tmp_path
     assert "rgb_extract" in upstream and all(long.params_digests[s] == row2.params_digests[s] for s in upstream)
 
 
+def test_a_control_whose_config_value_is_not_one_is_named_in_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    import table2
+
+    from vln3d.config import apply_overrides, load_config
+
+    cfg = apply_overrides(load_config(str(CONFIGS / "table2.yaml")),
+                          [f"run.manifests={tmp_path / 'm'}", f"ablate.out={tmp_path / 'o'}", "segment.segmenter=mesh",
+                           "train_navigator.schedule.iterations=many"])
+    monkeypatch.setattr(table2, "config_for", lambda labels, seed, rows, store: cfg)
+    out = tmp_path / "out"
+    assert table2.main(["--seeds", "0", "--rows", table2.LONG, "--out", str(out), "--store", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("table2: ") and "train_navigator.schedule.iterations: expected an integer" in err[-1]
+    assert not out.exists()  # nothing written
+
+
 def test_rgb_star_is_paired_with_the_long_rgb_control_and_the_control_with_rgb() -> None:
     import table2
 
