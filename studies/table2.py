@@ -43,12 +43,18 @@ BLIND = "no vision"
 #: with its extra updates taken out
 LONG = "RGB long"
 LONG_LABEL = "control: row 2 trained for as many updates as row 3"
+#: toward the issue's +10 goal (3D over no vision on the held-out scans): row 1 and its no-vision
+#: baseline, both with the navigator's dropout at 0.5 (0.1 in every row), the usual R2R remedy
+#: for an agent that memorises its training houses (EnvDrop's 0.5); not run by default
+DROP, BLIND_DROP = "3D, dropout 0.5", "no vision, dropout 0.5"
 #: (row, the row it is compared with, what the paper claims of the pair)
 COMPARISONS = (("RGB", "3D", "3D > RGB"), ("RGB*", "RGB", "RGB* > RGB"), ("3D + RGB", "3D", "fusion helps"),
                ("3D + RGB", "RGB", "fusion helps"),
                ("3D + RGB*", "3D + RGB", "3D + RGB* > 3D + RGB"), ("3D + RGB*", "RGB*", "3D + RGB* > RGB*"),
                ("3D + RGB*†", "3D + RGB*", "row 6 > row 5"),
-               ("RGB*", LONG, "RGB* > RGB at equal updates"), (LONG, "RGB", "more updates help RGB"))
+               ("RGB*", LONG, "RGB* > RGB at equal updates"), (LONG, "RGB", "more updates help RGB"),
+               (DROP, BLIND_DROP, "3D > no vision, both at dropout 0.5"), (DROP, "3D", "dropout 0.5 helps 3D"),
+               (BLIND_DROP, BLIND, "dropout 0.5 helps no vision"))
 #: the navigation study's runs of the same scans, episodes and schedule: (variant, name here, claim)
 NAV_RUNS = (("no-vision, fold config", "no-vision", "3D > no vision"),
             ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
@@ -112,9 +118,22 @@ def _as_many_updates_as_row_3(row_cfg, params) -> list[str]:
     return [f"train_navigator.schedule.iterations={schedule.iterations + params.distill_iterations}"]
 
 
+def _dropout(row_cfg, params) -> list[str]:
+    """``3D, dropout 0.5``: row 1 with the navigator's dropout at 0.5."""
+    return ["train_navigator.model.dropout=0.5"]
+
+
+def _no_vision_dropout(row_cfg, params) -> list[str]:
+    """``no vision, dropout 0.5``: the no-vision baseline with the navigator's dropout at 0.5."""
+    return [*_no_vision(row_cfg, params), *_dropout(row_cfg, params)]
+
+
 #: the controls: name -> (the row whose config it varies, its manifests folder beside the rows',
 #: what it changes: (row config, ablate params) -> overrides)
-CONTROLS = {BLIND: ("3D", "no-vision", _no_vision), LONG: ("RGB", "rgb-long", _as_many_updates_as_row_3)}
+CONTROLS = {BLIND: ("3D", "no-vision", _no_vision), LONG: ("RGB", "rgb-long", _as_many_updates_as_row_3),
+            DROP: ("3D", "3d-dropout", _dropout), BLIND_DROP: ("3D", "no-vision-dropout", _no_vision_dropout)}
+#: the controls a plain run trains (the dropout pair is asked for by name)
+DEFAULT_CONTROLS = (BLIND, LONG)
 
 
 def control_engine(config, name: str, store: Path) -> Engine:
@@ -294,9 +313,10 @@ def table(argv: list[str] | None) -> int:
     """Run the rows asked for (cached units are read back) and write the table, outcomes, picture."""
     ap = parser(__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    ap.add_argument("--rows", nargs="+", default=[*SETTINGS, *CONTROLS], choices=[*SETTINGS, *CONTROLS],
+    ap.add_argument("--rows", nargs="+", default=[*SETTINGS, *DEFAULT_CONTROLS], choices=[*SETTINGS, *CONTROLS],
                     help=f"Table 2's rows, and the controls (learned labels): {BLIND!r}, row 1 with visual: none; "
-                         f"{LONG!r}, row 2 trained as many updates as row 3")
+                         f"{LONG!r}, row 2 trained as many updates as row 3; {DROP!r} and {BLIND_DROP!r}, "
+                         "row 1 and no vision with the navigator's dropout at 0.5 (not run unless named)")
     ap.add_argument("--oracle-rows", nargs="*", default=[], choices=list(SETTINGS),
                     help="also run these rows on the mesh oracle's labels")
     args = ap.parse_args(argv)

@@ -173,6 +173,38 @@ def test_the_long_rgb_control_is_row_2_trained_as_many_updates_as_row_3(tmp_path
     assert "rgb_extract" in upstream and all(long.params_digests[s] == row2.params_digests[s] for s in upstream)
 
 
+def test_the_dropout_pair_is_row_1_and_no_vision_with_dropout_half_and_is_paired(tmp_path: Path) -> None:
+    import table2
+
+    from vln3d.config import apply_overrides, load_config
+
+    cfg = apply_overrides(load_config(str(CONFIGS / "table2.yaml")),
+                          [f"run.manifests={tmp_path / 'm'}", f"ablate.out={tmp_path / 'o'}", "segment.segmenter=mesh",
+                           "train_navigator.seed=3"])
+    store = tmp_path / "s"
+    drop, blind_drop, blind = (table2.control_engine(cfg, name, store)
+                               for name in (table2.DROP, table2.BLIND_DROP, table2.BLIND))
+    row1 = table2.row_engine(cfg, "3D", store)
+    d, bd, r1, b = (e.params["train_navigator"] for e in (drop, blind_drop, row1, blind))
+    assert (d.visual, bd.visual, r1.model.dropout) == ("f_sem", "none", 0.1)
+    assert d.model == dataclasses.replace(r1.model, dropout=0.5)
+    assert bd.model == dataclasses.replace(b.model, dropout=0.5)
+    assert (d.seed, d.schedule, bd.schedule) == (3, r1.schedule, r1.schedule)
+    assert len({e.manifests_root for e in (drop, blind_drop, row1, blind)}) == 4
+    assert table2.DROP not in table2.DEFAULT_CONTROLS and table2.BLIND_DROP not in table2.DEFAULT_CONTROLS
+    ids = ["1_0", "2_0"]
+    doc = {"instructions": {s: ids for s in table2.SPLITS}, "runs": {}}
+    for run, solved in (("learned, seed 0, 3D", {"1_0": 1.0}),
+                        (f"learned, seed 0, {table2.DROP}", {"1_0": 1.0, "2_0": 1.0}),
+                        (f"learned, seed 0, {table2.BLIND_DROP}", {}), (f"learned, seed 0, {table2.BLIND}", {})):
+        doc["runs"][run] = {s: solved for s in table2.SPLITS}
+    got = table2.pairs(doc)
+    m = got[f"learned, seed 0, val_unseen: {table2.DROP} vs {table2.BLIND_DROP}"]
+    assert (m["claim"], m["only_a"], m["only_b"]) == ("3D > no vision, both at dropout 0.5", 2, 0)
+    assert got[f"learned, seed 0, val_unseen: {table2.DROP} vs 3D"]["only_a"] == 1
+    assert got[f"learned, seed 0, val_seen: {table2.BLIND_DROP} vs {table2.BLIND}"]["only_a"] == 0
+
+
 def test_a_control_whose_config_value_is_not_one_is_named_in_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:
     import table2
