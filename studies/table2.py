@@ -241,11 +241,12 @@ def _dot(ax, x: float, m: dict[str, float], label: str | None, style: dict) -> f
 
 
 def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]] | None = None,
-            oracle_3d: dict[str, dict[str, float]] | None = None) -> None:
+            oracle_3d: dict[int, dict[str, dict[str, float]]] | None = None) -> None:
     """SR per row (one panel per split): a dot per seed with its 95 % interval, learned labels
-    and oracle labels side by side (``oracle_3d``: the navigation study's 3D run on oracle
-    labels, drawn at row 1 when Table 2 has no oracle row), each no-vision run (``blind``: its
-    legend label -> split -> metrics) as a line; labelled, with a caption."""
+    and oracle labels side by side (``oracle_3d``: seed -> split -> metrics of the navigation
+    study's 3D run on oracle labels, drawn at row 1 when Table 2 has no oracle row), each
+    no-vision run (``blind``: its legend label -> split -> metrics) as a line; labelled, with a
+    caption."""
     import math
 
     import matplotlib
@@ -274,9 +275,12 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
                     top = max(top, _dot(ax, x + dx + 0.08 * (si - (len(seeds) - 1) / 2), r["final"][split],
                                         None if shown else legend, style))
                     shown = True
-        if oracle_3d and split in oracle_3d and not any(k.startswith("oracle") for k in doc["runs"]):
-            top = max(top, _dot(ax, 0.15, oracle_3d[split], "mesh-oracle labels (configs/fold.yaml, navigation study)",
-                                {**oracle, "fmt": "s"}))
+        if not any(k.startswith("oracle") for k in doc["runs"]):
+            nav = sorted(s for s, final in (oracle_3d or {}).items() if split in final)
+            for si, seed in enumerate(nav):
+                top = max(top, _dot(ax, 0.15 + 0.08 * (si - (len(nav) - 1) / 2), oracle_3d[seed][split],
+                                    None if si else "mesh-oracle labels (configs/fold.yaml, navigation study)",
+                                    {**oracle, "fmt": "s"}))
         for i, (label, final) in enumerate((blind or {}).items()):
             ls = ("--", ":", "-.")[i % 3]
             if split in final:
@@ -361,8 +365,9 @@ def table(argv: list[str] | None) -> int:
              for seed in seeds_of(doc) if f"learned, seed {seed}, {BLIND}" in doc["runs"]}
     if not blind and "no-vision, seed 0" in doc:
         blind = {"no vision (navigation study, seed 0)": doc["no-vision, seed 0"]}
+    name = NAV_RUNS[1][1]
     picture(doc, args.out / "table2.png", blind,
-            doc.get("3D on oracle labels (navigation study), seed 0"))
+            {seed: doc[f"{name}, seed {seed}"] for seed in seeds_of(doc) if f"{name}, seed {seed}" in doc})
     for key, r in doc["runs"].items():
         cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}" for s in r["final"])
         print(f"{key}: {cells}  ({r['seconds'] / 60:.0f} min)")

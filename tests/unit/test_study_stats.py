@@ -327,8 +327,13 @@ def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path
     doc = {"runs": {"learned, seed 0, 3D + RGB*": {"final": {"val_seen": {"sr": 0.812, "episodes": 1056}}},
                     f"learned, seed 1, {table2.LONG}": {"final": {"val_unseen": {"sr": 0.3, "episodes": 1152}}}}}
     blind = {f"no vision, seed {s}": {"val_unseen": {"sr": 0.19 + 0.01 * s}} for s in range(4)}
-    table2.picture(doc, tmp_path / "t2.png", blind, {"val_unseen": {"sr": 0.92, "episodes": 1152}})
+    oracle = {0: {"val_unseen": {"sr": 0.23, "episodes": 1152}}, 1: {"val_unseen": {"sr": 0.92, "episodes": 1152}}}
+    table2.picture(doc, tmp_path / "t2.png", blind, oracle)
     axes = drawn[0].axes
+    # the navigation study's oracle run: a square per seed at row 1, on the held-out panel only
+    squares = [line.get_xydata()[0] for line in axes[1].get_lines() if line.get_marker() == "s"]
+    assert sorted(round(float(y), 2) for _, y in squares) == [0.23, 0.92] and len({x for x, _ in squares}) == 2
+    assert not [line for line in axes[0].get_lines() if line.get_marker() == "s"]
     top = table2.sr_interval(0.92, 1152)[1]
     assert axes[0].get_ylim()[1] >= top and axes[1].get_ylim()[1] >= top  # nothing clipped, one y for both
     labels = [t.get_text() for t in axes[-1].get_legend().get_texts()]
