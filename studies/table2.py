@@ -164,8 +164,9 @@ def row_scores(config, row: str, store: Path) -> dict[str, dict]:
 
 def pairs(outs: outcomes.Doc) -> dict[str, dict]:
     """Every paired comparison whose two runs have recorded outcomes: each row against its
-    comparison row (same labels and seed), and row 1 against the no-vision run and (learned
-    labels) against row 1 on the oracle's labels (Table 2's, else the navigation study's)."""
+    comparison row (same labels and seed), row 1 against the no-vision run and (learned
+    labels) against row 1 on the oracle's labels (Table 2's, else the navigation study's), and
+    the navigation study's oracle-label row 1 against row 1's own no-vision run."""
     got = {}
     for run in outs["runs"]:
         if run.partition(", seed ")[0] not in ("learned", "oracle"):  # the navigation study's runs
@@ -188,6 +189,14 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
                 if outcomes.has(outs, run, split) and outcomes.has(outs, other, split):
                     got[f"{tag}, {split}: {row} vs {name}"] = {"claim": claim,
                                                                 **outcomes.paired(outs, run, other, split)}
+    nav = NAV_RUNS[1][1]  # the navigation study's oracle-label 3D run against row 1's own no-vision run
+    for run in outs["runs"]:
+        seed = run.removeprefix(f"{nav}, seed ")
+        blind = f"learned, seed {seed}, {BLIND}"
+        for split in SPLITS if seed.isdigit() else ():
+            if outcomes.has(outs, run, split) and outcomes.has(outs, blind, split):
+                got[f"learned, seed {seed}, {split}: {nav} vs {BLIND}"] = {
+                    "claim": "3D > no vision, oracle labels", **outcomes.paired(outs, run, blind, split)}
     return got
 
 

@@ -134,6 +134,21 @@ def test_row_1_is_paired_with_its_own_no_vision_run_where_it_is_recorded() -> No
     assert not [k for k in got if k.split(": ")[1].startswith("no vision")]  # the baseline is no row of its own
 
 
+def test_the_oracle_label_3d_run_is_paired_with_row_1s_own_no_vision_run() -> None:
+    import table2
+
+    nav = table2.NAV_RUNS[1][1]
+    ids = ["1_0", "2_0", "3_0"]
+    doc = {"instructions": {s: ids for s in table2.SPLITS}, "runs": {}}
+    for run, solved in ((f"{nav}, seed 0", {"1_0": 1.0, "2_0": 1.0}), ("learned, seed 0, no vision", {"3_0": 1.0}),
+                        (f"{nav}, seed 1", {"1_0": 1.0}), ("learned, seed 2, no vision", {})):
+        doc["runs"][run] = {s: solved for s in table2.SPLITS}
+    got = {k: m for k, m in table2.pairs(doc).items() if nav in k}
+    assert sorted(got) == [f"learned, seed 0, {s}: {nav} vs no vision" for s in table2.SPLITS]  # same seed only
+    m = got[f"learned, seed 0, val_unseen: {nav} vs no vision"]
+    assert (m["claim"], m["only_a"], m["only_b"]) == ("3D > no vision, oracle labels", 2, 1)
+
+
 def test_the_no_vision_baseline_is_row_1_with_visual_none_and_its_own_manifests(tmp_path: Path) -> None:
     import table2
 
