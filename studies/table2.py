@@ -21,6 +21,7 @@ that the paired tests are computed from what is committed, whichever runs are in
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -58,6 +59,8 @@ COMPARISONS = (("RGB", "3D", "3D > RGB"), ("RGB*", "RGB", "RGB* > RGB"), ("3D + 
 #: the navigation study's runs of the same scans, episodes and schedule: (variant, name here, claim)
 NAV_RUNS = (("no-vision, fold config", "no-vision", "3D > no vision"),
             ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
+#: the name of the navigation study's oracle-label row 1 here (its runs are "<this>, seed <n>")
+ORACLE_NAV = NAV_RUNS[1][1]
 
 
 def run_key(name: str) -> tuple[str, int, str]:
@@ -182,20 +185,18 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
             if labels == "learned" and oracle in outs["runs"]:
                 against.append(("3D (oracle labels)", oracle, "learned labels keep the 3D branch"))
             elif labels == "learned":
-                name = NAV_RUNS[1][1]
-                against.append((name, f"{name}, seed {seed}", "learned labels keep the 3D branch"))
+                against.append((ORACLE_NAV, f"{ORACLE_NAV}, seed {seed}", "learned labels keep the 3D branch"))
         for name, other, claim in against:
             for split in SPLITS:
                 if outcomes.has(outs, run, split) and outcomes.has(outs, other, split):
                     got[f"{tag}, {split}: {row} vs {name}"] = {"claim": claim,
                                                                 **outcomes.paired(outs, run, other, split)}
-    nav = NAV_RUNS[1][1]  # the navigation study's oracle-label 3D run against row 1's own no-vision run
-    for run in outs["runs"]:
-        seed = run.removeprefix(f"{nav}, seed ")
+    for run in outs["runs"]:  # the navigation study's oracle-label 3D run against row 1's own no-vision run
+        seed = run.removeprefix(f"{ORACLE_NAV}, seed ")
         blind = f"learned, seed {seed}, {BLIND}"
         for split in SPLITS if seed.isdigit() else ():
             if outcomes.has(outs, run, split) and outcomes.has(outs, blind, split):
-                got[f"learned, seed {seed}, {split}: {nav} vs {BLIND}"] = {
+                got[f"learned, seed {seed}, {split}: {ORACLE_NAV} vs {BLIND}"] = {
                     "claim": "3D > no vision, oracle labels", **outcomes.paired(outs, run, blind, split)}
     return got
 
@@ -242,6 +243,11 @@ def sr_interval(sr: float, n: int) -> tuple[float, float]:
     return centre - half, centre + half
 
 
+def _beside(i: int, n: int) -> float:
+    """The x offset of the ``i``-th of ``n`` runs drawn side by side at one place (one per seed)."""
+    return 0.08 * (i - (n - 1) / 2)
+
+
 def _dot(ax, x: float, m: dict[str, float], label: str | None, style: dict) -> float:
     """One run's SR at ``x`` with its 95 % Wilson interval; returns the interval's top."""
     lo, hi = sr_interval(m["sr"], int(m["episodes"]))
@@ -281,13 +287,13 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
                     r = doc["runs"].get(f"{labels}, seed {seed}, {row}")
                     if r is None or split not in r["final"]:
                         continue
-                    top = max(top, _dot(ax, x + dx + 0.08 * (si - (len(seeds) - 1) / 2), r["final"][split],
+                    top = max(top, _dot(ax, x + dx + _beside(si, len(seeds)), r["final"][split],
                                         None if shown else legend, style))
                     shown = True
         if not any(k.startswith("oracle") for k in doc["runs"]):
             nav = sorted(s for s, final in (oracle_3d or {}).items() if split in final)
             for si, seed in enumerate(nav):
-                top = max(top, _dot(ax, 0.15 + 0.08 * (si - (len(nav) - 1) / 2), oracle_3d[seed][split],
+                top = max(top, _dot(ax, 0.15 + _beside(si, len(nav)), oracle_3d[seed][split],
                                     None if si else "mesh-oracle labels (configs/fold.yaml, navigation study)",
                                     {**oracle, "fmt": "s"}))
         for i, (label, final) in enumerate((blind or {}).items()):
@@ -322,8 +328,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
 
-def table(argv: list[str] | None) -> int:
-    """Run the rows asked for (cached units are read back) and write the table, outcomes, picture."""
+def arguments() -> argparse.ArgumentParser:
+    """The study's command line: --seeds, --rows (the rows and the controls; the dropout pair only
+    when named), --oracle-rows, and common.parser's --store and --out."""
     ap = parser(__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--rows", nargs="+", default=[*SETTINGS, *DEFAULT_CONTROLS], choices=[*SETTINGS, *CONTROLS],
@@ -332,7 +339,12 @@ def table(argv: list[str] | None) -> int:
                          "row 1 and no vision with the navigator's dropout at 0.5 (not run unless named)")
     ap.add_argument("--oracle-rows", nargs="*", default=[], choices=list(SETTINGS),
                     help="also run these rows on the mesh oracle's labels")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def table(argv: list[str] | None) -> int:
+    """Run the rows asked for (cached units are read back) and write the table, outcomes, picture."""
+    args = arguments().parse_args(argv)
     path, opath = args.out / "table2.json", args.out / "table2_outcomes.json"
     doc = load_table(path)
     outs = outcomes.load(opath)
@@ -374,9 +386,8 @@ def table(argv: list[str] | None) -> int:
              for seed in seeds_of(doc) if f"learned, seed {seed}, {BLIND}" in doc["runs"]}
     if not blind and "no-vision, seed 0" in doc:
         blind = {"no vision (navigation study, seed 0)": doc["no-vision, seed 0"]}
-    name = NAV_RUNS[1][1]
     picture(doc, args.out / "table2.png", blind,
-            {seed: doc[f"{name}, seed {seed}"] for seed in seeds_of(doc) if f"{name}, seed {seed}" in doc})
+            {seed: doc[f"{ORACLE_NAV}, seed {seed}"] for seed in seeds_of(doc) if f"{ORACLE_NAV}, seed {seed}" in doc})
     for key, r in doc["runs"].items():
         cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}" for s in r["final"])
         print(f"{key}: {cells}  ({r['seconds'] / 60:.0f} min)")

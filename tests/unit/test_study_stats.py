@@ -206,7 +206,9 @@ def test_the_dropout_pair_is_row_1_and_no_vision_with_dropout_half_and_is_paired
     assert bd.model == dataclasses.replace(b.model, dropout=0.5)
     assert (d.seed, d.schedule, bd.schedule) == (3, r1.schedule, r1.schedule)
     assert len({e.manifests_root for e in (drop, blind_drop, row1, blind)}) == 4
-    assert table2.DROP not in table2.DEFAULT_CONTROLS and table2.BLIND_DROP not in table2.DEFAULT_CONTROLS
+    ap = table2.arguments()  # a plain run trains the rows and two controls; the dropout pair only when named
+    assert ap.parse_args([]).rows == [*table2.SETTINGS, table2.BLIND, table2.LONG]
+    assert ap.parse_args(["--rows", table2.DROP, table2.BLIND_DROP]).rows == [table2.DROP, table2.BLIND_DROP]
     ids = ["1_0", "2_0"]
     doc = {"instructions": {s: ids for s in table2.SPLITS}, "runs": {}}
     for run, solved in (("learned, seed 0, 3D", {"1_0": 1.0}),
