@@ -185,7 +185,8 @@ def curves_png(results: dict[str, dict], path: Path) -> None:
         ax.set_ylim(0, 0.6)
         ax.legend(fontsize=7)
     fig.text(0.01, 0.01, "Greedy SR on each whole split over training (python studies/navigation.py): one colour per "
-             "variant, solid seed 0, dashed seed 1; synthetic val_unseen is the two held-out scans.", fontsize=8)
+             "variant, solid seed 0, dashed seed 1, dotted seed 2; synthetic val_unseen is the two held-out scans.",
+             fontsize=8)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path)
     plt.close(fig)

@@ -61,6 +61,10 @@ NAV_RUNS = (("no-vision, fold config", "no-vision", "3D > no vision"),
             ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
 #: the name of the navigation study's oracle-label row 1 here (its runs are "<this>, seed <n>")
 ORACLE_NAV = NAV_RUNS[1][1]
+#: the whole-split evaluations a run's late SR averages (one every ``eval_every`` iterations, the
+#: last at the final weights): held-out SR moves 5-9 points between evaluations, so a difference
+#: of final weights is also read against the difference of these means
+LATE = 5
 
 
 def run_key(name: str) -> tuple[str, int, str]:
@@ -189,7 +193,7 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
         for name, other, claim in against:
             for split in SPLITS:
                 if outcomes.has(outs, run, split) and outcomes.has(outs, other, split):
-                    got[f"{tag}, {split}: {row} vs {name}"] = {"claim": claim,
+                    got[f"{tag}, {split}: {row} vs {name}"] = {"claim": claim, "runs": [run, other],
                                                                 **outcomes.paired(outs, run, other, split)}
     for run in outs["runs"]:  # the navigation study's oracle-label 3D run against row 1's own no-vision run
         seed = run.removeprefix(f"{ORACLE_NAV}, seed ")
@@ -197,7 +201,37 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
         for split in SPLITS if seed.isdigit() else ():
             if outcomes.has(outs, run, split) and outcomes.has(outs, blind, split):
                 got[f"learned, seed {seed}, {split}: {ORACLE_NAV} vs {BLIND}"] = {
-                    "claim": "3D > no vision, oracle labels", **outcomes.paired(outs, run, blind, split)}
+                    "claim": "3D > no vision, oracle labels", "runs": [run, blind],
+                    **outcomes.paired(outs, run, blind, split)}
+    return got
+
+
+def late_evaluations(curve: list[dict], split: str, last: int = LATE) -> list[float]:
+    """SR on ``split`` at a run's last ``last`` whole-split evaluations (fewer if it has fewer)."""
+    return [c[f"{split}_sr"] for c in curve if f"{split}_sr" in c][-last:]
+
+
+def late_sr(curve: list[dict], split: str, last: int = LATE) -> float | None:
+    """SR on ``split`` averaged over a run's last ``last`` whole-split evaluations (None if it has none)."""
+    ev = late_evaluations(curve, split, last)
+    return round(sum(ev) / len(ev), 4) if ev else None
+
+
+def with_late(paired: dict[str, dict], curves: dict[str, list[dict]]) -> dict[str, dict]:
+    """``paired`` with each comparison's ``late_sr_difference`` (the difference of its two runs'
+    :func:`late_sr`) and ``late_sr_range`` (the least and greatest difference between their
+    evaluations matched from the last), where both runs' curves are known (``curves``: run -> its
+    evaluations) and have as many late evaluations."""
+    got = {}
+    for key, m in paired.items():
+        split = key.partition(": ")[0].rpartition(", ")[2]
+        ev = [late_evaluations(curves[r], split) if r in curves else [] for r in m.get("runs", ())]
+        m = {k: v for k, v in m.items() if k not in ("late_sr_difference", "late_sr_range")}
+        if len(ev) == 2 and ev[0] and len(ev[0]) == len(ev[1]):
+            diffs = [a - b for a, b in zip(*ev, strict=True)]
+            m["late_sr_difference"] = round(sum(diffs) / len(diffs), 4)
+            m["late_sr_range"] = [round(min(diffs), 4), round(max(diffs), 4)]
+        got[key] = m
     return got
 
 
@@ -220,6 +254,9 @@ def over_seeds(paired: dict[str, dict]) -> dict[str, dict]:
                     "mean_sr_difference": round(sum(diffs) / len(diffs), 4),
                     "p_two_sided": [per[s]["p_two_sided"] for s in seeds],
                     "pooled": pooled([per[s] for s in seeds])}
+        late = [per[s].get("late_sr_difference") for s in seeds]
+        if None not in late:
+            got[key]["mean_late_sr_difference"] = round(sum(late) / len(late), 4)
     return got
 
 
@@ -255,6 +292,14 @@ def _dot(ax, x: float, m: dict[str, float], label: str | None, style: dict) -> f
     return hi
 
 
+def _late_mark(ax, x: float, curve: list[dict], split: str, colour: str, label: str | None) -> bool:
+    """A cross at ``x``: the run's :func:`late_sr` on ``split``; False (nothing drawn) without evaluations."""
+    late = late_sr(curve, split)
+    if late is not None:
+        ax.plot(x, late, marker="x", markersize=6, ls="none", color=colour, label=label)
+    return late is not None
+
+
 def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]] | None = None,
             oracle_3d: dict[int, dict[str, dict[str, float]]] | None = None) -> None:
     """SR per row (one panel per split): a dot per seed with its 95 % interval, learned labels
@@ -279,7 +324,9 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
               ("oracle", at, 0.15, "mesh-oracle labels", oracle))
     seeds = seeds_of(doc)
     top = 0.8  # raised to the highest interval drawn
+    late_label = f"x: mean SR of the run's last {LATE} evaluations (a dot: its final weights)"
     for ax, split in zip(axes, SPLITS, strict=True):
+        crossed = False
         for labels, placed, dx, legend, style in series:
             shown = False
             for si, seed in enumerate(seeds):
@@ -287,15 +334,20 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
                     r = doc["runs"].get(f"{labels}, seed {seed}, {row}")
                     if r is None or split not in r["final"]:
                         continue
-                    top = max(top, _dot(ax, x + dx + _beside(si, len(seeds)), r["final"][split],
-                                        None if shown else legend, style))
+                    at_x = x + dx + _beside(si, len(seeds))
+                    top = max(top, _dot(ax, at_x, r["final"][split], None if shown else legend, style))
                     shown = True
+                    crossed |= _late_mark(ax, at_x, r.get("curve", []), split, style["color"],
+                                          None if crossed else late_label)
         if not any(k.startswith("oracle") for k in doc["runs"]):
             nav = sorted(s for s, final in (oracle_3d or {}).items() if split in final)
             for si, seed in enumerate(nav):
                 top = max(top, _dot(ax, 0.15 + _beside(si, len(nav)), oracle_3d[seed][split],
                                     None if si else "mesh-oracle labels (configs/fold.yaml, navigation study)",
                                     {**oracle, "fmt": "s"}))
+                crossed |= _late_mark(ax, 0.15 + _beside(si, len(nav)),
+                                      doc.get("nav_curves", {}).get(f"{ORACLE_NAV}, seed {seed}", []), split,
+                                      oracle["color"], None if crossed else late_label)
         for i, (label, final) in enumerate((blind or {}).items()):
             ls = ("--", ":", "-.")[i % 3]
             if split in final:
@@ -312,7 +364,8 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
     axes[-1].legend(fontsize=7, loc="upper right")  # the held-out panel's top is empty
     fig.text(0.01, 0.01, "The paper's Table 2 on the study's synthetic scans, every input learned from the 8 training "
              "scans: F_sem from configs/fold.yaml's encoder, RGB from train_backbone's ResNet-18, labels from "
-             "train_segmenter (red) or the mesh oracle (blue). One dot per training seed; "
+             "train_segmenter (red) or the mesh oracle (blue). One dot per training seed (its final weights); a "
+             f"cross: the same run's mean SR over its last {LATE} whole-split evaluations, 200 iterations apart; "
              "python studies/table2.py.", fontsize=7.5, wrap=True)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path)
@@ -370,7 +423,9 @@ def table(argv: list[str] | None) -> int:
         for variant, name, _ in NAV_RUNS:  # where the navigation study's run is in this store
             try:
                 other = variant_engine(variant, seed, args.store)
-                doc[f"{name}, seed {seed}"] = metrics(other, "train_navigator")["final"]
+                m = metrics(other, "train_navigator")
+                doc[f"{name}, seed {seed}"] = m["final"]
+                doc.setdefault("nav_curves", {})[f"{name}, seed {seed}"] = evaluations(m["curve"])
                 for split in SPLITS:
                     outcomes.record(outs, f"{name}, seed {seed}", split, episode_scores(other, split))
             except Vln3dError as e:
@@ -378,6 +433,8 @@ def table(argv: list[str] | None) -> int:
                     print(f"comparisons with {name}, seed {seed} left out (not recorded, not in this store): {e}",
                           file=sys.stderr)
     doc["paired"].update(pairs(outs))
+    doc["paired"] = with_late(doc["paired"], {**{k: r["curve"] for k, r in doc["runs"].items()},
+                                              **doc.get("nav_curves", {})})
     doc["over_seeds"] = over_seeds(doc["paired"])
     outcomes.save(outs, opath)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -389,7 +446,9 @@ def table(argv: list[str] | None) -> int:
     picture(doc, args.out / "table2.png", blind,
             {seed: doc[f"{ORACLE_NAV}, seed {seed}"] for seed in seeds_of(doc) if f"{ORACLE_NAV}, seed {seed}" in doc})
     for key, r in doc["runs"].items():
-        cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}" for s in r["final"])
+        cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}"
+                          + (f" (last {LATE} evaluations {late:.3f})" if (late := late_sr(r["curve"], s)) is not None
+                             else "") for s in r["final"])
         print(f"{key}: {cells}  ({r['seconds'] / 60:.0f} min)")
     for key, m in doc["paired"].items():
         spl = (f", SPL {m['spl_difference']:+.3f} [{m['spl_ci95'][0]:+.3f}, {m['spl_ci95'][1]:+.3f}]"
@@ -399,8 +458,10 @@ def table(argv: list[str] | None) -> int:
     for key, m in doc["over_seeds"].items():
         per = ", ".join(f"seed {s} {d:+.3f} (p = {p})" for s, d, p in zip(m["seeds"], m["sr_difference"],
                                                                          m["p_two_sided"], strict=True))
+        late = (f"; last {LATE} evaluations {m['mean_late_sr_difference']:+.3f}"
+                if "mean_late_sr_difference" in m else "")
         print(f"{key} [{m['claim']}], over seeds: SR {m['mean_sr_difference']:+.3f} ({per}); pooled "
-              f"{m['pooled']['only_a']} / {m['pooled']['only_b']}, p = {m['pooled']['p_two_sided']}")
+              f"{m['pooled']['only_a']} / {m['pooled']['only_b']}, p = {m['pooled']['p_two_sided']}{late}")
     print(f"\nwrote {path}", file=sys.stderr)
     return 0
 

@@ -334,6 +334,45 @@ def test_comparisons_of_two_seeds_are_summarised_over_the_seeds() -> None:
     assert m["pooled"]["p_two_sided"] == pytest.approx(stats.binomtest(334, 697, 0.5).pvalue, rel=5e-3)
 
 
+def test_late_sr_averages_a_runs_last_whole_split_evaluations() -> None:
+    import table2
+
+    curve = [{"iteration": 200 * i, "val_unseen_sr": 0.1 * i, "val_seen_sr": 0.5} for i in range(1, 8)]
+    curve.insert(3, {"iteration": 650, "il": 1.0})  # a logged step without evaluations is not one
+    assert table2.LATE == 5
+    assert table2.late_sr(curve, "val_unseen") == pytest.approx((0.3 + 0.4 + 0.5 + 0.6 + 0.7) / 5)
+    assert table2.late_sr(curve[:2], "val_unseen") == pytest.approx(0.15)  # fewer than five: all of them
+    assert table2.late_sr(curve, "test") is None
+
+
+def test_each_comparison_carries_its_late_difference_where_both_curves_are_known() -> None:
+    import table2
+
+    def curve(sr: float) -> list[dict]:
+        return [{"iteration": 200 * i, "val_unseen_sr": sr + 0.01 * i} for i in range(1, 13)]
+
+    runs = {s: [f"learned, seed {s}, 3D", f"learned, seed {s}, no vision"] for s in (0, 1)}
+    paired = {f"learned, seed {s}, val_unseen: 3D vs no vision": {
+        "claim": "3D > no vision", "runs": runs[s], "only_a": 9, "only_b": 3, "p_two_sided": 0.15,
+        "sr_difference": 0.05} for s in (0, 1)}
+    curves = {runs[0][0]: curve(0.30), runs[0][1]: curve(0.20), runs[1][0]: curve(0.25)}  # seed 1's blind: none
+    got = table2.with_late(paired, curves)
+    assert got["learned, seed 0, val_unseen: 3D vs no vision"]["late_sr_difference"] == pytest.approx(0.10)
+    assert got["learned, seed 0, val_unseen: 3D vs no vision"]["late_sr_range"] == pytest.approx([0.10, 0.10])
+    assert "late_sr_difference" not in got["learned, seed 1, val_unseen: 3D vs no vision"]
+    assert "mean_late_sr_difference" not in table2.over_seeds(got)["learned, val_unseen: 3D vs no vision"]
+    curves[runs[1][1]] = [{**c, "val_unseen_sr": c["val_unseen_sr"] - 0.1 * (i == 11)}
+                          for i, c in enumerate(curve(0.25))]  # its final evaluation 10 points lower
+    assert table2.with_late(got, curves)["learned, seed 1, val_unseen: 3D vs no vision"]["late_sr_range"] \
+        == pytest.approx([0.0, 0.1])
+    # evaluated only (row 6's runs): no late evaluations on either side, no late difference
+    assert "late_sr_difference" not in table2.with_late(paired, {r: [] for r in runs[0]})[
+        "learned, seed 0, val_unseen: 3D vs no vision"]
+    curves[runs[1][1]] = curve(0.25)
+    both = table2.over_seeds(table2.with_late(got, curves))["learned, val_unseen: 3D vs no vision"]
+    assert both["mean_late_sr_difference"] == pytest.approx(0.05)
+
+
 def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path: Path,
                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     import matplotlib.figure
@@ -342,7 +381,10 @@ def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path
     drawn = []
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, path, **kw: drawn.append(fig))
     doc = {"runs": {"learned, seed 0, 3D + RGB*": {"final": {"val_seen": {"sr": 0.812, "episodes": 1056}}},
-                    f"learned, seed 1, {table2.LONG}": {"final": {"val_unseen": {"sr": 0.3, "episodes": 1152}}}}}
+                    f"learned, seed 1, {table2.LONG}": {"final": {"val_unseen": {"sr": 0.3, "episodes": 1152}},
+                                                        "curve": [{"iteration": 200, "val_unseen_sr": 0.26},
+                                                                  {"iteration": 400, "val_unseen_sr": 0.30}]}},
+           "nav_curves": {f"{table2.ORACLE_NAV}, seed 1": [{"iteration": 200, "val_unseen_sr": 0.5}]}}
     blind = {f"no vision, seed {s}": {"val_unseen": {"sr": 0.19 + 0.01 * s}} for s in range(4)}
     oracle = {0: {"val_unseen": {"sr": 0.23, "episodes": 1152}}, 1: {"val_unseen": {"sr": 0.92, "episodes": 1152}}}
     table2.picture(doc, tmp_path / "t2.png", blind, oracle)
@@ -351,8 +393,13 @@ def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path
     squares = [line.get_xydata()[0] for line in axes[1].get_lines() if line.get_marker() == "s"]
     assert sorted(round(float(y), 2) for _, y in squares) == [0.23, 0.92] and len({x for x, _ in squares}) == 2
     assert not [line for line in axes[0].get_lines() if line.get_marker() == "s"]
+    # the late means: a cross where a run's curve has evaluations of the split (the control, oracle seed 1)
+    crosses = sorted(round(float(line.get_xydata()[0][1]), 2) for line in axes[1].get_lines()
+                     if line.get_marker() == "x")
+    assert crosses == [0.28, 0.5] and not [line for line in axes[0].get_lines() if line.get_marker() == "x"]
     top = table2.sr_interval(0.92, 1152)[1]
     assert axes[0].get_ylim()[1] >= top and axes[1].get_ylim()[1] >= top  # nothing clipped, one y for both
     labels = [t.get_text() for t in axes[-1].get_legend().get_texts()]
     assert [t for t in labels if t.startswith("no vision")] == list(blind)  # a line per seed, however many
     assert table2.LONG_LABEL in labels  # the control, beside row 2
+    assert sum("last 5 evaluations" in t for t in labels) == 1
