@@ -280,6 +280,23 @@ def sr_interval(sr: float, n: int) -> tuple[float, float]:
     return centre - half, centre + half
 
 
+def baselines(doc: dict) -> tuple[dict[str, dict[str, dict[str, float]]], dict[str, dict[str, float]]]:
+    """The no-vision runs the picture draws: legend label -> split -> final metrics, and label ->
+    split -> :func:`late_sr` (row 1's own no-vision run of each seed; else the navigation study's
+    seed 0, final only)."""
+    blind: dict[str, dict[str, dict[str, float]]] = {}
+    late: dict[str, dict[str, float]] = {}
+    for seed in seeds_of(doc):
+        run = doc["runs"].get(f"learned, seed {seed}, {BLIND}")
+        if run is not None:
+            label = f"no vision (row 1 with visual: none, seed {seed})"
+            blind[label] = run["final"]
+            late[label] = {split: v for split in SPLITS if (v := late_sr(run.get("curve", []), split)) is not None}
+    if not blind and "no-vision, seed 0" in doc:
+        blind = {"no vision (navigation study, seed 0)": doc["no-vision, seed 0"]}
+    return blind, late
+
+
 def _beside(i: int, n: int) -> float:
     """The x offset of the ``i``-th of ``n`` runs drawn side by side at one place (one per seed)."""
     return 0.08 * (i - (n - 1) / 2)
@@ -301,11 +318,13 @@ def _late_mark(ax, x: float, curve: list[dict], split: str, colour: str, label: 
 
 
 def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]] | None = None,
-            oracle_3d: dict[int, dict[str, dict[str, float]]] | None = None) -> None:
+            oracle_3d: dict[int, dict[str, dict[str, float]]] | None = None,
+            blind_late: dict[str, dict[str, float]] | None = None) -> None:
     """SR per row (one panel per split): a dot per seed with its 95 % interval, learned labels
     and oracle labels side by side (``oracle_3d``: seed -> split -> metrics of the navigation
     study's 3D run on oracle labels, drawn at row 1 when Table 2 has no oracle row), each
-    no-vision run (``blind``: its legend label -> split -> metrics) as a line; labelled, with a
+    no-vision run (``blind``: its legend label -> split -> metrics) as a line, and its late mean
+    (``blind_late``: the same label -> split -> :func:`late_sr`) as a paler line; labelled, with a
     caption."""
     import math
 
@@ -353,6 +372,9 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
             if split in final:
                 top = max(top, final[split]["sr"])
                 ax.axhline(final[split]["sr"], color="0.3", ls=ls, lw=1, label=label)
+            late = (blind_late or {}).get(label, {}).get(split)
+            if late is not None:
+                ax.axhline(late, color="0.7", ls=ls, lw=1.5, label=f"{label}: mean of its last {LATE} evaluations")
         ax.set_xticks(range(len(rows)), [f"{SETTINGS[r]['row']}: {r}" for r in rows], rotation=20, fontsize=8)
         ax.set_title(f"{split} ({'held-out scans' if split == 'val_unseen' else 'training scans, unseen paths'})",
                      fontsize=10)
@@ -439,12 +461,10 @@ def table(argv: list[str] | None) -> int:
     outcomes.save(outs, opath)
     args.out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc, indent=1, sort_keys=True) + "\n")
-    blind = {f"no vision (row 1 with visual: none, seed {seed})": doc["runs"][f"learned, seed {seed}, {BLIND}"]["final"]
-             for seed in seeds_of(doc) if f"learned, seed {seed}, {BLIND}" in doc["runs"]}
-    if not blind and "no-vision, seed 0" in doc:
-        blind = {"no vision (navigation study, seed 0)": doc["no-vision, seed 0"]}
+    blind, blind_late = baselines(doc)
     picture(doc, args.out / "table2.png", blind,
-            {seed: doc[f"{ORACLE_NAV}, seed {seed}"] for seed in seeds_of(doc) if f"{ORACLE_NAV}, seed {seed}" in doc})
+            {seed: doc[f"{ORACLE_NAV}, seed {seed}"] for seed in seeds_of(doc) if f"{ORACLE_NAV}, seed {seed}" in doc},
+            blind_late)
     for key, r in doc["runs"].items():
         cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}"
                           + (f" (last {LATE} evaluations {late:.3f})" if (late := late_sr(r["curve"], s)) is not None

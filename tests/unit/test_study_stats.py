@@ -373,6 +373,26 @@ def test_each_comparison_carries_its_late_difference_where_both_curves_are_known
     assert both["mean_late_sr_difference"] == pytest.approx(0.05)
 
 
+def test_each_no_vision_run_is_drawn_at_its_final_weights_and_at_its_late_mean(tmp_path: Path,
+                                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.figure
+    import table2
+
+    drawn = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, path, **kw: drawn.append(fig))
+    final = {"val_unseen": {"sr": 0.19, "episodes": 1152}}
+    doc = {"runs": {f"learned, seed 1, {table2.BLIND}": {"final": final, "curve": [
+        {"iteration": 200 * i, "val_unseen_sr": 0.1 + 0.01 * i} for i in range(1, 13)]}}}
+    blind, late = table2.baselines(doc)
+    label = "no vision (row 1 with visual: none, seed 1)"
+    assert blind == {label: final} and late == {label: {"val_unseen": pytest.approx(0.20)}}
+    table2.picture(doc, tmp_path / "t2.png", blind, None, late)
+    ys = sorted(round(float(line.get_ydata()[0]), 3) for line in drawn[0].axes[1].get_lines()
+                if line.get_linestyle() == "--")
+    assert ys == [0.19, 0.2]  # the final weights and the late mean, one line each
+    assert not [line for line in drawn[0].axes[0].get_lines() if line.get_linestyle() == "--"]  # no val_seen
+
+
 def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path: Path,
                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
     import matplotlib.figure
