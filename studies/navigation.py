@@ -129,13 +129,30 @@ def means(results: dict[str, dict], seeds: tuple[int, ...]) -> str:
     return "\n".join(rows)
 
 
-def late_means(results: dict[str, dict], last: int = 5) -> str:
+#: the whole-split evaluations a run's late mean averages (one every ``eval_every`` iterations, the
+#: last at the final weights): held-out SR moves 5-9 points between evaluations, so a difference
+#: of final weights is also read against the difference of these means (here and in table2.py)
+LATE = 5
+
+
+def late_entries(curve: list[dict], split: str, last: int = LATE) -> list[dict]:
+    """A run's last ``last`` curve entries that evaluated ``split`` whole (fewer if it has fewer)."""
+    return [c for c in curve if f"{split}_sr" in c][-last:]
+
+
+def late_sr(curve: list[dict], split: str, last: int = LATE) -> float | None:
+    """SR on ``split`` averaged over a run's last ``last`` whole-split evaluations (None if it has none)."""
+    ev = late_entries(curve, split, last)
+    return round(sum(c[f"{split}_sr"] for c in ev) / len(ev), 4) if ev else None
+
+
+def late_means(results: dict[str, dict], last: int = LATE) -> str:
     """SR on each split averaged over each run's last ``last`` evaluations (whole splits): how
     much of a gap is the luck of the final checkpoint, as markdown rows."""
     rows = [f"| run | split | SR, mean of the last {last} evaluations (iterations) |", "|---|---|---|"]
     for name, r in results.items():
         for split in r["metrics"]["final"]:
-            ev = [c for c in r["metrics"]["curve"] if f"{split}_sr" in c][-last:]
+            ev = late_entries(r["metrics"]["curve"], split, last)
             if not ev:
                 rows.append(f"| {name} | {split} | no evaluations (schedule.eval_every 0) |")
                 continue

@@ -29,7 +29,7 @@ from pathlib import Path
 import outcomes
 from backbone import learned_backbone
 from common import ROOT, engine, learned_segmenter, metrics, parser, run_stage, unit_seconds
-from navigation import episode_scores, pooled, variant_engine
+from navigation import LATE, episode_scores, late_entries, late_sr, pooled, variant_engine
 
 from vln3d.config import apply_overrides, build, load_config
 from vln3d.errors import Vln3dError
@@ -61,10 +61,6 @@ NAV_RUNS = (("no-vision, fold config", "no-vision", "3D > no vision"),
             ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
 #: the name of the navigation study's oracle-label row 1 here (its runs are "<this>, seed <n>")
 ORACLE_NAV = NAV_RUNS[1][1]
-#: the whole-split evaluations a run's late SR averages (one every ``eval_every`` iterations, the
-#: last at the final weights): held-out SR moves 5-9 points between evaluations, so a difference
-#: of final weights is also read against the difference of these means
-LATE = 5
 
 
 def run_key(name: str) -> tuple[str, int, str]:
@@ -207,14 +203,8 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
 
 
 def late_evaluations(curve: list[dict], split: str, last: int = LATE) -> list[float]:
-    """SR on ``split`` at a run's last ``last`` whole-split evaluations (fewer if it has fewer)."""
-    return [c[f"{split}_sr"] for c in curve if f"{split}_sr" in c][-last:]
-
-
-def late_sr(curve: list[dict], split: str, last: int = LATE) -> float | None:
-    """SR on ``split`` averaged over a run's last ``last`` whole-split evaluations (None if it has none)."""
-    ev = late_evaluations(curve, split, last)
-    return round(sum(ev) / len(ev), 4) if ev else None
+    """SR on ``split`` at a run's last ``last`` whole-split evaluations (navigation.late_entries)."""
+    return [c[f"{split}_sr"] for c in late_entries(curve, split, last)]
 
 
 def with_late(paired: dict[str, dict], curves: dict[str, list[dict]]) -> dict[str, dict]:
