@@ -207,6 +207,12 @@ def late_evaluations(curve: list[dict], split: str, last: int = LATE) -> list[fl
     return [c[f"{split}_sr"] for c in late_entries(curve, split, last)]
 
 
+def curves_of(doc: dict) -> dict[str, list[dict]]:
+    """run -> its recorded evaluations: Table 2's runs (a run recorded without a curve has none)
+    and the navigation study's runs read from this store (``nav_curves``)."""
+    return {**{k: r.get("curve", []) for k, r in doc["runs"].items()}, **doc.get("nav_curves", {})}
+
+
 def with_late(paired: dict[str, dict], curves: dict[str, list[dict]]) -> dict[str, dict]:
     """``paired`` with each comparison's ``late_sr_difference`` (the difference of its two runs'
     :func:`late_sr`) and ``late_sr_range`` (the least and greatest difference between their
@@ -445,8 +451,7 @@ def table(argv: list[str] | None) -> int:
                     print(f"comparisons with {name}, seed {seed} left out (not recorded, not in this store): {e}",
                           file=sys.stderr)
     doc["paired"].update(pairs(outs))
-    doc["paired"] = with_late(doc["paired"], {**{k: r["curve"] for k, r in doc["runs"].items()},
-                                              **doc.get("nav_curves", {})})
+    doc["paired"] = with_late(doc["paired"], curves_of(doc))
     doc["over_seeds"] = over_seeds(doc["paired"])
     outcomes.save(outs, opath)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -455,9 +460,10 @@ def table(argv: list[str] | None) -> int:
     picture(doc, args.out / "table2.png", blind,
             {seed: doc[f"{ORACLE_NAV}, seed {seed}"] for seed in seeds_of(doc) if f"{ORACLE_NAV}, seed {seed}" in doc},
             blind_late)
+    curves = curves_of(doc)
     for key, r in doc["runs"].items():
         cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}"
-                          + (f" (last {LATE} evaluations {late:.3f})" if (late := late_sr(r["curve"], s)) is not None
+                          + (f" (last {LATE} evaluations {late:.3f})" if (late := late_sr(curves[key], s)) is not None
                              else "") for s in r["final"])
         print(f"{key}: {cells}  ({r['seconds'] / 60:.0f} min)")
     for key, m in doc["paired"].items():

@@ -373,6 +373,20 @@ def test_each_comparison_carries_its_late_difference_where_both_curves_are_known
     assert both["mean_late_sr_difference"] == pytest.approx(0.05)
 
 
+def test_a_run_recorded_without_a_curve_has_no_late_difference() -> None:
+    import table2
+
+    curve = [{"iteration": 200, "val_unseen_sr": 0.3}]
+    doc = {"runs": {"learned, seed 0, 3D": {"final": {}, "curve": curve}, "learned, seed 0, no vision": {"final": {}}},
+           "nav_curves": {f"{table2.ORACLE_NAV}, seed 0": curve}}
+    assert table2.curves_of(doc) == {"learned, seed 0, 3D": curve, "learned, seed 0, no vision": [],
+                                     f"{table2.ORACLE_NAV}, seed 0": curve}
+    paired = {"learned, seed 0, val_unseen: 3D vs no vision": {"runs": ["learned, seed 0, 3D",
+                                                                        "learned, seed 0, no vision"]}}
+    assert "late_sr_difference" not in table2.with_late(paired, table2.curves_of(doc))[
+        "learned, seed 0, val_unseen: 3D vs no vision"]
+
+
 def test_each_no_vision_run_is_drawn_at_its_final_weights_and_at_its_late_mean(tmp_path: Path,
                                                                               monkeypatch: pytest.MonkeyPatch) -> None:
     import matplotlib.figure
