@@ -14,9 +14,10 @@ units, seed and schedule with ``train_navigator.visual: none``; where a seed has
 the navigation study's ``no-vision, fold config`` run, if it is in this store), and row 3 with
 ``"RGB long"`` (in the default: row 2 trained ``ablate.distill_iterations`` longer, as many updates
 as row 3, so that RGB* against RGB is not also 400 updates against none).
-Writes docs/results/table2.json, table2.png (SR per row with intervals, learned against oracle
-labels) and table2_outcomes.json: every run's per-instruction outcomes (studies/outcomes.py), so
-that the paired tests are computed from what is committed, whichever runs are in this store.
+Writes docs/results/table2.json, table2.md (its tables, studies/table2_md.py), table2.png (SR per
+row with intervals, learned against oracle labels) and table2_outcomes.json: every run's
+per-instruction outcomes (studies/outcomes.py), so that the paired tests are computed from what is
+committed, whichever runs are in this store.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import sys
 from pathlib import Path
 
 import outcomes
+import table2_md
 from backbone import learned_backbone
 from common import ROOT, engine, learned_segmenter, metrics, parser, run_stage, unit_seconds
 from navigation import LATE, episode_scores, late_entries, late_sr, pooled, variant_engine
@@ -71,6 +73,14 @@ def run_key(name: str) -> tuple[str, int, str]:
     if not seed.isdigit():
         raise ValueError(f"{name!r} is not a run name ('<labels>, seed <n>, <row>')")
     return labels, int(seed), rest
+
+
+def run_order(name: str) -> tuple[str, int, int]:
+    """Where a run goes in a table: by labelling, seed, then Table 2's rows and the controls in order
+    (the navigation study's runs, named ``<name>, seed <n>``, after their labelling's)."""
+    labels, seed, rest = run_key(name)
+    rows = [*SETTINGS, *CONTROLS]
+    return labels, seed, rows.index(rest) if rest in rows else len(rows)
 
 
 def load_table(path: Path) -> dict:
@@ -460,6 +470,7 @@ def table(argv: list[str] | None) -> int:
     picture(doc, args.out / "table2.png", blind,
             {seed: doc[f"{ORACLE_NAV}, seed {seed}"] for seed in seeds_of(doc) if f"{ORACLE_NAV}, seed {seed}" in doc},
             blind_late)
+    (args.out / "table2.md").write_text(table2_md.render(doc, run_order))
     curves = curves_of(doc)
     for key, r in doc["runs"].items():
         cells = "  ".join(f"{s} SR {r['final'][s]['sr']:.3f} SPL {r['final'][s]['spl']:.3f}"

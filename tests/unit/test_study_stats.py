@@ -317,6 +317,9 @@ def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: P
     assert written["runs"]["learned, seed 0, no vision"]["name"] == table2.BLIND  # only the control asked for ran
     assert written["paired"]["learned, seed 0, val_unseen: 3D vs no vision"]["only_a"] == 1
     assert (out / "table2.png").stat().st_size > 0
+    md = (out / "table2.md").read_text()  # the same document as Markdown
+    assert "| learned, seed 0, no vision | - / 0.500 / 0.400 | - / 0.500 / 0.400 | - | 1 |" in md  # no NE, no curve
+    assert "| learned, seed 0: 3D vs no vision | 3D > no vision | val_unseen | 1 / 0 |" in md
 
 
 def test_comparisons_of_two_seeds_are_summarised_over_the_seeds() -> None:
