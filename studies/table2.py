@@ -2,6 +2,7 @@
 
     python studies/table2.py --seeds 0 1                 # every row, both seeds (cached units are read back)
     python studies/table2.py --seeds 0 --rows 3D         # one row of one seed
+    python studies/table2.py --redraw                    # the files again from what they record, nothing run
 
 configs/table2.yaml through ``pipeline ablate``'s own function, once per training seed and per
 labelling: ``learned`` (the learned segmenter's labels, the paper's setting) and, for the rows
@@ -420,6 +421,9 @@ def arguments() -> argparse.ArgumentParser:
                          "row 1 and no vision with the navigator's dropout at 0.5 (not run unless named)")
     ap.add_argument("--oracle-rows", nargs="*", default=[], choices=list(SETTINGS),
                     help="also run these rows on the mesh oracle's labels")
+    ap.add_argument("--redraw", action="store_true",
+                    help="run nothing: rewrite --out's table, picture and table2.md from the runs and outcomes "
+                         "it records (no store needed)")
     return ap
 
 
@@ -429,7 +433,7 @@ def table(argv: list[str] | None) -> int:
     path, opath = args.out / "table2.json", args.out / "table2_outcomes.json"
     doc = load_table(path)
     outs = outcomes.load(opath)
-    for seed in args.seeds:
+    for seed in [] if args.redraw else args.seeds:
         table_rows = [r for r in args.rows if r not in CONTROLS]
         for name in (c for c in CONTROLS if c in args.rows):
             cfg = config_for("learned", seed, table_rows or [CONTROLS[name][0]], args.store)

@@ -320,6 +320,18 @@ def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: P
     md = (out / "table2.md").read_text()  # the same document as Markdown
     assert "| learned, seed 0, no vision | - / 0.500 / 0.400 | - / 0.500 / 0.400 | - | 1 |" in md  # no NE, no curve
     assert "| learned, seed 0: 3D vs no vision | 3D > no vision | val_unseen | 1 / 0 |" in md
+    before = {f: (out / f).read_bytes() for f in ("table2.json", "table2_outcomes.json", "table2.md")}
+    (out / "table2.md").unlink()
+
+    def no_run(*_: object) -> None:
+        raise AssertionError("--redraw ran a unit")
+
+    monkeypatch.setattr(table2, "config_for", no_run)
+    monkeypatch.setattr(table2, "control_run", no_run)
+    monkeypatch.setattr(table2, "variant_engine", no_run)
+    assert table2.main(["--redraw", "--out", str(out), "--store", str(tmp_path / "s")]) == 0
+    assert {f: (out / f).read_bytes() for f in before} == before  # the same files from what they record
+    assert not (tmp_path / "s").exists()
 
 
 def test_comparisons_of_two_seeds_are_summarised_over_the_seeds() -> None:
