@@ -19,7 +19,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from common import ROOT, engine, metrics, parser, run_stage, unit_seconds
+from common import ROOT, engine, metrics, parser, print_kernel_note, run_stage, unit_seconds
 from segmenter import labels_of
 
 from vln3d.cli import main as cli
@@ -70,6 +70,7 @@ def main() -> int:
     from vln3d.models.tagger import presence, scores
 
     args = parser(__doc__).parse_args()
+    print_kernel_note()
     torch.set_num_threads(1)
     path, params = learned_backbone(args.store)
     eng = engine("segmenter.yaml", [], args.store, ROOT / "manifests" / "segmenter")

@@ -4,6 +4,10 @@ pipeline on a store, read a unit's metrics back, and the common command-line opt
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
+import sys
+import tempfile
 from pathlib import Path
 
 from vln3d.config import apply_overrides, load_config
@@ -11,6 +15,11 @@ from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import outputs, unit_record
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the instruction set of torch's kernels behind every committed result in docs/results (a 2-core
+#: AMD EPYC without AVX-512); float training gives those bytes back on another CPU only with
+#: torch's two kernel families capped at it (docs/engine.md, "Float stages on another CPU")
+RECORDED_ISA = "AVX2"
+CAPS = "ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2"
 
 
 def engine(config: str, overrides: list[str], store: Path, manifests: Path) -> Engine:
@@ -52,7 +61,17 @@ def learned_segmenter(store: Path) -> Path:
     if not (folder / "config.json").is_file():
         out = outputs(eng, "train_segmenter@*")
         folder.parent.mkdir(parents=True, exist_ok=True)
-        export_pretrained(out["config"], Path(out["weights"]), folder)
+        # exported beside it, then renamed: a study beside this one (sharing the unit) never
+        # reads the folder half written, and of two exports of one unit the first to land stays
+        part = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
+        export_pretrained(out["config"], Path(out["weights"]), part)
+        try:
+            part.rename(folder)
+        except OSError:
+            shutil.rmtree(part)
+            if not (folder / "config.json").is_file():
+                raise SystemExit(f"{folder}: a segmenter folder without config.json is in the way "
+                                 "(an export cut off by an older version): remove it and rerun") from None
     return folder
 
 
@@ -66,3 +85,32 @@ def parser(doc: str) -> argparse.ArgumentParser:
     ap.add_argument("--store", type=Path, default=ROOT / "store")
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "results")
     return ap
+
+
+def kernel_note(isa: str, cpu_flags: str, env: dict[str, str]) -> str | None:
+    """One line for a study to print when this machine's torch kernels are not the ones the
+    committed results were computed with (``isa``: torch's dispatched ISA, ``cpu_flags`` as a
+    run record names them): its training curves will part from the committed ones in the last
+    digits, then further. None when they are the same."""
+    onednn = env.get("ONEDNN_MAX_CPU_ISA") or env.get("DNNL_MAX_CPU_ISA")
+    wide = "avx512f" in cpu_flags.split() and (onednn or "").upper() != RECORDED_ISA
+    if isa == RECORDED_ISA and not wide:
+        return None
+    if isa not in (RECORDED_ISA, "AVX512"):
+        return (f"note: torch runs {isa} kernels here, not {RECORDED_ISA} as for the committed results "
+                "(docs/results): float training will not give their bytes on this CPU")
+    parts = ([f"ATen {isa}"] if isa != RECORDED_ISA else []) + (["oneDNN AVX-512"] if wide else [])
+    what = " and ".join(parts)
+    return (f"note: torch runs {what} kernels here; the committed results (docs/results) were computed with "
+            f"{RECORDED_ISA}: for their bytes, run with {CAPS}")
+
+
+def print_kernel_note() -> None:
+    """:func:`kernel_note` for this machine and process, to stderr, if there is one."""
+    import torch
+
+    from vln3d.cpuinfo import cpu_environment
+
+    note = kernel_note(str(torch.backends.cpu.get_cpu_capability()), cpu_environment()["cpu_flags"], dict(os.environ))
+    if note:
+        print(note, file=sys.stderr)

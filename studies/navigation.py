@@ -19,7 +19,7 @@ import math
 import sys
 from pathlib import Path
 
-from common import ROOT, engine, metrics, parser, run_stage
+from common import ROOT, engine, metrics, parser, print_kernel_note, run_stage
 
 #: variant -> (config, overrides)
 VARIANTS: dict[str, tuple[str, list[str]]] = {
@@ -216,6 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", action="append", default=[], choices=list(VARIANTS),
                     help="run these variants (default: all); the JSON keeps the others' recorded results")
     args = ap.parse_args(argv)
+    print_kernel_note()
     args.out.mkdir(parents=True, exist_ok=True)
     seeds = tuple(dict.fromkeys(args.seeds))
     chosen = args.only or list(VARIANTS)

@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from common import engine, learned_labels, parser, run_stage, unit_seconds
+from common import engine, learned_labels, parser, print_kernel_note, run_stage, unit_seconds
 
 #: variant -> (config, overrides); LEARNED in the overrides: the learned segmenter's labels
 #: (configs/segmenter.yaml, exported; studies/common.learned_labels) instead of the mesh oracle's
@@ -151,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = parser(__doc__)
     ap.add_argument("--only", action="append", default=[], choices=sorted(VARIANTS))
     args = ap.parse_args(argv)
+    print_kernel_note()
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "region_query.json"
     results = json.loads(path.read_text()) if path.exists() else {}

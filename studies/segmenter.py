@@ -18,7 +18,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from common import ROOT, engine, learned_segmenter, metrics, parser, unit_seconds
+from common import ROOT, engine, learned_segmenter, metrics, parser, print_kernel_note, unit_seconds
 
 from vln3d.config import apply_overrides, load_config
 from vln3d.models.seg_training import NUM_CLASSES, ade_names, confusion, iou_scores
@@ -49,6 +49,7 @@ def through_hf(model_dir: Path, scans: list[str], store: Path) -> Engine:
 
 def main() -> int:
     args = parser(__doc__).parse_args()
+    print_kernel_note()
     folder = learned_segmenter(args.store)
     eng = engine("segmenter.yaml", [], args.store, ROOT / "manifests" / "segmenter")
     m = metrics(eng, "train_segmenter")

@@ -31,7 +31,7 @@ from pathlib import Path
 import outcomes
 import table2_md
 from backbone import learned_backbone
-from common import ROOT, engine, learned_segmenter, metrics, parser, run_stage, unit_seconds
+from common import ROOT, engine, learned_segmenter, metrics, parser, print_kernel_note, run_stage, unit_seconds
 from navigation import LATE, episode_scores, late_entries, late_sr, pooled, variant_engine
 
 from vln3d.config import apply_overrides, build, load_config
@@ -430,6 +430,7 @@ def arguments() -> argparse.ArgumentParser:
 def table(argv: list[str] | None) -> int:
     """Run the rows asked for (cached units are read back) and write the table, outcomes, picture."""
     args = arguments().parse_args(argv)
+    print_kernel_note()
     path, opath = args.out / "table2.json", args.out / "table2_outcomes.json"
     doc = load_table(path)
     outs = outcomes.load(opath)

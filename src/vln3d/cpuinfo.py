@@ -13,9 +13,12 @@ import functools
 import os
 import sys
 
-# Environment switches that select CPU code paths (set by CI's second smoke run).
-SWITCHES = ("NPY_DISABLE_CPU_FEATURES", "ATEN_CPU_CAPABILITY", "NUMBA_CPU_NAME", "NUMBA_NUM_THREADS",
-            "JSIMD_FORCENONE", "OPENBLAS_CORETYPE", "OMP_NUM_THREADS")
+# Environment switches that select CPU code paths (set by CI's second smoke run; ATen's and
+# oneDNN's caps also by a user who reproduces float training recorded on another CPU:
+# docs/engine.md, "Float stages on another CPU").
+SWITCHES = ("NPY_DISABLE_CPU_FEATURES", "ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA", "MKL_CBWR",
+            "MKL_ENABLE_INSTRUCTIONS", "NUMBA_CPU_NAME", "NUMBA_NUM_THREADS", "JSIMD_FORCENONE", "OPENBLAS_CORETYPE",
+            "OMP_NUM_THREADS")
 _FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512vl", "avx512_vnni", "amx_tile")
 
 

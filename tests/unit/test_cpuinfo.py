@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from vln3d.cpuinfo import cpu_environment
+from vln3d.cpuinfo import SWITCHES, cpu_environment
 
 
 def test_the_cpu_and_each_librarys_code_path_are_named(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -13,14 +13,14 @@ def test_the_cpu_and_each_librarys_code_path_are_named(monkeypatch: pytest.Monke
     import torch
 
     monkeypatch.setenv("ATEN_CPU_CAPABILITY", "default")
+    monkeypatch.setenv("ONEDNN_MAX_CPU_ISA", "AVX2")  # torch's other kernel family (convolutions)
     env = cpu_environment()
     assert env["cpu"] and env["cpu_count"].isdigit()
     assert env["isa_torch"] == str(torch.backends.cpu.get_cpu_capability())
     assert env["isa_numpy"]  # baseline + the dispatched targets this CPU has
     assert env["isa_numba"]
     assert "ATEN_CPU_CAPABILITY=default" in env["cpu_switches"]
-    monkeypatch.delenv("ATEN_CPU_CAPABILITY")
-    for k in ("NPY_DISABLE_CPU_FEATURES", "NUMBA_CPU_NAME", "NUMBA_NUM_THREADS", "JSIMD_FORCENONE",
-              "OPENBLAS_CORETYPE", "OMP_NUM_THREADS"):
+    assert "ONEDNN_MAX_CPU_ISA=AVX2" in env["cpu_switches"]
+    for k in SWITCHES:
         monkeypatch.delenv(k, raising=False)
     assert "cpu_switches" not in cpu_environment()

@@ -452,3 +452,16 @@ def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path
     assert [t for t in labels if t.startswith("no vision")] == list(blind)  # a line per seed, however many
     assert table2.LONG_LABEL in labels  # the control, beside row 2
     assert sum("last 5 evaluations" in t for t in labels) == 1
+
+
+def test_a_study_names_the_kernels_that_keep_it_from_the_committed_bytes() -> None:
+    from common import CAPS, kernel_note
+
+    avx512 = "sse4_2 avx avx2 fma avx512f avx512bw"
+    assert kernel_note("AVX2", "sse4_2 avx avx2 fma", {}) is None  # the committed results' machine
+    assert kernel_note("AVX2", avx512, {"ONEDNN_MAX_CPU_ISA": "AVX2"}) is None  # capped: the same bytes
+    both = kernel_note("AVX512", avx512, {})
+    assert "ATen AVX512 and oneDNN AVX-512" in both and CAPS in both
+    onednn = kernel_note("AVX2", avx512, {"ATEN_CPU_CAPABILITY": "avx2"})  # ATen capped, oneDNN not
+    assert "oneDNN AVX-512" in onednn and "ATen" not in onednn
+    assert "will not give their bytes" in kernel_note("DEFAULT", "sse4_2", {})
