@@ -16,8 +16,9 @@ from vln3d.pipeline.read import outputs, unit_record
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the instruction set of torch's kernels behind every committed result in docs/results (a 2-core
-#: AMD EPYC without AVX-512); float training gives those bytes back on another CPU only with
-#: torch's two kernel families capped at it (docs/engine.md, "Float stages on another CPU")
+#: AMD EPYC without AVX-512); the learned models' training gives those bytes back on another CPU
+#: only with torch's two kernel families capped at it, the navigator's not even then
+#: (docs/engine.md, "Float stages on another CPU")
 RECORDED_ISA = "AVX2"
 CAPS = "ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2"
 
@@ -102,7 +103,8 @@ def kernel_note(isa: str, cpu_flags: str, env: dict[str, str]) -> str | None:
     parts = ([f"ATen {isa}"] if isa != RECORDED_ISA else []) + (["oneDNN AVX-512"] if wide else [])
     what = " and ".join(parts)
     return (f"note: torch runs {what} kernels here; the committed results (docs/results) were computed with "
-            f"{RECORDED_ISA}: for their bytes, run with {CAPS}")
+            f"{RECORDED_ISA}: run with {CAPS} for the learned models' bytes (segmenter, backbone, "
+            "pretrain; the navigator's runs differ on another CPU even so: docs/engine.md)")
 
 
 def print_kernel_note() -> None:
