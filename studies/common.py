@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import argparse
 import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
+from vln3d.atomic import publishing_dir
 from vln3d.config import apply_overrides, load_config
 from vln3d.pipeline import Engine, run
 from vln3d.pipeline.read import outputs, unit_record
@@ -61,18 +60,13 @@ def learned_segmenter(store: Path) -> Path:
     folder = store / "models" / f"segmenter-{rec['key'].split(':')[1][:12]}"
     if not (folder / "config.json").is_file():
         out = outputs(eng, "train_segmenter@*")
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        # exported beside it, then renamed: a study beside this one (sharing the unit) never
-        # reads the folder half written, and of two exports of one unit the first to land stays
-        part = Path(tempfile.mkdtemp(prefix=f".{folder.name}-", dir=folder.parent))
-        export_pretrained(out["config"], Path(out["weights"]), part)
-        try:
-            part.rename(folder)
-        except OSError:
-            shutil.rmtree(part)
-            if not (folder / "config.json").is_file():
-                raise SystemExit(f"{folder}: a segmenter folder without config.json is in the way "
-                                 "(an export cut off by an older version): remove it and rerun") from None
+        # a study beside this one (sharing the unit) never reads the folder half written, and of
+        # two exports of one unit the first to land stays
+        with publishing_dir(folder) as part:
+            export_pretrained(out["config"], Path(out["weights"]), part)
+        if not (folder / "config.json").is_file():
+            raise SystemExit(f"{folder}: a segmenter folder without config.json is in the way "
+                             "(an export cut off by an older version): remove it and rerun")
     return folder
 
 

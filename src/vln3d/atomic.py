@@ -1,7 +1,8 @@
 """Writing files so readers see the old one or the new one, never a mix (a leaf module).
 
 Every file vln3d replaces goes through here: run records and manifests, training checkpoints,
-exports and written checkpoints. ``durable`` also fsyncs the file and its folder, so a power cut
+exports and written checkpoints; a folder written once for others to read (an exported model)
+goes through :func:`publishing_dir`. ``durable`` also fsyncs the file and its folder, so a power cut
 cannot leave a renamed but empty file (the store's commit markers need that; scratch files not).
 """
 
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -49,3 +51,23 @@ def write_bytes(path: Path, data: bytes, *, durable: bool = True) -> None:
     """Replace ``path`` by ``data`` atomically."""
     with replacing(path, durable=durable) as tmp:
         tmp.write_bytes(data)
+
+
+@contextlib.contextmanager
+def publishing_dir(path: Path) -> Iterator[Path]:
+    """A fresh folder beside ``path`` to fill; on success it is renamed to ``path``, so a reader
+    sees no folder or a whole one. For a folder whose content is fixed by its name (a unit's
+    export): if ``path`` appeared meanwhile (another writer landed first) it stays and the new
+    folder is removed. On an exception the new folder is removed and ``path`` left as it was."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}-"))
+    try:
+        yield tmp
+        try:
+            os.rename(tmp, path)
+        except OSError:
+            if not path.is_dir():
+                raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
