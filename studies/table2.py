@@ -432,6 +432,10 @@ def table(argv: list[str] | None) -> int:
     args = arguments().parse_args(argv)
     print_kernel_note()
     path, opath = args.out / "table2.json", args.out / "table2_outcomes.json"
+    missing = [f for f in (path, opath) if args.redraw and not f.is_file()]
+    if missing:
+        raise ValueError(f"--redraw: {missing[0]} does not exist: give the --out that holds table2.json and "
+                         "table2_outcomes.json (nothing was written)")
     doc = load_table(path)
     outs = outcomes.load(opath)
     for seed in [] if args.redraw else args.seeds:

@@ -286,8 +286,8 @@ def test_a_table_that_is_not_one_is_named_and_left_alone(tmp_path: Path, capsys:
     assert bad.read_text() == text and not (tmp_path / "s").exists()
 
 
-def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: Path,
-                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
     """The study's loop writes the baseline's entry and per-instruction outcomes (its unit is
     stubbed: training it is an hour), and row 1's recorded outcomes are paired with it."""
     from types import SimpleNamespace
@@ -332,6 +332,11 @@ def test_the_no_vision_run_is_recorded_in_the_table_and_its_outcomes(tmp_path: P
     assert table2.main(["--redraw", "--out", str(out), "--store", str(tmp_path / "s")]) == 0
     assert {f: (out / f).read_bytes() for f in before} == before  # the same files from what they record
     assert not (tmp_path / "s").exists()
+    elsewhere = tmp_path / "typo"
+    elsewhere.mkdir()
+    assert table2.main(["--redraw", "--out", str(elsewhere)]) == 2  # nothing to redraw: said, not written
+    assert "--redraw: " + str(elsewhere / "table2.json") + " does not exist" in capsys.readouterr().err
+    assert list(elsewhere.iterdir()) == []
 
 
 def test_comparisons_of_two_seeds_are_summarised_over_the_seeds() -> None:
