@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from vln3d.cli import main
+from vln3d.errors import Vln3dError
 from vln3d.models.seg_training import VOID, confusion, iou_scores
 
 TINY = ["--set", "train_segmenter.model.hidden_sizes=[8,16,24,32]", "--set", "train_segmenter.model.depths=[1,1,1,1]",
@@ -32,7 +33,8 @@ def test_iou_is_counted_as_mmsegmentation_counts_it() -> None:
 
 
 @pytest.mark.slow
-def test_a_segmenter_learned_on_one_scan_is_scored_on_the_other_and_loads_as_hf(tmp_path: Path, capsys) -> None:
+def test_a_segmenter_learned_on_one_scan_is_scored_on_the_other_and_loads_as_hf(tmp_path: Path, capsys,
+                                                                                 monkeypatch) -> None:
     flags = ["--store", str(tmp_path / "store"), "--manifests", str(tmp_path / "m"),
              "--set", "dataset.synthetic.scans=2", "--set", "dataset.synthetic.width=48",
              "--set", "dataset.synthetic.height=40", "--set", "dataset.synthetic.episodes_per_scan=4"]
@@ -58,6 +60,22 @@ def test_a_segmenter_learned_on_one_scan_is_scored_on_the_other_and_loads_as_hf(
     assert {"config.json", "model.safetensors", "preprocessor_config.json"} <= {f.name for f in out.iterdir()}
     assert main(["export", "segmenter", "--out", str(out), *flags, *seg]) == 2  # never over a folder with files
     assert "not an empty folder" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()  # an empty --out is filled
+    assert main(["export", "segmenter", "--out", str(empty), *flags, *seg]) == 0
+    assert sorted(f.name for f in empty.iterdir()) == sorted(f.name for f in out.iterdir())
+    capsys.readouterr()
+
+    def half_written(config, weights, folder: Path) -> None:
+        (folder / "config.json").write_text("{}")
+        raise Vln3dError("the disk is full")
+
+    monkeypatch.setattr("vln3d.models.seg_training.export_pretrained", half_written)
+    broken = tmp_path / "broken"
+    assert main(["export", "segmenter", "--out", str(broken), *flags, *seg]) == 2
+    assert "the disk is full" in capsys.readouterr().err
+    assert not broken.exists() and not [f for f in tmp_path.iterdir() if f.name.startswith(".broken")]
+    monkeypatch.undo()
     # the exported folder through the unchanged hf path of the default pipeline's segment
     hf = ["--set", "segment.segmenter=hf", "--set", f"segment.model_dir={out}", "--set", "segment.mcap=false"]
     learned = [*flags[:2], "--manifests", str(tmp_path / "m-hf"), *flags[4:]]

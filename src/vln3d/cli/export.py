@@ -13,7 +13,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from vln3d.atomic import replacing, write_bytes
+from vln3d.atomic import publishing_dir, replacing, write_bytes
 from vln3d.cli.args import command, command_flags, common, plural
 from vln3d.cli.common import engine_of
 from vln3d.errors import Vln3dError
@@ -138,8 +138,6 @@ def _export_navigator(engine: Engine, args: argparse.Namespace, flags: str) -> i
 
 def _export_segmenter(engine: Engine, args: argparse.Namespace, flags: str) -> int:
     """train_segmenter's model as a ``save_pretrained`` folder (what ``segment.segmenter: hf`` loads)."""
-    import os
-
     from vln3d.models.seg_training import export_pretrained
     from vln3d.pipeline.read import stage_records
     from vln3d.store.codecs import load_artifact
@@ -152,17 +150,8 @@ def _export_segmenter(engine: Engine, args: argparse.Namespace, flags: str) -> i
     records, which = stage_records(engine, "train_segmenter", flags)
     (rec,) = records.values()
     config = load_artifact(engine.objects, rec["outputs"]["config"])
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    try:
+    with publishing_dir(out) as tmp:  # lands whole over the empty --out (checked above), or not at all
         export_pretrained(config, Path(load_artifact(engine.objects, rec["outputs"]["weights"])), tmp)
-        if out.exists():
-            out.rmdir()  # empty (checked above)
-        os.replace(tmp, out)
-    finally:
-        if tmp.exists():
-            import shutil
-
-            shutil.rmtree(tmp)
     miou = load_artifact(engine.objects, rec["outputs"]["metrics"])["final"]["val"]["miou"]
     print(f"wrote the segmenter (held-out mIoU {miou}) to {out} from {which}, key {rec['key'][:19]}...; use it: "
           f"--set segment.segmenter=hf --set segment.model_dir={shlex.quote(str(out))}")
