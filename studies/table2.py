@@ -340,7 +340,7 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(SPLITS), figsize=(13, 4.8), dpi=110, sharey=True)
+    fig, axes = plt.subplots(1, len(SPLITS), figsize=(16, 4.8), dpi=110, sharey=True)
     rows = list(SETTINGS)
     at = list(enumerate(rows))
     learned, oracle = {"fmt": "o", "color": "tab:red"}, {"fmt": "o", "color": "tab:blue"}
@@ -390,7 +390,8 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylim(0, min(1.0, math.ceil(top * 10 + 0.2) / 10))  # shared y
     axes[0].set_ylabel("success rate (fraction, 95 % Wilson interval)")
-    axes[-1].legend(fontsize=7, loc="upper right")  # the held-out panel's top is empty
+    # beside the panels, not over them: a run can reach any height of either
+    axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     fig.text(0.01, 0.01, "The paper's Table 2 on the study's synthetic scans, every input learned from the 8 training "
              "scans: F_sem from configs/fold.yaml's encoder, RGB from train_backbone's ResNet-18, labels from "
              "train_segmenter (red) or the mesh oracle (blue). One dot per training seed (its final weights); a "

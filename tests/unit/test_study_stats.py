@@ -457,6 +457,10 @@ def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path
     assert [t for t in labels if t.startswith("no vision")] == list(blind)  # a line per seed, however many
     assert table2.LONG_LABEL in labels  # the control, beside row 2
     assert sum("last 5 evaluations" in t for t in labels) == 1
+    # the legend beside the panels, over no data (it hid a held-out SR of 0.42 when inside)
+    drawn[0].canvas.draw()
+    box = axes[-1].get_legend().get_window_extent()
+    assert all(not box.overlaps(ax.get_window_extent()) for ax in axes)
 
 
 def test_a_study_names_the_kernels_that_keep_it_from_the_committed_bytes() -> None:
