@@ -2,6 +2,7 @@
 
     python studies/table2.py --seeds 0 1                 # every row, both seeds (cached units are read back)
     python studies/table2.py --seeds 0 --rows 3D         # one row of one seed
+    python studies/table2.py --seeds 2 --rows --oracle-rows 3D "RGB*"   # rows 1 and 3 on the mesh labels only
     python studies/table2.py --redraw                    # the files again from what they record, nothing run
 
 configs/table2.yaml through ``pipeline ablate``'s own function, once per training seed and per
@@ -9,7 +10,9 @@ labelling: ``learned`` (the learned segmenter's labels, the paper's setting) and
 given with ``--oracle-rows``, ``oracle`` (the mesh labels), both with the learned RGB backbone.
 The learned models come from their cached units (studies/common.learned_segmenter,
 studies/backbone.learned_backbone). Each row is compared with its comparison row on the same
-instructions (exact McNemar, the SR difference and its 95 % interval), and row 1 with its
+instructions (exact McNemar, the SR difference and its 95 % interval), each row on learned labels
+with the same row on the oracle's (where both ran; a row that reads no labels, row 2 and the
+controls ``RGB long`` and ``no vision``, is one run for both labellings), and row 1 with its
 no-vision baseline (``--rows ... "no vision"``, in the default: row 1's config, labels, upstream
 units, seed and schedule with ``train_navigator.visual: none``; where a seed has none recorded,
 the navigation study's ``no-vision, fold config`` run, if it is in this store), and row 3 with
@@ -64,6 +67,11 @@ NAV_RUNS = (("no-vision, fold config", "no-vision", "3D > no vision"),
             ("3D fold", "3D on oracle labels (navigation study)", "learned labels keep the 3D branch"))
 #: the name of the navigation study's oracle-label row 1 here (its runs are "<this>, seed <n>")
 ORACLE_NAV = NAV_RUNS[1][1]
+#: the rows and controls that read no labels (no F_sem, no teacher): one run serves both labellings
+NO_LABELS = ("RGB", LONG, BLIND)
+#: what pairing a row on learned labels with the same row on the oracle's asks (``--oracle-rows``)
+ORACLE_CLAIM = "learned labels cost the row nothing"
+ORACLE_CLAIMS = {"3D": "learned labels keep the 3D branch"}
 
 
 def run_key(name: str) -> tuple[str, int, str]:
@@ -178,25 +186,28 @@ def row_scores(config, row: str, store: Path) -> dict[str, dict]:
 
 def pairs(outs: outcomes.Doc) -> dict[str, dict]:
     """Every paired comparison whose two runs have recorded outcomes: each row against its
-    comparison row (same labels and seed), row 1 against the no-vision run and (learned
-    labels) against row 1 on the oracle's labels (Table 2's, else the navigation study's), and
-    the navigation study's oracle-label row 1 against row 1's own no-vision run."""
+    comparison row (same labels and seed), row 1 (either labelling) against the no-vision run,
+    each row on learned labels against the same row on the oracle's labels (row 1: Table 2's,
+    else the navigation study's), and the navigation study's oracle-label row 1 against row 1's
+    own no-vision run."""
     got = {}
     for run in outs["runs"]:
         if run.partition(", seed ")[0] not in ("learned", "oracle"):  # the navigation study's runs
             continue
         labels, seed, row = run_key(run)
         tag = f"{labels}, seed {seed}"
-        against = [(b, f"{tag}, {b}", claim) for a, b, claim in COMPARISONS if a == row]
+        # a comparison row that reads no labels is the same run for both labellings: the learned one's
+        against = [(b, f"{'learned' if b in NO_LABELS else labels}, seed {seed}, {b}", claim)
+                   for a, b, claim in COMPARISONS if a == row]
         if row == "3D":
-            own = f"{tag}, {BLIND}"  # the baseline on row 1's own config, else the navigation study's
+            own = f"learned, seed {seed}, {BLIND}"  # the baseline on row 1's own config, else the navigation study's
             against.append((BLIND, own, "3D > no vision") if own in outs["runs"]
                            else ("no-vision", f"no-vision, seed {seed}", "3D > no vision"))
-            oracle = f"oracle, seed {seed}, 3D"
-            if labels == "learned" and oracle in outs["runs"]:
-                against.append(("3D (oracle labels)", oracle, "learned labels keep the 3D branch"))
-            elif labels == "learned":
-                against.append((ORACLE_NAV, f"{ORACLE_NAV}, seed {seed}", "learned labels keep the 3D branch"))
+        oracle = f"oracle, seed {seed}, {row}"
+        if labels == "learned" and oracle in outs["runs"]:  # the same row on the mesh oracle's labels
+            against.append((f"{row} (oracle labels)", oracle, ORACLE_CLAIMS.get(row, ORACLE_CLAIM)))
+        if labels == "learned" and row == "3D":  # and with the navigation study's row 1 on the oracle's labels
+            against.append((ORACLE_NAV, f"{ORACLE_NAV}, seed {seed}", ORACLE_CLAIMS[row]))
         for name, other, claim in against:
             for split in SPLITS:
                 if outcomes.has(outs, run, split) and outcomes.has(outs, other, split):
@@ -329,7 +340,8 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
             blind_late: dict[str, dict[str, float]] | None = None) -> None:
     """SR per row (one panel per split): a dot per seed with its 95 % interval, learned labels
     and oracle labels side by side (``oracle_3d``: seed -> split -> metrics of the navigation
-    study's 3D run on oracle labels, drawn at row 1 when Table 2 has no oracle row), each
+    study's 3D run on oracle labels: squares at row 1, beside Table 2's own row 1 on oracle labels
+    where it has one), each
     no-vision run (``blind``: its legend label -> split -> metrics) as a line, and its late mean
     (``blind_late``: the same label -> split -> :func:`late_sr`) as a paler line; labelled, with a
     caption."""
@@ -365,15 +377,15 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
                     shown = True
                     crossed |= _late_mark(ax, at_x, r.get("curve", []), split, style["color"],
                                           None if crossed else late_label)
-        if not any(k.startswith("oracle") for k in doc["runs"]):
-            nav = sorted(s for s, final in (oracle_3d or {}).items() if split in final)
-            for si, seed in enumerate(nav):
-                top = max(top, _dot(ax, 0.15 + _beside(si, len(nav)), oracle_3d[seed][split],
-                                    None if si else "mesh-oracle labels (configs/fold.yaml, navigation study)",
-                                    {**oracle, "fmt": "s"}))
-                crossed |= _late_mark(ax, 0.15 + _beside(si, len(nav)),
-                                      doc.get("nav_curves", {}).get(f"{ORACLE_NAV}, seed {seed}", []), split,
-                                      oracle["color"], None if crossed else late_label)
+        nav = sorted(s for s, final in (oracle_3d or {}).items() if split in final)
+        nav_x = 0.38 if any(run_key(k)[::2] == ("oracle", "3D") for k in doc["runs"]) else 0.15  # beside Table 2's
+        for si, seed in enumerate(nav):
+            top = max(top, _dot(ax, nav_x + _beside(si, len(nav)), oracle_3d[seed][split],
+                                None if si else "mesh-oracle labels (configs/fold.yaml, navigation study)",
+                                {**oracle, "fmt": "s"}))
+            crossed |= _late_mark(ax, nav_x + _beside(si, len(nav)),
+                                  doc.get("nav_curves", {}).get(f"{ORACLE_NAV}, seed {seed}", []), split,
+                                  oracle["color"], None if crossed else late_label)
         for i, (label, final) in enumerate((blind or {}).items()):
             ls = ("--", ":", "-.")[i % 3]
             if split in final:
@@ -394,7 +406,8 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
     axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     fig.text(0.01, 0.01, "The paper's Table 2 on the study's synthetic scans, every input learned from the 8 training "
              "scans: F_sem from configs/fold.yaml's encoder, RGB from train_backbone's ResNet-18, labels from "
-             "train_segmenter (red) or the mesh oracle (blue). One dot per training seed (its final weights); a "
+             "train_segmenter (red) or the mesh oracle (blue; row 2 reads no labels). One dot per training seed "
+             "(its final weights); a "
              f"cross: the same run's mean SR over its last {LATE} whole-split evaluations, 200 iterations apart; "
              "python studies/table2.py.", fontsize=7.5, wrap=True)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
@@ -416,10 +429,11 @@ def arguments() -> argparse.ArgumentParser:
     when named), --oracle-rows, and common.parser's --store and --out."""
     ap = parser(__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    ap.add_argument("--rows", nargs="+", default=[*SETTINGS, *DEFAULT_CONTROLS], choices=[*SETTINGS, *CONTROLS],
+    ap.add_argument("--rows", nargs="*", default=[*SETTINGS, *DEFAULT_CONTROLS], choices=[*SETTINGS, *CONTROLS],
                     help=f"Table 2's rows, and the controls (learned labels): {BLIND!r}, row 1 with visual: none; "
                          f"{LONG!r}, row 2 trained as many updates as row 3; {DROP!r} and {BLIND_DROP!r}, "
-                         "row 1 and no vision with the navigator's dropout at 0.5 (not run unless named)")
+                         "row 1 and no vision with the navigator's dropout at 0.5 (not run unless named); "
+                         "--rows with none: no row on learned labels (only --oracle-rows)")
     ap.add_argument("--oracle-rows", nargs="*", default=[], choices=list(SETTINGS),
                     help="also run these rows on the mesh oracle's labels")
     ap.add_argument("--redraw", action="store_true",

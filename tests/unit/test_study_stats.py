@@ -254,6 +254,38 @@ def test_rgb_star_is_paired_with_the_long_rgb_control_and_the_control_with_rgb()
     assert (m["claim"], m["only_a"], m["only_b"]) == ("more updates help RGB", 1, 0)
 
 
+def test_each_row_on_learned_labels_is_paired_with_the_same_row_on_the_oracles() -> None:
+    import table2
+
+    ids = ["1_0", "2_0", "3_0"]
+    doc = {"instructions": {s: ids for s in table2.SPLITS}, "runs": {}}
+    for run, solved in (("learned, seed 2, 3D", {"1_0": 1.0}), ("oracle, seed 2, 3D", {"1_0": 1.0, "2_0": 1.0}),
+                        (f"{table2.ORACLE_NAV}, seed 2", {"3_0": 1.0}), ("learned, seed 2, RGB", {"3_0": 1.0}),
+                        ("learned, seed 2, 3D + RGB", {"2_0": 1.0}), ("oracle, seed 2, 3D + RGB", {}),
+                        (f"learned, seed 2, {table2.BLIND}", {})):
+        doc["runs"][run] = {s: solved for s in table2.SPLITS}
+    got = table2.pairs(doc)
+    m = got["learned, seed 2, val_unseen: 3D + RGB vs 3D + RGB (oracle labels)"]
+    assert (m["claim"], m["runs"], m["only_a"], m["only_b"]) == (
+        table2.ORACLE_CLAIM, ["learned, seed 2, 3D + RGB", "oracle, seed 2, 3D + RGB"], 1, 0)
+    # row 1 against both oracle-label row 1s: Table 2's own and the navigation study's
+    assert got["learned, seed 2, val_unseen: 3D vs 3D (oracle labels)"]["only_b"] == 1
+    assert got[f"learned, seed 2, val_unseen: 3D vs {table2.ORACLE_NAV}"]["only_b"] == 1
+    # an oracle-label row against a row that reads no labels: the one run both labellings share
+    m = got["oracle, seed 2, val_unseen: 3D + RGB vs RGB"]
+    assert (m["runs"], m["only_b"]) == (["oracle, seed 2, 3D + RGB", "learned, seed 2, RGB"], 1)
+    assert got["oracle, seed 2, val_unseen: 3D vs no vision"]["runs"][1] == f"learned, seed 2, {table2.BLIND}"
+    assert got["oracle, seed 2, val_unseen: 3D + RGB vs 3D"]["only_b"] == 2  # oracle against oracle
+    assert not [k for k in got if k.startswith("oracle") and "(oracle labels)" in k]
+
+
+def test_rows_may_be_none_so_that_only_oracle_rows_run() -> None:
+    import table2
+
+    args = table2.arguments().parse_args(["--rows", "--oracle-rows", "RGB*", "3D + RGB"])
+    assert (args.rows, args.oracle_rows) == ([], ["RGB*", "3D + RGB"])
+
+
 def test_an_outcomes_file_that_is_not_one_is_named_and_left_alone(tmp_path: Path,
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
     import outcomes
@@ -461,6 +493,23 @@ def test_the_picture_shows_every_interval_and_every_seeds_no_vision_run(tmp_path
     drawn[0].canvas.draw()
     box = axes[-1].get_legend().get_window_extent()
     assert all(not box.overlaps(ax.get_window_extent()) for ax in axes)
+
+
+def test_table_2s_own_oracle_row_1_is_drawn_beside_the_navigation_studys(tmp_path: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    import matplotlib.figure
+    import table2
+
+    drawn = []
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda fig, path, **kw: drawn.append(fig))
+    final = {"val_unseen": {"sr": 0.31, "episodes": 1152}}
+    doc = {"runs": {"oracle, seed 2, 3D": {"final": final}, "oracle, seed 2, RGB*": {"final": final}}}
+    table2.picture(doc, tmp_path / "t2.png", None, {2: {"val_unseen": {"sr": 0.29, "episodes": 1152}}})
+    lines = drawn[0].axes[1].get_lines()
+    dots = sorted(float(line.get_xydata()[0][0]) for line in lines if line.get_marker() == "o")
+    squares = [float(line.get_xydata()[0][0]) for line in lines if line.get_marker() == "s"]
+    assert len(dots) == 2 and dots[1] == pytest.approx(2.15)  # row 3 on the oracle's labels
+    assert len(squares) == 1 and abs(squares[0] - dots[0]) > 0.1  # the square is not under Table 2's dot
 
 
 def test_a_study_names_the_kernels_that_keep_it_from_the_committed_bytes() -> None:
