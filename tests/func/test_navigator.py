@@ -103,12 +103,12 @@ def test_a2c_returns_bootstrap_only_agents_cut_off_by_the_step_limit() -> None:
     r0 = [1 + 0.9 * 3, 3.0]
     r1 = [1 + 0.9 * (1 + 0.9 * 5), 1 + 0.9 * 5]
     expect = 0.5 * ((r0[0] - 0) ** 2 + (r1[0] - 0) ** 2 + (r0[1] - 0) ** 2 + (r1[1] - 5) ** 2) / 4
-    assert float(loss) == pytest.approx(expect)
+    assert loss.detach().item() == pytest.approx(expect)
     # bootstrapped after the final move instead (VLN-BERT): the critic there says 2, not 5
     after = _a2c(logps, ents, values, rewards, alive, [_A(True), _A(False)], rl, 4, torch.tensor([9.0, 2.0]))
     r1 = [1 + 0.9 * (1 + 0.9 * 2), 1 + 0.9 * 2]
     expect = 0.5 * ((r0[0] - 0) ** 2 + (r1[0] - 0) ** 2 + (r0[1] - 0) ** 2 + (r1[1] - 5) ** 2) / 4
-    assert float(after) == pytest.approx(expect)
+    assert after.detach().item() == pytest.approx(expect)
 
 
 def test_after_move_bootstrap_reads_the_critic_where_the_last_move_led(tmp_path: Path) -> None:
