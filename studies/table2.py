@@ -359,7 +359,7 @@ def picture(doc: dict, path: Path, blind: dict[str, dict[str, dict[str, float]]]
     # (labelling, (x, row) placed, offset, legend, style): the rows, and the RGB-long control beside row 2
     series = (("learned", at, -0.15, "learned labels (segmenter trained on the training scans)", learned),
               ("learned", [(rows.index("RGB"), LONG)], 0.32, LONG_LABEL, {**learned, "mfc": "white"}),
-              ("oracle", at, 0.15, "mesh-oracle labels", oracle))
+              ("oracle", at, 0.15, "mesh-oracle labels (--oracle-rows: segment.segmenter: mesh)", oracle))
     seeds = seeds_of(doc)
     top = 0.8  # raised to the highest interval drawn
     late_label = f"x: mean SR of the run's last {LATE} evaluations (a dot: its final weights)"
