@@ -71,7 +71,7 @@ ORACLE_NAV = NAV_RUNS[1][1]
 NO_LABELS = ("RGB", LONG, BLIND)
 #: what pairing a row on learned labels with the same row on the oracle's asks (``--oracle-rows``)
 ORACLE_CLAIM = "learned labels cost the row nothing"
-ORACLE_CLAIMS = {"3D": "learned labels keep the 3D branch"}
+ORACLE_CLAIMS = {"3D": NAV_RUNS[1][2]}
 
 
 def run_key(name: str) -> tuple[str, int, str]:
