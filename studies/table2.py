@@ -451,6 +451,9 @@ def table(argv: list[str] | None) -> int:
     if missing:
         raise ValueError(f"--redraw: {missing[0]} does not exist: give the --out that holds table2.json and "
                          "table2_outcomes.json (nothing was written)")
+    if not (args.redraw or args.rows or args.oracle_rows):
+        raise ValueError("--rows with no row and no --oracle-rows: nothing to run (--redraw rewrites the files "
+                         "from what they record; nothing was written)")
     doc = load_table(path)
     outs = outcomes.load(opath)
     for seed in [] if args.redraw else args.seeds:

@@ -286,6 +286,17 @@ def test_rows_may_be_none_so_that_only_oracle_rows_run() -> None:
     assert (args.rows, args.oracle_rows) == ([], ["RGB*", "3D + RGB"])
 
 
+def test_rows_with_none_and_no_oracle_rows_is_refused_in_one_line(tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    import table2
+
+    assert table2.main(["--rows", "--out", str(tmp_path / "out"), "--store", str(tmp_path / "store")]) == 2
+    assert capsys.readouterr().err.strip().endswith("--rows with no row and no --oracle-rows: nothing to run "
+                                                     "(--redraw rewrites the files from what they record; "
+                                                     "nothing was written)")
+    assert not (tmp_path / "out").exists()
+
+
 def test_an_outcomes_file_that_is_not_one_is_named_and_left_alone(tmp_path: Path,
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
     import outcomes
