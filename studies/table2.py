@@ -186,7 +186,8 @@ def row_scores(config, row: str, store: Path) -> dict[str, dict]:
 
 def pairs(outs: outcomes.Doc) -> dict[str, dict]:
     """Every paired comparison whose two runs have recorded outcomes: each row against its
-    comparison row (same labels and seed), row 1 (either labelling) against the no-vision run,
+    comparison row (same labels and seed; a row that reads no labels, row 2, against both
+    labellings' comparison row), row 1 (either labelling) against the no-vision run,
     each row on learned labels against the same row on the oracle's labels (row 1: Table 2's,
     else the navigation study's), and the navigation study's oracle-label row 1 against row 1's
     own no-vision run."""
@@ -197,22 +198,25 @@ def pairs(outs: outcomes.Doc) -> dict[str, dict]:
         labels, seed, row = run_key(run)
         tag = f"{labels}, seed {seed}"
         # a comparison row that reads no labels is the same run for both labellings: the learned one's
-        against = [(b, f"{'learned' if b in NO_LABELS else labels}, seed {seed}, {b}", claim)
+        against = [(tag, b, f"{'learned' if b in NO_LABELS else labels}, seed {seed}, {b}", claim)
                    for a, b, claim in COMPARISONS if a == row]
+        if row in NO_LABELS:  # such a row (then learned) against an oracle-label comparison row too
+            against += [(f"oracle, seed {seed}", b, f"oracle, seed {seed}, {b}", claim)
+                        for a, b, claim in COMPARISONS if a == row and b not in NO_LABELS]
         if row == "3D":
             own = f"learned, seed {seed}, {BLIND}"  # the baseline on row 1's own config, else the navigation study's
-            against.append((BLIND, own, "3D > no vision") if own in outs["runs"]
-                           else ("no-vision", f"no-vision, seed {seed}", "3D > no vision"))
+            against.append((tag, BLIND, own, "3D > no vision") if own in outs["runs"]
+                           else (tag, "no-vision", f"no-vision, seed {seed}", "3D > no vision"))
         oracle = f"oracle, seed {seed}, {row}"
         if labels == "learned" and oracle in outs["runs"]:  # the same row on the mesh oracle's labels
-            against.append((f"{row} (oracle labels)", oracle, ORACLE_CLAIMS.get(row, ORACLE_CLAIM)))
+            against.append((tag, f"{row} (oracle labels)", oracle, ORACLE_CLAIMS.get(row, ORACLE_CLAIM)))
         if labels == "learned" and row == "3D":  # and with the navigation study's row 1 on the oracle's labels
-            against.append((ORACLE_NAV, f"{ORACLE_NAV}, seed {seed}", ORACLE_CLAIMS[row]))
-        for name, other, claim in against:
+            against.append((tag, ORACLE_NAV, f"{ORACLE_NAV}, seed {seed}", ORACLE_CLAIMS[row]))
+        for where, name, other, claim in against:
             for split in SPLITS:
                 if outcomes.has(outs, run, split) and outcomes.has(outs, other, split):
-                    got[f"{tag}, {split}: {row} vs {name}"] = {"claim": claim, "runs": [run, other],
-                                                                **outcomes.paired(outs, run, other, split)}
+                    got[f"{where}, {split}: {row} vs {name}"] = {"claim": claim, "runs": [run, other],
+                                                                  **outcomes.paired(outs, run, other, split)}
     for run in outs["runs"]:  # the navigation study's oracle-label 3D run against row 1's own no-vision run
         seed = run.removeprefix(f"{ORACLE_NAV}, seed ")
         blind = f"learned, seed {seed}, {BLIND}"

@@ -279,6 +279,24 @@ def test_each_row_on_learned_labels_is_paired_with_the_same_row_on_the_oracles()
     assert not [k for k in got if k.startswith("oracle") and "(oracle labels)" in k]
 
 
+def test_a_row_that_reads_no_labels_is_paired_with_both_labellings_comparison_row() -> None:
+    import table2
+
+    ids = ["1_0", "2_0", "3_0"]
+    doc = {"instructions": {s: ids for s in table2.SPLITS}, "runs": {}}
+    for run, solved in (("learned, seed 2, 3D", {"1_0": 1.0}), ("oracle, seed 2, 3D", {"1_0": 1.0, "2_0": 1.0}),
+                        ("learned, seed 2, RGB", {"3_0": 1.0}), (f"learned, seed 2, {table2.LONG}", {})):
+        doc["runs"][run] = {s: solved for s in table2.SPLITS}
+    got = table2.pairs(doc)
+    # 3D > RGB on the oracle's labels: row 2's one run against the oracle-label row 1
+    m = got["oracle, seed 2, val_unseen: RGB vs 3D"]
+    assert (m["claim"], m["runs"], m["only_a"], m["only_b"]) == (
+        "3D > RGB", ["learned, seed 2, RGB", "oracle, seed 2, 3D"], 1, 2)
+    assert got["learned, seed 2, val_unseen: RGB vs 3D"]["runs"][1] == "learned, seed 2, 3D"
+    # two runs that read no labels have no oracle-label pair: it would be the learned one again
+    assert not [k for k in got if k.startswith("oracle") and table2.LONG in k]
+
+
 def test_rows_may_be_none_so_that_only_oracle_rows_run() -> None:
     import table2
 
