@@ -4,7 +4,8 @@ rendering of the committed JSON instead of copying them by hand.
 
 Three tables: every run's final metrics and the mean held-out SR of its last evaluations; every
 paired comparison of one seed (exact McNemar, SR and SPL differences with their 95 % intervals,
-the late-mean difference); and every comparison recorded for two seeds or more.
+the late-mean difference); and every comparison recorded for two seeds or more. A fourth where a
+comparison was made on both labellings (``--oracle-rows``): the two side by side.
 """
 
 from __future__ import annotations
@@ -88,8 +89,31 @@ def seed_rows(over: dict[str, dict]) -> list[str]:
     return lines
 
 
+def _one_labelling(m: dict) -> str:
+    """One labelling's side of :func:`labelling_rows`: the SR difference, its interval, its p value."""
+    return f"{points(m['sr_difference'])} {interval(m['ci95'])}, p = {p_value(m['p_two_sided'])}"
+
+
+def labelling_rows(paired: dict[str, dict]) -> list[str]:
+    """The comparisons made on both labellings (the same seed, split and pair of rows on the
+    learned segmenter's labels and on the oracle's), side by side: where the paper's ordering holds
+    on either."""
+    lines = ["| comparison (a vs b) | the claim | seed | split | SR difference, learned labels | "
+             "SR difference, oracle labels |", "|---|---|---|---|---|---|"]
+    for key in sorted(paired):
+        oracle = paired.get("oracle, " + key.removeprefix("learned, "))
+        if not key.startswith("learned, ") or oracle is None:
+            continue
+        tag, _, what = key.partition(": ")
+        head, _, split = tag.rpartition(", ")
+        m = paired[key]
+        lines.append(f"| {what} | {m['claim']} | {head.removeprefix('learned, seed ')} | {split} | "
+                     f"{_one_labelling(m)} | {_one_labelling(oracle)} |")
+    return lines
+
+
 def render(doc: dict, order: Callable[[str], tuple] = lambda k: (k,)) -> str:
-    """The whole document: a title, the three tables and what their columns mean."""
+    """The whole document: a title, the tables and what their columns mean."""
     parts = ["# Table 2 with learned inputs (written by studies/table2.py from table2.json)", "",
              "NE in metres, SR and SPL as fractions; differences in SR (or SPL) points, a - b, with 95 % "
              "intervals; a / b: the instructions only a solves / only b solves (exact McNemar); `pooled`: "
@@ -97,5 +121,9 @@ def render(doc: dict, order: Callable[[str], tuple] = lambda k: (k,)) -> str:
              f"of the two runs' mean SR over their last {LATE} whole-split evaluations (descriptive, no p value).",
              "", "## Runs (final weights)", "", *run_rows(doc, order),
              "", "## Paired comparisons, one seed", "", *paired_rows(doc.get("paired", {})),
-             "", "## Over the seeds", "", *seed_rows(doc.get("over_seeds", {})), ""]
+             "", "## Over the seeds", "", *seed_rows(doc.get("over_seeds", {}))]
+    both = labelling_rows(doc.get("paired", {}))
+    if len(both) > 2:
+        parts += ["", "## Learned against oracle labels: each comparison on both", "", *both]
+    parts.append("")
     return "\n".join(parts)

@@ -69,3 +69,18 @@ def test_the_document_has_its_three_tables_under_their_headings() -> None:
     assert heads == ["# Table 2 with learned inputs (written by studies/table2.py from table2.json)",
                      "## Runs (final weights)", "## Paired comparisons, one seed", "## Over the seeds"]
     assert md.count("| learned, seed 0: 3D vs no vision |") == 2 and md.endswith("\n")
+
+
+def test_a_comparison_made_on_both_labellings_is_written_side_by_side() -> None:
+    both = {f"{labels}, seed 2, val_unseen: RGB vs 3D": {
+        "claim": "3D > RGB", "only_a": a, "only_b": b, "p_two_sided": p, "sr_difference": d,
+        "ci95": [d - 0.03, d + 0.03]}
+        for labels, a, b, p, d in (("learned", 9, 2, 0.065, 0.063), ("oracle", 5, 4, 1.0, 0.017))}
+    one = DOC["paired"]["learned, seed 0, val_unseen: 3D vs no vision"]
+    only_learned = {"learned, seed 2, val_unseen: 3D vs no vision": one}  # no oracle counterpart: left out
+    assert table2_md.labelling_rows({**both, **only_learned})[2:] == [
+        "| RGB vs 3D | 3D > RGB | 2 | val_unseen | +6.3 [+3.3, +9.3], p = 0.065 | +1.7 [-1.3, +4.7], p = 1 |"]
+    md = table2_md.render({**DOC, "paired": {**DOC["paired"], **both}})
+    tail = md.split("## Learned against oracle labels: each comparison on both\n\n")[1]
+    assert tail.splitlines() == table2_md.labelling_rows(both) and md.endswith("|\n")  # the last table, whole
+    assert "## Learned against oracle labels" not in table2_md.render(DOC)  # none made on both: no table
