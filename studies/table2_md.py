@@ -32,6 +32,18 @@ def interval(lo_hi: list[float]) -> str:
     return f"[{points(lo_hi[0])}, {points(lo_hi[1])}]"
 
 
+def difference(x: float, lo_hi: list[float]) -> str:
+    """A difference in points with its 95 % interval (``+6.3 [+2.9, +9.8]``)."""
+    return f"{points(x)} {interval(lo_hi)}"
+
+
+def split_key(key: str) -> tuple[str, str, str]:
+    """A comparison's key ``<labels>[, seed <n>], <split>: a vs b`` as (its head, its split, a vs b)."""
+    tag, _, what = key.partition(": ")
+    head, _, split = tag.rpartition(", ")
+    return head, split, what
+
+
 def _metrics(m: dict[str, float] | None) -> str:
     """NE / SR / SPL of one split (``-`` for what was not recorded)."""
     if not m:
@@ -61,12 +73,11 @@ def paired_rows(paired: dict[str, dict]) -> list[str]:
              f"last {LATE} evaluations |", "|---|---|---|---|---|---|---|---|"]
     for key in sorted(paired):
         m = paired[key]
-        tag, _, what = key.partition(": ")
-        head, _, split = tag.rpartition(", ")
-        spl = f"{points(m['spl_difference'])} {interval(m['spl_ci95'])}" if "spl_difference" in m else "-"
+        head, split, what = split_key(key)
+        spl = difference(m["spl_difference"], m["spl_ci95"]) if "spl_difference" in m else "-"
         late = points(m["late_sr_difference"]) if "late_sr_difference" in m else "-"
         lines.append(f"| {head}: {what} | {m['claim']} | {split} | {m['only_a']} / {m['only_b']} | "
-                     f"{p_value(m['p_two_sided'])} | {points(m['sr_difference'])} {interval(m['ci95'])} | {spl} | "
+                     f"{p_value(m['p_two_sided'])} | {difference(m['sr_difference'], m['ci95'])} | {spl} | "
                      f"{late} |")
     return lines
 
@@ -77,8 +88,7 @@ def seed_rows(over: dict[str, dict]) -> list[str]:
              "mean of the late differences |", "|---|---|---|---|---|---|---|"]
     for key in sorted(over):
         m = over[key]
-        tag, _, what = key.partition(": ")
-        labels, _, split = tag.rpartition(", ")
+        labels, split, what = split_key(key)
         per = " / ".join(f"{points(d)} ({p_value(p)})" for d, p in zip(m["sr_difference"], m["p_two_sided"],
                                                                       strict=True))
         late = points(m["mean_late_sr_difference"]) if "mean_late_sr_difference" in m else "-"
@@ -91,7 +101,7 @@ def seed_rows(over: dict[str, dict]) -> list[str]:
 
 def _one_labelling(m: dict) -> str:
     """One labelling's side of :func:`labelling_rows`: the SR difference, its interval, its p value."""
-    return f"{points(m['sr_difference'])} {interval(m['ci95'])}, p = {p_value(m['p_two_sided'])}"
+    return f"{difference(m['sr_difference'], m['ci95'])}, p = {p_value(m['p_two_sided'])}"
 
 
 def labelling_rows(paired: dict[str, dict]) -> list[str]:
@@ -104,8 +114,7 @@ def labelling_rows(paired: dict[str, dict]) -> list[str]:
         oracle = paired.get("oracle, " + key.removeprefix("learned, "))
         if not key.startswith("learned, ") or oracle is None:
             continue
-        tag, _, what = key.partition(": ")
-        head, _, split = tag.rpartition(", ")
+        head, split, what = split_key(key)
         m = paired[key]
         lines.append(f"| {what} | {m['claim']} | {head.removeprefix('learned, seed ')} | {split} | "
                      f"{_one_labelling(m)} | {_one_labelling(oracle)} |")
